@@ -1,0 +1,138 @@
+//! Build + score of all four splits of the `--scale 1` embedded dataset (32,326 episodes),
+//! against the plain-Python reference (`tests/python/lguvi_reference.py`, numpy + shapely) run on
+//! the same files in the same command.
+//!
+//! `cargo bench -p lguvi-core --bench build_score` (or `make bench`). Environment:
+//! `BENCH_SCALE` (default 1), `BENCH_REPEATS` (default 5; the median is reported),
+//! `BENCH_PYTHON` (default `python3`), `BENCH_SKIP_REFERENCE=1` to time Rust alone.
+//! Timings are wall-clock medians; the ratio is what to compare across machines.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split};
+use lguvi_core::loader::{LoadOptions, load_dataset};
+use lguvi_core::metrics::{Profile, score_episode};
+use lguvi_core::model::{Dataset, Split};
+use lguvi_core::source::DirSource;
+use lguvi_core::synth::{SynthConfig, write_to_dir};
+use lguvi_core::trajectories::teacher;
+use rayon::prelude::*;
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+/// LG-UVI records for every split, then teacher metrics for every episode (no bootstrap).
+fn build_and_score(ds: &Dataset) -> usize {
+    let scenes = PreparedScenes::new(ds);
+    let cfg = BuildConfig::default();
+    let mut n = 0;
+    for sd in ds.splits.values() {
+        let recs = build_split(&scenes, &sd.episodes, &cfg, false).expect("builds");
+        let trajs = teacher(&sd.episodes);
+        let m: Vec<_> = recs
+            .par_iter()
+            .map(|r| {
+                score_episode(
+                    Profile::Hett2d,
+                    r,
+                    &scenes.scenes[&r.map_name],
+                    &trajs.by_episode[&r.episode_id],
+                )
+            })
+            .collect();
+        n += m.len();
+    }
+    n
+}
+
+fn main() {
+    let scale: f64 = std::env::var("BENCH_SCALE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1.0);
+    let repeats: usize = std::env::var("BENCH_REPEATS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5)
+        .max(1);
+    let python = std::env::var("BENCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path();
+    let t = Instant::now();
+    write_to_dir(&SynthConfig { seed: 0, scale }, dir).expect("synth");
+    eprintln!("synth --scale {scale}: {:.2} s", t.elapsed().as_secs_f64());
+
+    let src = DirSource::new(dir);
+    let mut parse = Vec::new();
+    let mut work = Vec::new();
+    let mut episodes = 0;
+    for _ in 0..repeats {
+        let t = Instant::now();
+        let ds = load_dataset(&src, &LoadOptions::default()).expect("loads");
+        parse.push(t.elapsed());
+        let t = Instant::now();
+        episodes = build_and_score(&ds);
+        work.push(t.elapsed());
+    }
+    let (parse, work) = (median(parse), median(work));
+    let eps = episodes as f64 / work.as_secs_f64();
+    println!(
+        "episodes: {episodes} (4 splits), threads: {}",
+        rayon::current_num_threads()
+    );
+    println!(
+        "rust parse (load + validate):        {:>9.3} s",
+        parse.as_secs_f64()
+    );
+    println!(
+        "rust build + score (all splits):     {:>9.3} s  ({:.0} episodes/s)",
+        work.as_secs_f64(),
+        eps
+    );
+    println!(
+        "rust total:                          {:>9.3} s",
+        (parse + work).as_secs_f64()
+    );
+
+    if std::env::var("BENCH_SKIP_REFERENCE").is_ok_and(|v| v == "1") {
+        return;
+    }
+    let reference =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/lguvi_reference.py");
+    let t = Instant::now();
+    for split in Split::ALL {
+        let out = dir.join(format!("reference_{split}.json"));
+        let status = Command::new(&python)
+            .arg(&reference)
+            .args([
+                "--data",
+                dir.to_str().expect("utf-8"),
+                "--split",
+                split.as_str(),
+                "--method",
+                "teacher",
+                "--out",
+            ])
+            .arg(&out)
+            .status()
+            .expect("python runs");
+        assert!(status.success(), "reference failed on {split}");
+    }
+    let py = t.elapsed();
+    println!(
+        "python reference (parse + build + score, 4 processes): {:>9.3} s",
+        py.as_secs_f64()
+    );
+    println!(
+        "ratio reference / rust total:        {:>9.1}x",
+        py.as_secs_f64() / (parse + work).as_secs_f64()
+    );
+    println!(
+        "ratio reference / rust build+score:  {:>9.1}x",
+        py.as_secs_f64() / work.as_secs_f64()
+    );
+}

@@ -1,0 +1,466 @@
+//! The LG-UVI builder (SPEC §3): per episode, the candidate pool, the hard distractors and the
+//! type-aware inspection zone of the target.
+//!
+//! Definitions (reproduced independently by `tests/python/lguvi_reference.py`):
+//! - *same-type neighbours*: the other objects of the target's map with the target's type,
+//!   ordered by 2-D distance between their `position`s and the target's, ties by smaller id;
+//! - *hard distractors* `D_h`: the first `max_hard_distractors` (15) of those;
+//! - *candidate pool*: the target, the first `pool_nearest` (15) neighbours, then the remaining
+//!   same-type objects ordered by `(fnv1a64("{seed}|{map}|{obj}|{desc}|{cand}"), cand)` until the
+//!   pool holds `pool_cap` (32) objects;
+//! - *zone*: Car → disc of `zone_radius_m` (20 m) around the centre; Building, Ground, Parking →
+//!   the repaired contour buffered by 20 m (membership by exact polygon distance, see
+//!   [`crate::geometry`]).
+//!
+//! Cost per episode is linear in the number of same-type objects of its map: no step compares
+//! episodes with episodes or builds all pairs of objects.
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::{ContourStatus, Ring, buffer_rings, repair_contour};
+use crate::model::{Dataset, Episode, EpisodeId, ObjectType, Scene, Split, xy_distance_m};
+use crate::rng::fnv1a64;
+
+/// Builder parameters. The defaults are the paper's (pool cap 32, 20 m zones) and ours
+/// (15 nearest neighbours in the pool and as hard distractors, seed 0).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct BuildConfig {
+    pub seed: u64,
+    pub pool_cap: usize,
+    pub pool_nearest: usize,
+    pub max_hard_distractors: usize,
+    pub zone_radius_m: f64,
+}
+
+impl Default for BuildConfig {
+    fn default() -> Self {
+        BuildConfig {
+            seed: 0,
+            pool_cap: 32,
+            pool_nearest: 15,
+            max_hard_distractors: 15,
+            zone_radius_m: 20.0,
+        }
+    }
+}
+
+/// An object reduced to what inspection needs: its 2-D reference point and, for region types,
+/// its repaired footprint.
+#[derive(Debug, Clone)]
+pub struct PreparedObject {
+    pub id: i64,
+    pub object_type: ObjectType,
+    pub xy: [f64; 2],
+    pub z: f64,
+    pub ring: Option<Ring>,
+    pub contour_status: Option<ContourStatus>,
+}
+
+impl PreparedObject {
+    /// 2-D distance from `p` to the object's geometry: the centre for cars, the footprint
+    /// polygon (0 inside) for region types.
+    pub fn geometry_distance_m(&self, p: [f64; 2]) -> f64 {
+        match &self.ring {
+            Some(r) => r.distance_m(p),
+            None => xy_distance_m(self.xy, p),
+        }
+    }
+}
+
+/// A scene ready for building and scoring: objects sorted by id, indices per type.
+#[derive(Debug, Clone)]
+pub struct PreparedScene {
+    pub map_name: String,
+    pub objects: Vec<PreparedObject>,
+    by_type: BTreeMap<ObjectType, Vec<usize>>,
+}
+
+impl PreparedScene {
+    pub fn new(scene: &Scene) -> PreparedScene {
+        let objects: Vec<PreparedObject> = scene
+            .objects
+            .iter()
+            .map(|o| {
+                let xy = [o.position[0], o.position[1]];
+                let (ring, status) = if o.object_type.is_region() {
+                    let (r, s) = repair_contour(&o.contour, xy, o.dimension);
+                    (Some(r), Some(s))
+                } else {
+                    (None, None)
+                };
+                PreparedObject {
+                    id: o.id,
+                    object_type: o.object_type,
+                    xy,
+                    z: o.position[2],
+                    ring,
+                    contour_status: status,
+                }
+            })
+            .collect();
+        let mut by_type: BTreeMap<ObjectType, Vec<usize>> = BTreeMap::new();
+        for (i, o) in objects.iter().enumerate() {
+            by_type.entry(o.object_type).or_default().push(i);
+        }
+        PreparedScene {
+            map_name: scene.map_name.clone(),
+            objects,
+            by_type,
+        }
+    }
+
+    pub fn index_of(&self, id: i64) -> Option<usize> {
+        self.objects.binary_search_by_key(&id, |o| o.id).ok()
+    }
+
+    pub fn get(&self, id: i64) -> Option<&PreparedObject> {
+        self.index_of(id).map(|i| &self.objects[i])
+    }
+
+    pub fn of_type(&self, t: ObjectType) -> &[usize] {
+        self.by_type.get(&t).map(Vec::as_slice).unwrap_or(&[])
+    }
+}
+
+/// All scenes of a dataset, prepared once and shared by the builder and the metrics.
+#[derive(Debug, Clone, Default)]
+pub struct PreparedScenes {
+    pub scenes: BTreeMap<String, PreparedScene>,
+}
+
+impl PreparedScenes {
+    pub fn new(dataset: &Dataset) -> PreparedScenes {
+        let list: Vec<(&String, &Scene)> = dataset.scenes.iter().collect();
+        let prepared: Vec<PreparedScene> = list
+            .par_iter()
+            .map(|(_, s)| PreparedScene::new(s))
+            .collect();
+        PreparedScenes {
+            scenes: prepared
+                .into_iter()
+                .map(|s| (s.map_name.clone(), s))
+                .collect(),
+        }
+    }
+}
+
+/// The inspection zone of a target.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "policy", rename_all = "snake_case")]
+pub enum Zone {
+    CenterRadius {
+        radius_m: f64,
+        center_xy: [f64; 2],
+    },
+    ContourBuffer {
+        radius_m: f64,
+        contour_status: ContourStatus,
+        /// The repaired footprint the membership rule measures against.
+        contour: Vec<[f64; 2]>,
+        /// geo's 20 m buffer of it (exterior rings), when zone geometry was requested.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        buffer: Option<Vec<Vec<[f64; 2]>>>,
+    },
+}
+
+/// One LG-UVI record (one line of `lguvi_{split}.jsonl`).
+#[derive(Debug, Clone, Serialize)]
+pub struct LguviRecord {
+    pub episode_id: EpisodeId,
+    pub map_name: String,
+    pub object_id: i64,
+    pub desc_id: i64,
+    pub split: Split,
+    pub object_type: ObjectType,
+    pub target_xyz: [f64; 3],
+    pub start_xyz: [f64; 3],
+    pub candidate_pool: Vec<i64>,
+    pub hard_distractors: Vec<i64>,
+    pub zone: Zone,
+    /// Index of the target in its prepared scene (not serialised: an in-memory shortcut).
+    #[serde(skip)]
+    pub target_index: usize,
+}
+
+/// Why an episode could not be built (the loader already guarantees the target exists, so
+/// this only fires for datasets assembled by hand).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BuildError {
+    #[error("episode {episode}: map `{map}` has no objects")]
+    UnknownMap { episode: String, map: String },
+    #[error("episode {episode}: object {object_id} not in map `{map}`")]
+    MissingTarget {
+        episode: String,
+        map: String,
+        object_id: i64,
+    },
+}
+
+/// Builds one episode's record.
+pub fn build_record(
+    scene: &PreparedScene,
+    episode: &Episode,
+    cfg: &BuildConfig,
+    zone_geometry: bool,
+) -> Result<LguviRecord, BuildError> {
+    let id = &episode.id;
+    let ti = scene
+        .index_of(id.object_id)
+        .ok_or_else(|| BuildError::MissingTarget {
+            episode: id.to_string(),
+            map: id.map_name.clone(),
+            object_id: id.object_id,
+        })?;
+    let target = &scene.objects[ti];
+    let mut near: Vec<(f64, i64)> = scene
+        .of_type(target.object_type)
+        .iter()
+        .filter(|&&i| i != ti)
+        .map(|&i| {
+            (
+                xy_distance_m(scene.objects[i].xy, target.xy),
+                scene.objects[i].id,
+            )
+        })
+        .collect();
+    let by_distance = |a: &(f64, i64), b: &(f64, i64)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    let n_near = cfg
+        .pool_nearest
+        .max(cfg.max_hard_distractors)
+        .min(near.len());
+    if n_near < near.len() && n_near > 0 {
+        near.select_nth_unstable_by(n_near - 1, by_distance);
+    }
+    near[..n_near].sort_by(by_distance);
+    let hard_distractors: Vec<i64> = near
+        .iter()
+        .take(cfg.max_hard_distractors.min(n_near))
+        .map(|c| c.1)
+        .collect();
+
+    let mut pool = Vec::with_capacity(cfg.pool_cap);
+    if cfg.pool_cap > 0 {
+        pool.push(target.id);
+    }
+    let take_near = cfg
+        .pool_nearest
+        .min(n_near)
+        .min(cfg.pool_cap.saturating_sub(1));
+    pool.extend(near[..take_near].iter().map(|c| c.1));
+    let need = cfg.pool_cap.saturating_sub(pool.len());
+    if need > 0 {
+        // FNV-1a is a stream: hash the shared prefix once, then each candidate's id.
+        let prefix = format!(
+            "{}|{}|{}|{}|",
+            cfg.seed, id.map_name, id.object_id, id.desc_id
+        );
+        let base = fnv1a64(prefix.as_bytes());
+        let mut rest: Vec<(u64, i64)> = near[take_near..]
+            .iter()
+            .map(|c| (fnv_continue(base, c.1.to_string().as_bytes()), c.1))
+            .collect();
+        if need < rest.len() {
+            rest.select_nth_unstable(need - 1);
+            rest.truncate(need);
+        }
+        rest.sort_unstable();
+        pool.extend(rest.iter().map(|c| c.1));
+    }
+
+    let zone = match &target.ring {
+        None => Zone::CenterRadius {
+            radius_m: cfg.zone_radius_m,
+            center_xy: target.xy,
+        },
+        Some(ring) => Zone::ContourBuffer {
+            radius_m: cfg.zone_radius_m,
+            contour_status: target.contour_status.unwrap_or(ContourStatus::Valid),
+            contour: ring.points.clone(),
+            buffer: zone_geometry.then(|| buffer_rings(ring, cfg.zone_radius_m)),
+        },
+    };
+    Ok(LguviRecord {
+        episode_id: id.clone(),
+        map_name: id.map_name.clone(),
+        object_id: id.object_id,
+        desc_id: id.desc_id,
+        split: episode.split,
+        object_type: target.object_type,
+        target_xyz: episode.target_position,
+        start_xyz: episode.start_pose().xyz,
+        candidate_pool: pool,
+        hard_distractors,
+        zone,
+        target_index: ti,
+    })
+}
+
+fn fnv_continue(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01B3);
+    }
+    h
+}
+
+/// Builds all episodes of a split, in split-file order, in parallel.
+pub fn build_split(
+    scenes: &PreparedScenes,
+    episodes: &[Episode],
+    cfg: &BuildConfig,
+    zone_geometry: bool,
+) -> Result<Vec<LguviRecord>, BuildError> {
+    episodes
+        .par_iter()
+        .map(|ep| {
+            let scene =
+                scenes
+                    .scenes
+                    .get(&ep.id.map_name)
+                    .ok_or_else(|| BuildError::UnknownMap {
+                        episode: ep.id.to_string(),
+                        map: ep.id.map_name.clone(),
+                    })?;
+            build_record(scene, ep, cfg, zone_geometry)
+        })
+        .collect()
+}
+
+/// Contour repairs over all region objects of the dataset (reported by `build` and `stats`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ContourReport {
+    /// type → status → count
+    pub by_type: BTreeMap<String, BTreeMap<String, usize>>,
+    pub repaired: usize,
+    pub fallback_box: usize,
+}
+
+pub fn contour_report(scenes: &PreparedScenes) -> ContourReport {
+    let mut rep = ContourReport::default();
+    for s in scenes.scenes.values() {
+        for o in &s.objects {
+            if let Some(st) = o.contour_status {
+                *rep.by_type
+                    .entry(o.object_type.to_string())
+                    .or_default()
+                    .entry(st.as_str().to_string())
+                    .or_default() += 1;
+                match st {
+                    ContourStatus::Repaired => rep.repaired += 1,
+                    ContourStatus::FallbackBox => rep.fallback_box += 1,
+                    ContourStatus::Valid => {}
+                }
+            }
+        }
+    }
+    rep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Pose, SceneObject};
+
+    fn obj(id: i64, t: ObjectType, x: f64, y: f64) -> SceneObject {
+        SceneObject {
+            id,
+            name: String::new(),
+            object_type: t,
+            position: [x, y, 1.0],
+            dimension: [4.0, 2.0, 1.5],
+            descriptions: vec![],
+            contour: vec![
+                [x - 2.0, y - 1.0],
+                [x + 2.0, y - 1.0],
+                [x + 2.0, y + 1.0],
+                [x - 2.0, y + 1.0],
+            ],
+        }
+    }
+
+    fn episode(obj_id: i64) -> Episode {
+        Episode {
+            id: EpisodeId {
+                map_name: "m".into(),
+                object_id: obj_id,
+                desc_id: 0,
+            },
+            split: Split::ValSeen,
+            area: "birmingham".into(),
+            block: "1".into(),
+            instruction: String::new(),
+            trajectory: vec![Pose {
+                xyz: [0.0, 0.0, 50.0],
+                yaw_rad: 0.0,
+                pitch_rad: 0.0,
+            }],
+            marker_positions: vec![[0.0, 0.0, 0.0]],
+            target_position: [0.0, 0.0, 1.0],
+            total_score: 0.0,
+            dist_marker_to_target: 0.0,
+            dist_start_to_target: None,
+            record_index: 0,
+        }
+    }
+
+    #[test]
+    fn pool_and_distractors_follow_the_definition() {
+        // 40 cars on a line, 10 m apart, and one building that must never enter a car's pool.
+        let mut objs: Vec<SceneObject> = (0..40)
+            .map(|i| obj(i, ObjectType::Car, i as f64 * 10.0, 0.0))
+            .collect();
+        objs.push(obj(100, ObjectType::Building, 5.0, 5.0));
+        let scene = PreparedScene::new(&Scene::new("m".into(), objs));
+        let rec =
+            build_record(&scene, &episode(20), &BuildConfig::default(), false).expect("builds");
+        // Nearest by distance then id: 19, 21 (10 m), 18, 22 (20 m), ...
+        assert_eq!(&rec.hard_distractors[..4], &[19, 21, 18, 22]);
+        assert_eq!(rec.hard_distractors.len(), 15);
+        assert_eq!(rec.candidate_pool.len(), 32);
+        assert_eq!(rec.candidate_pool[0], 20);
+        assert_eq!(&rec.candidate_pool[1..16], rec.hard_distractors.as_slice());
+        assert!(!rec.candidate_pool.contains(&100));
+        let mut uniq = rec.candidate_pool.clone();
+        uniq.sort();
+        uniq.dedup();
+        assert_eq!(uniq.len(), 32);
+        // Another seed changes only the hashed tail.
+        let other = build_record(
+            &scene,
+            &episode(20),
+            &BuildConfig {
+                seed: 9,
+                ..BuildConfig::default()
+            },
+            false,
+        )
+        .expect("builds");
+        assert_eq!(other.candidate_pool[..16], rec.candidate_pool[..16]);
+        assert_ne!(other.candidate_pool[16..], rec.candidate_pool[16..]);
+    }
+
+    #[test]
+    fn small_maps_give_small_pools() {
+        let objs = vec![
+            obj(1, ObjectType::Car, 0.0, 0.0),
+            obj(2, ObjectType::Car, 3.0, 0.0),
+        ];
+        let scene = PreparedScene::new(&Scene::new("m".into(), objs));
+        let rec =
+            build_record(&scene, &episode(1), &BuildConfig::default(), false).expect("builds");
+        assert_eq!(rec.candidate_pool, vec![1, 2]);
+        assert_eq!(rec.hard_distractors, vec![2]);
+        assert!(matches!(rec.zone, Zone::CenterRadius { .. }));
+        assert_eq!(
+            build_record(&scene, &episode(7), &BuildConfig::default(), false).err(),
+            Some(BuildError::MissingTarget {
+                episode: "('m', 7, 0)".into(),
+                map: "m".into(),
+                object_id: 7
+            })
+        );
+    }
+}

@@ -1,0 +1,471 @@
+//! The real CityNav / CityRefer layout (SPEC §2.1) → a validated [`Dataset`].
+//!
+//! Files are split into records with [`crate::jsonscan`] (so invalid UTF-8 or a Python `NaN`
+//! in one record never rejects the whole file), each record is parsed and validated on its own,
+//! in parallel with rayon, and the results are collected in file order: issues, episodes and
+//! the error returned under [`BadRecordPolicy::Refuse`] are the same at any thread count.
+//!
+//! - `objects.json` is required; its bad records go to [`Dataset::object_issues`] and the object
+//!   is dropped (episodes pointing at it then fail with "object id N not in objects.json").
+//! - `processed_descriptions.json` is optional; its bad entries also go to `object_issues`.
+//! - A split file is required only when its split is requested in [`LoadOptions::splits`].
+
+mod episodes;
+mod objects;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+
+use serde::de::{self, Deserializer, Visitor};
+use sha2::{Digest, Sha256};
+
+use crate::model::{Dataset, RecordIssue, Split};
+use crate::source::{FileSource, paths};
+
+/// What to do with a malformed record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BadRecordPolicy {
+    /// Report it (in `issues` / `object_issues`) and go on.
+    Skip,
+    /// The first bad record, in file order, is an error.
+    Refuse,
+}
+
+/// How to load a dataset.
+#[derive(Debug, Clone)]
+pub struct LoadOptions {
+    /// Default [`BadRecordPolicy::Refuse`].
+    pub on_bad_record: BadRecordPolicy,
+    /// CityNav's marker filter: drop episodes whose `dist_marker_to_target > marker_filter_m`.
+    /// Default on.
+    pub marker_filter: bool,
+    /// Default 30 m.
+    pub marker_filter_m: f64,
+    /// Take the instruction from `objects[map][obj].descriptions[desc_id]` instead of the
+    /// record's `descriptions[0]`. Default off.
+    pub legacy_instruction: bool,
+    /// Splits to load; their files must exist. Default all four.
+    pub splits: Vec<Split>,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            on_bad_record: BadRecordPolicy::Refuse,
+            marker_filter: true,
+            marker_filter_m: 30.0,
+            legacy_instruction: false,
+            splits: Split::ALL.to_vec(),
+        }
+    }
+}
+
+/// Why a dataset could not be loaded. Every message is one line and ends with the file.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("required file is missing: {file}")]
+    MissingFile { file: String },
+    #[error("cannot read file ({error}): {file}")]
+    Io { file: String, error: std::io::Error },
+    /// The file cannot be split into records (not JSON of the expected shape, truncated, …).
+    #[error("{error}: {file}")]
+    Scan {
+        file: String,
+        error: crate::jsonscan::ScanError,
+    },
+    /// The first bad record under [`BadRecordPolicy::Refuse`].
+    #[error("{0}")]
+    BadRecord(Box<RecordIssue>),
+}
+
+impl LoadError {
+    /// The record issue behind a [`LoadError::BadRecord`].
+    pub fn issue(&self) -> Option<&RecordIssue> {
+        match self {
+            LoadError::BadRecord(i) => Some(i),
+            _ => None,
+        }
+    }
+}
+
+/// One issue as the one-line message [`LoadError::BadRecord`] prints:
+/// ``record 17 (`('birmingham_block_1', 3, 0)`), field `trajectory[4][1]`: reason: file``
+/// (the `Display` of [`RecordIssue`]).
+pub fn issue_line(issue: &RecordIssue) -> String {
+    issue.to_string()
+}
+
+/// One file read from the source.
+pub(crate) struct FileData {
+    pub rel: &'static str,
+    /// How messages name it.
+    pub display: String,
+    pub bytes: Vec<u8>,
+}
+
+/// Reads the layout and validates every record. See the module docs for the rules.
+pub fn load_dataset(src: &dyn FileSource, opts: &LoadOptions) -> Result<Dataset, LoadError> {
+    let objects = read(src, paths::OBJECTS)?.ok_or_else(|| LoadError::MissingFile {
+        file: src.display(paths::OBJECTS),
+    })?;
+    let processed = read(src, paths::PROCESSED_DESCRIPTIONS)?;
+    let wanted: BTreeSet<Split> = opts.splits.iter().copied().collect();
+    let mut split_files: Vec<(Split, FileData)> = Vec::with_capacity(wanted.len());
+    for split in wanted {
+        let rel = split_rel(split);
+        let file = read(src, rel)?.ok_or_else(|| LoadError::MissingFile {
+            file: src.display(rel),
+        })?;
+        split_files.push((split, file));
+    }
+
+    let mut all: Vec<&FileData> = vec![&objects];
+    all.extend(processed.as_ref());
+    all.extend(split_files.iter().map(|(_, f)| f));
+    let (data_hash, parsed) = rayon::join(
+        || hash_files(&all),
+        || parse_all(&objects, processed.as_ref(), &split_files, opts),
+    );
+    let mut ds = parsed?;
+    ds.data_hash = data_hash;
+    ds.source = src.describe();
+    Ok(ds)
+}
+
+fn parse_all(
+    objects: &FileData,
+    processed: Option<&FileData>,
+    split_files: &[(Split, FileData)],
+    opts: &LoadOptions,
+) -> Result<Dataset, LoadError> {
+    let objs = objects::load_objects(objects, opts.on_bad_record)?;
+    let mut object_issues = objs.issues;
+    let processed_descriptions = match processed {
+        Some(f) => {
+            let pd = objects::load_processed(f, opts.on_bad_record)?;
+            object_issues.extend(pd.issues);
+            Some(pd.entries)
+        }
+        None => None,
+    };
+    let mut splits = BTreeMap::new();
+    for (split, file) in split_files {
+        let eps = episodes::load_split(file, *split, &objs.scenes, opts)?;
+        splits.insert(*split, eps);
+    }
+    Ok(Dataset {
+        scenes: objs.scenes,
+        splits,
+        processed_descriptions,
+        data_hash: String::new(),
+        source: String::new(),
+        object_issues,
+    })
+}
+
+/// The relative path of a split file (the four names, as `'static`).
+fn split_rel(split: Split) -> &'static str {
+    match split {
+        Split::TrainSeen => "citynav/citynav_train_seen.json",
+        Split::ValSeen => "citynav/citynav_val_seen.json",
+        Split::ValUnseen => "citynav/citynav_val_unseen.json",
+        Split::TestUnseen => "citynav/citynav_test_unseen.json",
+    }
+}
+
+fn read(src: &dyn FileSource, rel: &'static str) -> Result<Option<FileData>, LoadError> {
+    match src.read(rel) {
+        Ok(Some(bytes)) => Ok(Some(FileData {
+            rel,
+            display: src.display(rel),
+            bytes,
+        })),
+        Ok(None) => Ok(None),
+        Err(error) => Err(LoadError::Io {
+            file: src.display(rel),
+            error,
+        }),
+    }
+}
+
+/// sha256 over each file's relative path, a 0 byte and its contents, in read order.
+fn hash_files(files: &[&FileData]) -> String {
+    let mut h = Sha256::new();
+    for f in files {
+        h.update(f.rel.as_bytes());
+        h.update([0u8]);
+        h.update(&f.bytes);
+    }
+    let digest = h.finalize();
+    let mut s = String::with_capacity(64);
+    for b in digest {
+        use std::fmt::Write;
+        let _ = write!(s, "{b:02x}");
+    }
+    s
+}
+
+/// Applies the policy to one issue: keep it (Skip) or make it the error (Refuse).
+pub(crate) fn report(
+    policy: BadRecordPolicy,
+    issues: &mut Vec<RecordIssue>,
+    issue: RecordIssue,
+) -> Result<(), LoadError> {
+    match policy {
+        BadRecordPolicy::Skip => {
+            issues.push(issue);
+            Ok(())
+        }
+        BadRecordPolicy::Refuse => Err(LoadError::BadRecord(Box::new(issue))),
+    }
+}
+
+/// A record-level problem before the file name and index are attached.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct Problem {
+    pub field: String,
+    pub reason: String,
+}
+
+impl Problem {
+    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Problem {
+        Problem {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// Parses one record that must be a JSON object (serde would also accept a struct written as an
+/// array, with confusing messages).
+pub(crate) fn parse_object_record<T: serde::de::DeserializeOwned>(
+    text: &str,
+) -> Result<T, Problem> {
+    match text.trim_start().as_bytes().first() {
+        Some(b'{') => parse_record(text),
+        Some(&b) => Err(Problem::new(
+            ".",
+            format!(
+                "expected a JSON object, found `{}`",
+                char::from(b).escape_default()
+            ),
+        )),
+        None => Err(Problem::new(".", "empty record")),
+    }
+}
+
+/// Parses one record's text. The fast path is plain serde_json; only a failing record is
+/// parsed again through `serde_path_to_error` to name the field.
+pub(crate) fn parse_record<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, Problem> {
+    match serde_json::from_str::<T>(text) {
+        Ok(v) => Ok(v),
+        Err(_) => {
+            let mut de = serde_json::Deserializer::from_str(text);
+            match serde_path_to_error::deserialize::<_, T>(&mut de) {
+                Ok(v) => Ok(v),
+                Err(e) => Err(problem_from_serde(&e)),
+            }
+        }
+    }
+}
+
+fn problem_from_serde(e: &serde_path_to_error::Error<serde_json::Error>) -> Problem {
+    let path = render_path(e.path());
+    let msg = strip_location(&e.inner().to_string());
+    if let Some(name) = msg
+        .strip_prefix("missing field `")
+        .and_then(|m| m.strip_suffix('`'))
+    {
+        let field = if path == "." {
+            name.to_string()
+        } else {
+            format!("{path}.{name}")
+        };
+        return Problem::new(field, "missing field");
+    }
+    Problem::new(path, msg)
+}
+
+/// `trajectory[3][1]`, `a.b`; `.` for the record itself.
+fn render_path(path: &serde_path_to_error::Path) -> String {
+    use serde_path_to_error::Segment;
+    let mut s = String::new();
+    for seg in path.iter() {
+        match seg {
+            Segment::Seq { index } => {
+                s.push('[');
+                s.push_str(&index.to_string());
+                s.push(']');
+            }
+            Segment::Map { key } | Segment::Enum { variant: key } => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(key);
+            }
+            Segment::Unknown => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push('?');
+            }
+        }
+    }
+    if s.is_empty() {
+        s.push('.');
+    }
+    s
+}
+
+/// serde_json appends ` at line L column C` (relative to the record, so misleading): drop it.
+fn strip_location(msg: &str) -> String {
+    const AT: &str = " at line ";
+    if let Some((head, tail)) = msg.rsplit_once(AT) {
+        let mut parts = tail.split(" column ");
+        let digits = |p: Option<&str>| {
+            p.is_some_and(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
+        };
+        if digits(parts.next()) && digits(parts.next()) && parts.next().is_none() {
+            return head.to_string();
+        }
+    }
+    msg.to_string()
+}
+
+pub(crate) const NOT_FINITE_COORD: &str = "coordinate is not a finite number";
+pub(crate) const NOT_FINITE_NUMBER: &str = "value is not a finite number";
+
+struct FiniteVisitor(&'static str);
+
+impl<'de> Visitor<'de> for FiniteVisitor {
+    type Value = f64;
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a finite number")
+    }
+
+    fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(E::custom(self.0))
+        }
+    }
+
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<f64, E> {
+        Ok(v as f64)
+    }
+
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<f64, E> {
+        Ok(v as f64)
+    }
+
+    /// `null`, including a `NaN`/`Infinity` that [`crate::jsonscan::sanitize`] replaced.
+    fn visit_unit<E: de::Error>(self) -> Result<f64, E> {
+        Err(E::custom(self.0))
+    }
+
+    fn visit_none<E: de::Error>(self) -> Result<f64, E> {
+        Err(E::custom(self.0))
+    }
+}
+
+/// A coordinate: a finite number (`null`/`NaN`/`Infinity` → "coordinate is not a finite number").
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Coord(pub f64);
+
+impl<'de> serde::Deserialize<'de> for Coord {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(FiniteVisitor(NOT_FINITE_COORD))
+            .map(Coord)
+    }
+}
+
+/// A scalar that must be a finite number (scores, distances).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Finite(pub f64);
+
+impl<'de> serde::Deserialize<'de> for Finite {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(FiniteVisitor(NOT_FINITE_NUMBER))
+            .map(Finite)
+    }
+}
+
+/// `[x, y, z]` from a list of coordinates, or the problem with it.
+pub(crate) fn xyz(v: &[Coord], field: impl FnOnce() -> String) -> Result<[f64; 3], Problem> {
+    match v {
+        [x, y, z] => Ok([x.0, y.0, z.0]),
+        _ => Err(Problem::new(
+            field(),
+            format!("expected 3 numbers [x, y, z], got {}", v.len()),
+        )),
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn location_suffix_is_stripped() {
+        assert_eq!(
+            strip_location("invalid type: null at line 1 column 23"),
+            "invalid type: null"
+        );
+        assert_eq!(strip_location("x at line one"), "x at line one");
+        assert_eq!(strip_location("plain"), "plain");
+    }
+
+    #[test]
+    fn record_errors_name_the_field() {
+        #[derive(serde::Deserialize, Debug)]
+        #[allow(dead_code)]
+        struct R {
+            a: Vec<Vec<Coord>>,
+            b: Finite,
+        }
+        let p = parse_record::<R>(r#"{"a": [[1, 2], [3, null]], "b": 1}"#).unwrap_err();
+        assert_eq!(p, Problem::new("a[1][1]", NOT_FINITE_COORD));
+        let p = parse_record::<R>(r#"{"a": [[1, "2"]], "b": 1}"#).unwrap_err();
+        assert_eq!(p.field, "a[0][1]");
+        assert!(
+            p.reason.starts_with("invalid type: string \"2\""),
+            "{}",
+            p.reason
+        );
+        let p = parse_record::<R>(r#"{"a": []}"#).unwrap_err();
+        assert_eq!(p, Problem::new("b", "missing field"));
+        let p = parse_record::<R>(r#"{"a": [], "b": null}"#).unwrap_err();
+        assert_eq!(p, Problem::new("b", NOT_FINITE_NUMBER));
+        let p = parse_object_record::<R>("[1]").unwrap_err();
+        assert_eq!(p, Problem::new(".", "expected a JSON object, found `[`"));
+        assert!(parse_record::<R>(r#"{"a": [[1e3, -2]], "b": 7}"#).is_ok());
+    }
+
+    #[test]
+    fn issue_message_format() {
+        let i = RecordIssue {
+            file: "/data/citynav/citynav_val_seen.json".into(),
+            index: 17,
+            key: Some("('birmingham_block_1', 3, 0)".into()),
+            field: "trajectory[4][1]".into(),
+            reason: NOT_FINITE_COORD.into(),
+        };
+        let line = issue_line(&i);
+        assert_eq!(LoadError::BadRecord(Box::new(i)).to_string(), line);
+        assert_eq!(
+            line,
+            "record 17 (`('birmingham_block_1', 3, 0)`), field `trajectory[4][1]`: coordinate \
+             is not a finite number: /data/citynav/citynav_val_seen.json"
+        );
+    }
+
+    #[test]
+    fn split_paths_match_the_layout() {
+        for s in Split::ALL {
+            assert_eq!(split_rel(s), paths::split_file(s));
+        }
+    }
+}

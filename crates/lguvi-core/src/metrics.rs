@@ -1,0 +1,354 @@
+//! Navigation and inspection metrics (SPEC §4, paper Supplementary S5).
+//!
+//! Per episode, with goal g = the target's position, start = the episode's recorded start pose,
+//! terminal x_T = the last trajectory point:
+//! - navigation (by [`Profile`]): NE, SR, OSR, SPL = SR · ℓ* / max(L, ℓ*, 0.01);
+//! - inspection (always 2-D): Zone-SR = 1[x_T ∈ Z(o*)], OSA = 1[ô = o*], ISR = Zone · OSA,
+//!   FVR = 1[ô ∈ D_h(o*)].
+//!
+//! **Association rule** for ô (ours; the paper leaves it to "the evaluation protocol"): the
+//! method's explicit `predicted_object_id` when it gives one; otherwise the candidate-pool object
+//! nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region
+//! types, 0 inside), ties to the smaller id; none when the pool is empty (OSA = ISR = FVR = 0).
+
+use serde::{Deserialize, Serialize};
+
+use crate::lguvi::{LguviRecord, PreparedScene, Zone};
+use crate::model::{EpisodeId, ObjectType, xy_distance_m, xyz_distance_m};
+use crate::trajectories::MethodTrajectory;
+
+/// Success radius of every profile, metres.
+pub const SUCCESS_RADIUS_M: f64 = 20.0;
+
+/// Public evaluators disagree on distances; the profile is recorded in every result file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// RACO's paper and HETT: all distances in xy, SR = NE ≤ 20, OSR over the path, SPL.
+    #[default]
+    #[serde(rename = "hett_2d")]
+    Hett2d,
+    /// CityNav's MGP evaluator: xy, ≤ 20, no SPL.
+    CitynavMgp,
+    /// CityNav's VLN-CE evaluator: NE and SR in 3-D with < 20 m, OSR in xy ≤ 20, SPL in 3-D.
+    CitynavVlnce,
+    /// Everything in 3-D with ≤ 20 m.
+    #[serde(rename = "diagnostic_3d")]
+    Diagnostic3d,
+}
+
+impl Profile {
+    pub const ALL: [Profile; 4] = [
+        Profile::Hett2d,
+        Profile::CitynavMgp,
+        Profile::CitynavVlnce,
+        Profile::Diagnostic3d,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Profile::Hett2d => "hett_2d",
+            Profile::CitynavMgp => "citynav_mgp",
+            Profile::CitynavVlnce => "citynav_vlnce",
+            Profile::Diagnostic3d => "diagnostic_3d",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Profile> {
+        Profile::ALL.into_iter().find(|p| p.as_str() == s)
+    }
+
+    pub fn has_spl(self) -> bool {
+        !matches!(self, Profile::CitynavMgp)
+    }
+}
+
+/// Where ô came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AssocSource {
+    Predicted,
+    Rule,
+    None,
+}
+
+/// Everything measured on one episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    pub episode_id: EpisodeId,
+    pub object_type: ObjectType,
+    pub ne_m: f64,
+    pub sr: bool,
+    pub osr: bool,
+    pub spl: Option<f64>,
+    pub zone: bool,
+    pub osa: bool,
+    pub isr: bool,
+    pub fvr: bool,
+    pub assoc_object_id: Option<i64>,
+    pub assoc_distance_m: Option<f64>,
+    pub assoc_source: AssocSource,
+    /// 2-D distance from x_T to the target's geometry (the quantity the zone thresholds).
+    pub zone_distance_m: f64,
+    pub path_length_m: f64,
+    pub shortest_path_m: f64,
+    pub final_xyz: [f64; 3],
+}
+
+fn path_length(points: &[[f64; 3]], three_d: bool) -> f64 {
+    points
+        .windows(2)
+        .map(|w| {
+            if three_d {
+                xyz_distance_m(w[0], w[1])
+            } else {
+                xy_distance_m([w[0][0], w[0][1]], [w[1][0], w[1][1]])
+            }
+        })
+        .sum()
+}
+
+fn xy(p: [f64; 3]) -> [f64; 2] {
+    [p[0], p[1]]
+}
+
+/// Scores one episode. `traj.points` is non-empty (the trajectory parsers guarantee it).
+pub fn score_episode(
+    profile: Profile,
+    rec: &LguviRecord,
+    scene: &PreparedScene,
+    traj: &MethodTrajectory,
+) -> EpisodeMetrics {
+    let g = rec.target_xyz;
+    let start = rec.start_xyz;
+    let points = &traj.points;
+    let x_t = points.last().copied().unwrap_or(start);
+    let d2 = |p: [f64; 3]| xy_distance_m(xy(p), xy(g));
+    let d3 = |p: [f64; 3]| xyz_distance_m(p, g);
+    let r = SUCCESS_RADIUS_M;
+    let (ne_m, sr, osr, spl) = match profile {
+        Profile::Hett2d | Profile::CitynavMgp => {
+            let ne = d2(x_t);
+            let sr = ne <= r;
+            let osr = points.iter().any(|&p| d2(p) <= r);
+            let spl = profile.has_spl().then(|| {
+                let l_star = xy_distance_m(xy(start), xy(g));
+                f64::from(u8::from(sr)) * l_star / path_length(points, false).max(l_star).max(0.01)
+            });
+            (ne, sr, osr, spl)
+        }
+        Profile::CitynavVlnce | Profile::Diagnostic3d => {
+            let ne = d3(x_t);
+            let (sr, osr) = if profile == Profile::CitynavVlnce {
+                (ne < r, points.iter().any(|&p| d2(p) <= r))
+            } else {
+                (ne <= r, points.iter().any(|&p| d3(p) <= r))
+            };
+            let l_star = xyz_distance_m(start, g);
+            let spl =
+                f64::from(u8::from(sr)) * l_star / path_length(points, true).max(l_star).max(0.01);
+            (ne, sr, osr, Some(spl))
+        }
+    };
+
+    let p = xy(x_t);
+    let target = &scene.objects[rec.target_index];
+    let zone_distance_m = match &rec.zone {
+        Zone::CenterRadius { center_xy, .. } => xy_distance_m(*center_xy, p),
+        Zone::ContourBuffer { .. } => target.geometry_distance_m(p),
+    };
+    let zone_radius = match &rec.zone {
+        Zone::CenterRadius { radius_m, .. } | Zone::ContourBuffer { radius_m, .. } => *radius_m,
+    };
+    let zone = zone_distance_m <= zone_radius;
+
+    let (assoc_object_id, assoc_distance_m, assoc_source) = match traj.predicted_object_id {
+        Some(id) => (
+            Some(id),
+            scene.get(id).map(|o| o.geometry_distance_m(p)),
+            AssocSource::Predicted,
+        ),
+        None => {
+            let mut best: Option<(f64, i64)> = None;
+            for &id in &rec.candidate_pool {
+                if let Some(o) = scene.get(id) {
+                    let d = o.geometry_distance_m(p);
+                    let better = match best {
+                        None => true,
+                        Some((bd, bid)) => d < bd || (d == bd && id < bid),
+                    };
+                    if better {
+                        best = Some((d, id));
+                    }
+                }
+            }
+            match best {
+                Some((d, id)) => (Some(id), Some(d), AssocSource::Rule),
+                None => (None, None, AssocSource::None),
+            }
+        }
+    };
+    let osa = assoc_object_id == Some(rec.object_id);
+    let fvr = assoc_object_id.is_some_and(|id| rec.hard_distractors.contains(&id));
+    EpisodeMetrics {
+        episode_id: rec.episode_id.clone(),
+        object_type: rec.object_type,
+        ne_m,
+        sr,
+        osr,
+        spl,
+        zone,
+        osa,
+        isr: zone && osa,
+        fvr,
+        assoc_object_id,
+        assoc_distance_m,
+        assoc_source,
+        zone_distance_m,
+        path_length_m: path_length(points, false),
+        shortest_path_m: xy_distance_m(xy(start), xy(g)),
+        final_xyz: x_t,
+    }
+}
+
+/// The metric columns every table and comparison uses, in order.
+pub const METRICS: [&str; 8] = ["NE", "SR", "OSR", "SPL", "Zone-SR", "OSA", "ISR", "FVR"];
+
+/// Whether a metric is a per-episode 0/1 indicator (McNemar applies).
+pub fn is_binary(metric: &str) -> bool {
+    !matches!(metric, "NE" | "SPL")
+}
+
+/// The per-episode value of a metric column, `None` when the profile does not define it.
+pub fn value(m: &EpisodeMetrics, metric: &str) -> Option<f64> {
+    let b = |x: bool| Some(f64::from(u8::from(x)));
+    match metric {
+        "NE" => Some(m.ne_m),
+        "SR" => b(m.sr),
+        "OSR" => b(m.osr),
+        "SPL" => m.spl,
+        "Zone-SR" => b(m.zone),
+        "OSA" => b(m.osa),
+        "ISR" => b(m.isr),
+        "FVR" => b(m.fvr),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lguvi::{BuildConfig, PreparedScene, build_record};
+    use crate::model::{Episode, Pose, Scene, SceneObject, Split};
+
+    fn scene() -> PreparedScene {
+        let car = |id: i64, x: f64| SceneObject {
+            id,
+            name: String::new(),
+            object_type: ObjectType::Car,
+            position: [x, 0.0, 2.0],
+            dimension: [4.0, 2.0, 1.5],
+            descriptions: vec![],
+            contour: vec![],
+        };
+        PreparedScene::new(&Scene::new(
+            "m".into(),
+            vec![car(1, 0.0), car(2, 12.0), car(3, 40.0)],
+        ))
+    }
+
+    fn record(scene: &PreparedScene) -> LguviRecord {
+        let ep = Episode {
+            id: EpisodeId {
+                map_name: "m".into(),
+                object_id: 1,
+                desc_id: 0,
+            },
+            split: Split::ValSeen,
+            area: "birmingham".into(),
+            block: "1".into(),
+            instruction: String::new(),
+            trajectory: vec![Pose {
+                xyz: [100.0, 0.0, 60.0],
+                yaw_rad: 0.0,
+                pitch_rad: 0.0,
+            }],
+            marker_positions: vec![[0.0, 0.0, 2.0]],
+            target_position: [0.0, 0.0, 2.0],
+            total_score: 0.0,
+            dist_marker_to_target: 0.0,
+            dist_start_to_target: None,
+            record_index: 0,
+        };
+        build_record(scene, &ep, &BuildConfig::default(), false).expect("builds")
+    }
+
+    fn traj(points: Vec<[f64; 3]>, pred: Option<i64>) -> MethodTrajectory {
+        MethodTrajectory {
+            points,
+            predicted_object_id: pred,
+            stage_boundaries: vec![],
+        }
+    }
+
+    #[test]
+    fn hett_2d_values() {
+        let s = scene();
+        let rec = record(&s);
+        // Straight flight from the start to 8 m past the neighbour: 80 m of path.
+        let m = score_episode(
+            Profile::Hett2d,
+            &rec,
+            &s,
+            &traj(vec![[100.0, 0.0, 60.0], [20.0, 0.0, 50.0]], None),
+        );
+        assert_eq!((m.ne_m, m.sr, m.osr), (20.0, true, true));
+        assert!((m.spl.expect("spl") - 100.0 / 100.0_f64.max(80.0)).abs() < 1e-12);
+        // x_T = (20, 0): nearest pool object is car 2 (8 m away), a hard distractor.
+        assert_eq!(
+            (m.assoc_object_id, m.osa, m.fvr, m.zone, m.isr),
+            (Some(2), false, true, true, false)
+        );
+        let m = score_episode(
+            Profile::Hett2d,
+            &rec,
+            &s,
+            &traj(vec![[20.01, 0.0, 50.0]], Some(1)),
+        );
+        assert_eq!(
+            (m.sr, m.zone, m.osa, m.isr, m.fvr),
+            (false, false, true, false, false)
+        );
+        assert_eq!(m.assoc_source, AssocSource::Predicted);
+        assert_eq!(m.spl, Some(0.0));
+        // Tie at 6 m between cars 1 and 2: the smaller id wins.
+        let m = score_episode(
+            Profile::Hett2d,
+            &rec,
+            &s,
+            &traj(vec![[6.0, 0.0, 50.0]], None),
+        );
+        assert_eq!(m.assoc_object_id, Some(1));
+    }
+
+    #[test]
+    fn profile_names_round_trip() {
+        for p in Profile::ALL {
+            let json = serde_json::to_string(&p).expect("serialises");
+            assert_eq!(json, format!("\"{}\"", p.as_str()));
+            assert_eq!(Profile::parse(p.as_str()), Some(p));
+        }
+    }
+
+    #[test]
+    fn three_d_profiles() {
+        let s = scene();
+        let rec = record(&s);
+        let t = traj(vec![[0.0, 0.0, 22.0]], None);
+        let vl = score_episode(Profile::CitynavVlnce, &rec, &s, &t);
+        assert_eq!((vl.ne_m, vl.sr, vl.osr), (20.0, false, true));
+        let d3 = score_episode(Profile::Diagnostic3d, &rec, &s, &t);
+        assert_eq!((d3.sr, d3.osr), (true, true));
+        assert_eq!(score_episode(Profile::CitynavMgp, &rec, &s, &t).spl, None);
+    }
+}

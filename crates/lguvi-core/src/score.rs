@@ -1,0 +1,170 @@
+//! Scoring a method on a split: LG-UVI records × trajectories → a self-describing result file
+//! (per-episode records in split-file order, aggregates with intervals, per-type breakdown, and
+//! a `meta` block saying what produced it).
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::lguvi::{BuildConfig, BuildError, PreparedScenes, build_split};
+use crate::metrics::{EpisodeMetrics, Profile, score_episode};
+use crate::model::{Dataset, Split};
+use crate::stats::{Bootstrap, Summary, TypeBreakdown, aggregate, per_type};
+use crate::trajectories::TrajectorySet;
+
+/// The association rule, written into every result file so a reader need not look it up.
+pub const ASSOCIATION_RULE: &str = "predicted_object_id when given; else the candidate-pool object nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region types, 0 inside), ties to the smaller id; none if the pool is empty";
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreOptions {
+    pub profile: Profile,
+    pub build: BuildConfig,
+    pub bootstrap: Bootstrap,
+    /// Score only the episodes that have a trajectory instead of refusing.
+    pub allow_missing: bool,
+}
+
+impl Default for ScoreOptions {
+    fn default() -> Self {
+        ScoreOptions {
+            profile: Profile::Hett2d,
+            build: BuildConfig::default(),
+            bootstrap: Bootstrap::default(),
+            allow_missing: false,
+        }
+    }
+}
+
+/// What produced a result file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoreMeta {
+    pub tool: String,
+    pub version: String,
+    pub profile: Profile,
+    pub split: Split,
+    pub method: String,
+    pub data: String,
+    pub data_hash: String,
+    pub trajectories: String,
+    pub trajectory_format: String,
+    pub build: BuildConfig,
+    pub bootstrap: Bootstrap,
+    pub association_rule: String,
+    pub records_read: usize,
+    pub marker_filtered: usize,
+    pub bad_records_skipped: usize,
+    pub episodes_evaluated: usize,
+    pub missing_trajectories: usize,
+    pub extra_trajectories: usize,
+}
+
+/// A result file (`raco-cli score --json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScoreFile {
+    pub meta: ScoreMeta,
+    pub aggregate: BTreeMap<String, Summary>,
+    pub per_type: BTreeMap<String, TypeBreakdown>,
+    pub episodes: Vec<EpisodeMetrics>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    #[error("split {split} is not loaded")]
+    SplitNotLoaded { split: Split },
+    #[error(
+        "{count} of {total} episodes of {split} have no trajectory (first: {first}); pass --allow-missing to score the others: {path}"
+    )]
+    Missing {
+        split: Split,
+        count: usize,
+        total: usize,
+        first: String,
+        path: String,
+    },
+    #[error("no episode of {split} has a trajectory in {path}")]
+    NothingToScore { split: Split, path: String },
+    #[error(transparent)]
+    Build(#[from] BuildError),
+}
+
+/// Scores `trajs` on `split`.
+pub fn score_split(
+    dataset: &Dataset,
+    scenes: &PreparedScenes,
+    split: Split,
+    trajs: &TrajectorySet,
+    method: &str,
+    opts: &ScoreOptions,
+) -> Result<ScoreFile, ScoreError> {
+    let data = dataset
+        .splits
+        .get(&split)
+        .ok_or(ScoreError::SplitNotLoaded { split })?;
+    let all = &data.episodes;
+    let missing: Vec<&crate::model::Episode> = all
+        .iter()
+        .filter(|e| !trajs.by_episode.contains_key(&e.id))
+        .collect();
+    if let Some(first) = missing.first()
+        && !opts.allow_missing
+    {
+        return Err(ScoreError::Missing {
+            split,
+            count: missing.len(),
+            total: all.len(),
+            first: first.id.to_string(),
+            path: trajs.source.clone(),
+        });
+    }
+    let scored: Vec<crate::model::Episode> = all
+        .iter()
+        .filter(|e| trajs.by_episode.contains_key(&e.id))
+        .cloned()
+        .collect();
+    if scored.is_empty() && !all.is_empty() {
+        return Err(ScoreError::NothingToScore {
+            split,
+            path: trajs.source.clone(),
+        });
+    }
+    let ids: std::collections::BTreeSet<&crate::model::EpisodeId> =
+        all.iter().map(|e| &e.id).collect();
+    let extra = trajs.by_episode.keys().filter(|k| !ids.contains(k)).count();
+    let records = build_split(scenes, &scored, &opts.build, false)?;
+    let episodes: Vec<EpisodeMetrics> = records
+        .par_iter()
+        .map(|rec| {
+            // Both lookups succeed: records were built from `scored`, which has trajectories,
+            // and `build_split` found each record's scene.
+            let scene = &scenes.scenes[&rec.map_name];
+            let traj = &trajs.by_episode[&rec.episode_id];
+            score_episode(opts.profile, rec, scene, traj)
+        })
+        .collect();
+    Ok(ScoreFile {
+        meta: ScoreMeta {
+            tool: "raco-cli".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            profile: opts.profile,
+            split,
+            method: method.to_string(),
+            data: dataset.source.clone(),
+            data_hash: dataset.data_hash.clone(),
+            trajectories: trajs.source.clone(),
+            trajectory_format: trajs.format.to_string(),
+            build: opts.build,
+            bootstrap: opts.bootstrap,
+            association_rule: ASSOCIATION_RULE.into(),
+            records_read: data.records_read,
+            marker_filtered: data.marker_filtered,
+            bad_records_skipped: data.issues.len(),
+            episodes_evaluated: episodes.len(),
+            missing_trajectories: missing.len(),
+            extra_trajectories: extra,
+        },
+        aggregate: aggregate(&episodes, opts.bootstrap),
+        per_type: per_type(&episodes),
+        episodes,
+    })
+}

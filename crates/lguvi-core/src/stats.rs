@@ -1,0 +1,273 @@
+//! Split aggregates with 95% bootstrap intervals, per-type breakdowns, and the paired
+//! comparison of two runs on the same episodes (paired bootstrap of the difference, McNemar's
+//! exact test on the discordant pairs).
+//!
+//! Bootstrap replicates are drawn in parallel, each from its own generator seeded by
+//! `(seed, replicate index)`, and reduced in replicate order: the same seed gives the same
+//! intervals at any thread count.
+
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::{EpisodeMetrics, METRICS, is_binary, value};
+use crate::model::ObjectType;
+use crate::rng::Rng;
+
+/// Bootstrap settings, recorded in result files.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Bootstrap {
+    pub samples: usize,
+    pub seed: u64,
+}
+
+impl Default for Bootstrap {
+    fn default() -> Self {
+        Bootstrap {
+            samples: 1000,
+            seed: 0,
+        }
+    }
+}
+
+/// Mean of a metric with its 95% percentile bootstrap interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub mean: f64,
+    pub ci95: [f64; 2],
+}
+
+fn replicate_rng(seed: u64, r: usize) -> Rng {
+    Rng::new(seed ^ (r as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03))
+}
+
+fn percentile_interval(mut reps: Vec<f64>) -> [f64; 2] {
+    if reps.is_empty() {
+        return [f64::NAN, f64::NAN];
+    }
+    reps.sort_by(f64::total_cmp);
+    let n = reps.len();
+    let lo = ((n as f64) * 0.025).floor() as usize;
+    let hi = (((n as f64) * 0.975).ceil() as usize).saturating_sub(1);
+    [reps[lo.min(n - 1)], reps[hi.min(n - 1)]]
+}
+
+/// Columns of per-episode values; `None` for metrics the profile does not define.
+fn columns(eps: &[EpisodeMetrics]) -> Vec<(&'static str, Option<Vec<f64>>)> {
+    METRICS
+        .iter()
+        .map(|&m| {
+            let col: Option<Vec<f64>> = eps.iter().map(|e| value(e, m)).collect();
+            (m, col)
+        })
+        .collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+/// Bootstrap means of several columns at once (the same resampled indices for all columns).
+fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
+    let reps: Vec<Vec<f64>> = (0..b.samples)
+        .into_par_iter()
+        .map(|r| {
+            let mut rng = replicate_rng(b.seed, r);
+            let mut sums = vec![0.0; cols.len()];
+            for _ in 0..n {
+                let i = rng.below(n);
+                for (s, c) in sums.iter_mut().zip(cols) {
+                    *s += c[i];
+                }
+            }
+            sums.into_iter().map(|s| s / n as f64).collect()
+        })
+        .collect();
+    // Transpose to one vector of replicates per column.
+    (0..cols.len())
+        .map(|k| reps.iter().map(|r| r[k]).collect())
+        .collect()
+}
+
+/// Aggregates with intervals, keyed by metric column name. Metrics the profile lacks are absent.
+pub fn aggregate(eps: &[EpisodeMetrics], b: Bootstrap) -> BTreeMap<String, Summary> {
+    let cols = columns(eps);
+    let present: Vec<(&str, &Vec<f64>)> = cols
+        .iter()
+        .filter_map(|(m, c)| c.as_ref().map(|c| (*m, c)))
+        .collect();
+    let slices: Vec<&[f64]> = present.iter().map(|(_, c)| c.as_slice()).collect();
+    let reps = if eps.is_empty() {
+        vec![vec![]; slices.len()]
+    } else {
+        bootstrap_means(&slices, eps.len(), b)
+    };
+    present
+        .iter()
+        .zip(reps)
+        .map(|((m, c), r)| {
+            (
+                m.to_string(),
+                Summary {
+                    mean: mean(c),
+                    ci95: percentile_interval(r),
+                },
+            )
+        })
+        .collect()
+}
+
+/// Per object type: episode count and metric means.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TypeBreakdown {
+    pub episodes: usize,
+    pub means: BTreeMap<String, f64>,
+}
+
+pub fn per_type(eps: &[EpisodeMetrics]) -> BTreeMap<String, TypeBreakdown> {
+    let mut out = BTreeMap::new();
+    for t in ObjectType::ALL {
+        let sub: Vec<EpisodeMetrics> = eps.iter().filter(|e| e.object_type == t).cloned().collect();
+        if sub.is_empty() {
+            continue;
+        }
+        let means = columns(&sub)
+            .into_iter()
+            .filter_map(|(m, c)| c.map(|c| (m.to_string(), mean(&c))))
+            .collect();
+        out.insert(
+            t.to_string(),
+            TypeBreakdown {
+                episodes: sub.len(),
+                means,
+            },
+        );
+    }
+    out
+}
+
+/// One metric of a paired comparison, B − A.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairedDelta {
+    pub a: f64,
+    pub b: f64,
+    pub delta: f64,
+    pub ci95: [f64; 2],
+    /// Indicator metrics only: episodes where A succeeded and B failed, and the reverse.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub a_only: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub b_only: Option<usize>,
+    /// McNemar's exact two-sided p-value (indicator metrics only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mcnemar_p: Option<f64>,
+}
+
+/// McNemar's exact test: two-sided binomial p-value of `min(b, c)` successes in `b + c` fair
+/// coin flips, computed in log space so large counts do not underflow.
+pub fn mcnemar_exact_p(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    let k = b.min(c);
+    let ln_half_n = -(n as f64) * std::f64::consts::LN_2;
+    let mut ln_choose = 0.0f64; // ln C(n, 0)
+    let mut terms = Vec::with_capacity(k + 1);
+    for i in 0..=k {
+        if i > 0 {
+            ln_choose += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        terms.push(ln_choose + ln_half_n);
+    }
+    let max = terms.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let tail = max.exp() * terms.iter().map(|t| (t - max).exp()).sum::<f64>();
+    (2.0 * tail).min(1.0)
+}
+
+/// Paired comparison of runs A and B; `a` and `b` must be the same episodes in the same order
+/// (the caller checks and says which differ).
+pub fn paired(
+    a: &[EpisodeMetrics],
+    b: &[EpisodeMetrics],
+    boot: Bootstrap,
+) -> BTreeMap<String, PairedDelta> {
+    let (ca, cb) = (columns(a), columns(b));
+    let mut out = BTreeMap::new();
+    let n = a.len();
+    let mut names = Vec::new();
+    let mut diffs: Vec<Vec<f64>> = Vec::new();
+    let mut pairs = Vec::new();
+    for ((m, xa), (_, xb)) in ca.iter().zip(&cb) {
+        if let (Some(xa), Some(xb)) = (xa, xb) {
+            names.push(*m);
+            diffs.push(xa.iter().zip(xb).map(|(p, q)| q - p).collect());
+            pairs.push((xa, xb));
+        }
+    }
+    let slices: Vec<&[f64]> = diffs.iter().map(Vec::as_slice).collect();
+    let reps = if n == 0 {
+        vec![vec![]; slices.len()]
+    } else {
+        bootstrap_means(&slices, n, boot)
+    };
+    for ((m, (xa, xb)), r) in names.iter().zip(pairs).zip(reps) {
+        let (ma, mb) = (mean(xa), mean(xb));
+        let (a_only, b_only, p) = if is_binary(m) {
+            let ao = xa
+                .iter()
+                .zip(xb)
+                .filter(|(p, q)| **p > 0.5 && **q < 0.5)
+                .count();
+            let bo = xa
+                .iter()
+                .zip(xb)
+                .filter(|(p, q)| **p < 0.5 && **q > 0.5)
+                .count();
+            (Some(ao), Some(bo), Some(mcnemar_exact_p(ao, bo)))
+        } else {
+            (None, None, None)
+        };
+        out.insert(
+            m.to_string(),
+            PairedDelta {
+                a: ma,
+                b: mb,
+                delta: mb - ma,
+                ci95: percentile_interval(r),
+                a_only,
+                b_only,
+                mcnemar_p: p,
+            },
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mcnemar_matches_binomial_tables() {
+        // b=0, c=6: p = 2 * 0.5^6 = 0.03125.
+        assert!((mcnemar_exact_p(0, 6) - 0.03125).abs() < 1e-12);
+        // b=2, c=8: 2 * (1 + 10 + 45) / 1024.
+        assert!((mcnemar_exact_p(2, 8) - 112.0 / 1024.0).abs() < 1e-12);
+        assert_eq!(mcnemar_exact_p(5, 5), 1.0);
+        assert_eq!(mcnemar_exact_p(0, 0), 1.0);
+        let big = mcnemar_exact_p(4000, 4300);
+        assert!(big > 0.0 && big < 0.05, "{big}");
+    }
+
+    #[test]
+    fn percentile_interval_brackets_the_mean() {
+        let reps: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        assert_eq!(percentile_interval(reps), [25.0, 974.0]);
+    }
+}

@@ -1,0 +1,376 @@
+//! Method trajectories to score: the project's native JSONL, CityNav/HETT result JSON
+//! (`trajectory_logs` keyed by the episode tuple repr), and the dataset's own teacher flights.
+//!
+//! Native JSONL, one line per episode:
+//! `{"episode_id": "('m', 1, 0)" | ["m", 1, 0] | {"map_name": "m", "object_id": 1, "desc_id": 0},
+//!   "trajectory": [[x, y, z(, yaw, ...)], ...], "predicted_object_id": 7 (optional, may be null),
+//!   "stage_boundaries": [i, ...] (optional)}`. Points carry at least x, y, z; extra numbers
+//! (yaw, pitch) are ignored by the metrics.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Deserialize;
+use serde_json::Value;
+
+use crate::jsonscan;
+use crate::model::{Episode, EpisodeId};
+
+/// A method's flight for one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodTrajectory {
+    /// At least one point; the last is the terminal state x_T.
+    pub points: Vec<[f64; 3]>,
+    /// The method's explicit object choice, when it makes one.
+    pub predicted_object_id: Option<i64>,
+    pub stage_boundaries: Vec<usize>,
+}
+
+/// Trajectories keyed by episode.
+#[derive(Debug, Clone, Default)]
+pub struct TrajectorySet {
+    pub by_episode: BTreeMap<EpisodeId, MethodTrajectory>,
+    /// `native_jsonl`, `citynav_result_json` or `teacher`.
+    pub format: &'static str,
+    pub source: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrajectoryError {
+    #[error("cannot read trajectories: {source}: {path}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{what}, field `{field}`: {reason}: {path}")]
+    Record {
+        path: String,
+        /// "line 12" or "record `('m', 1, 0)`"
+        what: String,
+        field: String,
+        reason: String,
+    },
+    #[error("{what}: duplicate trajectory for episode {episode}: {path}")]
+    Duplicate {
+        path: String,
+        what: String,
+        episode: String,
+    },
+    #[error(
+        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {reason}: {path}"
+    )]
+    Format { path: String, reason: String },
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNative {
+    episode_id: Value,
+    trajectory: Vec<Vec<Option<f64>>>,
+    #[serde(default)]
+    predicted_object_id: Option<i64>,
+    #[serde(default)]
+    stage_boundaries: Vec<usize>,
+    #[serde(default)]
+    #[allow(dead_code)]
+    method: Option<String>,
+}
+
+fn parse_episode_id(v: &Value) -> Result<EpisodeId, String> {
+    let bad = || {
+        "expected a tuple repr string, a [map, object_id, desc_id] array or an object".to_string()
+    };
+    match v {
+        Value::String(s) => EpisodeId::parse_tuple_repr(s)
+            .ok_or_else(|| format!("not an episode tuple repr: {s:?}")),
+        Value::Array(a) if a.len() == 3 => Ok(EpisodeId {
+            map_name: a[0].as_str().ok_or_else(bad)?.to_string(),
+            object_id: a[1].as_i64().ok_or_else(bad)?,
+            desc_id: a[2].as_i64().ok_or_else(bad)?,
+        }),
+        Value::Object(o) => Ok(EpisodeId {
+            map_name: o
+                .get("map_name")
+                .and_then(Value::as_str)
+                .ok_or_else(bad)?
+                .to_string(),
+            object_id: o.get("object_id").and_then(Value::as_i64).ok_or_else(bad)?,
+            desc_id: o.get("desc_id").and_then(Value::as_i64).ok_or_else(bad)?,
+        }),
+        _ => Err(bad()),
+    }
+}
+
+/// Validates points: at least one, each with ≥ 3 finite numbers. Returns (field, reason) on error.
+fn points_from(raw: &[Vec<Option<f64>>], field: &str) -> Result<Vec<[f64; 3]>, (String, String)> {
+    if raw.is_empty() {
+        return Err((field.to_string(), "empty trajectory".into()));
+    }
+    raw.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            if p.len() < 3 {
+                return Err((
+                    format!("{field}[{i}]"),
+                    format!("a point needs x, y, z (got {} numbers)", p.len()),
+                ));
+            }
+            let mut xyz = [0.0; 3];
+            for (k, slot) in xyz.iter_mut().enumerate() {
+                match p[k] {
+                    Some(v) if v.is_finite() => *slot = v,
+                    _ => {
+                        return Err((
+                            format!("{field}[{i}][{k}]"),
+                            "coordinate is not a finite number".into(),
+                        ));
+                    }
+                }
+            }
+            Ok(xyz)
+        })
+        .collect()
+}
+
+/// Reads a trajectory file, detecting its format.
+pub fn load_trajectories(path: &Path) -> Result<TrajectorySet, TrajectoryError> {
+    let p = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| TrajectoryError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    if let Ok(entries) = jsonscan::split_object(&bytes)
+        && let Some((_, range)) = entries.iter().find(|(k, _)| k == "trajectory_logs")
+    {
+        return parse_citynav_result(&bytes[range.clone()], &p);
+    }
+    parse_native_jsonl(&bytes, &p)
+}
+
+fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {
+    let mut set = TrajectorySet {
+        format: "native_jsonl",
+        source: path.to_string(),
+        ..Default::default()
+    };
+    let mut first_line: BTreeMap<EpisodeId, usize> = BTreeMap::new();
+    for (i, line) in bytes.split(|&b| b == b'\n').enumerate() {
+        let lineno = i + 1;
+        if line.iter().all(u8::is_ascii_whitespace) {
+            continue;
+        }
+        let what = format!("line {lineno}");
+        let rec_err = |field: String, reason: String| TrajectoryError::Record {
+            path: path.to_string(),
+            what: what.clone(),
+            field,
+            reason,
+        };
+        let text = jsonscan::sanitize(line)
+            .map_err(|b| rec_err(b.field.clone(), "invalid UTF-8".into()))?;
+        let de = &mut serde_json::Deserializer::from_str(&text);
+        let raw: RawNative = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            rec_err(
+                if field == "." {
+                    "(record)".into()
+                } else {
+                    field
+                },
+                e.inner().to_string(),
+            )
+        })?;
+        let id = parse_episode_id(&raw.episode_id).map_err(|r| rec_err("episode_id".into(), r))?;
+        let points = points_from(&raw.trajectory, "trajectory").map_err(|(f, r)| rec_err(f, r))?;
+        if let Some(prev) = first_line.insert(id.clone(), lineno) {
+            return Err(TrajectoryError::Duplicate {
+                path: path.to_string(),
+                what: format!("line {lineno} (first at line {prev})"),
+                episode: id.to_string(),
+            });
+        }
+        set.by_episode.insert(
+            id,
+            MethodTrajectory {
+                points,
+                predicted_object_id: raw.predicted_object_id,
+                stage_boundaries: raw.stage_boundaries,
+            },
+        );
+    }
+    if set.by_episode.is_empty() {
+        return Err(TrajectoryError::Format {
+            path: path.to_string(),
+            reason: "no trajectory records".into(),
+        });
+    }
+    Ok(set)
+}
+
+fn parse_citynav_result(logs: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {
+    let mut set = TrajectorySet {
+        format: "citynav_result_json",
+        source: path.to_string(),
+        ..Default::default()
+    };
+    let entries = jsonscan::split_object(logs).map_err(|e| TrajectoryError::Format {
+        path: path.to_string(),
+        reason: format!("trajectory_logs: {e}"),
+    })?;
+    for (key, range) in entries {
+        let what = format!("record `{key}`");
+        let rec_err = |field: String, reason: String| TrajectoryError::Record {
+            path: path.to_string(),
+            what: what.clone(),
+            field,
+            reason,
+        };
+        let id = EpisodeId::parse_tuple_repr(&key).ok_or_else(|| {
+            rec_err(
+                "trajectory_logs key".into(),
+                "not an episode tuple repr".into(),
+            )
+        })?;
+        let text = jsonscan::sanitize(&logs[range]).map_err(|b| {
+            rec_err(
+                format!("trajectory_logs.{}", b.field),
+                "invalid UTF-8".into(),
+            )
+        })?;
+        let value: Value = serde_json::from_str(&text)
+            .map_err(|e| rec_err("trajectory_logs".into(), e.to_string()))?;
+        let Value::Array(items) = value else {
+            return Err(rec_err(
+                "trajectory_logs".into(),
+                "expected a list of poses".into(),
+            ));
+        };
+        // Poses are lists of numbers, or objects with a `position` list.
+        let raw: Vec<Vec<Option<f64>>> = items
+            .iter()
+            .map(|it| {
+                let arr = match it {
+                    Value::Object(o) => o
+                        .get("position")
+                        .and_then(Value::as_array)
+                        .cloned()
+                        .unwrap_or_default(),
+                    Value::Array(a) => a.clone(),
+                    _ => Vec::new(),
+                };
+                arr.iter().map(Value::as_f64).collect()
+            })
+            .collect();
+        let points = points_from(&raw, "trajectory_logs").map_err(|(f, r)| rec_err(f, r))?;
+        if set.by_episode.contains_key(&id) {
+            return Err(TrajectoryError::Duplicate {
+                path: path.to_string(),
+                what,
+                episode: id.to_string(),
+            });
+        }
+        set.by_episode.insert(
+            id,
+            MethodTrajectory {
+                points,
+                predicted_object_id: None,
+                stage_boundaries: vec![],
+            },
+        );
+    }
+    Ok(set)
+}
+
+/// The human flights of the dataset scored as a method: the recorded poses, then the last
+/// marker (where the annotator said the target is) as the terminal point.
+pub fn teacher(episodes: &[Episode]) -> TrajectorySet {
+    let mut set = TrajectorySet {
+        format: "teacher",
+        source: "dataset teacher trajectories".into(),
+        ..Default::default()
+    };
+    for ep in episodes {
+        let mut points: Vec<[f64; 3]> = ep.trajectory.iter().map(|p| p.xyz).collect();
+        if let Some(m) = ep.marker_positions.last() {
+            points.push(*m);
+        }
+        set.by_episode.insert(
+            ep.id.clone(),
+            MethodTrajectory {
+                points,
+                predicted_object_id: None,
+                stage_boundaries: vec![],
+            },
+        );
+    }
+    set
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(name: &str, text: &[u8]) -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).expect("write");
+        (dir, p)
+    }
+
+    #[test]
+    fn native_jsonl_all_id_forms() {
+        let text = b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,50],[3,4,50,0.5]], \"predicted_object_id\": 7}\n\n\
+{\"episode_id\": [\"m\", 2, 1], \"trajectory\": [[1,1,1]]}\n\
+{\"episode_id\": {\"map_name\": \"m\", \"object_id\": 3, \"desc_id\": 0}, \"trajectory\": [[1,1,1]], \"predicted_object_id\": null}\n";
+        let (_d, p) = write("t.jsonl", text);
+        let set = load_trajectories(&p).expect("parses");
+        assert_eq!(set.format, "native_jsonl");
+        assert_eq!(set.by_episode.len(), 3);
+        let t = &set.by_episode[&EpisodeId {
+            map_name: "m".into(),
+            object_id: 1,
+            desc_id: 0,
+        }];
+        assert_eq!(t.points, vec![[0.0, 0.0, 50.0], [3.0, 4.0, 50.0]]);
+        assert_eq!(t.predicted_object_id, Some(7));
+    }
+
+    #[test]
+    fn native_jsonl_errors_name_line_and_field() {
+        let cases: [(&[u8], &str); 5] = [
+            (b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": []}\n", "line 1, field `trajectory`: empty trajectory"),
+            (b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,NaN]]}\n", "field `trajectory[0][2]`: coordinate is not a finite number"),
+            (b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0]]}\n", "field `trajectory[0]`: a point needs x, y, z"),
+            (b"{\"episode_id\": \"m-1-0\", \"trajectory\": [[0,0,0]]}\n", "field `episode_id`: not an episode tuple repr"),
+            (b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,0]]}\n{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,0]]}\n", "line 2 (first at line 1): duplicate trajectory"),
+        ];
+        for (text, want) in cases {
+            let (_d, p) = write("t.jsonl", text);
+            let err = load_trajectories(&p).expect_err("must fail").to_string();
+            assert!(err.contains(want), "{err:?} should contain {want:?}");
+            assert!(err.ends_with(&p.display().to_string()), "{err}");
+        }
+    }
+
+    #[test]
+    fn citynav_result_json() {
+        let text = br#"{"config": {"x": 1}, "trajectory_logs": {"('birmingham_block_5', 1, 1)": [[1,2,3,0.1,0.0],[4,5,6,0.2,0.0]],
+            "('birmingham_block_5', 2, 0)": [{"position": [7,8,9]}]}}"#;
+        let (_d, p) = write("r.json", text);
+        let set = load_trajectories(&p).expect("parses");
+        assert_eq!(set.format, "citynav_result_json");
+        let id = EpisodeId::parse_tuple_repr("('birmingham_block_5', 1, 1)").expect("id");
+        assert_eq!(
+            set.by_episode[&id].points,
+            vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+        );
+        assert_eq!(set.by_episode.len(), 2);
+        let (_d, p) = write("r.json", br#"{"trajectory_logs": {"bad key": [[1,2,3]]}}"#);
+        let err = load_trajectories(&p).expect_err("bad key").to_string();
+        assert!(
+            err.contains("record `bad key`, field `trajectory_logs key`"),
+            "{err}"
+        );
+    }
+}

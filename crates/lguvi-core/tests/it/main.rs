@@ -1,0 +1,6 @@
+//! lguvi-core's integration tests (one binary; each module covers one area).
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+mod loader;
+mod properties;
+mod zones;

@@ -1,0 +1,244 @@
+//! Metric invariants (proptest): SR ≤ OSR, SPL ≤ SR, ISR ≤ min(Zone-SR, OSA), OSA + FVR ≤ 1,
+//! per episode and in aggregate; and invariance of the results under episode order and
+//! thread count.
+
+use lguvi_core::lguvi::{BuildConfig, PreparedScene, PreparedScenes, build_record};
+use lguvi_core::metrics::{Profile, score_episode};
+use lguvi_core::model::{Episode, EpisodeId, ObjectType, Pose, Scene, SceneObject, Split};
+use lguvi_core::stats::{Bootstrap, aggregate};
+use lguvi_core::trajectories::MethodTrajectory;
+use proptest::prelude::*;
+
+fn object(id: i64, t: ObjectType, x: f64, y: f64, w: f64, h: f64) -> SceneObject {
+    SceneObject {
+        id,
+        name: String::new(),
+        object_type: t,
+        position: [x, y, 3.0],
+        dimension: [w, h, 4.0],
+        descriptions: vec![],
+        contour: vec![
+            [x - w / 2.0, y - h / 2.0],
+            [x + w / 2.0, y - h / 2.0],
+            [x + w / 2.0, y + h / 2.0],
+            [x - w / 2.0, y + h / 2.0],
+        ],
+    }
+}
+
+fn arb_scene() -> impl Strategy<Value = Scene> {
+    prop::collection::vec(
+        (
+            0usize..4,
+            -200.0f64..200.0,
+            -200.0f64..200.0,
+            2.0f64..30.0,
+            2.0f64..30.0,
+        ),
+        2..60,
+    )
+    .prop_map(|v| {
+        let objs = v
+            .into_iter()
+            .enumerate()
+            .map(|(i, (t, x, y, w, h))| object(i as i64, ObjectType::ALL[t], x, y, w, h))
+            .collect();
+        Scene::new("m".into(), objs)
+    })
+}
+
+fn episode(target: &SceneObject, desc: i64, start: [f64; 3]) -> Episode {
+    Episode {
+        id: EpisodeId {
+            map_name: "m".into(),
+            object_id: target.id,
+            desc_id: desc,
+        },
+        split: Split::ValSeen,
+        area: "birmingham".into(),
+        block: "1".into(),
+        instruction: String::new(),
+        trajectory: vec![Pose {
+            xyz: start,
+            yaw_rad: 0.0,
+            pitch_rad: 0.0,
+        }],
+        marker_positions: vec![target.position],
+        target_position: target.position,
+        total_score: 0.0,
+        dist_marker_to_target: 0.0,
+        dist_start_to_target: None,
+        record_index: 0,
+    }
+}
+
+type Case = (Scene, Vec<(usize, Vec<[f64; 3]>, Option<usize>)>);
+
+fn arb_case() -> impl Strategy<Value = Case> {
+    arb_scene().prop_flat_map(|scene| {
+        let n = scene.objects.len();
+        let point =
+            (-250.0f64..250.0, -250.0f64..250.0, 0.0f64..120.0).prop_map(|(x, y, z)| [x, y, z]);
+        let ep = (
+            0..n,
+            prop::collection::vec(point, 1..12),
+            prop::option::of(0..n),
+        );
+        (Just(scene), prop::collection::vec(ep, 1..25))
+    })
+}
+
+fn run(case: &Case, profile: Profile) -> Vec<lguvi_core::metrics::EpisodeMetrics> {
+    let (scene, eps) = case;
+    let prepared = PreparedScene::new(scene);
+    eps.iter()
+        .enumerate()
+        .map(|(k, (ti, pts, pred))| {
+            let target = &scene.objects[*ti];
+            let ep = episode(target, k as i64, [0.0, 0.0, 60.0]);
+            let rec = build_record(&prepared, &ep, &BuildConfig::default(), false)
+                .expect("target exists");
+            // Pull some terminal points onto the target so successes occur.
+            let mut points = pts.clone();
+            if k % 3 == 0 {
+                points.push([target.position[0] + 3.0, target.position[1], 50.0]);
+            }
+            let traj = MethodTrajectory {
+                points,
+                predicted_object_id: pred.map(|i| scene.objects[i].id),
+                stage_boundaries: vec![],
+            };
+            score_episode(profile, &rec, &prepared, &traj)
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+    #[test]
+    fn per_episode_and_aggregate_invariants(case in arb_case(), p in 0usize..4) {
+        let profile = Profile::ALL[p];
+        let eps = run(&case, profile);
+        for m in &eps {
+            if profile != Profile::CitynavVlnce {
+                // vlnce measures SR in 3-D but OSR in xy; the others measure both the same way.
+                prop_assert!(!m.sr || m.osr);
+            }
+            if let Some(spl) = m.spl {
+                prop_assert!((0.0..=1.0).contains(&spl));
+                prop_assert!(spl <= f64::from(u8::from(m.sr)));
+            }
+            prop_assert!(m.isr == (m.zone && m.osa));
+            prop_assert!(!(m.osa && m.fvr));
+        }
+        let agg = aggregate(&eps, Bootstrap { samples: 50, seed: 1 });
+        let g = |k: &str| agg[k].mean;
+        if profile != Profile::CitynavVlnce {
+            prop_assert!(g("SR") <= g("OSR"));
+        }
+        if profile.has_spl() {
+            prop_assert!(g("SPL") <= g("SR") + 1e-12);
+        }
+        prop_assert!(g("ISR") <= g("Zone-SR").min(g("OSA")));
+        prop_assert!(g("OSA") + g("FVR") <= 1.0 + 1e-12);
+        for s in agg.values() {
+            prop_assert!(s.ci95[0] <= s.ci95[1]);
+        }
+    }
+
+    #[test]
+    fn order_invariance(case in arb_case(), seed in 0u64..1000) {
+        let eps = run(&case, Profile::Hett2d);
+        let mut shuffled = eps.clone();
+        let mut rng = lguvi_core::rng::Rng::new(seed);
+        for i in (1..shuffled.len()).rev() {
+            shuffled.swap(i, rng.below(i + 1));
+        }
+        let b = Bootstrap { samples: 20, seed: 3 };
+        let (a1, a2) = (aggregate(&eps, b), aggregate(&shuffled, b));
+        for (k, s) in &a1 {
+            prop_assert!((s.mean - a2[k].mean).abs() < 1e-9, "{k}: {} vs {}", s.mean, a2[k].mean);
+        }
+    }
+}
+
+#[test]
+fn results_are_identical_at_any_thread_count() {
+    // A generated scene large enough for rayon to split the work.
+    let mut rng = lguvi_core::rng::Rng::new(11);
+    let objs: Vec<SceneObject> = (0..400)
+        .map(|i| {
+            let t = ObjectType::ALL[rng.below(4)];
+            object(
+                i,
+                t,
+                rng.range(-300.0, 300.0),
+                rng.range(-300.0, 300.0),
+                rng.range(3.0, 25.0),
+                rng.range(3.0, 25.0),
+            )
+        })
+        .collect();
+    let scene = Scene::new("m".into(), objs);
+    let episodes: Vec<Episode> = (0..2000)
+        .map(|k| {
+            episode(
+                &scene.objects[k % 400],
+                (k / 400) as i64,
+                [rng.range(-300.0, 300.0), 0.0, 60.0],
+            )
+        })
+        .collect();
+    let mut ds = lguvi_core::model::Dataset::default();
+    ds.scenes.insert("m".into(), scene);
+    ds.splits.insert(
+        Split::ValSeen,
+        lguvi_core::model::SplitEpisodes {
+            records_read: episodes.len(),
+            episodes: episodes.clone(),
+            ..Default::default()
+        },
+    );
+    let mut set = lguvi_core::trajectories::TrajectorySet {
+        format: "native_jsonl",
+        ..Default::default()
+    };
+    for ep in &episodes {
+        let p = [
+            ep.target_position[0] + rng.range(-40.0, 40.0),
+            ep.target_position[1] + rng.range(-40.0, 40.0),
+            50.0,
+        ];
+        set.by_episode.insert(
+            ep.id.clone(),
+            MethodTrajectory {
+                points: vec![ep.start_pose().xyz, p],
+                predicted_object_id: None,
+                stage_boundaries: vec![],
+            },
+        );
+    }
+    let score = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            let scenes = PreparedScenes::new(&ds);
+            let r = lguvi_core::score::score_split(
+                &ds,
+                &scenes,
+                Split::ValSeen,
+                &set,
+                "m",
+                &Default::default(),
+            )
+            .expect("scores");
+            serde_json::to_vec(&r).expect("serialises")
+        })
+    };
+    let one = score(1);
+    assert_eq!(one, score(4));
+    assert_eq!(one, score(3));
+}

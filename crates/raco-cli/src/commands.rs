@@ -1,0 +1,326 @@
+//! The subcommands.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use serde::Serialize;
+
+use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split, contour_report};
+use lguvi_core::metrics::Profile;
+use lguvi_core::model::{Dataset, Split};
+use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
+use lguvi_core::source::write_atomic;
+use lguvi_core::stats::{Bootstrap, paired};
+use lguvi_core::summary::{split_stats, table1};
+use lguvi_core::synth::{SynthConfig, write_to_dir};
+use lguvi_core::trajectories::{load_trajectories, teacher};
+
+use crate::{BuildArgs, DataArgs, data, table};
+
+fn build_config(b: &BuildArgs) -> BuildConfig {
+    BuildConfig {
+        seed: b.pool_seed,
+        max_hard_distractors: b.max_hard_distractors,
+        ..BuildConfig::default()
+    }
+}
+
+fn parse_split(s: &str) -> Result<Split, String> {
+    Split::parse(s).ok_or_else(|| {
+        format!("unknown split `{s}` (train_seen, val_seen, val_unseen, test_unseen)")
+    })
+}
+
+fn parse_profile(s: &str) -> Result<Profile, String> {
+    Profile::parse(s).ok_or_else(|| {
+        format!("unknown profile `{s}` (hett_2d, citynav_mgp, citynav_vlnce, diagnostic_3d)")
+    })
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let mut bytes = serde_json::to_vec_pretty(value).context("serialising results")?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))
+}
+
+pub fn synth(out: &Path, seed: u64, scale: f64) -> anyhow::Result<()> {
+    let src = write_to_dir(&SynthConfig { seed, scale }, out)?;
+    let total: usize = src.files.values().map(Vec::len).sum();
+    println!(
+        "wrote {} files ({:.1} MB) of {} to {}",
+        src.files.len(),
+        total as f64 / 1e6,
+        src.label,
+        out.display()
+    );
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct Meta<'a> {
+    tool: &'static str,
+    version: &'static str,
+    data: &'a str,
+    data_hash: &'a str,
+    build: BuildConfig,
+}
+
+#[derive(Serialize)]
+struct SplitAccount {
+    records_read: usize,
+    marker_filtered: usize,
+    bad_records_skipped: usize,
+    episodes: usize,
+}
+
+fn accounts(ds: &Dataset) -> BTreeMap<String, SplitAccount> {
+    ds.splits
+        .iter()
+        .map(|(s, d)| {
+            (
+                s.to_string(),
+                SplitAccount {
+                    records_read: d.records_read,
+                    marker_filtered: d.marker_filtered,
+                    bad_records_skipped: d.issues.len(),
+                    episodes: d.episodes.len(),
+                },
+            )
+        })
+        .collect()
+}
+
+pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
+    let ds = data::open(d)?;
+    let cfg = build_config(b);
+    let scenes = PreparedScenes::new(&ds);
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut stats = Vec::new();
+    for (split, sd) in &ds.splits {
+        let records = build_split(&scenes, &sd.episodes, &cfg, true)?;
+        let mut bytes = Vec::with_capacity(records.len() * 2048);
+        for r in &records {
+            serde_json::to_writer(&mut bytes, r).context("serialising a record")?;
+            bytes.push(b'\n');
+        }
+        let path = out.join(format!("lguvi_{split}.jsonl"));
+        write_atomic(&path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
+        stats.push(split_stats(*split, &records));
+    }
+    let issues: Vec<_> = ds
+        .object_issues
+        .iter()
+        .chain(ds.splits.values().flat_map(|s| s.issues.iter()))
+        .collect();
+    let report = serde_json::json!({
+        "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
+        "splits": accounts(&ds),
+        "table1": stats,
+        "contours": contour_report(&scenes),
+        "bad_records": issues,
+    });
+    write_json(&out.join("lguvi_build_report.json"), &report)?;
+    print!("{}", table1(&stats));
+    let c = contour_report(&scenes);
+    println!(
+        "contours: {} repaired (convex hull), {} replaced by the footprint box",
+        c.repaired, c.fallback_box
+    );
+    println!(
+        "wrote {} split files and lguvi_build_report.json to {}",
+        stats.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+pub fn stats(d: &DataArgs, b: &BuildArgs, json: Option<&Path>) -> anyhow::Result<()> {
+    let ds = data::open(d)?;
+    let cfg = build_config(b);
+    let scenes = PreparedScenes::new(&ds);
+    let mut rows = Vec::new();
+    for (split, sd) in &ds.splits {
+        rows.push(split_stats(
+            *split,
+            &build_split(&scenes, &sd.episodes, &cfg, false)?,
+        ));
+    }
+    print!("{}", table1(&rows));
+    let c = contour_report(&scenes);
+    println!(
+        "\n{:<12} {:>12} {:>15} {:>14} {:>10}",
+        "Split", "records read", "marker-filtered", "bad skipped", "evaluated"
+    );
+    for (s, a) in accounts(&ds) {
+        println!(
+            "{:<12} {:>12} {:>15} {:>14} {:>10}",
+            s, a.records_read, a.marker_filtered, a.bad_records_skipped, a.episodes
+        );
+    }
+    println!(
+        "contours: {} repaired (convex hull), {} replaced by the footprint box",
+        c.repaired, c.fallback_box
+    );
+    if let Some(p) = json {
+        let v = serde_json::json!({
+            "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
+            "table1": rows, "splits": accounts(&ds), "contours": c,
+        });
+        write_json(p, &v)?;
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct ScoreArgs {
+    #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
+    build: BuildArgs,
+    /// train_seen, val_seen, val_unseen or test_unseen.
+    #[arg(long, value_parser = parse_split)]
+    split: Split,
+    /// Native JSONL or CityNav/HETT result JSON (`trajectory_logs`).
+    #[arg(long, value_name = "FILE")]
+    trajectories: Option<PathBuf>,
+    /// Name of the method in the result file; `teacher` without --trajectories scores the
+    /// dataset's human flights.
+    #[arg(long)]
+    method: Option<String>,
+    #[arg(long, default_value = "hett_2d", value_parser = parse_profile)]
+    profile: Profile,
+    /// Write the result file (meta, aggregates, per-type, per-episode records).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Score the episodes that have a trajectory instead of refusing when some are missing.
+    #[arg(long)]
+    allow_missing: bool,
+    /// Bootstrap resamples for the 95% intervals.
+    #[arg(long, default_value_t = 1000)]
+    bootstrap: usize,
+    #[arg(long, default_value_t = 0)]
+    bootstrap_seed: u64,
+}
+
+pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
+    let ds = data::open(&a.data)?;
+    let sd = ds
+        .splits
+        .get(&a.split)
+        .with_context(|| format!("split {} not loaded", a.split))?;
+    let (trajs, method) = match (&a.trajectories, a.method.as_deref()) {
+        (Some(p), m) => {
+            let name = m.map(str::to_string).unwrap_or_else(|| {
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "method".into())
+            });
+            (load_trajectories(p)?, name)
+        }
+        (None, Some("teacher")) => (teacher(&sd.episodes), "teacher".to_string()),
+        (None, _) => {
+            bail!("give --trajectories FILE, or --method teacher to score the human flights")
+        }
+    };
+    let opts = ScoreOptions {
+        profile: a.profile,
+        build: build_config(&a.build),
+        bootstrap: Bootstrap {
+            samples: a.bootstrap.max(1),
+            seed: a.bootstrap_seed,
+        },
+        allow_missing: a.allow_missing,
+    };
+    let scenes = PreparedScenes::new(&ds);
+    let result = score_split(&ds, &scenes, a.split, &trajs, &method, &opts)?;
+    if result.meta.extra_trajectories > 0 {
+        eprintln!(
+            "note: {} trajectories are for episodes not in {} (ignored)",
+            result.meta.extra_trajectories, a.split
+        );
+    }
+    print!("{}", table::score_table(&result));
+    if let Some(p) = &a.json {
+        write_json(p, &result)?;
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// Result file of the reference run (A).
+    a: PathBuf,
+    /// Result file of the run compared with it (B).
+    b: PathBuf,
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000)]
+    bootstrap: usize,
+    #[arg(long, default_value_t = 0)]
+    bootstrap_seed: u64,
+}
+
+fn read_result(p: &Path) -> anyhow::Result<ScoreFile> {
+    let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| anyhow::anyhow!("not a raco-cli result file ({e}): {}", p.display()))
+}
+
+pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
+    let (a, b) = (read_result(&c.a)?, read_result(&c.b)?);
+    if a.meta.profile != b.meta.profile {
+        bail!(
+            "profiles differ: {} is {}, {} is {}",
+            c.a.display(),
+            a.meta.profile.as_str(),
+            c.b.display(),
+            b.meta.profile.as_str()
+        );
+    }
+    if a.meta.split != b.meta.split
+        || a.episodes.len() != b.episodes.len()
+        || a.episodes
+            .iter()
+            .zip(&b.episodes)
+            .any(|(x, y)| x.episode_id != y.episode_id)
+    {
+        let ids_b: std::collections::BTreeSet<_> =
+            b.episodes.iter().map(|e| &e.episode_id).collect();
+        let only_a = a
+            .episodes
+            .iter()
+            .find(|e| !ids_b.contains(&e.episode_id))
+            .map(|e| e.episode_id.to_string());
+        bail!(
+            "not the same episodes: A has {} on {}, B has {} on {}{}; a paired comparison needs both runs on the same episodes",
+            a.episodes.len(),
+            a.meta.split,
+            b.episodes.len(),
+            b.meta.split,
+            only_a
+                .map(|id| format!(" (first only in A: {id})"))
+                .unwrap_or_default()
+        );
+    }
+    let boot = Bootstrap {
+        samples: c.bootstrap.max(1),
+        seed: c.bootstrap_seed,
+    };
+    let rows = paired(&a.episodes, &b.episodes, boot);
+    print!(
+        "{}",
+        table::compare_table(&a.meta.method, &b.meta.method, a.episodes.len(), &rows)
+    );
+    if let Some(p) = &c.json {
+        let v = serde_json::json!({
+            "meta": {"tool": "raco-cli", "version": env!("CARGO_PKG_VERSION"), "a": c.a.display().to_string(),
+                     "b": c.b.display().to_string(), "a_method": a.meta.method, "b_method": b.meta.method,
+                     "split": a.meta.split, "profile": a.meta.profile, "episodes": a.episodes.len(), "bootstrap": boot},
+            "deltas": rows,
+        });
+        write_json(p, &v)?;
+    }
+    Ok(())
+}
