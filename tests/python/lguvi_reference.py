@@ -387,6 +387,7 @@ def score_episode(ep: Episode, rec: LguviRecord, scene: SceneMap, traj, predicte
     r = SUCCESS_RADIUS_M
 
     xy_to_goal = np.hypot(T[:, 0] - g[0], T[:, 1] - g[1])
+    l_star = None
     ne_xy = float(np.hypot(xT[0] - g[0], xT[1] - g[1]))
     ne_3d = xyz_dist(xT, g)
 
@@ -398,6 +399,7 @@ def score_episode(ep: Episode, rec: LguviRecord, scene: SceneMap, traj, predicte
             l_star = xy_dist(ep.start, g)
             spl = (l_star / max(L, l_star, 0.01)) if sr else 0.0
         else:
+            l_star = xy_dist(ep.start, g)
             spl = None
     elif profile == "citynav_vlnce":
         ne, sr = ne_3d, ne_3d < r
@@ -437,7 +439,11 @@ def score_episode(ep: Episode, rec: LguviRecord, scene: SceneMap, traj, predicte
         "fvr": bool(fvr),
         "assoc_object_id": assoc,
         "assoc_distance_m": assoc_distance,
+        "zone_distance_m": target.geometry_distance(xT),
+        # L and l* of the profile: xy for hett_2d / citynav_mgp, 3-D for the others
         "path_length_m": float(L),
+        "shortest_path_m": float(l_star),
+        "final_xyz": [float(v) for v in xT],
     }
 
 
@@ -505,7 +511,8 @@ def score_split(data_dir: Path, split: str, profile: str = "hett_2d", trajectori
     per_type = {}
     for t in sorted({e["object_type"] for e in per_episode}):
         sub = [e for e in per_episode if e["object_type"] == t]
-        per_type[t] = {"episodes": len(sub), **aggregate(sub)}
+        per_type[t] = {"episodes": len(sub),
+                       "means": {k: v["mean"] for k, v in aggregate(sub).items()}}
     return {
         "meta": {
             "implementation": "lguvi_reference.py",

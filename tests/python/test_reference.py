@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import random
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -23,9 +24,10 @@ from conftest import run_cli
 
 FLOAT_TOL = 1e-9
 EPISODE_FIELDS = ("episode_id", "object_type", "ne_m", "sr", "osr", "spl", "zone", "osa", "isr",
-                  "fvr", "assoc_object_id", "assoc_distance_m", "path_length_m")
+                  "fvr", "assoc_object_id", "assoc_distance_m", "zone_distance_m", "path_length_m",
+                  "shortest_path_m", "final_xyz")
 BOOL_FIELDS = ("sr", "osr", "zone", "osa", "isr", "fvr")
-FLOAT_FIELDS = ("ne_m", "spl", "assoc_distance_m", "path_length_m")
+FLOAT_FIELDS = ("ne_m", "spl", "assoc_distance_m", "zone_distance_m", "path_length_m", "shortest_path_m")
 
 
 # ======================================================================================
@@ -46,8 +48,7 @@ def _rec(obj, desc, traj, goal, marker, block="1", dist=1.0):
             "split": "val_seen"}
 
 
-@pytest.fixture
-def toy_data(tmp_path):
+def write_toy_dataset(root: Path) -> Path:
     objects = {TOY_MAP: {}}
     for o in [
         # square building 10 x 10 with a duplicated vertex and a closing point
@@ -79,12 +80,17 @@ def toy_data(tmp_path):
         # 5: fallback parking
         _rec(20, 0, [[300, 250, 50, 0, 0]], (300, 300, 0), (300, 299, 0)),
     ]
-    root = tmp_path / "toy"
     (root / "cityrefer").mkdir(parents=True)
     (root / "citynav").mkdir(parents=True)
     (root / "cityrefer" / "objects.json").write_text(json.dumps(objects))
-    (root / "citynav" / "citynav_val_seen.json").write_text(json.dumps(records))
+    for split in ref.SPLITS:
+        (root / "citynav" / f"citynav_{split}.json").write_text(json.dumps(records if split == "val_seen" else []))
     return root
+
+
+@pytest.fixture
+def toy_data(tmp_path):
+    return write_toy_dataset(tmp_path / "toy")
 
 
 def _toy_score(toy_data, tmp_path, lines, profile="hett_2d"):
@@ -191,7 +197,9 @@ def test_toy_square_building_10m_and_25m(toy_data, tmp_path):
     eps, _ = _toy_score(toy_data, tmp_path, lines)
     e = eps[eid]
     assert e["zone"] is True and e["assoc_object_id"] == 1 and e["assoc_distance_m"] == pytest.approx(10.0)
+    assert e["zone_distance_m"] == pytest.approx(10.0) and e["final_xyz"] == [20.0, 5.0, 10.0]
     assert e["ne_m"] == pytest.approx(15.0) and e["sr"] is True and e["osr"] is True
+    assert e["shortest_path_m"] == pytest.approx(105.0)
     assert e["osa"] is True and e["isr"] is True and e["fvr"] is False
     assert e["path_length_m"] == pytest.approx(math.sqrt(15 ** 2 + 105 ** 2))
     assert e["spl"] == pytest.approx(105.0 / math.sqrt(15 ** 2 + 105 ** 2))
@@ -229,6 +237,7 @@ def test_toy_car_19_99_and_20_01(toy_data, tmp_path):
     lines[0]["predicted_object_id"] = 999
     e = _toy_score(toy_data, tmp_path, lines)[0][eid]
     assert e["assoc_object_id"] == 999 and e["assoc_distance_m"] is None and not e["fvr"] and not e["osa"]
+    assert e["zone_distance_m"] == pytest.approx(19.99)
     lines[0]["predicted_object_id"] = None
     e = _toy_score(toy_data, tmp_path, lines)[0][eid]
     assert e["assoc_object_id"] == 10 and e["osa"] is True
@@ -276,6 +285,7 @@ def test_toy_profiles_exact_20(toy_data, tmp_path):
     L3 = math.sqrt(30 ** 2 + 50 ** 2) + math.sqrt(18 ** 2 + 66 ** 2 + 50 ** 2)
     l3 = math.sqrt(100 ** 2 + 50 ** 2)
     assert d3["path_length_m"] == pytest.approx(L3) and d3["spl"] == pytest.approx(l3 / max(L3, l3))
+    assert d3["shortest_path_m"] == pytest.approx(l3) and hett["shortest_path_m"] == pytest.approx(100.0)
     # OSR in 3-D differs from xy: the first point is 50 m up over the goal
     line = [{"episode_id": eid, "trajectory": [[50, 50, 51], [50, 90, 1]]}]
     assert _toy_score(toy_data, tmp_path, line, "citynav_vlnce")[0][eid]["osr"] is True
@@ -451,7 +461,7 @@ def make_boundary_trajectories(episodes, records, maps):
 def _mismatches(ref_res: dict, cli_res: dict) -> list[str]:
     out = []
     meta = cli_res.get("meta", {})
-    for k in ("profile", "split", "episodes_evaluated"):
+    for k in ("profile", "split", "episodes_evaluated", "records_read"):
         if meta.get(k) != ref_res["meta"][k]:
             out.append(f"meta.{k}: ref={ref_res['meta'][k]!r} cli={meta.get(k)!r}")
     cli_eps = cli_res.get("episodes", [])
@@ -471,6 +481,9 @@ def _mismatches(ref_res: dict, cli_res: dict) -> list[str]:
                     ok = rv is None and cv is None
                 else:
                     ok = isinstance(cv, (int, float)) and not isinstance(cv, bool) and abs(cv - rv) <= FLOAT_TOL
+            elif f == "final_xyz":
+                ok = (isinstance(cv, list) and len(cv) == len(rv)
+                      and all(abs(a - b) <= FLOAT_TOL for a, b in zip(rv, cv)))
             elif f == "assoc_object_id":
                 ok = (rv is None and cv is None) or (type(cv) is int and cv == rv)
             else:
@@ -487,6 +500,17 @@ def _mismatches(ref_res: dict, cli_res: dict) -> list[str]:
                 out.append(f"aggregate.{k}.mean: ref=None cli={cv!r}")
         elif cv is None or abs(cv - rv) > FLOAT_TOL:
             out.append(f"aggregate.{k}.mean: ref={rv!r} cli={cv!r}")
+    cli_types = cli_res.get("per_type", {})
+    if sorted(cli_types) != sorted(ref_res["per_type"]):
+        out.append(f"per_type keys: ref={sorted(ref_res['per_type'])} cli={sorted(cli_types)}")
+    for t, rt in ref_res["per_type"].items():
+        ct = cli_types.get(t, {})
+        if ct.get("episodes") != rt["episodes"]:
+            out.append(f"per_type.{t}.episodes: ref={rt['episodes']} cli={ct.get('episodes')!r}")
+        for k, rv in rt["means"].items():
+            cv = (ct.get("means") or {}).get(k)
+            if (rv is None) != (cv is None) or (rv is not None and abs(cv - rv) > FLOAT_TOL):
+                out.append(f"per_type.{t}.{k}: ref={rv!r} cli={cv!r}")
     return out
 
 
@@ -529,13 +553,15 @@ def test_cli_synth_has_every_split(ref_splits):
         assert read >= len(eps)
 
 
-@pytest.mark.cli
-@pytest.mark.parametrize("split", ref.SPLITS)
-def test_cli_build_matches_reference(split, cli_build, ref_splits):
-    path = cli_build / f"lguvi_{split}.jsonl"
-    assert path.exists(), f"raco-cli build wrote no {path.name}"
+BUFFER_VERTEX_TOL_M = 0.01  # the buffer ring is a polygonal arc approximation (~2.5 mm chords seen)
+
+
+def _build_mismatches(cli_dir: Path, split: str, ref_recs, maps) -> list[str]:
+    """raco-cli build output vs the reference builder: ids, pools, distractors, zone, repaired polygon."""
+    path = cli_dir / f"lguvi_{split}.jsonl"
+    if not path.exists():
+        return [f"raco-cli build wrote no {path.name}"]
     cli_recs = [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
-    _, _, ref_recs = ref_splits[split]
     problems = []
     if [r["episode_id"] for r in cli_recs] != [r.episode_id for r in ref_recs]:
         problems.append(f"episode ids/order differ: ref {len(ref_recs)} records, cli {len(cli_recs)}; "
@@ -555,7 +581,36 @@ def test_cli_build_matches_reference(split, cli_build, ref_splits):
         for f in ("policy", "radius_m", "contour_status"):
             if f in expect["zone"] and cz.get(f) != expect["zone"][f]:
                 problems.append(f"{r.episode_id} zone.{f}: ref={expect['zone'][f]!r} cli={cz.get(f)!r}")
-    _assert_no_mismatch(problems, f"build {split}")
+        target = maps[r.map_name].objects[r.object_id]
+        if not target.is_region:
+            if "center_xy" in cz and cz["center_xy"] != [float(v) for v in target.position[:2]]:
+                problems.append(f"{r.episode_id} zone.center_xy: ref={target.position[:2].tolist()} "
+                                f"cli={cz['center_xy']}")
+            continue
+        poly, _ = target.polygon()
+        if "contour" in cz:
+            cpoly = Polygon(cz["contour"])
+            diff = cpoly.symmetric_difference(poly).area if cpoly.is_valid else float("inf")
+            if diff > 1e-6:
+                problems.append(f"{r.episode_id} zone.contour: symmetric difference {diff:.3g} m^2 "
+                                f"(ref {list(poly.exterior.coords)[:6]}..., cli {cz['contour'][:6]}...)")
+        if "buffer" in cz:
+            rings = cz["buffer"]
+            verts = np.array([p for ring in rings for p in ring], dtype=float)
+            d = np.asarray([poly.distance(Point(x, y)) for x, y in verts])
+            dev = float(np.max(np.abs(d - ref.ZONE_RADIUS_M))) if len(d) else float("inf")
+            if dev > BUFFER_VERTEX_TOL_M:
+                problems.append(f"{r.episode_id} zone.buffer: a vertex is {dev:.3g} m off the 20 m offset curve")
+            if not Polygon(rings[0], rings[1:]).buffer(1e-6).contains(poly):
+                problems.append(f"{r.episode_id} zone.buffer does not contain the footprint polygon")
+    return problems
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("split", ref.SPLITS)
+def test_cli_build_matches_reference(split, cli_build, ref_splits, ref_maps):
+    _, _, ref_recs = ref_splits[split]
+    _assert_no_mismatch(_build_mismatches(cli_build, split, ref_recs, ref_maps), f"build {split}")
 
 
 @pytest.mark.cli
@@ -609,3 +664,110 @@ def test_cli_generated_trajectories_cover_every_branch(ref_splits, ref_maps, mix
     missing = [k for k, v in seen.items() if len(v) < 2 and k[1] != "region_zone"]
     assert not missing, f"branches never taken both ways: {missing}"
     assert {(True, True), (True, False), (False, True), (False, False)} <= seen[("any", "region_zone")]
+
+
+# ======================================================================================
+# Dirty contours: every repair branch, through raco-cli
+# ======================================================================================
+def _dirty_contour(c: list, oid: int) -> list:
+    """A deterministic corruption of a contour, chosen by id (11 kinds, one left as is)."""
+    pts = [list(map(float, p[:2])) for p in c]
+    k = oid % 11
+    if len(pts) < 4 or k == 10:
+        return pts
+    if k == 0:  # consecutive duplicate vertex -> valid
+        return [pts[0]] + pts
+    if k == 1:  # explicit closing point -> valid
+        return pts + [pts[0]]
+    if k == 2:  # swap two vertices: a bow-tie (a rectangle's is symmetric, area 0 -> fallback)
+        return [pts[0], pts[2], pts[1]] + pts[3:]
+    if k == 3:  # asymmetric bow-tie -> repaired
+        cx, cy = np.mean(pts, axis=0)
+        p3 = [cx + 1.5 * (pts[3][0] - cx), cy + 1.5 * (pts[3][1] - cy)]
+        return [pts[0], pts[2], pts[1], p3] + pts[4:]
+    if k == 4:  # two points -> fallback
+        return pts[:2]
+    if k == 5:  # collinear -> fallback
+        return [pts[0], [(pts[0][0] + pts[1][0]) / 2, (pts[0][1] + pts[1][1]) / 2], pts[1]]
+    if k == 6:  # empty -> fallback
+        return []
+    if k == 7:  # reversed orientation -> valid
+        return pts[::-1]
+    if k == 8:  # a sliver under 1e-6 m^2 -> fallback
+        x, y = pts[0]
+        return [[x, y], [x + 1e-4, y], [x, y + 1e-4]]
+    # k == 9: back-tracking spike (p1 revisited) -> not simple -> repaired
+    return pts[:3] + [pts[1]] + pts[3:]
+
+
+@pytest.fixture(scope="session")
+def dirty_data(synth_data, tmp_path_factory):
+    root = tmp_path_factory.mktemp("dirty") / "data"
+    (root / "cityrefer").mkdir(parents=True)
+    shutil.copytree(synth_data / "citynav", root / "citynav")
+    objects = json.loads((synth_data / "cityrefer" / "objects.json").read_text())
+    for objs in objects.values():
+        for o in objs.values():
+            if o["object_type"] != "Car":
+                o["contour"] = _dirty_contour(o["contour"], int(o["id"]))
+    (root / "cityrefer" / "objects.json").write_text(json.dumps(objects))
+    return root
+
+
+@pytest.fixture(scope="session")
+def dirty_ref(dirty_data):
+    maps = ref.load_objects(dirty_data)
+    out = {}
+    for split in ref.SPLITS:
+        _, read, eps, recs = ref.build_split(dirty_data, split, maps=maps)
+        out[split] = (read, eps, recs)
+    return maps, out
+
+
+@pytest.fixture(scope="session")
+def dirty_build(raco_cli, dirty_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dirty_build")
+    run_cli(raco_cli, "build", "--data", dirty_data, "--out", out)
+    return out
+
+
+@pytest.mark.cli
+def test_cli_dirty_dataset_hits_every_contour_status(dirty_ref):
+    maps, splits = dirty_ref
+    statuses = {r.contour_status for _, _, recs in splits.values() for r in recs}
+    assert {"valid", "repaired", "fallback_box"} <= statuses
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("split", ref.SPLITS)
+def test_cli_dirty_build_matches_reference(split, dirty_build, dirty_ref):
+    maps, splits = dirty_ref
+    _, _, recs = splits[split]
+    _assert_no_mismatch(_build_mismatches(dirty_build, split, recs, maps), f"dirty build {split}")
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("split", ref.SPLITS)
+def test_cli_dirty_score_matches_reference(split, raco_cli, dirty_data, dirty_ref, tmp_path):
+    maps, splits = dirty_ref
+    _, eps, recs = splits[split]
+    lines = make_mixed_trajectories(eps, recs, maps, seed=2000 + ref.SPLITS.index(split))
+    ref_res, cli_res = _score_both(raco_cli, dirty_data, maps, split, "hett_2d", tmp_path, lines)
+    _assert_no_mismatch(_mismatches(ref_res, cli_res), f"dirty generated {split} hett_2d")
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("profile", ref.PROFILES)
+def test_cli_toy_matches_reference(profile, raco_cli, tmp_path):
+    """The hand-checked toy dataset (bow-tie, fallback boxes, marker filter) through raco-cli."""
+    root = write_toy_dataset(tmp_path / "toy")
+    maps = ref.load_objects(root)
+    _, _, eps, recs = ref.build_split(root, "val_seen", maps=maps)
+    out = tmp_path / "build"
+    run_cli(raco_cli, "build", "--data", root, "--out", out)
+    _assert_no_mismatch(_build_mismatches(out, "val_seen", recs, maps), "toy build")
+    ref_res, cli_res = _score_both(raco_cli, root, maps, "val_seen", profile, tmp_path)
+    _assert_no_mismatch(_mismatches(ref_res, cli_res), f"toy teacher {profile}")
+    lines = make_mixed_trajectories(eps, recs, maps, seed=3000) * 1
+    ref_res, cli_res = _score_both(raco_cli, root, maps, "val_seen", profile, tmp_path, lines)
+    _assert_no_mismatch(_mismatches(ref_res, cli_res), f"toy generated {profile}")

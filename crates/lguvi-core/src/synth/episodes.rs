@@ -141,6 +141,9 @@ pub fn plan_split(
                 .collect();
             let mut rng = Rng::derive(seed, &format!("alloc/{sp}/{}/{kind}", lay.map));
             shuffle(&mut ids, &mut rng);
+            if ids.is_empty() {
+                continue;
+            }
             picks.extend((0..k).map(|i| (m, ids[i % ids.len()])));
         }
         let mut idx: Vec<usize> = (0..picks.len()).collect();

@@ -115,10 +115,10 @@ pub(super) fn body_word(b: &str) -> &str {
 
 pub(super) fn ground_nouns(kind: &str) -> &'static [&'static str] {
     match kind {
-        "lawn" => &["lawn", "grass area", "ground"],
-        "field" => &["field", "grass area", "ground"],
-        "pitch" => &["playing field", "sports pitch", "ground"],
-        _ => &["open square", "square", "ground"],
+        "lawn" => &["lawn", "grass area", "open ground"],
+        "field" => &["field", "grass area", "open ground"],
+        "pitch" => &["playing field", "sports pitch", "open ground"],
+        _ => &["open square", "square", "open ground"],
     }
 }
 
@@ -217,7 +217,7 @@ pub(super) fn target_phrase(o: &LObj, rng: &mut Rng) -> String {
         ObjectType::Ground => pick(rng, ground_nouns(attr(o, "kind"))),
     };
     if has("size") {
-        adjs.push(attr(o, "size"));
+        adjs.push(size_word(attr(o, "size")));
     }
     if has("shape") {
         adjs.push(attr(o, "shape"));
@@ -239,7 +239,7 @@ pub(super) fn target_phrase(o: &LObj, rng: &mut Rng) -> String {
         suffix = format!(" with a {} roof", attr(o, "roof"));
     }
     if adjs.is_empty() && suffix.is_empty() {
-        adjs.push(attr(o, "size"));
+        adjs.push(size_word(attr(o, "size")));
     }
     let mut s = adjs.join(" ");
     if !s.is_empty() {
@@ -262,11 +262,17 @@ pub(super) fn plain_adjectives(o: &LObj, rng: &mut Rng) -> Vec<&'static str> {
         .iter()
         .filter(|k| chosen.contains(k))
         .filter_map(|k| o.attrs.get(k).copied())
+        .map(size_word)
         .collect();
     if v.is_empty() {
-        v.extend(o.attrs.get("size").copied());
+        v.extend(o.attrs.get("size").copied().map(size_word));
     }
     v
+}
+
+/// How a size class reads in a sentence ("medium" alone reads oddly).
+pub(super) fn size_word(v: &str) -> &str {
+    if v == "medium" { "medium-sized" } else { v }
 }
 
 #[cfg(test)]

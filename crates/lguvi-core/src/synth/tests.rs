@@ -511,3 +511,24 @@ fn write_to_dir_writes_the_same_files() {
     let e = write_to_dir(&cfg, &blocked);
     assert!(matches!(e, Err(SynthError::Io { .. })));
 }
+
+#[test]
+fn the_loader_reads_it_without_issues() {
+    use crate::loader::{LoadOptions, load_dataset};
+    let p = small();
+    let ds = load_dataset(&p.src, &LoadOptions::default()).expect("loads under the refuse policy");
+    assert!(
+        ds.object_issues.is_empty(),
+        "{:?}",
+        ds.object_issues.first()
+    );
+    assert_eq!(ds.scenes.len(), 34);
+    for (sp, recs) in &p.splits {
+        let s = &ds.splits[sp];
+        assert!(s.issues.is_empty());
+        assert_eq!(s.records_read, recs.len());
+        assert_eq!(s.episodes.len(), kept(recs).len());
+        assert_eq!(s.marker_filtered, recs.len() - s.episodes.len());
+    }
+    assert_eq!(ds.source, "embedded(seed=0, scale=0.1)");
+}

@@ -316,7 +316,7 @@ impl<'a> MapText<'a> {
             1 => format!("Look for the {adj_list} {noun} {r}."),
             2 => format!("It is {adj_and}, {r}."),
             3 => format!("Find the {adj_list} {noun} {r}."),
-            _ => format!("{}, look for something {adj_list}.", capitalise(&r)),
+            _ => format!("{}, look for something {adj_and}.", capitalise(&r)),
         };
         let text = if mentions_category(&text) {
             // A neighbour phrase slipped in: fall back to the map-relative relation.
