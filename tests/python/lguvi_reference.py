@@ -158,13 +158,14 @@ def repair_contour(contour, position, dimension) -> tuple[Polygon, str]:
         pts.pop()
     if len(pts) < 3:
         return fallback_box(position, dimension), "fallback_box"
-    if abs(shoelace_area(pts)) < MIN_AREA:
-        return fallback_box(position, dimension), "fallback_box"
+    # Simplicity before area: a bow-tie has zero signed area, yet its hull is the footprint.
     if not LinearRing(pts).is_simple:
         hull = MultiPoint(pts).convex_hull
         if not isinstance(hull, Polygon) or hull.area < MIN_AREA:
             return fallback_box(position, dimension), "fallback_box"
         return hull, "repaired"
+    if abs(shoelace_area(pts)) < MIN_AREA:
+        return fallback_box(position, dimension), "fallback_box"
     return Polygon(pts), "valid"
 
 

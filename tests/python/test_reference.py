@@ -137,8 +137,11 @@ def test_toy_contour_repair():
     assert status == "repaired"
     assert poly.area == pytest.approx(70.0)
     assert poly.bounds == (100.0, 0.0, 110.0, 10.0)
-    # the symmetric bow-tie has signed area 0, and the area test comes first -> fallback box
+    # the symmetric bow-tie has signed area 0, but simplicity is tested first -> its hull
     poly, status = ref.repair_contour([(100, 0), (110, 10), (110, 0), (100, 10)], (105, 5, 0), (4, 6, 0))
+    assert status == "repaired" and poly.area == pytest.approx(100.0)
+    # a simple ring of zero area (a collinear spike-free line) -> fallback box
+    poly, status = ref.repair_contour([(100, 0), (105, 0), (110, 0)], (105, 5, 0), (4, 6, 0))
     assert status == "fallback_box" and poly.bounds == (103.0, 2.0, 107.0, 8.0)
     # two points -> fallback box with min half size 0.5
     poly, status = ref.repair_contour([(200, 0), (201, 1)], (200, 0, 0), (0.4, 6, 3))

@@ -90,6 +90,7 @@ pub struct EpisodeMetrics {
     pub assoc_source: AssocSource,
     /// 2-D distance from x_T to the target's geometry (the quantity the zone thresholds).
     pub zone_distance_m: f64,
+    /// L and ℓ* of SPL, in the profile's dimension (xy for the 2-D profiles, 3-D otherwise).
     pub path_length_m: f64,
     pub shortest_path_m: f64,
     pub final_xyz: [f64; 3],
@@ -126,30 +127,29 @@ pub fn score_episode(
     let d2 = |p: [f64; 3]| xy_distance_m(xy(p), xy(g));
     let d3 = |p: [f64; 3]| xyz_distance_m(p, g);
     let r = SUCCESS_RADIUS_M;
-    let (ne_m, sr, osr, spl) = match profile {
+    let three_d = matches!(profile, Profile::CitynavVlnce | Profile::Diagnostic3d);
+    let (l_star, path_len) = if three_d {
+        (xyz_distance_m(start, g), path_length(points, true))
+    } else {
+        (xy_distance_m(xy(start), xy(g)), path_length(points, false))
+    };
+    let (ne_m, sr, osr) = match profile {
         Profile::Hett2d | Profile::CitynavMgp => {
             let ne = d2(x_t);
-            let sr = ne <= r;
-            let osr = points.iter().any(|&p| d2(p) <= r);
-            let spl = profile.has_spl().then(|| {
-                let l_star = xy_distance_m(xy(start), xy(g));
-                f64::from(u8::from(sr)) * l_star / path_length(points, false).max(l_star).max(0.01)
-            });
-            (ne, sr, osr, spl)
+            (ne, ne <= r, points.iter().any(|&p| d2(p) <= r))
         }
-        Profile::CitynavVlnce | Profile::Diagnostic3d => {
+        Profile::CitynavVlnce => {
             let ne = d3(x_t);
-            let (sr, osr) = if profile == Profile::CitynavVlnce {
-                (ne < r, points.iter().any(|&p| d2(p) <= r))
-            } else {
-                (ne <= r, points.iter().any(|&p| d3(p) <= r))
-            };
-            let l_star = xyz_distance_m(start, g);
-            let spl =
-                f64::from(u8::from(sr)) * l_star / path_length(points, true).max(l_star).max(0.01);
-            (ne, sr, osr, Some(spl))
+            (ne, ne < r, points.iter().any(|&p| d2(p) <= r))
+        }
+        Profile::Diagnostic3d => {
+            let ne = d3(x_t);
+            (ne, ne <= r, points.iter().any(|&p| d3(p) <= r))
         }
     };
+    let spl = profile
+        .has_spl()
+        .then(|| f64::from(u8::from(sr)) * l_star / path_len.max(l_star).max(0.01));
 
     let p = xy(x_t);
     let target = &scene.objects[rec.target_index];
@@ -205,8 +205,8 @@ pub fn score_episode(
         assoc_distance_m,
         assoc_source,
         zone_distance_m,
-        path_length_m: path_length(points, false),
-        shortest_path_m: xy_distance_m(xy(start), xy(g)),
+        path_length_m: path_len,
+        shortest_path_m: l_star,
         final_xyz: x_t,
     }
 }
