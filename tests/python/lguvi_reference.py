@@ -63,6 +63,13 @@ MASK64 = 0xFFFFFFFFFFFFFFFF
 # --------------------------------------------------------------------------------------
 # Small helpers
 # --------------------------------------------------------------------------------------
+
+def _hypot(dx, dy):
+    """sqrt(dx*dx + dy*dy): the same IEEE operations as the Rust side, so distances agree
+    bit for bit (np.hypot rounds differently in the last place)."""
+    return np.sqrt(np.multiply(dx, dx) + np.multiply(dy, dy))
+
+
 def fnv1a64(data: bytes, state: int = FNV_OFFSET) -> int:
     """FNV-1a 64-bit: for each byte, xor then multiply, modulo 2**64."""
     h = state
@@ -99,7 +106,7 @@ def fnv1a64_continue_many(state: int, ids: np.ndarray, digits=None) -> np.ndarra
 
 
 def xy_dist(a, b) -> float:
-    return float(np.hypot(float(a[0]) - float(b[0]), float(a[1]) - float(b[1])))
+    return float(_hypot(float(a[0]) - float(b[0]), float(a[1]) - float(b[1])))
 
 
 def xyz_dist(a, b) -> float:
@@ -310,7 +317,7 @@ def build_episode(ep: Episode, scene: SceneMap, seed: int = 0, pool_nearest: int
     ids, xy = scene.by_type[target.object_type]
     mat, lens = scene.digits[target.object_type]
     keep = np.flatnonzero(ids != target.id)
-    d = np.hypot(xy[keep, 0] - target.position[0], xy[keep, 1] - target.position[1])
+    d = _hypot(xy[keep, 0] - target.position[0], xy[keep, 1] - target.position[1])
     order = keep[np.lexsort((ids[keep], d))]  # primary key: distance, then id
     same = ids[order]
 
@@ -353,7 +360,7 @@ def associate(pool_objects: list[SceneObject], p) -> Optional[int]:
     regions = [k for k, o in enumerate(pool_objects) if o.is_region]
     if cars:
         xy = np.array([pool_objects[k].position[:2] for k in cars])
-        dists[cars] = np.hypot(xy[:, 0] - float(p[0]), xy[:, 1] - float(p[1]))
+        dists[cars] = _hypot(xy[:, 0] - float(p[0]), xy[:, 1] - float(p[1]))
     if regions:
         polys = np.array([pool_objects[k].polygon()[0] for k in regions], dtype=object)
         dists[regions] = shapely.distance(polys, pt)
@@ -368,7 +375,7 @@ def path_length(traj: np.ndarray, three_d: bool) -> float:
     if three_d:
         seg = np.sqrt(diff[:, 0] ** 2 + diff[:, 1] ** 2 + diff[:, 2] ** 2)
     else:
-        seg = np.hypot(diff[:, 0], diff[:, 1])
+        seg = _hypot(diff[:, 0], diff[:, 1])
     total = 0.0
     for s in seg:  # plain sequential sum
         total += float(s)
@@ -387,9 +394,9 @@ def score_episode(ep: Episode, rec: LguviRecord, scene: SceneMap, traj, predicte
     g = ep.goal
     r = SUCCESS_RADIUS_M
 
-    xy_to_goal = np.hypot(T[:, 0] - g[0], T[:, 1] - g[1])
+    xy_to_goal = _hypot(T[:, 0] - g[0], T[:, 1] - g[1])
     l_star = None
-    ne_xy = float(np.hypot(xT[0] - g[0], xT[1] - g[1]))
+    ne_xy = float(_hypot(xT[0] - g[0], xT[1] - g[1]))
     ne_3d = xyz_dist(xT, g)
 
     if profile in ("hett_2d", "citynav_mgp"):

@@ -771,6 +771,6 @@ def test_cli_toy_matches_reference(profile, raco_cli, tmp_path):
     _assert_no_mismatch(_build_mismatches(out, "val_seen", recs, maps), "toy build")
     ref_res, cli_res = _score_both(raco_cli, root, maps, "val_seen", profile, tmp_path)
     _assert_no_mismatch(_mismatches(ref_res, cli_res), f"toy teacher {profile}")
-    lines = make_mixed_trajectories(eps, recs, maps, seed=3000) * 1
+    lines = make_mixed_trajectories(eps, recs, maps, seed=3000)
     ref_res, cli_res = _score_both(raco_cli, root, maps, "val_seen", profile, tmp_path, lines)
     _assert_no_mismatch(_mismatches(ref_res, cli_res), f"toy generated {profile}")

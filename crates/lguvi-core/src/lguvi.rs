@@ -258,9 +258,10 @@ pub fn build_record(
             cfg.seed, id.map_name, id.object_id, id.desc_id
         );
         let base = fnv1a64(prefix.as_bytes());
+        let mut digits = [0u8; 20];
         let mut rest: Vec<(u64, i64)> = near[take_near..]
             .iter()
-            .map(|c| (fnv_continue(base, c.1.to_string().as_bytes()), c.1))
+            .map(|c| (fnv_continue(base, decimal(c.1, &mut digits)), c.1))
             .collect();
         if need < rest.len() {
             rest.select_nth_unstable(need - 1);
@@ -296,6 +297,25 @@ pub fn build_record(
         zone,
         target_index: ti,
     })
+}
+
+/// The decimal digits of `v` (as `to_string` writes them), without allocating.
+fn decimal(v: i64, buf: &mut [u8; 20]) -> &[u8] {
+    let mut n = v.unsigned_abs();
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    if v < 0 {
+        i -= 1;
+        buf[i] = b'-';
+    }
+    &buf[i..]
 }
 
 fn fnv_continue(mut h: u64, bytes: &[u8]) -> u64 {
@@ -440,6 +460,14 @@ mod tests {
         .expect("builds");
         assert_eq!(other.candidate_pool[..16], rec.candidate_pool[..16]);
         assert_ne!(other.candidate_pool[16..], rec.candidate_pool[16..]);
+    }
+
+    #[test]
+    fn decimal_digits_match_to_string() {
+        let mut buf = [0u8; 20];
+        for v in [0i64, 7, 10, 12345, -3, i64::MAX, i64::MIN] {
+            assert_eq!(decimal(v, &mut buf), v.to_string().as_bytes());
+        }
     }
 
     #[test]

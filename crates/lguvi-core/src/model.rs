@@ -338,10 +338,12 @@ pub struct ProcessedDescription {
     pub surroundings: Vec<String>,
 }
 
-/// 2-D Euclidean distance.
+/// 2-D Euclidean distance, as `sqrt(dx*dx + dy*dy)`: libm's `hypot` costs several times more
+/// and rounds differently, and the Python reference uses these exact IEEE operations.
 #[inline]
 pub fn xy_distance_m(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
+    let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+    (dx * dx + dy * dy).sqrt()
 }
 
 /// 3-D Euclidean distance.

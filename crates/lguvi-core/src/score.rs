@@ -117,11 +117,16 @@ pub fn score_split(
             path: trajs.source.clone(),
         });
     }
-    let scored: Vec<crate::model::Episode> = all
-        .iter()
-        .filter(|e| trajs.by_episode.contains_key(&e.id))
-        .cloned()
-        .collect();
+    // Usually every episode has a trajectory: borrow the split instead of copying it.
+    let scored: std::borrow::Cow<'_, [crate::model::Episode]> = if missing.is_empty() {
+        std::borrow::Cow::Borrowed(all.as_slice())
+    } else {
+        all.iter()
+            .filter(|e| trajs.by_episode.contains_key(&e.id))
+            .cloned()
+            .collect::<Vec<_>>()
+            .into()
+    };
     if scored.is_empty() && !all.is_empty() {
         return Err(ScoreError::NothingToScore {
             split,
