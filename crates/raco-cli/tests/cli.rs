@@ -76,7 +76,14 @@ fn synth_build_stats_score_compare() {
     assert!(a == b, "same seed must give the same bytes");
 
     let out = tmp.path().join("lguvi");
+    let out1 = tmp.path().join("lguvi_1thread");
     let table = ok(&["build", "--data", s(&data), "--out", s(&out)]);
+    let single = run(&["build", "--data", s(&data), "--out", s(&out1)], Some("1"));
+    assert!(single.status.success());
+    assert!(
+        files_under(&out) == files_under(&out1),
+        "thread count changed the build output"
+    );
     assert!(
         table.contains("Train Seen") && table.contains("center / contour"),
         "{table}"
@@ -173,6 +180,14 @@ fn bad_input_is_one_line_exit_1_and_writes_nothing() {
         err.contains("does not exist") && err.contains("nope"),
         "{err}"
     );
+
+    let usage = run(
+        &["score", "--split", "val_sen", "--method", "teacher"],
+        None,
+    );
+    assert_eq!(usage.status.code(), Some(1), "a usage error is bad input");
+    assert!(String::from_utf8_lossy(&usage.stderr).contains("unknown split `val_sen`"));
+    assert_eq!(run(&["--help"], None).status.code(), Some(0));
 
     let traj = tmp.path().join("t.jsonl");
     std::fs::write(
