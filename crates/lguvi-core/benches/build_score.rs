@@ -25,14 +25,37 @@ fn median(mut v: Vec<Duration>) -> Duration {
     v[v.len() / 2]
 }
 
+/// Phase times of one pass over every split.
+#[derive(Default, Clone, Copy)]
+struct Phases {
+    prepare: Duration,
+    build: Duration,
+    trajectories: Duration,
+    score: Duration,
+}
+
+impl Phases {
+    fn total(&self) -> Duration {
+        self.prepare + self.build + self.trajectories + self.score
+    }
+}
+
 /// LG-UVI records for every split, then teacher metrics for every episode (no bootstrap).
-fn build_and_score(ds: &Dataset) -> usize {
+fn build_and_score(ds: &Dataset) -> (usize, Phases) {
+    let mut ph = Phases::default();
+    let t = Instant::now();
     let scenes = PreparedScenes::new(ds);
+    ph.prepare = t.elapsed();
     let cfg = BuildConfig::default();
     let mut n = 0;
     for sd in ds.splits.values() {
+        let t = Instant::now();
         let recs = build_split(&scenes, &sd.episodes, &cfg, false).expect("builds");
+        ph.build += t.elapsed();
+        let t = Instant::now();
         let trajs = teacher(&sd.episodes);
+        ph.trajectories += t.elapsed();
+        let t = Instant::now();
         let m: Vec<_> = recs
             .par_iter()
             .map(|r| {
@@ -44,9 +67,10 @@ fn build_and_score(ds: &Dataset) -> usize {
                 )
             })
             .collect();
+        ph.score += t.elapsed();
         n += m.len();
     }
-    n
+    (n, ph)
 }
 
 fn main() {
@@ -74,11 +98,13 @@ fn main() {
         let t = Instant::now();
         let ds = load_dataset(&src, &LoadOptions::default()).expect("loads");
         parse.push(t.elapsed());
-        let t = Instant::now();
-        episodes = build_and_score(&ds);
-        work.push(t.elapsed());
+        let (n, ph) = build_and_score(&ds);
+        episodes = n;
+        work.push(ph);
     }
-    let (parse, work) = (median(parse), median(work));
+    work.sort_by_key(Phases::total);
+    let phases = work[work.len() / 2];
+    let (parse, work) = (median(parse), phases.total());
     let eps = episodes as f64 / work.as_secs_f64();
     println!(
         "episodes: {episodes} (4 splits), threads: {}",
@@ -92,6 +118,13 @@ fn main() {
         "rust build + score (all splits):     {:>9.3} s  ({:.0} episodes/s)",
         work.as_secs_f64(),
         eps
+    );
+    println!(
+        "  of which: prepare scenes {:.3} s, build {:.3} s, teacher trajectories {:.3} s, score {:.3} s",
+        phases.prepare.as_secs_f64(),
+        phases.build.as_secs_f64(),
+        phases.trajectories.as_secs_f64(),
+        phases.score.as_secs_f64()
     );
     println!(
         "rust total:                          {:>9.3} s",
