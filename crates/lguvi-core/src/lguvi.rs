@@ -22,7 +22,7 @@ use serde::Serialize;
 
 use crate::geometry::{ContourStatus, Ring, buffer_rings, repair_contour};
 use crate::model::{Dataset, Episode, EpisodeId, ObjectType, Scene, Split, xy_distance_m};
-use crate::rng::fnv1a64;
+use crate::rng::{fnv1a64, fnv1a64_continue};
 
 /// Builder parameters. The defaults are the paper's (pool cap 32, 20 m zones) and ours
 /// (15 nearest neighbours in the pool and as hard distractors, seed 0).
@@ -261,7 +261,7 @@ pub fn build_record(
         let mut digits = [0u8; 20];
         let mut rest: Vec<(u64, i64)> = near[take_near..]
             .iter()
-            .map(|c| (fnv_continue(base, decimal(c.1, &mut digits)), c.1))
+            .map(|c| (fnv1a64_continue(base, decimal(c.1, &mut digits)), c.1))
             .collect();
         if need < rest.len() {
             rest.select_nth_unstable(need - 1);
@@ -316,14 +316,6 @@ fn decimal(v: i64, buf: &mut [u8; 20]) -> &[u8] {
         buf[i] = b'-';
     }
     &buf[i..]
-}
-
-fn fnv_continue(mut h: u64, bytes: &[u8]) -> u64 {
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01B3);
-    }
-    h
 }
 
 /// Builds all episodes of a split, in split-file order, in parallel.

@@ -64,7 +64,12 @@ impl Rng {
 /// FNV-1a 64-bit over bytes. Used for the LG-UVI candidate-pool order, where an independent
 /// re-implementation (the Python reference) must reproduce the exact order.
 pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    fnv1a64_continue(0xcbf2_9ce4_8422_2325, bytes)
+}
+
+/// Continues an FNV-1a hash `h` over more bytes: `fnv1a64(a ++ b) == fnv1a64_continue(fnv1a64(a), b)`,
+/// so a shared prefix is hashed once.
+pub fn fnv1a64_continue(mut h: u64, bytes: &[u8]) -> u64 {
     for &b in bytes {
         h ^= b as u64;
         h = h.wrapping_mul(0x0000_0100_0000_01B3);
@@ -80,6 +85,10 @@ mod tests {
     fn fnv_known_values() {
         assert_eq!(fnv1a64(b""), 0xcbf2_9ce4_8422_2325);
         assert_eq!(fnv1a64(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(
+            fnv1a64_continue(fnv1a64(b"12|m|"), b"34"),
+            fnv1a64(b"12|m|34")
+        );
     }
 
     #[test]
