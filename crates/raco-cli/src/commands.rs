@@ -19,7 +19,7 @@ use lguvi_core::trajectories::{load_trajectories, teacher};
 
 use crate::{BuildArgs, DataArgs, data, table};
 
-fn build_config(b: &BuildArgs) -> BuildConfig {
+pub fn build_config(b: &BuildArgs) -> BuildConfig {
     BuildConfig {
         seed: b.pool_seed,
         max_hard_distractors: b.max_hard_distractors,
@@ -39,7 +39,7 @@ fn parse_profile(s: &str) -> Result<Profile, String> {
     })
 }
 
-fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let mut bytes = serde_json::to_vec_pretty(value).context("serialising results")?;
     bytes.push(b'\n');
     write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))

@@ -2,12 +2,17 @@
 
 use lguvi_core::loader::{BadRecordPolicy, LoadOptions, load_dataset};
 use lguvi_core::model::{Dataset, Split};
-use lguvi_core::source::{DirSource, paths};
+use lguvi_core::source::{DirSource, FileSource, paths};
 use lguvi_core::synth::{SynthConfig, generate};
 
 use crate::DataArgs;
 
 pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
+    open_with_source(args).map(|(d, _)| d)
+}
+
+/// The dataset and the files it came from (the runtime reads the appearance file from them).
+pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn FileSource>)> {
     let opts = LoadOptions {
         on_bad_record: if args.skip_bad_records {
             BadRecordPolicy::Skip
@@ -18,7 +23,7 @@ pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
         legacy_instruction: args.legacy_instruction,
         ..LoadOptions::default()
     };
-    let ds = match &args.data {
+    let (ds, src): (Dataset, Box<dyn FileSource>) = match &args.data {
         Some(dir) => {
             if !dir.is_dir() {
                 anyhow::bail!("dataset directory does not exist: {}", dir.display());
@@ -34,13 +39,15 @@ pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
                     dir.display()
                 );
             }
-            load_dataset(
-                &DirSource::new(dir),
+            let src = DirSource::new(dir);
+            let ds = load_dataset(
+                &src,
                 &LoadOptions {
                     splits: present,
                     ..opts
                 },
-            )?
+            )?;
+            (ds, Box::new(src))
         }
         None => {
             let cfg = SynthConfig {
@@ -52,7 +59,8 @@ pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
                 "using the embedded dataset ({}); pass --data DIR for real CityNav data",
                 src.label
             );
-            load_dataset(&src, &opts)?
+            let ds = load_dataset(&src, &opts)?;
+            (ds, Box::new(src))
         }
     };
     for issue in ds
@@ -62,5 +70,5 @@ pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
     {
         eprintln!("skipped bad record: {issue}");
     }
-    Ok(ds)
+    Ok((ds, src))
 }

@@ -5,6 +5,7 @@
 
 mod commands;
 mod data;
+mod eval;
 mod table;
 
 use std::path::PathBuf;
@@ -93,6 +94,10 @@ enum Command {
     Score(commands::ScoreArgs),
     /// Paired comparison of two result files (B − A) on the same episodes.
     Compare(commands::CompareArgs),
+    /// Run RACO online on a split (base and a variant) and print the paper's tables.
+    Eval(eval::EvalArgs),
+    /// Export the runtime's feature tables and offline labels (training input).
+    Features(eval::FeaturesArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -102,6 +107,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Stats { data, build, json } => commands::stats(&data, &build, json.as_deref()),
         Command::Score(args) => commands::score(&args),
         Command::Compare(args) => commands::compare(&args),
+        Command::Eval(args) => eval::eval(&args),
+        Command::Features(args) => eval::features(&args),
     }
 }
 

@@ -204,6 +204,11 @@ impl Directions {
             .or_insert_with_key(|k| unit_direction(seed, k))
     }
 
+    /// The direction of one key: `type=Car`, `colour=red`, ... (a world constant of the seed).
+    pub fn direction(&mut self, key: &str) -> [f64; APPEARANCE_DIM] {
+        self.get(key.to_string())
+    }
+
     /// The appearance vector of one object (`rng` is that object's own stream).
     pub fn appearance(&mut self, kind: ObjectType, attrs: &Attrs, rng: &mut Rng) -> Vec<f32> {
         let mut s = self.get(format!("type={}", kind.as_str()));

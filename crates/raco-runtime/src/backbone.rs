@@ -1,0 +1,272 @@
+//! The backbone interface: any two-stage UAV-VLN model RACO wraps.
+//!
+//! A backbone predicts the coarse goal g0 (with optional scores for the objects it considered),
+//! lets the executor fly Stage 1, and drives Stage 2 from the handoff state one action at a
+//! time. It may also offer a text feature of the instruction in the same space as the map's
+//! image features (a CLIP-like encoder), which RACO's candidate selector uses.
+//!
+//! The trait is object-safe (`&dyn Backbone`), so Python objects can stand behind it.
+//!
+//! Built-in backbones: [`crate::world::SimulatedBackbone`] (the embedded dataset's simulated
+//! HETT-like model, which may read the world like a perception model would) and
+//! [`ReplayBackbone`] (recorded outputs). [`Recorder`] wraps any backbone and records what it
+//! said, in the replay format.
+//!
+//! # Replay format (JSONL, one episode per line)
+//! `{"key": "<episode key>", "coarse_goal": [x, y, z], "object_scores": [[id, s], ...],
+//!   "text_feature": [f32...] | null, "handoff": [x, y] | null, "stage2": [[x, y] | null, ...]}`
+//! `stage2` lists the Stage-2 actions as move targets (`null` = stop) given from `handoff`.
+//!
+//! When RACO moves the goal, the recorded Stage 2 started from a different handoff than the one
+//! RACO produces. The replay backbone then *translates* the recorded Stage-2 targets by the
+//! difference between the new and the recorded handoff (the local policy is replayed relative
+//! to where it starts). This is an approximation: a real backbone would see other images from
+//! the new handoff. With an unchanged handoff the replay is exact.
+
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+
+use serde::{Deserialize, Serialize};
+
+use crate::executor::Flight;
+use crate::view::{RuntimeEpisode, SceneView};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("backbone {backbone}: {message}")]
+pub struct BackboneError {
+    pub backbone: String,
+    pub message: String,
+}
+
+/// What the backbone says before Stage 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CoarseOutput {
+    pub coarse_goal: [f64; 3],
+    /// Scores of objects the backbone considered (object id, score); may be empty.
+    #[serde(default)]
+    pub object_scores: Vec<(i64, f32)>,
+}
+
+/// What Stage 2 sees when asked for its next action.
+#[derive(Debug)]
+pub struct Stage2Context<'a> {
+    pub flight: &'a Flight,
+    /// Where Stage 2 began (the handoff, after any boundary replan).
+    pub handoff: [f64; 2],
+    /// The coarse goal Stage 1 flew to.
+    pub coarse_goal: [f64; 3],
+    /// How many Stage-2 actions were taken so far.
+    pub step: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Stage2Action {
+    /// One coarse step toward this point.
+    MoveTo([f64; 2]),
+    Stop,
+}
+
+pub trait Backbone: Send + Sync {
+    fn name(&self) -> &str;
+    fn coarse_goal(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+    ) -> Result<CoarseOutput, BackboneError>;
+    fn stage2_action(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+        ctx: &Stage2Context<'_>,
+    ) -> Result<Stage2Action, BackboneError>;
+    /// A text feature of the instruction in the image-feature space, if the backbone has one.
+    fn text_feature(&self, _ep: &RuntimeEpisode) -> Option<Vec<f32>> {
+        None
+    }
+}
+
+/// One episode's recorded backbone outputs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BackboneRecord {
+    pub key: String,
+    pub coarse_goal: [f64; 3],
+    #[serde(default)]
+    pub object_scores: Vec<(i64, f32)>,
+    #[serde(default)]
+    pub text_feature: Option<Vec<f32>>,
+    /// None when Stage 2 never ran (budget spent).
+    #[serde(default)]
+    pub handoff: Option<[f64; 2]>,
+    #[serde(default)]
+    pub stage2: Vec<Option<[f64; 2]>>,
+}
+
+/// Records every output of the wrapped backbone.
+pub struct Recorder<'b> {
+    inner: &'b dyn Backbone,
+    records: Mutex<BTreeMap<String, BackboneRecord>>,
+}
+
+impl<'b> Recorder<'b> {
+    pub fn new(inner: &'b dyn Backbone) -> Self {
+        Recorder {
+            inner,
+            records: Mutex::new(BTreeMap::new()),
+        }
+    }
+
+    /// The records, sorted by key.
+    pub fn into_records(self) -> Vec<BackboneRecord> {
+        self.records
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+            .into_values()
+            .collect()
+    }
+
+    fn with<R>(&self, f: impl FnOnce(&mut BTreeMap<String, BackboneRecord>) -> R) -> R {
+        let mut g = self.records.lock().unwrap_or_else(|e| e.into_inner());
+        f(&mut g)
+    }
+}
+
+impl Backbone for Recorder<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn coarse_goal(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+    ) -> Result<CoarseOutput, BackboneError> {
+        let out = self.inner.coarse_goal(ep, scene)?;
+        let text = self.inner.text_feature(ep);
+        self.with(|m| {
+            m.insert(
+                ep.key().to_string(),
+                BackboneRecord {
+                    key: ep.key().to_string(),
+                    coarse_goal: out.coarse_goal,
+                    object_scores: out.object_scores.clone(),
+                    text_feature: text,
+                    handoff: None,
+                    stage2: Vec::new(),
+                },
+            )
+        });
+        Ok(out)
+    }
+
+    fn stage2_action(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+        ctx: &Stage2Context<'_>,
+    ) -> Result<Stage2Action, BackboneError> {
+        let a = self.inner.stage2_action(ep, scene, ctx)?;
+        self.with(|m| {
+            if let Some(r) = m.get_mut(ep.key()) {
+                if ctx.step == 0 {
+                    r.handoff = Some(ctx.handoff);
+                    r.stage2.clear();
+                }
+                r.stage2.push(match a {
+                    Stage2Action::MoveTo(p) => Some(p),
+                    Stage2Action::Stop => None,
+                });
+            }
+        });
+        Ok(a)
+    }
+
+    fn text_feature(&self, ep: &RuntimeEpisode) -> Option<Vec<f32>> {
+        self.inner.text_feature(ep)
+    }
+}
+
+/// Replays recorded outputs (see the module doc for what happens when RACO moves the goal).
+#[derive(Debug, Clone, Default)]
+pub struct ReplayBackbone {
+    records: BTreeMap<String, BackboneRecord>,
+}
+
+impl ReplayBackbone {
+    pub fn new(records: impl IntoIterator<Item = BackboneRecord>) -> Self {
+        ReplayBackbone {
+            records: records.into_iter().map(|r| (r.key.clone(), r)).collect(),
+        }
+    }
+
+    /// Reads the JSONL replay format; errors name the file, line and field.
+    pub fn from_jsonl(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read backbone records: {e}: {}", path.display()))?;
+        let mut out = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let r: BackboneRecord = serde_json::from_str(line).map_err(|e| {
+                format!("line {}: bad backbone record: {e}: {}", i + 1, path.display())
+            })?;
+            out.push(r);
+        }
+        Ok(Self::new(out))
+    }
+
+    pub fn to_jsonl(records: &[BackboneRecord]) -> Result<Vec<u8>, serde_json::Error> {
+        let mut out = Vec::new();
+        for r in records {
+            serde_json::to_writer(&mut out, r)?;
+            out.push(b'\n');
+        }
+        Ok(out)
+    }
+
+    fn get(&self, ep: &RuntimeEpisode) -> Result<&BackboneRecord, BackboneError> {
+        self.records.get(ep.key()).ok_or_else(|| BackboneError {
+            backbone: "replay".into(),
+            message: format!("no record for episode key {}", ep.key()),
+        })
+    }
+}
+
+impl Backbone for ReplayBackbone {
+    fn name(&self) -> &str {
+        "replay"
+    }
+
+    fn coarse_goal(
+        &self,
+        ep: &RuntimeEpisode,
+        _scene: &SceneView,
+    ) -> Result<CoarseOutput, BackboneError> {
+        let r = self.get(ep)?;
+        Ok(CoarseOutput {
+            coarse_goal: r.coarse_goal,
+            object_scores: r.object_scores.clone(),
+        })
+    }
+
+    fn stage2_action(
+        &self,
+        ep: &RuntimeEpisode,
+        _scene: &SceneView,
+        ctx: &Stage2Context<'_>,
+    ) -> Result<Stage2Action, BackboneError> {
+        let r = self.get(ep)?;
+        let (ox, oy) = match r.handoff {
+            Some(h) => (ctx.handoff[0] - h[0], ctx.handoff[1] - h[1]),
+            None => (0.0, 0.0),
+        };
+        Ok(match r.stage2.get(ctx.step) {
+            Some(Some(p)) => Stage2Action::MoveTo([p[0] + ox, p[1] + oy]),
+            _ => Stage2Action::Stop,
+        })
+    }
+
+    fn text_feature(&self, ep: &RuntimeEpisode) -> Option<Vec<f32>> {
+        self.records.get(ep.key()).and_then(|r| r.text_feature.clone())
+    }
+}

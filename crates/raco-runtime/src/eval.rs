@@ -1,0 +1,283 @@
+//! A whole split through the online protocol, in parallel, and the diagnostics of paper S4.
+//!
+//! Episodes run in parallel (rayon); results are collected in episode order, so every output
+//! is byte-identical at any thread count. Map perturbations (S3) change only RACO's runtime
+//! map; the backbone keeps seeing the clean world.
+
+use std::collections::BTreeMap;
+
+use lguvi_core::metrics::EpisodeMetrics;
+use lguvi_core::model::{Dataset, EpisodeId, ObjectType, Split};
+use lguvi_core::rng::Rng;
+use lguvi_core::trajectories::{MethodTrajectory, TrajectorySet};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::backbone::Backbone;
+use crate::runner::{EpisodeRun, Models, RunError, RunOptions, RuntimeScene, run_episode};
+use crate::view::{RuntimeEpisode, SceneView};
+
+/// Synthetic object-map perturbations (paper S3), seeded.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Perturbation {
+    /// Fraction of map objects deleted.
+    pub delete: f64,
+    /// σ (m) of Gaussian noise on reference positions, per axis.
+    pub position_sigma_m: f64,
+    /// Fraction of objects whose category is replaced by another one.
+    pub category: f64,
+    pub seed: u64,
+}
+
+impl Perturbation {
+    pub fn is_none(&self) -> bool {
+        self.delete == 0.0 && self.position_sigma_m == 0.0 && self.category == 0.0
+    }
+
+    /// `delete=0.1`, `position=5`, `category=0.2` (comma-separated), or `none`.
+    pub fn parse(s: &str, seed: u64) -> Result<Perturbation, String> {
+        let mut p = Perturbation {
+            seed,
+            ..Perturbation::default()
+        };
+        if s == "none" {
+            return Ok(p);
+        }
+        for part in s.split(',') {
+            let (k, v) = part
+                .split_once('=')
+                .ok_or_else(|| format!("perturbation `{part}`: expected key=value"))?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| format!("perturbation `{part}`: `{v}` is not a number"))?;
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("perturbation `{part}`: must be a finite number ≥ 0"));
+            }
+            match k.trim() {
+                "delete" if v <= 1.0 => p.delete = v,
+                "category" if v <= 1.0 => p.category = v,
+                "position" => p.position_sigma_m = v,
+                "delete" | "category" => {
+                    return Err(format!("perturbation `{part}`: a fraction must be ≤ 1"));
+                }
+                other => {
+                    return Err(format!(
+                        "perturbation key `{other}`: expected delete, position or category"
+                    ));
+                }
+            }
+        }
+        Ok(p)
+    }
+
+    pub fn apply(&self, view: &SceneView) -> SceneView {
+        if self.is_none() {
+            return view.clone();
+        }
+        let mut objects = Vec::with_capacity(view.objects.len());
+        for o in &view.objects {
+            let mut rng = Rng::derive(self.seed, &format!("perturb/{}/{}", view.map_name, o.id));
+            if rng.bernoulli(self.delete) {
+                continue;
+            }
+            let mut o = o.clone();
+            if self.position_sigma_m > 0.0 {
+                let (dx, dy) = (
+                    self.position_sigma_m * rng.normal(),
+                    self.position_sigma_m * rng.normal(),
+                );
+                o.position[0] += dx;
+                o.position[1] += dy;
+                o.reference = [o.reference[0] + dx, o.reference[1] + dy];
+                if let Some(r) = &o.ring {
+                    let pts: Vec<[f64; 2]> =
+                        r.points.iter().map(|p| [p[0] + dx, p[1] + dy]).collect();
+                    o.ring = Some(
+                        lguvi_core::geometry::repair_contour(
+                            &pts,
+                            [o.position[0], o.position[1]],
+                            o.dimension,
+                        )
+                        .0,
+                    );
+                }
+            }
+            if rng.bernoulli(self.category) {
+                let others: Vec<ObjectType> = ObjectType::ALL
+                    .into_iter()
+                    .filter(|t| *t != o.object_type)
+                    .collect();
+                if let Some(t) = rng.pick(&others) {
+                    o.object_type = *t;
+                }
+            }
+            objects.push(o);
+        }
+        SceneView {
+            map_name: view.map_name.clone(),
+            objects,
+            flight_z: view.flight_z,
+        }
+    }
+}
+
+/// The runtime maps of all scenes (perturbed when asked).
+pub fn runtime_scenes(
+    views: &BTreeMap<String, SceneView>,
+    perturbation: &Perturbation,
+) -> BTreeMap<String, RuntimeScene> {
+    views
+        .par_iter()
+        .map(|(k, v)| (k.clone(), RuntimeScene::new(perturbation.apply(v))))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
+}
+
+/// Runs every episode of `split`, in episode order.
+#[allow(clippy::too_many_arguments)]
+pub fn run_split(
+    dataset: &Dataset,
+    split: Split,
+    world: &BTreeMap<String, SceneView>,
+    maps: &BTreeMap<String, RuntimeScene>,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
+    let Some(eps) = dataset.splits.get(&split) else {
+        return Ok(Vec::new());
+    };
+    eps.episodes
+        .par_iter()
+        .map(|e| {
+            let w = world
+                .get(&e.id.map_name)
+                .ok_or_else(|| RunError::UnknownMap(e.id.map_name.clone()))?;
+            let m = maps
+                .get(&e.id.map_name)
+                .ok_or_else(|| RunError::UnknownMap(e.id.map_name.clone()))?;
+            let r = run_episode(&RuntimeEpisode::from_episode(e), w, m, backbone, models, opts);
+            tick();
+            r.map(|r| (e.id.clone(), r))
+        })
+        .collect()
+}
+
+/// The runs as trajectories for lguvi-core's scorer (no explicit object choice: ô follows the
+/// association rule, for every method alike).
+pub fn trajectories(runs: &[(EpisodeId, EpisodeRun)], label: &str) -> TrajectorySet {
+    TrajectorySet {
+        by_episode: runs
+            .iter()
+            .map(|(id, r)| {
+                (
+                    id.clone(),
+                    MethodTrajectory {
+                        points: r.trajectory.clone(),
+                        predicted_object_id: None,
+                        stage_boundaries: r.stage_boundaries.clone(),
+                    },
+                )
+            })
+            .collect(),
+        format: "raco_runtime",
+        source: label.to_string(),
+    }
+}
+
+/// Per-module trigger rates (paper Table S5: activated at least once in an episode).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TriggerRates {
+    pub episodes: usize,
+    pub pre: f64,
+    pub boundary: f64,
+    pub terminal: f64,
+    pub boundary_gate_fired: f64,
+    pub terminal_eligible: f64,
+}
+
+pub fn trigger_rates(runs: &[(EpisodeId, EpisodeRun)]) -> TriggerRates {
+    let n = runs.len().max(1) as f64;
+    let rate = |f: &dyn Fn(&EpisodeRun) -> bool| runs.iter().filter(|(_, r)| f(r)).count() as f64 / n;
+    TriggerRates {
+        episodes: runs.len(),
+        pre: rate(&|r| r.pre.triggered),
+        boundary: rate(&|r| r.boundary.triggered),
+        terminal: rate(&|r| r.terminal.applied),
+        boundary_gate_fired: rate(&|r| r.boundary.fired),
+        terminal_eligible: rate(&|r| r.terminal.eligible),
+    }
+}
+
+/// Path-length change of a variant against base, paired by episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PathChange {
+    pub mean_m: f64,
+    pub median_m: f64,
+    pub unchanged: usize,
+    pub episodes: usize,
+}
+
+pub fn path_change(base: &[EpisodeMetrics], other: &[EpisodeMetrics]) -> PathChange {
+    let mut d: Vec<f64> = base
+        .iter()
+        .zip(other)
+        .map(|(a, b)| b.path_length_m - a.path_length_m)
+        .collect();
+    let n = d.len();
+    let unchanged = d.iter().filter(|x| x.abs() < 1e-9).count();
+    let mean_m = if n > 0 { d.iter().sum::<f64>() / n as f64 } else { 0.0 };
+    d.sort_by(f64::total_cmp);
+    let median_m = match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => d[n / 2],
+        _ => (d[n / 2 - 1] + d[n / 2]) / 2.0,
+    };
+    PathChange {
+        mean_m,
+        median_m,
+        unchanged,
+        episodes: n,
+    }
+}
+
+/// The failure diagnosis of paper Fig. 1, for one method's scored episodes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Diagnosis {
+    pub episodes: usize,
+    pub failures: usize,
+    /// Failures whose terminal residual is in the 20–35 m band.
+    pub near_miss_20_35: usize,
+    /// Failures associated with a hard distractor (a same-category look-alike).
+    pub distractor: usize,
+    /// Failures farther than 80 m from the target.
+    pub far_off: usize,
+    /// Final-to-target residual histogram, 5 m bins from 0 to 100 m, then one bin for ≥ 100 m.
+    pub residual_hist: Vec<usize>,
+}
+
+pub const HIST_BIN_M: f64 = 5.0;
+pub const HIST_BINS: usize = 20;
+
+pub fn diagnose(eps: &[EpisodeMetrics]) -> Diagnosis {
+    let mut hist = vec![0; HIST_BINS + 1];
+    for e in eps {
+        let b = ((e.ne_m / HIST_BIN_M).floor() as usize).min(HIST_BINS);
+        hist[b] += 1;
+    }
+    let fails: Vec<&EpisodeMetrics> = eps.iter().filter(|e| !e.sr).collect();
+    Diagnosis {
+        episodes: eps.len(),
+        failures: fails.len(),
+        near_miss_20_35: fails
+            .iter()
+            .filter(|e| (20.0..=35.0).contains(&e.ne_m))
+            .count(),
+        distractor: fails.iter().filter(|e| e.fvr).count(),
+        far_off: fails.iter().filter(|e| e.ne_m > 80.0).count(),
+        residual_hist: hist,
+    }
+}

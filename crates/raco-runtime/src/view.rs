@@ -1,0 +1,225 @@
+//! What the runtime may know: the episode as told to the agent and the target-agnostic map.
+//!
+//! Neither type can carry a target id, target position, candidate pool, distractor or label:
+//! their constructors copy only the observable fields out of the loaded data. The episode key
+//! is a hash of the episode id, so it cannot be parsed back into the target's object id.
+
+use std::collections::BTreeMap;
+
+use lguvi_core::geometry::{Ring, repair_contour, shoelace};
+use lguvi_core::maps;
+use lguvi_core::model::{Episode, ObjectType, Pose, Scene};
+use lguvi_core::source::{FileSource, paths};
+
+/// What the agent is told at the start of an episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuntimeEpisode {
+    key: String,
+    pub map_name: String,
+    pub instruction: String,
+    pub start_pose: Pose,
+}
+
+impl RuntimeEpisode {
+    /// Copies the observable fields of a loaded episode.
+    pub fn from_episode(ep: &Episode) -> RuntimeEpisode {
+        RuntimeEpisode {
+            key: episode_key(&ep.id.to_string()),
+            map_name: ep.id.map_name.clone(),
+            instruction: ep.instruction.clone(),
+            start_pose: *ep.start_pose(),
+        }
+    }
+
+    /// For episodes that come from elsewhere (Python, replay files): the key is the caller's.
+    pub fn new(key: String, map_name: String, instruction: String, start_pose: Pose) -> Self {
+        RuntimeEpisode {
+            key,
+            map_name,
+            instruction,
+            start_pose,
+        }
+    }
+
+    /// Opaque, stable per episode: for logs, seeds and result files.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// The opaque key of an episode id (its tuple repr): 16 hex digits of FNV-1a.
+pub fn episode_key(id_repr: &str) -> String {
+    format!("{:016x}", lguvi_core::rng::fnv1a64(id_repr.as_bytes()))
+}
+
+/// An object as a map of the city shows it, plus the aerial image feature a camera sees of it.
+/// No descriptions (they are annotations of targets).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapObject {
+    pub id: i64,
+    pub object_type: ObjectType,
+    pub position: [f64; 3],
+    pub dimension: [f64; 3],
+    pub name: String,
+    /// The repaired footprint (region types only).
+    pub ring: Option<Ring>,
+    /// p(a): the centre for cars; for region types the contour centroid when it lies inside
+    /// the polygon, else an interior point on the horizontal line through the centroid.
+    pub reference: [f64; 2],
+    /// Footprint area in m² (box area for cars).
+    pub area_m2: f64,
+    /// Image feature of the object seen from above (the embedded dataset's appearance vector;
+    /// None when the dataset has none).
+    pub appearance: Option<Vec<f32>>,
+}
+
+/// The target-agnostic object map of one scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneView {
+    pub map_name: String,
+    pub objects: Vec<MapObject>,
+    /// Flight altitude for this map: ground level + 50 m.
+    pub flight_z: f64,
+}
+
+impl SceneView {
+    pub fn from_scene(scene: &Scene, appearance: Option<&BTreeMap<i64, Vec<f32>>>) -> SceneView {
+        let objects = scene
+            .objects
+            .iter()
+            .map(|o| {
+                let c = [o.position[0], o.position[1]];
+                let (ring, reference, area) = if o.object_type.is_region() {
+                    let (ring, _) = repair_contour(&o.contour, c, o.dimension);
+                    let r = reference_point(&ring);
+                    let a = ring.area_m2();
+                    (Some(ring), r, a)
+                } else {
+                    (None, c, o.dimension[0] * o.dimension[1])
+                };
+                MapObject {
+                    id: o.id,
+                    object_type: o.object_type,
+                    position: o.position,
+                    dimension: o.dimension,
+                    name: o.name.clone(),
+                    ring,
+                    reference,
+                    area_m2: area,
+                    appearance: appearance.and_then(|m| m.get(&o.id).cloned()),
+                }
+            })
+            .collect();
+        let ground = maps::meta(&scene.map_name).map_or(0.0, |m| m.ground_level_m);
+        SceneView {
+            map_name: scene.map_name.clone(),
+            objects,
+            flight_z: ground + lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M,
+        }
+    }
+
+    pub fn index_of(&self, id: i64) -> Option<usize> {
+        self.objects.binary_search_by_key(&id, |o| o.id).ok()
+    }
+}
+
+/// p(a) of a region: centroid if inside, else the middle of the widest inside interval of the
+/// horizontal line through the centroid (an interior point), else the first vertex.
+pub fn reference_point(ring: &Ring) -> [f64; 2] {
+    let c = centroid(&ring.points);
+    if ring.contains(c) {
+        return c;
+    }
+    let y = c[1];
+    let pts = &ring.points;
+    let mut xs: Vec<f64> = Vec::new();
+    let mut j = pts.len() - 1;
+    for i in 0..pts.len() {
+        let (a, b) = (pts[i], pts[j]);
+        if (a[1] > y) != (b[1] > y) {
+            xs.push((b[0] - a[0]) * (y - a[1]) / (b[1] - a[1]) + a[0]);
+        }
+        j = i;
+    }
+    xs.sort_by(f64::total_cmp);
+    let best = xs
+        .chunks_exact(2)
+        .max_by(|p, q| (p[1] - p[0]).total_cmp(&(q[1] - q[0])));
+    match best {
+        Some(iv) => [(iv[0] + iv[1]) / 2.0, y],
+        None => pts.first().copied().unwrap_or(c),
+    }
+}
+
+fn centroid(pts: &[[f64; 2]]) -> [f64; 2] {
+    let a = shoelace(pts);
+    if a.abs() < 1e-9 {
+        let n = pts.len().max(1) as f64;
+        let (sx, sy) = pts.iter().fold((0.0, 0.0), |s, p| (s.0 + p[0], s.1 + p[1]));
+        return [sx / n, sy / n];
+    }
+    let (mut cx, mut cy) = (0.0, 0.0);
+    for i in 0..pts.len() {
+        let (p, q) = (pts[i], pts[(i + 1) % pts.len()]);
+        let cross = p[0] * q[1] - q[0] * p[1];
+        cx += (p[0] + q[0]) * cross;
+        cy += (p[1] + q[1]) * cross;
+    }
+    // shoelace() is the signed area (½ Σ cross).
+    [cx / (6.0 * a), cy / (6.0 * a)]
+}
+
+/// Appearance vectors per map and object id, from `lguvi_synth/object_appearance.json`.
+pub type AppearanceTable = BTreeMap<String, BTreeMap<i64, Vec<f32>>>;
+
+/// Reads the appearance file when the dataset has one (`Ok(None)` otherwise). Only the vectors
+/// are kept: the attribute names next to them are the generator's labels, not observations.
+pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, String> {
+    let Some(bytes) = src.read(paths::APPEARANCE).map_err(|e| {
+        format!(
+            "cannot read appearance file: {e}: {}",
+            src.display(paths::APPEARANCE)
+        )
+    })?
+    else {
+        return Ok(None);
+    };
+    #[derive(serde::Deserialize)]
+    struct Entry {
+        appearance: Vec<f32>,
+    }
+    let parsed: BTreeMap<String, BTreeMap<String, Entry>> = serde_json::from_slice(&bytes)
+        .map_err(|e| format!("bad appearance file: {e}: {}", src.display(paths::APPEARANCE)))?;
+    let mut out = AppearanceTable::new();
+    for (map, objs) in parsed {
+        let mut m = BTreeMap::new();
+        for (id, e) in objs {
+            let id: i64 = id.parse().map_err(|_| {
+                format!(
+                    "bad appearance file: map `{map}`, key `{id}` is not an object id: {}",
+                    src.display(paths::APPEARANCE)
+                )
+            })?;
+            m.insert(id, e.appearance);
+        }
+        out.insert(map, m);
+    }
+    Ok(Some(out))
+}
+
+/// The map views of every scene of a dataset.
+pub fn scene_views(
+    dataset: &lguvi_core::model::Dataset,
+    appearance: Option<&AppearanceTable>,
+) -> BTreeMap<String, SceneView> {
+    dataset
+        .scenes
+        .iter()
+        .map(|(name, s)| {
+            (
+                name.clone(),
+                SceneView::from_scene(s, appearance.and_then(|a| a.get(name))),
+            )
+        })
+        .collect()
+}
