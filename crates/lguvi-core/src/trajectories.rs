@@ -4,7 +4,8 @@
 //! Native JSONL, one line per episode:
 //! `{"episode_id": "('m', 1, 0)" | ["m", 1, 0] | {"map_name": "m", "object_id": 1, "desc_id": 0},
 //!   "trajectory": [[x, y, z(, yaw, ...)], ...], "predicted_object_id": 7 (optional, may be null),
-//!   "stage_boundaries": [i, ...] (optional)}`. Points carry at least x, y, z; extra numbers
+//!   "stage_boundaries": [i, ...] (optional), "method": "name" (optional), "extra": any JSON
+//!   (optional, ignored: a tool's own per-episode data)}`. Points carry at least x, y, z; extra numbers
 //! (yaw, pitch) are ignored by the metrics.
 
 use std::collections::BTreeMap;
@@ -75,6 +76,10 @@ struct RawNative {
     #[serde(default)]
     #[allow(dead_code)]
     method: Option<String>,
+    /// A tool's own per-episode data (e.g. RACO's decisions), carried along and ignored.
+    #[serde(default)]
+    #[allow(dead_code)]
+    extra: Option<Value>,
 }
 
 fn parse_episode_id(v: &Value) -> Result<EpisodeId, String> {

@@ -410,7 +410,8 @@ struct RunLine<'a> {
     episode_id: String,
     trajectory: &'a [[f64; 3]],
     stage_boundaries: &'a [usize],
-    run: &'a EpisodeRun,
+    /// The decisions, carried in the native format's free `extra` field.
+    extra: &'a EpisodeRun,
 }
 
 pub fn write_runs(path: &Path, runs: &[(EpisodeId, EpisodeRun)]) -> anyhow::Result<()> {
@@ -422,7 +423,7 @@ pub fn write_runs(path: &Path, runs: &[(EpisodeId, EpisodeRun)]) -> anyhow::Resu
                 episode_id: id.to_string(),
                 trajectory: &r.trajectory,
                 stage_boundaries: &r.stage_boundaries,
-                run: r,
+                extra: r,
             },
         )?;
         bytes.push(b'\n');

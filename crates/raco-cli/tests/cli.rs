@@ -1,4 +1,5 @@
 //! The CLI as a user runs it: real subprocesses, real files.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -262,4 +263,77 @@ fn dirty_fixture_refused_or_skipped_with_counts() {
             .is_some_and(|a| a.len() >= 8),
         "{report}"
     );
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[test]
+fn eval_runs_the_online_protocol_and_prints_the_tables() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let json = dir.path().join("eval.json");
+    let runs = dir.path().join("runs.jsonl");
+    let args = [
+        "eval", "--split", "val_unseen", "--variant", "nearest-type+geometry-terminal",
+        "--no-bundle", "--embedded-scale", "0.03", "--bootstrap", "50",
+        "--json", s(&json), "--runs", s(&runs),
+    ];
+    let out = ok(&args);
+    for want in [
+        "Main results (paper Table 2, hett_2d)",
+        "Random",
+        "Human (teacher)",
+        "RACO-Base",
+        "RACO (nearest-type+geometry-terminal)",
+        "Inspection diagnostics (paper Table 3)",
+        "trigger rates (S5): pre-stage",
+        "path length vs base",
+        "failure diagnosis (Fig. 1), RACO-Base",
+        "simulated backbone coarse goals",
+    ] {
+        assert!(out.contains(want), "missing `{want}` in\n{out}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&json).expect("json written")).expect("json");
+    assert_eq!(v["meta"]["variant"], "nearest-type+geometry-terminal");
+    assert!(v["meta"]["data_hash"].as_str().is_some_and(|h| h.len() == 64));
+    assert!(v["scores"]["variant"]["aggregate"]["SR"]["mean"].is_number());
+    // The same bytes at one thread, and the runs file scores back through `score`.
+    let one = run(&args, Some("1"));
+    assert!(one.status.success());
+    assert_eq!(String::from_utf8_lossy(&one.stdout), out);
+    let scored = ok(&[
+        "score", "--split", "val_unseen", "--embedded-scale", "0.03", "--trajectories", s(&runs),
+        "--method", "heuristic",
+    ]);
+    let sr_eval = v["scores"]["variant"]["aggregate"]["SR"]["mean"].as_f64().expect("SR");
+    assert!(scored.contains(&format!("{:.2}", sr_eval * 100.0)), "{scored}");
+}
+
+#[test]
+fn eval_refuses_model_variants_without_a_bundle_and_bad_bundles() {
+    let out = run(&["eval", "--split", "val_seen", "--variant", "pre-only", "--no-bundle", "--embedded-scale", "0.03"], None);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("needs a model bundle"), "{err}");
+    assert!(out.stdout.is_empty());
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = run(&["eval", "--split", "val_seen", "--bundle", s(dir.path()), "--embedded-scale", "0.03"], None);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("manifest.json"));
+    let out = run(&["eval", "--variant", "best"], None);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown variant `best`"));
+}
+
+#[test]
+fn eval_full_with_the_committed_bundle() {
+    let bundle = repo().join("models/embedded");
+    let out = ok(&[
+        "eval", "--split", "val_seen", "--variant", "full", "--bundle", s(&bundle),
+        "--embedded-scale", "0.03", "--bootstrap", "50",
+    ]);
+    assert!(out.contains("RACO (full)"), "{out}");
+    assert!(out.contains("bundle"), "{out}");
 }

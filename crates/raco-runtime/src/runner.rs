@@ -492,8 +492,10 @@ pub fn run_episode(
             pre.shift_m = a.distance_m;
             pre.accepted = a.distance_m <= PRE_MAX_SHIFT_M;
         }
-    } else if let Some(m) = models.filter(|m| m.has("pre_gate") && m.has("pre_ranker")) {
-        if !anchors.is_empty() {
+    } else if let Some(m) = models.filter(|m| m.has("pre_gate") && m.has("pre_ranker"))
+        && !anchors.is_empty()
+    {
+        {
             let (rho, u) = m.pool.with(|w| {
                 let rho = w.predict_proba("pre_gate", &gate_row, features::PRE_GATE.len())?;
                 let u = w.predict_proba("pre_ranker", &rank_rows, features::PRE_RANKER.len())?;

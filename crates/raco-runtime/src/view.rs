@@ -2,7 +2,8 @@
 //!
 //! Neither type can carry a target id, target position, candidate pool, distractor or label:
 //! their constructors copy only the observable fields out of the loaded data. The episode key
-//! is a hash of the episode id, so it cannot be parsed back into the target's object id.
+//! is a hash of observable fields only (split, map, description number, record index,
+//! instruction), so it neither names the target nor changes when ground truth does.
 
 use std::collections::BTreeMap;
 
@@ -24,7 +25,7 @@ impl RuntimeEpisode {
     /// Copies the observable fields of a loaded episode.
     pub fn from_episode(ep: &Episode) -> RuntimeEpisode {
         RuntimeEpisode {
-            key: episode_key(&ep.id.to_string()),
+            key: runtime_key(ep),
             map_name: ep.id.map_name.clone(),
             instruction: ep.instruction.clone(),
             start_pose: *ep.start_pose(),
@@ -47,9 +48,13 @@ impl RuntimeEpisode {
     }
 }
 
-/// The opaque key of an episode id (its tuple repr): 16 hex digits of FNV-1a.
-pub fn episode_key(id_repr: &str) -> String {
-    format!("{:016x}", lguvi_core::rng::fnv1a64(id_repr.as_bytes()))
+/// The opaque runtime key of an episode: 16 hex digits of FNV-1a over its observable fields.
+pub fn runtime_key(ep: &Episode) -> String {
+    let text = format!(
+        "{}\u{1f}{}\u{1f}{}\u{1f}{}\u{1f}{}",
+        ep.split, ep.id.map_name, ep.id.desc_id, ep.record_index, ep.instruction
+    );
+    format!("{:016x}", lguvi_core::rng::fnv1a64(text.as_bytes()))
 }
 
 /// An object as a map of the city shows it, plus the aerial image feature a camera sees of it.

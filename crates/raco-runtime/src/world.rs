@@ -13,6 +13,7 @@
 //!   × (1 + 0.4 u)) where u = 1 on unseen maps; nearer look-alikes are likelier;
 //! - otherwise *near-correct*: the target's centre plus Gaussian noise, σ = 10 m seen, 14 m
 //!   unseen, per axis.
+//!
 //! The object scores it reports are its noisy image–text match for the objects of the cue's
 //! type within 50 m of g0.
 //!
@@ -38,7 +39,7 @@ use lguvi_core::synth::appearance::Directions;
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::parser;
-use crate::view::{RuntimeEpisode, SceneView, episode_key};
+use crate::view::{RuntimeEpisode, SceneView, runtime_key};
 
 pub const CAMERA_RADIUS_M: f64 = 45.0;
 pub const LOOKALIKE_RADIUS_M: f64 = 60.0;
@@ -172,7 +173,7 @@ impl SimulatedBackbone {
             );
             for e in &eps.episodes {
                 truth.insert(
-                    episode_key(&e.id.to_string()),
+                    runtime_key(e),
                     Truth {
                         target_id: e.id.object_id,
                         target_xy: [e.target_position[0], e.target_position[1]],

@@ -1,0 +1,202 @@
+//! End-to-end properties of the runtime on a small embedded dataset: the leakage boundary
+//! (scrambled ground truth, replayed backbone → identical decisions), determinism across thread
+//! counts, and the recorded/replayed backbone round trip.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use lguvi_core::loader::{LoadOptions, load_dataset};
+use lguvi_core::model::{Dataset, EpisodeId, Split};
+use lguvi_core::rng::Rng;
+use lguvi_core::synth::{SynthConfig, generate};
+use raco_runtime::backbone::{Backbone, Recorder, ReplayBackbone};
+use raco_runtime::eval::{Perturbation, run_split, runtime_scenes};
+use raco_runtime::runner::{EpisodeRun, LoadedModels, Models, RunOptions, RuntimeScene, Variant};
+use raco_runtime::view::{SceneView, load_appearance, scene_views};
+use raco_runtime::world::{SimulatedBackbone, load_world_files};
+
+struct World {
+    ds: Dataset,
+    views: BTreeMap<String, SceneView>,
+    maps: BTreeMap<String, RuntimeScene>,
+    sim: SimulatedBackbone,
+}
+
+fn world() -> World {
+    let src = generate(&SynthConfig {
+        seed: 5,
+        scale: 0.02,
+    })
+    .unwrap();
+    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
+    let app = load_appearance(&src).unwrap();
+    let views = scene_views(&ds, app.as_ref());
+    let maps = runtime_scenes(&views, &Perturbation::default());
+    let sim = SimulatedBackbone::new(&ds, load_world_files(&src).unwrap(), 3);
+    World {
+        ds,
+        views,
+        maps,
+        sim,
+    }
+}
+
+/// The committed bundle for the embedded dataset, when the repository has one.
+fn bundle() -> Option<LoadedModels> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/embedded");
+    dir.join("manifest.json")
+        .is_file()
+        .then(|| LoadedModels::open(&dir, lguvi_core::synth::APPEARANCE_DIM, true).unwrap())
+}
+
+fn run(
+    w: &World,
+    ds: &Dataset,
+    split: Split,
+    b: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    variant: Variant,
+) -> Vec<(EpisodeId, EpisodeRun)> {
+    run_split(
+        ds,
+        split,
+        &w.views,
+        &w.maps,
+        b,
+        models,
+        &RunOptions {
+            variant,
+            log_features: false,
+        },
+        &|| {},
+    )
+    .unwrap()
+}
+
+fn bytes(runs: &[(EpisodeId, EpisodeRun)]) -> Vec<u8> {
+    runs.iter()
+        .flat_map(|(_, r)| serde_json::to_vec(r).unwrap())
+        .collect()
+}
+
+/// Every ground-truth field of every episode replaced: target id (another object of the map),
+/// target position, markers, teacher flight after the start pose, scores.
+fn scramble(ds: &Dataset) -> Dataset {
+    let mut out = ds.clone();
+    for (split, eps) in out.splits.iter_mut() {
+        for e in eps.episodes.iter_mut() {
+            let mut rng = Rng::derive(99, &format!("scramble/{split}/{}", e.record_index));
+            let scene = &ds.scenes[&e.id.map_name];
+            let other = rng.pick(&scene.objects).unwrap();
+            e.id.object_id = other.id;
+            e.target_position = [rng.range(-500.0, 500.0), rng.range(-500.0, 500.0), 3.0];
+            e.marker_positions = vec![[rng.range(-50.0, 50.0), 0.0, 0.0]];
+            e.dist_marker_to_target = rng.range(0.0, 30.0);
+            e.dist_start_to_target = Some(rng.range(0.0, 900.0));
+            e.total_score = rng.f64();
+            for p in e.trajectory.iter_mut().skip(1) {
+                p.xyz = [rng.range(-300.0, 300.0), rng.range(-300.0, 300.0), 70.0];
+            }
+        }
+    }
+    out
+}
+
+fn leakage_case(variant: Variant, models: Option<&Models<'_>>) {
+    let w = world();
+    let split = Split::ValUnseen;
+    let rec = Recorder::new(&w.sim);
+    let original = run(&w, &w.ds, split, &rec, models, variant);
+    assert!(original.len() > 20);
+    let replay = ReplayBackbone::new(rec.into_records());
+    let scrambled = scramble(&w.ds);
+    // The scramble really changes what ground truth says...
+    let ids_a: Vec<_> = original.iter().map(|r| r.0.clone()).collect();
+    let truth_b = &scrambled.splits[&split].episodes;
+    assert!(ids_a.iter().zip(truth_b).filter(|(a, b)| **a != b.id).count() > ids_a.len() / 2);
+    // ...and the simulated world (which reads it) would behave differently on it...
+    let sim_b = SimulatedBackbone::new(&scrambled, None, 3);
+    let moved = run(&w, &scrambled, split, &sim_b, models, variant);
+    assert_ne!(bytes(&original), bytes(&moved));
+    // ...but RACO, fed the same backbone outputs, decides and flies byte-identically.
+    let replayed = run(&w, &scrambled, split, &replay, models, variant);
+    assert_eq!(bytes(&original), bytes(&replayed));
+    // Some corrections actually happened, so the identity covers them.
+    let triggered = replayed
+        .iter()
+        .filter(|(_, r)| r.pre.triggered || r.boundary.triggered || r.terminal.applied)
+        .count();
+    assert!(triggered > 0, "no correction triggered in {variant:?}");
+}
+
+#[test]
+fn scrambled_ground_truth_gives_identical_decisions_heuristic() {
+    leakage_case(Variant::NearestTypeGeometryTerminal, None);
+}
+
+#[test]
+fn scrambled_ground_truth_gives_identical_decisions_full() {
+    let Some(m) = bundle() else {
+        panic!("models/embedded is missing: the committed bundle is part of the repository");
+    };
+    leakage_case(Variant::Full, Some(&m.models()));
+}
+
+#[test]
+fn same_bytes_at_any_thread_count() {
+    let w = world();
+    let m = bundle();
+    let models = m.as_ref().map(LoadedModels::models);
+    for variant in [Variant::Base, Variant::NearestTypeGeometryTerminal, Variant::Full] {
+        let models = if variant.needs_models() {
+            models.as_ref()
+        } else {
+            None
+        };
+        if variant.needs_models() && models.is_none() {
+            continue;
+        }
+        let at = |n: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .unwrap()
+                .install(|| bytes(&run(&w, &w.ds, Split::TestUnseen, &w.sim, models, variant)))
+        };
+        let one = at(1);
+        assert_eq!(one, at(2), "{variant:?}");
+        assert_eq!(one, at(8), "{variant:?}");
+    }
+}
+
+#[test]
+fn replay_round_trips_through_jsonl() {
+    let w = world();
+    let rec = Recorder::new(&w.sim);
+    let a = run(&w, &w.ds, Split::ValSeen, &rec, None, Variant::Base);
+    let records = rec.into_records();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bb.jsonl");
+    std::fs::write(&p, ReplayBackbone::to_jsonl(&records).unwrap()).unwrap();
+    let replay = ReplayBackbone::from_jsonl(&p).unwrap();
+    let b = run(&w, &w.ds, Split::ValSeen, &replay, None, Variant::Base);
+    assert_eq!(bytes(&a), bytes(&b));
+    std::fs::write(&p, "{\"key\": 3}\n").unwrap();
+    let e = ReplayBackbone::from_jsonl(&p).unwrap_err();
+    assert!(e.contains("line 1") && e.contains("bb.jsonl"), "{e}");
+}
+
+#[test]
+fn perturbations_change_only_the_runtime_map() {
+    let w = world();
+    let v = &w.views.values().next().unwrap();
+    let p = Perturbation::parse("delete=0.3,position=5,category=0.2", 1).unwrap();
+    let a = p.apply(v);
+    assert_eq!(a, p.apply(v), "seeded");
+    let n = v.objects.len() as f64;
+    assert!((a.objects.len() as f64) < n * 0.9 && (a.objects.len() as f64) > n * 0.5);
+    assert!(Perturbation::parse("delete=2", 0).is_err());
+    assert!(Perturbation::parse("size=2", 0).is_err());
+    assert!(Perturbation::parse("none", 0).unwrap().is_none());
+}
