@@ -22,8 +22,9 @@
 //! the 45 m camera footprint, each through its image feature plus observation noise (σ = 0.25
 //! seen, 0.35 unseen, of a unit vector's norm), scores cos(observation, text) − 0.35 · d/45 m
 //! and flies toward the best; it stops at a residual from that object: within |N(0, 8 m)|
-//! (capped at 19 m) with p = 0.42 seen / 0.36 unseen, else uniform in 18–40 m (the near-miss
-//! band), on the side it came from (± N(0, 40°)). Nothing perceived: it stops where it is.
+//! (capped at 19 m) with p = 0.42 seen / 0.36 unseen; otherwise a near-miss, uniform in
+//! 18–40 m, with p = 0.35; otherwise it wanders off, 40–80 m away; always on the side it came
+//! from (± N(0, 40°)). Nothing perceived: it stops where it is.
 //!
 //! The text feature is a CLIP-like encoding: the unit sum of the world's directions of the
 //! attribute values the instruction's target phrase names, and of its type cue.
@@ -105,7 +106,11 @@ pub struct SimParams {
     pub distance_penalty: f64,
     pub p_close_stop: [f64; 2],
     pub close_sigma_m: f64,
+    /// Probability of a near-miss stop (uniform in `near_miss_m`) when not close; the rest
+    /// wander off (uniform in `wander_m`).
+    pub p_near_miss: [f64; 2],
     pub near_miss_m: [f64; 2],
+    pub wander_m: [f64; 2],
 }
 
 impl Default for SimParams {
@@ -121,7 +126,9 @@ impl Default for SimParams {
             distance_penalty: 0.35,
             p_close_stop: [0.42, 0.36],
             close_sigma_m: 8.0,
+            p_near_miss: [0.35, 0.35],
             near_miss_m: [18.0, 40.0],
+            wander_m: [40.0, 80.0],
         }
     }
 }
@@ -416,8 +423,10 @@ impl SimulatedBackbone {
         let c = scene.objects[j].reference;
         let r = if rng.bernoulli(p.p_close_stop[u]) {
             (p.close_sigma_m * rng.normal()).abs().min(19.0)
-        } else {
+        } else if rng.bernoulli(p.p_near_miss[u]) {
             rng.range(p.near_miss_m[0], p.near_miss_m[1])
+        } else {
+            rng.range(p.wander_m[0], p.wander_m[1])
         };
         let back = (h[1] - c[1]).atan2(h[0] - c[0]);
         let a = if xy_dist(h, c) < 1e-6 {
