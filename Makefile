@@ -4,16 +4,28 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run test test-rust test-python bench fmt lint clean
+.PHONY: help setup run demo train results test test-rust test-python bench fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
-setup: ## Install the Python packages the project uses and build the CLI (release)
+setup: ## Install the Python packages, build the CLI (release) and install the raco_py bindings
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
 	cargo build --release --locked -p raco-cli
+	rm -rf target/wheels
+	cd crates/raco-py && maturin build --release --locked --quiet --target-dir ../../target/maturin --out ../../target/wheels
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/raco_py-*.whl
 
-run: setup ## The main job on the embedded dataset: synth, build, stats, teacher score
+run: setup ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
+	$(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
+
+train: setup ## Retrain the embedded dataset's bundle into models/embedded
+	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+
+results: setup ## Regenerate the README's results table from raco-cli eval runs
+	$(PYTHON) python/tools/results_table.py
+
+demo: setup ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) synth --out $(DATA)
 	$(CLI) build --data $(DATA) --out $(OUT)/lguvi
 	$(CLI) stats --data $(DATA)
@@ -25,10 +37,11 @@ test-rust:
 	cargo test --workspace --release --locked
 
 test-python:
-	RACO_CLI=$(CURDIR)/$(CLI) $(PYTHON) -m pytest
+	RACO_CLI=$(CURDIR)/$(CLI) RACO_PY_REQUIRED=1 PYTHONPATH=$(CURDIR)/python/training $(PYTHON) -m pytest
 
-bench: setup ## Build + score of all four splits at --scale 1, against the Python reference
+bench: setup ## LG-UVI build + score at --scale 1 vs the Python reference; RACO online eval of test_unseen at --scale 1
 	cargo bench --locked -p lguvi-core --bench build_score
+	cargo bench --locked -p raco-runtime --bench online_eval
 
 fmt: ## Format the Rust code
 	cargo fmt --all

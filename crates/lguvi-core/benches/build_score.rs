@@ -7,6 +7,8 @@
 //! `BENCH_PYTHON` (default `python3`), `BENCH_SKIP_REFERENCE=1` to time Rust alone.
 //! Timings are wall-clock medians; the ratio is what to compare across machines.
 
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};

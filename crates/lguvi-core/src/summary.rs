@@ -66,7 +66,7 @@ pub fn table1(rows: &[SplitStats]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<12} {:>9} {:>9} {:>7} {:>7} {:>8} {:>11} {:>16}  {}",
+        "{:<12} {:>9} {:>9} {:>7} {:>7} {:>8} {:>11} {:>16}  Zone Policy",
         "Split",
         "Episodes",
         "Building",
@@ -75,7 +75,6 @@ pub fn table1(rows: &[SplitStats]) -> String {
         "Parking",
         "Avg. Cand.",
         "Avg. Hard Distr.",
-        "Zone Policy"
     );
     for r in rows {
         let t = |k: &str| r.by_type.get(k).copied().unwrap_or(0);

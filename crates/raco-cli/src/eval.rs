@@ -21,7 +21,9 @@ use raco_runtime::eval::{
     Diagnosis, PathChange, Perturbation, TriggerRates, diagnose, path_change, run_split,
     runtime_scenes, trajectories, trigger_rates,
 };
-use raco_runtime::runner::{EpisodeRun, LoadedModels, RunOptions, RuntimeScene, Variant, random_flight};
+use raco_runtime::runner::{
+    EpisodeRun, LoadedModels, RunOptions, RuntimeScene, Variant, random_flight,
+};
 use raco_runtime::view::{RuntimeEpisode, SceneView, load_appearance, scene_views};
 use raco_runtime::world::{CoarseMode, SimulatedBackbone, load_world_files};
 
@@ -152,7 +154,8 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     let src: &dyn FileSource = src.as_ref();
     let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
     let world = scene_views(&ds, appearance.as_ref());
-    let perturbation = Perturbation::parse(&a.perturb, a.perturb_seed).map_err(anyhow::Error::msg)?;
+    let perturbation =
+        Perturbation::parse(&a.perturb, a.perturb_seed).map_err(anyhow::Error::msg)?;
     let maps = runtime_scenes(&world, &perturbation);
     let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
     let (sim, replay, backbone_label) = if a.backbone == "simulated" {
@@ -186,7 +189,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     };
     let (models, bundle_note) = match bundle_dir {
         Some(d) => {
-            let m = LoadedModels::open(&d, image_dim, require_all_models).map_err(anyhow::Error::msg)?;
+            let m = LoadedModels::open(&d, image_dim, require_all_models)?;
             let note = format!("bundle {}", d.display());
             (Some(m), note)
         }
@@ -277,7 +280,11 @@ fn score(
 }
 
 pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet {
-    let eps = s.ds.splits.get(&split).map(|e| e.episodes.as_slice()).unwrap_or(&[]);
+    let eps =
+        s.ds.splits
+            .get(&split)
+            .map(|e| e.episodes.as_slice())
+            .unwrap_or(&[]);
     TrajectorySet {
         by_episode: eps
             .iter()
@@ -330,7 +337,11 @@ pub fn main_table(title: &str, rows: &[(String, &ScoreFile)], cols: &[&str]) -> 
     let _ = writeln!(out, "{title}");
     let _ = write!(out, "{:<34}", "method");
     for c in cols {
-        let h = if *c == "NE" { "NE (m)".to_string() } else { format!("{c} (%)") };
+        let h = if *c == "NE" {
+            "NE (m)".to_string()
+        } else {
+            format!("{c} (%)")
+        };
         let _ = write!(out, " {h:>11}");
     }
     out.push('\n');
@@ -467,7 +478,13 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     }
     let random_seed = 0;
     let eps = &s.ds.splits[&split].episodes;
-    let f_random = score(&s, split, &random_trajectories(&s, split, random_seed), "random", a)?;
+    let f_random = score(
+        &s,
+        split,
+        &random_trajectories(&s, split, random_seed),
+        "random",
+        a,
+    )?;
     let f_teacher = score(&s, split, &teacher(eps), "teacher", a)?;
     let f_base = score(&s, split, &trajectories(&base, "base"), "raco-base", a)?;
     let vname = format!("raco-{}", variant.as_str());
@@ -502,7 +519,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         (format!("RACO ({})", variant.as_str()), &f_var),
     ];
     println!();
-    print!("{}", main_table("Main results (paper Table 2, hett_2d)", &rows, &METRICS[..4]));
+    print!(
+        "{}",
+        main_table(
+            "Main results (paper Table 2, hett_2d)",
+            &rows,
+            &METRICS[..4]
+        )
+    );
     println!();
     print!(
         "{}",
@@ -591,9 +615,15 @@ pub struct FeaturesArgs {
     /// Output folder for the tables (.npy) and tables.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// The variant whose runs give the rows (default base: the frozen backbone alone). Training
+    /// later stages on runs where the earlier stages act (e.g. pre-only) matches what they see
+    /// online.
+    #[arg(long, default_value = "base", value_parser = parse_variant)]
+    pub variant: Variant,
 }
 
-/// Frozen-backbone (base) runs with the runtime's feature rows, joined with offline labels.
+/// Frozen-backbone runs (variant base by default) with the runtime's feature rows, joined with
+/// offline labels.
 /// Models in the bundle (it may be partial) run in shadow mode, so later-stage features see
 /// the earlier stages' outputs as a full run would.
 pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
@@ -602,7 +632,7 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
     let Some(eps) = s.ds.splits.get(&split) else {
         bail!("split {split} is not in the dataset");
     };
-    let runs = run_variant(&s, split, Variant::Base, true, s.backbone())?;
+    let runs = run_variant(&s, split, a.variant, true, s.backbone())?;
     let truth: BTreeMap<EpisodeId, &lguvi_core::model::Episode> =
         eps.episodes.iter().map(|e| (e.id.clone(), e)).collect();
     let image_dim = s.maps.values().map(|m| m.image_dim).max().unwrap_or(0);
@@ -613,7 +643,7 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
         "tool": "raco-cli",
         "version": env!("CARGO_PKG_VERSION"),
         "split": split,
-        "variant": "base",
+        "variant": a.variant.as_str(),
         "backbone": s.backbone_label,
         "sim_seed": a.rt.sim_seed,
         "data": s.ds.source,

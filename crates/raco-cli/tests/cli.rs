@@ -275,9 +275,20 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
     let json = dir.path().join("eval.json");
     let runs = dir.path().join("runs.jsonl");
     let args = [
-        "eval", "--split", "val_unseen", "--variant", "nearest-type+geometry-terminal",
-        "--no-bundle", "--embedded-scale", "0.03", "--bootstrap", "50",
-        "--json", s(&json), "--runs", s(&runs),
+        "eval",
+        "--split",
+        "val_unseen",
+        "--variant",
+        "nearest-type+geometry-terminal",
+        "--no-bundle",
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "50",
+        "--json",
+        s(&json),
+        "--runs",
+        s(&runs),
     ];
     let out = ok(&args);
     for want in [
@@ -297,29 +308,68 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&json).expect("json written")).expect("json");
     assert_eq!(v["meta"]["variant"], "nearest-type+geometry-terminal");
-    assert!(v["meta"]["data_hash"].as_str().is_some_and(|h| h.len() == 64));
+    assert!(
+        v["meta"]["data_hash"]
+            .as_str()
+            .is_some_and(|h| h.len() == 64)
+    );
     assert!(v["scores"]["variant"]["aggregate"]["SR"]["mean"].is_number());
     // The same bytes at one thread, and the runs file scores back through `score`.
     let one = run(&args, Some("1"));
     assert!(one.status.success());
     assert_eq!(String::from_utf8_lossy(&one.stdout), out);
     let scored = ok(&[
-        "score", "--split", "val_unseen", "--embedded-scale", "0.03", "--trajectories", s(&runs),
-        "--method", "heuristic",
+        "score",
+        "--split",
+        "val_unseen",
+        "--embedded-scale",
+        "0.03",
+        "--trajectories",
+        s(&runs),
+        "--method",
+        "heuristic",
     ]);
-    let sr_eval = v["scores"]["variant"]["aggregate"]["SR"]["mean"].as_f64().expect("SR");
-    assert!(scored.contains(&format!("{:.2}", sr_eval * 100.0)), "{scored}");
+    let sr_eval = v["scores"]["variant"]["aggregate"]["SR"]["mean"]
+        .as_f64()
+        .expect("SR");
+    assert!(
+        scored.contains(&format!("{:.2}", sr_eval * 100.0)),
+        "{scored}"
+    );
 }
 
 #[test]
 fn eval_refuses_model_variants_without_a_bundle_and_bad_bundles() {
-    let out = run(&["eval", "--split", "val_seen", "--variant", "pre-only", "--no-bundle", "--embedded-scale", "0.03"], None);
+    let out = run(
+        &[
+            "eval",
+            "--split",
+            "val_seen",
+            "--variant",
+            "pre-only",
+            "--no-bundle",
+            "--embedded-scale",
+            "0.03",
+        ],
+        None,
+    );
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("needs a model bundle"), "{err}");
     assert!(out.stdout.is_empty());
     let dir = tempfile::tempdir().expect("tmp");
-    let out = run(&["eval", "--split", "val_seen", "--bundle", s(dir.path()), "--embedded-scale", "0.03"], None);
+    let out = run(
+        &[
+            "eval",
+            "--split",
+            "val_seen",
+            "--bundle",
+            s(dir.path()),
+            "--embedded-scale",
+            "0.03",
+        ],
+        None,
+    );
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("manifest.json"));
     let out = run(&["eval", "--variant", "best"], None);
@@ -331,8 +381,17 @@ fn eval_refuses_model_variants_without_a_bundle_and_bad_bundles() {
 fn eval_full_with_the_committed_bundle() {
     let bundle = repo().join("models/embedded");
     let out = ok(&[
-        "eval", "--split", "val_seen", "--variant", "full", "--bundle", s(&bundle),
-        "--embedded-scale", "0.03", "--bootstrap", "50",
+        "eval",
+        "--split",
+        "val_seen",
+        "--variant",
+        "full",
+        "--bundle",
+        s(&bundle),
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "50",
     ]);
     assert!(out.contains("RACO (full)"), "{out}");
     assert!(out.contains("bundle"), "{out}");

@@ -7,6 +7,7 @@
 //! - backbone: the simulated backbone's coarse goal and Stage-2 decision alone;
 //! - runtime without models: backbone + executor + every feature group (variant base);
 //! - full: the same with all five ONNX models evaluated and acting (variant full).
+//!
 //! Features + executor ≈ (runtime without models − backbone); ONNX ≈ (full − runtime without
 //! models). Figures are ratios of runs in this same process.
 
@@ -28,8 +29,14 @@ fn median(mut v: Vec<Duration>) -> Duration {
 }
 
 fn main() -> Result<(), String> {
-    let scale: f64 = std::env::var("BENCH_SCALE").ok().and_then(|s| s.parse().ok()).unwrap_or(1.0);
-    let repeats: usize = std::env::var("BENCH_REPEATS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let scale: f64 = std::env::var("BENCH_SCALE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1.0);
+    let repeats: usize = std::env::var("BENCH_REPEATS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let bundle = std::env::var("BENCH_BUNDLE")
         .map(PathBuf::from)
@@ -41,7 +48,8 @@ fn main() -> Result<(), String> {
     let views = scene_views(&ds, app.as_ref());
     let maps = runtime_scenes(&views, &Perturbation::default());
     let sim = SimulatedBackbone::new(&ds, load_world_files(&src)?, 0);
-    let models = LoadedModels::open(&bundle, lguvi_core::synth::APPEARANCE_DIM, true)?;
+    let models = LoadedModels::open(&bundle, lguvi_core::synth::APPEARANCE_DIM, true)
+        .map_err(|e| e.to_string())?;
     let split = Split::TestUnseen;
     let eps = &ds.splits[&split].episodes;
     println!(
@@ -78,7 +86,10 @@ fn main() -> Result<(), String> {
             &maps,
             &sim,
             with_models.then_some(&m),
-            &RunOptions { variant, log_features: false },
+            &RunOptions {
+                variant,
+                log_features: false,
+            },
             &|| {},
         )
         .map(|_| ())
@@ -88,7 +99,10 @@ fn main() -> Result<(), String> {
     let full = time(&|| run(Variant::Full, true))?;
     let n = eps.len() as f64;
     let per = |d: Duration| d.as_secs_f64() * 1e6 / n;
-    println!("{:<38} {:>9} {:>12} {:>9}", "phase", "total s", "µs/episode", "share");
+    println!(
+        "{:<38} {:>9} {:>12} {:>9}",
+        "phase", "total s", "µs/episode", "share"
+    );
     let rows = [
         ("backbone (coarse goal + Stage 2)", backbone),
         ("executor + features", plain.saturating_sub(backbone)),

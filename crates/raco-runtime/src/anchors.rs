@@ -209,7 +209,10 @@ mod tests {
         assert_eq!(any.len(), MAX_ANCHORS);
         assert_eq!(s.objects[any[1].index].id, 1);
         let off = idx.anchors(&s, [0.0, 0.0], Some(ObjectType::Car), false);
-        assert_eq!(off.iter().map(|a| a.index).collect::<Vec<_>>(), any.iter().map(|a| a.index).collect::<Vec<_>>());
+        assert_eq!(
+            off.iter().map(|a| a.index).collect::<Vec<_>>(),
+            any.iter().map(|a| a.index).collect::<Vec<_>>()
+        );
         assert!(off[0].type_match && !off[1].type_match);
     }
 
@@ -221,7 +224,11 @@ mod tests {
         assert_eq!(a.len(), 9);
         assert!(a[..3].iter().all(|x| x.type_match));
         assert!(a[3..].iter().all(|x| !x.type_match));
-        assert!(a[3..].windows(2).all(|w| w[0].distance_m <= w[1].distance_m));
+        assert!(
+            a[3..]
+                .windows(2)
+                .all(|w| w[0].distance_m <= w[1].distance_m)
+        );
     }
 
     #[test]
@@ -246,7 +253,10 @@ mod tests {
         // and the set is reproducible.
         assert_eq!(ids.len(), 32);
         assert_eq!(idx.anchors(&s, [0.0, 0.0], Some(ObjectType::Car), true), a);
-        assert_eq!(idx.count_within([0.0, 0.0], 10.5, Some(ObjectType::Car)), 40);
+        assert_eq!(
+            idx.count_within([0.0, 0.0], 10.5, Some(ObjectType::Car)),
+            40
+        );
         assert_eq!(idx.count_within([0.0, 0.0], 9.5, None), 0);
     }
 }

@@ -208,7 +208,11 @@ impl ReplayBackbone {
                 continue;
             }
             let r: BackboneRecord = serde_json::from_str(line).map_err(|e| {
-                format!("line {}: bad backbone record: {e}: {}", i + 1, path.display())
+                format!(
+                    "line {}: bad backbone record: {e}: {}",
+                    i + 1,
+                    path.display()
+                )
             })?;
             out.push(r);
         }
@@ -267,6 +271,8 @@ impl Backbone for ReplayBackbone {
     }
 
     fn text_feature(&self, ep: &RuntimeEpisode) -> Option<Vec<f32>> {
-        self.records.get(ep.key()).and_then(|r| r.text_feature.clone())
+        self.records
+            .get(ep.key())
+            .and_then(|r| r.text_feature.clone())
     }
 }

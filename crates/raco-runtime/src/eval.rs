@@ -52,7 +52,9 @@ impl Perturbation {
                 .parse()
                 .map_err(|_| format!("perturbation `{part}`: `{v}` is not a number"))?;
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("perturbation `{part}`: must be a finite number ≥ 0"));
+                return Err(format!(
+                    "perturbation `{part}`: must be a finite number ≥ 0"
+                ));
             }
             match k.trim() {
                 "delete" if v <= 1.0 => p.delete = v,
@@ -159,7 +161,14 @@ pub fn run_split(
             let m = maps
                 .get(&e.id.map_name)
                 .ok_or_else(|| RunError::UnknownMap(e.id.map_name.clone()))?;
-            let r = run_episode(&RuntimeEpisode::from_episode(e), w, m, backbone, models, opts);
+            let r = run_episode(
+                &RuntimeEpisode::from_episode(e),
+                w,
+                m,
+                backbone,
+                models,
+                opts,
+            );
             tick();
             r.map(|r| (e.id.clone(), r))
         })
@@ -201,7 +210,8 @@ pub struct TriggerRates {
 
 pub fn trigger_rates(runs: &[(EpisodeId, EpisodeRun)]) -> TriggerRates {
     let n = runs.len().max(1) as f64;
-    let rate = |f: &dyn Fn(&EpisodeRun) -> bool| runs.iter().filter(|(_, r)| f(r)).count() as f64 / n;
+    let rate =
+        |f: &dyn Fn(&EpisodeRun) -> bool| runs.iter().filter(|(_, r)| f(r)).count() as f64 / n;
     TriggerRates {
         episodes: runs.len(),
         pre: rate(&|r| r.pre.triggered),
@@ -229,7 +239,11 @@ pub fn path_change(base: &[EpisodeMetrics], other: &[EpisodeMetrics]) -> PathCha
         .collect();
     let n = d.len();
     let unchanged = d.iter().filter(|x| x.abs() < 1e-9).count();
-    let mean_m = if n > 0 { d.iter().sum::<f64>() / n as f64 } else { 0.0 };
+    let mean_m = if n > 0 {
+        d.iter().sum::<f64>() / n as f64
+    } else {
+        0.0
+    };
     d.sort_by(f64::total_cmp);
     let median_m = match n {
         0 => 0.0,

@@ -283,10 +283,18 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 pub fn similarity(scene: &SceneView, i: usize, text: Option<&[f32]>) -> f64 {
     match (scene.objects[i].appearance.as_deref(), text) {
         (Some(a), Some(t)) if a.len() == t.len() => {
-            let dot: f64 = a.iter().zip(t).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum();
+            let dot: f64 = a
+                .iter()
+                .zip(t)
+                .map(|(x, y)| f64::from(*x) * f64::from(*y))
+                .sum();
             let na: f64 = a.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
             let nt: f64 = t.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
-            if na > 0.0 && nt > 0.0 { dot / (na * nt) } else { 0.0 }
+            if na > 0.0 && nt > 0.0 {
+                dot / (na * nt)
+            } else {
+                0.0
+            }
         }
         _ => 0.0,
     }
@@ -372,7 +380,11 @@ impl EpisodeContext<'_> {
         let v = [
             n,
             matched.len() as f64,
-            if n > 0.0 { matched.len() as f64 / n } else { 0.0 },
+            if n > 0.0 {
+                matched.len() as f64 / n
+            } else {
+                0.0
+            },
             c[0],
             c[1],
             c[2],
@@ -415,7 +427,11 @@ impl EpisodeContext<'_> {
         let dl_rank = ranks(&st.d_landmark, false);
         let bsv: Vec<f64> = anchors
             .iter()
-            .map(|a| self.object_scores.get(&a.index).map_or(f64::NEG_INFINITY, |&x| f64::from(x)))
+            .map(|a| {
+                self.object_scores
+                    .get(&a.index)
+                    .map_or(f64::NEG_INFINITY, |&x| f64::from(x))
+            })
             .collect();
         let bs_rank = ranks(&bsv, true);
         let nm = self.nearest_match(anchors, g0).map(|x| x.0);
@@ -430,7 +446,11 @@ impl EpisodeContext<'_> {
             let row = [
                 a.distance_m,
                 d_rank[k],
-                if ds > 0.0 { (a.distance_m - dm) / ds } else { 0.0 },
+                if ds > 0.0 {
+                    (a.distance_m - dm) / ds
+                } else {
+                    0.0
+                },
                 ds_a,
                 ds_a - sg,
                 (bearing(o.reference) - bearing(g0)).cos(),
@@ -442,8 +462,12 @@ impl EpisodeContext<'_> {
                 t[3],
                 o.area_m2.max(1e-3).ln(),
                 o.dimension[2],
-                self.index.count_within(o.reference, 20.0, Some(o.object_type)) as f64 - 1.0,
-                self.index.count_within(o.reference, 40.0, Some(o.object_type)) as f64 - 1.0,
+                self.index
+                    .count_within(o.reference, 20.0, Some(o.object_type)) as f64
+                    - 1.0,
+                self.index
+                    .count_within(o.reference, 40.0, Some(o.object_type)) as f64
+                    - 1.0,
                 st.sim[k],
                 st.sim_rank[k],
                 if ss > 0.0 { (st.sim[k] - sm) / ss } else { 0.0 },
@@ -468,7 +492,12 @@ impl EpisodeContext<'_> {
 
     /// One selector token per anchor around `query` (the current position), row-major, and
     /// the token length.
-    pub fn selector_tokens(&self, anchors: &[Anchor], st: &AnchorStats, query: [f64; 2]) -> Vec<f32> {
+    pub fn selector_tokens(
+        &self,
+        anchors: &[Anchor],
+        st: &AnchorStats,
+        query: [f64; 2],
+    ) -> Vec<f32> {
         let dim = self.image_dim;
         let dq: Vec<f64> = anchors
             .iter()
@@ -492,7 +521,9 @@ impl EpisodeContext<'_> {
                 o.reference[1] - query[1],
                 o.area_m2.max(1e-3).ln(),
                 o.dimension[2],
-                self.index.count_within(o.reference, 20.0, Some(o.object_type)) as f64 - 1.0,
+                self.index
+                    .count_within(o.reference, 20.0, Some(o.object_type)) as f64
+                    - 1.0,
                 st.lookalikes[k],
                 b(a.type_match),
                 b(self.cue().is_none()),
@@ -553,7 +584,12 @@ fn softmax_entropy(v: &[f64]) -> f64 {
 }
 
 impl EpisodeContext<'_> {
-    pub fn boundary_gate(&self, anchors: &[Anchor], st: &AnchorStats, s: &BoundaryState<'_>) -> Vec<f32> {
+    pub fn boundary_gate(
+        &self,
+        anchors: &[Anchor],
+        st: &AnchorStats,
+        s: &BoundaryState<'_>,
+    ) -> Vec<f32> {
         let f = s.flight;
         let x1 = f.xy();
         let from = s.stage1_from.min(f.poses.len().saturating_sub(1));
@@ -695,7 +731,12 @@ pub fn m_geo(d_t: f64) -> f64 {
 
 impl EpisodeContext<'_> {
     /// One row per α in [`ALPHAS`], row-major.
-    pub fn terminal(&self, anchors: &[Anchor], st: &AnchorStats, s: &TerminalState<'_>) -> Vec<f32> {
+    pub fn terminal(
+        &self,
+        anchors: &[Anchor],
+        st: &AnchorStats,
+        s: &TerminalState<'_>,
+    ) -> Vec<f32> {
         let f = s.flight;
         let xt = f.xy();
         let a = &anchors[s.anchor];
@@ -781,7 +822,13 @@ mod tests {
 
     #[test]
     fn names_are_unique_and_ranks_normalised() {
-        for names in [PRE_GATE, PRE_RANKER, BOUNDARY_GATE, TERMINAL, SELECTOR_SCALARS] {
+        for names in [
+            PRE_GATE,
+            PRE_RANKER,
+            BOUNDARY_GATE,
+            TERMINAL,
+            SELECTOR_SCALARS,
+        ] {
             let set: std::collections::BTreeSet<_> = names.iter().collect();
             assert_eq!(set.len(), names.len());
         }

@@ -224,30 +224,51 @@ pub fn write_tables(
             .map_err(|e| format!("cannot write {}: {e}", dir.join(name).display()))
     };
     let ne = t.episode_ids.len();
-    write("pre_gate.npy", npy_f32(&[t.pre_gate.rows, t.pre_gate.cols], &t.pre_gate.data))?;
+    write(
+        "pre_gate.npy",
+        npy_f32(&[t.pre_gate.rows, t.pre_gate.cols], &t.pre_gate.data),
+    )?;
     write(
         "pre_ranker.npy",
         npy_f32(&[t.pre_ranker.rows, t.pre_ranker.cols], &t.pre_ranker.data),
     )?;
     write(
         "boundary_gate.npy",
-        npy_f32(&[t.boundary_gate.rows, t.boundary_gate.cols], &t.boundary_gate.data),
+        npy_f32(
+            &[t.boundary_gate.rows, t.boundary_gate.cols],
+            &t.boundary_gate.data,
+        ),
     )?;
-    write("terminal.npy", npy_f32(&[t.terminal.rows, t.terminal.cols], &t.terminal.data))?;
+    write(
+        "terminal.npy",
+        npy_f32(&[t.terminal.rows, t.terminal.cols], &t.terminal.data),
+    )?;
     write(
         "selector_tokens.npy",
         npy_f32(&[ne, t.selector_k, t.selector_t], &t.selector_tokens),
     )?;
-    write("selector_mask.npy", npy_i64(&[ne, t.selector_k], &t.selector_mask))?;
+    write(
+        "selector_mask.npy",
+        npy_i64(&[ne, t.selector_k], &t.selector_mask),
+    )?;
     write("selector_target.npy", npy_i64(&[ne], &t.selector_target))?;
     write("ne.npy", npy_f32(&[ne], &t.ne))?;
     write("s0.npy", npy_i64(&[ne], &t.s0))?;
     write("c0.npy", npy_i64(&[ne], &t.c0))?;
     write("teacher_class.npy", npy_i64(&[ne], &t.teacher_class))?;
     write("y_boundary.npy", npy_i64(&[ne], &t.y_boundary))?;
-    write("ranker_group.npy", npy_i64(&[t.ranker_group.len()], &t.ranker_group))?;
-    write("ranker_class.npy", npy_i64(&[t.ranker_class.len()], &t.ranker_class))?;
-    write("terminal_group.npy", npy_i64(&[t.terminal_group.len()], &t.terminal_group))?;
+    write(
+        "ranker_group.npy",
+        npy_i64(&[t.ranker_group.len()], &t.ranker_group),
+    )?;
+    write(
+        "ranker_class.npy",
+        npy_i64(&[t.ranker_class.len()], &t.ranker_class),
+    )?;
+    write(
+        "terminal_group.npy",
+        npy_i64(&[t.terminal_group.len()], &t.terminal_group),
+    )?;
     write(
         "terminal_outcome.npy",
         npy_i64(&[t.terminal_outcome.len()], &t.terminal_outcome),
@@ -259,15 +280,30 @@ pub fn write_tables(
     };
     let mut tables = BTreeMap::new();
     for (name, feats, rows, file) in [
-        ("pre_gate", names(features::PRE_GATE), t.pre_gate.rows, "pre_gate.npy"),
-        ("pre_ranker", names(features::PRE_RANKER), t.pre_ranker.rows, "pre_ranker.npy"),
+        (
+            "pre_gate",
+            names(features::PRE_GATE),
+            t.pre_gate.rows,
+            "pre_gate.npy",
+        ),
+        (
+            "pre_ranker",
+            names(features::PRE_RANKER),
+            t.pre_ranker.rows,
+            "pre_ranker.npy",
+        ),
         (
             "boundary_gate",
             names(features::BOUNDARY_GATE),
             t.boundary_gate.rows,
             "boundary_gate.npy",
         ),
-        ("terminal", names(features::TERMINAL), t.terminal.rows, "terminal.npy"),
+        (
+            "terminal",
+            names(features::TERMINAL),
+            t.terminal.rows,
+            "terminal.npy",
+        ),
     ] {
         let h = hash(&feats);
         let cols = feats.len();

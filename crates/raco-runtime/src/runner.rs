@@ -31,7 +31,9 @@ use crate::anchors::{Anchor, AnchorIndex};
 use crate::backbone::{Backbone, BackboneError, Stage2Action, Stage2Context};
 use crate::bundle::Bundle;
 use crate::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage, xy_dist};
-use crate::features::{self, ALPHAS, AnchorStats, BoundaryState, EpisodeContext, TerminalState, m_geo};
+use crate::features::{
+    self, ALPHAS, AnchorStats, BoundaryState, EpisodeContext, TerminalState, m_geo,
+};
 use crate::onnx::{ModelPool, OrtError};
 use crate::parser::{self, ParsedInstruction};
 use crate::view::{RuntimeEpisode, SceneView};
@@ -178,7 +180,22 @@ impl Variant {
 }
 
 /// The model names and kinds of a RACO bundle.
-pub const MODEL_NAMES: [&str; 5] = ["pre_gate", "pre_ranker", "boundary_gate", "terminal", "selector"];
+pub const MODEL_NAMES: [&str; 5] = [
+    "pre_gate",
+    "pre_ranker",
+    "boundary_gate",
+    "terminal",
+    "selector",
+];
+
+/// Why a bundle could not be used: refused (the caller's input) or ONNX Runtime failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelsError {
+    #[error(transparent)]
+    Bundle(#[from] crate::bundle::BundleError),
+    #[error(transparent)]
+    Onnx(#[from] OrtError),
+}
 
 /// A loaded, validated bundle with its sessions.
 pub struct LoadedModels {
@@ -196,22 +213,52 @@ impl LoadedModels {
         dir: &std::path::Path,
         image_dim: usize,
         require_all: bool,
-    ) -> Result<LoadedModels, String> {
+    ) -> Result<LoadedModels, ModelsError> {
         use crate::bundle::ExpectedModel;
         use crate::onnx::ModelKind;
         let sel = features::selector_features(image_dim);
         let sel_refs: Vec<&str> = sel.iter().map(String::as_str).collect();
         let expected = [
-            ExpectedModel { name: "pre_gate", kind: ModelKind::Classifier, features: features::PRE_GATE, required: require_all },
-            ExpectedModel { name: "pre_ranker", kind: ModelKind::Classifier, features: features::PRE_RANKER, required: require_all },
-            ExpectedModel { name: "boundary_gate", kind: ModelKind::Classifier, features: features::BOUNDARY_GATE, required: require_all },
-            ExpectedModel { name: "terminal", kind: ModelKind::Classifier, features: features::TERMINAL, required: require_all },
-            ExpectedModel { name: "selector", kind: ModelKind::TokenScorer, features: &sel_refs, required: require_all },
+            ExpectedModel {
+                name: "pre_gate",
+                kind: ModelKind::Classifier,
+                features: features::PRE_GATE,
+                required: require_all,
+            },
+            ExpectedModel {
+                name: "pre_ranker",
+                kind: ModelKind::Classifier,
+                features: features::PRE_RANKER,
+                required: require_all,
+            },
+            ExpectedModel {
+                name: "boundary_gate",
+                kind: ModelKind::Classifier,
+                features: features::BOUNDARY_GATE,
+                required: require_all,
+            },
+            ExpectedModel {
+                name: "terminal",
+                kind: ModelKind::Classifier,
+                features: features::TERMINAL,
+                required: require_all,
+            },
+            ExpectedModel {
+                name: "selector",
+                kind: ModelKind::TokenScorer,
+                features: &sel_refs,
+                required: require_all,
+            },
         ];
-        let bundle = Bundle::load(dir, &expected).map_err(|e| e.to_string())?;
-        let pool = bundle.open_pool().map_err(|e| e.to_string())?;
+        let bundle = Bundle::load(dir, &expected)?;
+        let pool = bundle.open_pool()?;
         let thresholds = Thresholds::from_bundle(&bundle);
-        Ok(LoadedModels { bundle, pool, thresholds, selector_features: sel })
+        Ok(LoadedModels {
+            bundle,
+            pool,
+            thresholds,
+            selector_features: sel,
+        })
     }
 
     /// The names of the models present.
@@ -357,7 +404,10 @@ impl RuntimeScene {
 
 /// Whether the pre-stage correction is accepted (Γ_pre of S1.2).
 pub fn pre_accept(rho: f64, u_top: f64, u_margin: f64, shift_m: f64, th: &Thresholds) -> bool {
-    rho >= th.pre_gate && u_top >= th.pre_rank && u_margin >= th.pre_margin && shift_m <= PRE_MAX_SHIFT_M
+    rho >= th.pre_gate
+        && u_top >= th.pre_rank
+        && u_margin >= th.pre_margin
+        && shift_m <= PRE_MAX_SHIFT_M
 }
 
 /// The `top_score` picker: the best-scoring anchor at most 80 m from the UAV (ties → first).
@@ -412,7 +462,11 @@ fn argmax_margin(u: &[f64]) -> Option<(usize, f64, f64)> {
         .filter(|(k, _)| *k != b)
         .map(|(_, &x)| x)
         .fold(f64::NEG_INFINITY, f64::max);
-    let margin = if second.is_finite() { u[b] - second } else { u[b] };
+    let margin = if second.is_finite() {
+        u[b] - second
+    } else {
+        u[b]
+    };
     Some((b, u[b], margin))
 }
 
@@ -421,7 +475,11 @@ fn landmarks(scene: &SceneView, parsed: &ParsedInstruction) -> Vec<usize> {
     if parsed.proper_names.is_empty() {
         return Vec::new();
     }
-    let names: Vec<String> = parsed.proper_names.iter().map(|n| n.to_lowercase()).collect();
+    let names: Vec<String> = parsed
+        .proper_names
+        .iter()
+        .map(|n| n.to_lowercase())
+        .collect();
     scene
         .objects
         .iter()
@@ -472,7 +530,10 @@ pub fn run_episode(
     let st: AnchorStats = ctx.anchor_stats(&anchors);
     let mut log = FeatureLog {
         anchor_ids: anchors.iter().map(|a| scene.objects[a.index].id).collect(),
-        anchor_refs: anchors.iter().map(|a| scene.objects[a.index].reference).collect(),
+        anchor_refs: anchors
+            .iter()
+            .map(|a| scene.objects[a.index].reference)
+            .collect(),
         ..FeatureLog::default()
     };
     let th = models.map_or_else(Thresholds::default, |m| m.thresholds);
@@ -486,7 +547,11 @@ pub fn run_episode(
             .iter()
             .enumerate()
             .filter(|(_, a)| a.type_match || parsed.cue.is_none())
-            .min_by(|x, y| x.1.distance_m.total_cmp(&y.1.distance_m).then(x.0.cmp(&y.0)));
+            .min_by(|x, y| {
+                x.1.distance_m
+                    .total_cmp(&y.1.distance_m)
+                    .then(x.0.cmp(&y.0))
+            });
         if let Some((k, a)) = nearest {
             pre.anchor = Some(k);
             pre.shift_m = a.distance_m;
@@ -632,20 +697,26 @@ pub fn run_episode(
             let rows = ctx.terminal(&anchors, &st, &tstate);
             let toward = |mv: f64| {
                 if d_t > 0.0 {
-                    [xt[0] + mv * (pa[0] - xt[0]) / d_t, xt[1] + mv * (pa[1] - xt[1]) / d_t]
+                    [
+                        xt[0] + mv * (pa[0] - xt[0]) / d_t,
+                        xt[1] + mv * (pa[1] - xt[1]) / d_t,
+                    ]
                 } else {
                     xt
                 }
             };
             if opts.log_features {
-                log.terminal_endpoints = ALPHAS.iter().map(|&a| toward(terminal_move(d_t, a))).collect();
+                log.terminal_endpoints = ALPHAS
+                    .iter()
+                    .map(|&a| toward(terminal_move(d_t, a)))
+                    .collect();
             }
             let choice: Option<(usize, f64, bool)> = match terminal_mode {
                 TerminalMode::ScaleAdaptive => match models.filter(|m| m.has("terminal")) {
                     Some(m) => {
-                        let p = m
-                            .pool
-                            .with(|w| w.predict_proba("terminal", &rows, features::TERMINAL.len()))?;
+                        let p = m.pool.with(|w| {
+                            w.predict_proba("terminal", &rows, features::TERMINAL.len())
+                        })?;
                         let scores: Vec<f64> = p
                             .iter()
                             .map(|&x| logit(f64::from(x)) - logit(th.terminal_prob))
@@ -749,7 +820,10 @@ mod tests {
 
     #[test]
     fn boundary_picker_respects_80m() {
-        assert_eq!(boundary_pick(&[0.9, 0.5, 0.7], &[80.01, 10.0, 80.0]), Some(2));
+        assert_eq!(
+            boundary_pick(&[0.9, 0.5, 0.7], &[80.01, 10.0, 80.0]),
+            Some(2)
+        );
         assert_eq!(boundary_pick(&[0.9], &[81.0]), None);
         assert_eq!(boundary_pick(&[0.5, 0.5], &[1.0, 1.0]), Some(0));
         assert_eq!(boundary_pick(&[], &[]), None);
@@ -770,7 +844,10 @@ mod tests {
         assert!(terminal_move(30.0, 1.25) <= 30.0);
         assert_eq!(terminal_choose(&[0.1, 0.3, 0.3, -1.0, 0.0], 0.0), (1, true));
         assert_eq!(terminal_choose(&[0.4, 0.3, 0.1, 0.2, 0.0], 0.0), (0, false));
-        assert_eq!(terminal_choose(&[-0.4, -0.3, -0.1, -0.2, -0.5], 0.0), (2, false));
+        assert_eq!(
+            terminal_choose(&[-0.4, -0.3, -0.1, -0.2, -0.5], 0.0),
+            (2, false)
+        );
     }
 
     #[test]

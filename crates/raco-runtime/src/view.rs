@@ -194,7 +194,12 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
         appearance: Vec<f32>,
     }
     let parsed: BTreeMap<String, BTreeMap<String, Entry>> = serde_json::from_slice(&bytes)
-        .map_err(|e| format!("bad appearance file: {e}: {}", src.display(paths::APPEARANCE)))?;
+        .map_err(|e| {
+            format!(
+                "bad appearance file: {e}: {}",
+                src.display(paths::APPEARANCE)
+            )
+        })?;
     let mut out = AppearanceTable::new();
     for (map, objs) in parsed {
         let mut m = BTreeMap::new();

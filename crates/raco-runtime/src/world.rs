@@ -7,23 +7,24 @@
 //!
 //! # Error structure (calibrated to the paper's diagnosis, Fig. 1)
 //! Coarse goal g0, per episode (stream `sim-coarse/{key}` of the backbone seed):
-//! - *far-off* (p = 0.12 seen, 0.20 unseen): near a wrong landmark, an object 80–250 m away;
+//! - *far-off* (p = 0.15 seen, 0.22 unseen): near a wrong landmark, an object 80–250 m away;
 //! - *drift* to a same-category look-alike within 60 m of the target: one sharing every
-//!   attribute the instruction describes. With `n` look-alikes, p = min(0.65, (0.06 + 0.06 n)
-//!   × (1 + 0.4 u)) where u = 1 on unseen maps; nearer look-alikes are likelier;
-//! - otherwise *near-correct*: the target's centre plus Gaussian noise, σ = 10 m seen, 14 m
+//!   attribute the instruction describes. With `n` look-alikes, p = min(0.65, (0.10 + 0.07 n)
+//!   × (1 + 0.6 u)) where u = 1 on unseen maps; nearer look-alikes are likelier;
+//! - otherwise *near-correct*: the target's centre plus Gaussian noise, σ = 10 m seen, 16 m
 //!   unseen, per axis.
 //!
 //! The object scores it reports are its noisy image–text match for the objects of the cue's
 //! type within 50 m of g0.
 //!
-//! Stage 2, from the handoff h (stream `sim-stage2/{key}/{h}`, so the same handoff gives the
-//! same decision): it perceives the objects of the cue's type (any type without a cue) within
+//! Stage 2, from the handoff h (perception noise from stream `sim-stage2/{key}/{h}`: the same
+//! handoff sees the same images): it perceives the objects of the cue's type (any type without a cue) within
 //! the 45 m camera footprint, each through its image feature plus observation noise (σ = 0.25
 //! seen, 0.35 unseen, of a unit vector's norm), scores cos(observation, text) − 0.35 · d/45 m
-//! and flies toward the best; it stops at a residual from that object: within |N(0, 8 m)|
-//! (capped at 19 m) with p = 0.42 seen / 0.36 unseen; otherwise a near-miss, uniform in
-//! 18–40 m, with p = 0.35; otherwise it wanders off, 40–80 m away; always on the side it came
+//! and flies toward the best; it stops (stream `sim-stop/{key}/{object}`: the same choice stops
+//! the same way from any handoff) at a residual from that object: within |N(0, 8 m)|
+//! (capped at 19 m) with p = 0.58 seen / 0.47 unseen; otherwise a near-miss, uniform in
+//! 18–40 m, with p = 0.3; otherwise it wanders off, 40–80 m away; always on the side it came
 //! from (± N(0, 40°)). Nothing perceived: it stops where it is.
 //!
 //! The text feature is a CLIP-like encoding: the unit sum of the world's directions of the
@@ -66,8 +67,13 @@ pub fn load_world_files(src: &dyn FileSource) -> Result<Option<(AttributeTable, 
     struct Manifest {
         seed: u64,
     }
-    let parsed: BTreeMap<String, BTreeMap<String, Entry>> = serde_json::from_slice(&app)
-        .map_err(|e| format!("bad appearance file: {e}: {}", src.display(paths::APPEARANCE)))?;
+    let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
+        serde_json::from_slice(&app).map_err(|e| {
+            format!(
+                "bad appearance file: {e}: {}",
+                src.display(paths::APPEARANCE)
+            )
+        })?;
     let man: Manifest = serde_json::from_slice(&man).map_err(|e| {
         format!(
             "bad generator manifest: {e}: {}",
@@ -116,17 +122,17 @@ pub struct SimParams {
 impl Default for SimParams {
     fn default() -> Self {
         SimParams {
-            p_far: [0.12, 0.20],
-            drift_base: 0.06,
-            drift_per_lookalike: 0.06,
-            drift_unseen_factor: 0.4,
+            p_far: [0.15, 0.22],
+            drift_base: 0.10,
+            drift_per_lookalike: 0.07,
+            drift_unseen_factor: 0.6,
             drift_max: 0.65,
-            goal_sigma_m: [10.0, 14.0],
+            goal_sigma_m: [10.0, 16.0],
             obs_noise: [0.25, 0.35],
             distance_penalty: 0.35,
-            p_close_stop: [0.42, 0.36],
+            p_close_stop: [0.58, 0.47],
             close_sigma_m: 8.0,
-            p_near_miss: [0.35, 0.35],
+            p_near_miss: [0.3, 0.3],
             near_miss_m: [18.0, 40.0],
             wander_m: [40.0, 80.0],
         }
@@ -313,7 +319,10 @@ impl SimulatedBackbone {
                 Some(&j) => scene.objects[j].reference,
                 None => {
                     let a = rng.range(0.0, std::f64::consts::TAU);
-                    [t.target_xy[0] + 150.0 * a.cos(), t.target_xy[1] + 150.0 * a.sin()]
+                    [
+                        t.target_xy[0] + 150.0 * a.cos(),
+                        t.target_xy[1] + 150.0 * a.sin(),
+                    ]
                 }
             };
             return Ok((
@@ -420,6 +429,12 @@ impl SimulatedBackbone {
         let Some((_, j)) = best else {
             return Ok(None);
         };
+        // How the local policy stops at an object is a property of (episode, object), not of
+        // the exact handoff: the same choice gives the same stop wherever Stage 2 began.
+        let mut rng = Rng::derive(
+            self.seed,
+            &format!("sim-stop/{}/{}", ep.key(), scene.objects[j].id),
+        );
         let c = scene.objects[j].reference;
         let r = if rng.bernoulli(p.p_close_stop[u]) {
             (p.close_sigma_m * rng.normal()).abs().min(19.0)

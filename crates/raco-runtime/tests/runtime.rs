@@ -114,7 +114,14 @@ fn leakage_case(variant: Variant, models: Option<&Models<'_>>) {
     // The scramble really changes what ground truth says...
     let ids_a: Vec<_> = original.iter().map(|r| r.0.clone()).collect();
     let truth_b = &scrambled.splits[&split].episodes;
-    assert!(ids_a.iter().zip(truth_b).filter(|(a, b)| **a != b.id).count() > ids_a.len() / 2);
+    assert!(
+        ids_a
+            .iter()
+            .zip(truth_b)
+            .filter(|(a, b)| **a != b.id)
+            .count()
+            > ids_a.len() / 2
+    );
     // ...and the simulated world (which reads it) would behave differently on it...
     let sim_b = SimulatedBackbone::new(&scrambled, None, 3);
     let moved = run(&w, &scrambled, split, &sim_b, models, variant);
@@ -148,7 +155,11 @@ fn same_bytes_at_any_thread_count() {
     let w = world();
     let m = bundle();
     let models = m.as_ref().map(LoadedModels::models);
-    for variant in [Variant::Base, Variant::NearestTypeGeometryTerminal, Variant::Full] {
+    for variant in [
+        Variant::Base,
+        Variant::NearestTypeGeometryTerminal,
+        Variant::Full,
+    ] {
         let models = if variant.needs_models() {
             models.as_ref()
         } else {

@@ -22,7 +22,8 @@ BOUNDARY_PRECISION_MIN = 0.75
 BOUNDARY_NO_HARM_MIN = 0.975
 BOUNDARY_COVERAGE = (0.05, 0.12)
 
-TERMINAL_GRID = tuple(round(0.05 + 0.01 * i, 2) for i in range(91))
+# 0.05 … 0.95 by 0.01, then 0.955 … 0.995 by 0.005: a strong scorer needs the top end.
+TERMINAL_GRID = tuple(round(0.05 + 0.01 * i, 2) for i in range(91)) + tuple(round(0.955 + 0.005 * i, 3) for i in range(9))
 TERMINAL_MAX_RATE = 0.321
 TERMINAL_NO_HARM_MIN = 0.937
 ALPHAS = (0.0, 0.5, 0.75, 1.0, 1.25)

@@ -72,9 +72,10 @@ class DataArgs:
         return args
 
 
-def run_features(cli: str, out: Path, data: DataArgs, bundle: Path | None) -> None:
-    """`raco-cli features --split train_seen` into `out`, without a bundle or with a partial one."""
-    cmd = [cli, "features", "--split", "train_seen", "--out", str(out)]
+def run_features(cli: str, out: Path, data: DataArgs, bundle: Path | None, variant: str = "base") -> None:
+    """`raco-cli features --split train_seen --variant V` into `out`, without a bundle or with a
+    partial one (whose models then act as the variant says, or run in shadow mode)."""
+    cmd = [cli, "features", "--split", "train_seen", "--variant", variant, "--out", str(out)]
     cmd += ["--no-bundle"] if bundle is None else ["--bundle", str(bundle)]
     cmd += data.cli_args()
     print("$ " + " ".join(cmd), file=sys.stderr)

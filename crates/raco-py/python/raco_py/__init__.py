@@ -1,0 +1,32 @@
+"""LG-UVI and the RACO runtime from Python.
+
+``Dataset`` loads CityNav/CityRefer data (a directory in the real layout, or the embedded
+synthetic dataset), builds LG-UVI records and Table 1, and scores trajectories. ``Runtime``
+flies a split online with a backbone (the simulated one, recorded outputs, or any Python
+object following the backbone protocol) and an optional model bundle, scores the runs, and
+exports the runtime's feature tables and offline labels as numpy arrays.
+
+Bad input raises ``InputError`` (a ``ValueError``) with one line naming the file, record and
+field; failures while running raise ``RacoError`` (a ``RuntimeError``). The GIL is released
+around parallel work.
+"""
+
+from raco_py.backbone import Backbone
+from raco_py._native import (
+    Dataset,
+    InputError,
+    RacoError,
+    Runtime,
+    SceneInfo,
+    __version__,
+)
+
+__all__ = [
+    "Backbone",
+    "Dataset",
+    "InputError",
+    "RacoError",
+    "Runtime",
+    "SceneInfo",
+    "__version__",
+]

@@ -1,0 +1,234 @@
+"""Type stubs of the native module ``raco_py._native`` (re-exported by ``raco_py``)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Literal, Mapping, Optional, Sequence, TypedDict, Union, overload
+
+import numpy as np
+import numpy.typing as npt
+
+from raco_py.backbone import Backbone
+
+__version__: str
+
+class InputError(ValueError):
+    """Bad input: a dataset, bundle, trajectory or name the library refuses.
+
+    The message is one line naming the file, record and field (e.g. a bundle folder without
+    ``manifest.json``, an unknown split or variant, a trajectory point with a NaN).
+    """
+
+class RacoError(RuntimeError):
+    """Running failed: ONNX Runtime, a backbone, or an internal error.
+
+    When a Python backbone raised, the message is ``backbone NAME: ExcType: message`` and the
+    original exception is ``__cause__``.
+    """
+
+SplitName = Literal["train_seen", "val_seen", "val_unseen", "test_unseen"]
+ProfileName = Literal["hett_2d", "citynav_mgp", "citynav_vlnce", "diagnostic_3d"]
+VariantName = Literal[
+    "base",
+    "pre-only",
+    "boundary-only",
+    "pre+boundary",
+    "full",
+    "full-no-type-filter",
+    "terminal-none",
+    "action-len-21",
+    "fixed-5m",
+    "scale-adaptive",
+    "nearest-type",
+    "nearest-type+geometry-terminal",
+]
+PathLike = Union[str, "os.PathLike[str]"]
+Points = Union[npt.NDArray[np.floating[Any]], Sequence[Sequence[float]]]
+
+class TrajectoryEntry(TypedDict, total=False):
+    """Only ``trajectory`` is required; columns beyond x, y, z (yaw, ...) are ignored."""
+
+    trajectory: Points
+    predicted_object_id: Optional[int]
+    stage_boundaries: Sequence[int]
+    extra: Any
+
+Trajectories = Union[
+    Mapping[Union[str, tuple[str, int, int]], Union[TrajectoryEntry, Points]],
+    PathLike,
+]
+
+class Dataset:
+    """A loaded CityNav/CityRefer dataset (the evaluation side: ground truth included)."""
+
+    @staticmethod
+    def embedded(seed: int = 0, scale: float = 0.1) -> Dataset:
+        """The embedded synthetic dataset, generated in memory in the real layout."""
+
+    @staticmethod
+    def load(
+        path: PathLike,
+        skip_bad_records: bool = False,
+        marker_filter: bool = True,
+        legacy_instruction: bool = False,
+    ) -> Dataset:
+        """A directory in the CityNav/CityRefer layout (only the split files present are
+        loaded). A malformed record raises ``InputError`` unless ``skip_bad_records``, which
+        lists it in ``issues``. ``marker_filter`` is CityNav's (drop markers > 30 m off)."""
+
+    @property
+    def source(self) -> str:
+        """The directory, or ``embedded(seed=…, scale=…)``."""
+    @property
+    def data_hash(self) -> str:
+        """sha256 of the files read (recorded in every result)."""
+    @property
+    def splits(self) -> list[str]: ...
+    @property
+    def maps(self) -> list[str]: ...
+    @property
+    def issues(self) -> list[str]:
+        """Skipped bad records, one line each (file, record, field)."""
+    def accounting(self) -> dict[str, dict[str, int]]:
+        """Per split: ``records_read``, ``marker_filtered``, ``bad_records_skipped``,
+        ``episodes``."""
+    def episodes(self, split: SplitName) -> list[dict[str, Any]]:
+        """Episodes in split-file order: ``episode_id`` (tuple repr), ``key`` (the runtime's
+        opaque key), ``split``, ``map_name``, ``object_id``, ``desc_id``, ``record_index``,
+        ``instruction``, ``start_xyz``, ``start_yaw_rad``, ``target_xyz``,
+        ``dist_marker_to_target_m``."""
+    @overload
+    def table1(
+        self, pool_seed: int = 0, max_hard_distractors: int = 15, text: Literal[False] = False
+    ) -> list[dict[str, Any]]: ...
+    @overload
+    def table1(
+        self, pool_seed: int = 0, max_hard_distractors: int = 15, *, text: Literal[True]
+    ) -> str: ...
+    def lguvi_records(
+        self,
+        split: SplitName,
+        pool_seed: int = 0,
+        max_hard_distractors: int = 15,
+        zone_geometry: bool = True,
+    ) -> list[dict[str, Any]]:
+        """The LG-UVI records (lines of ``lguvi_{split}.jsonl``): candidate pool, hard
+        distractors, zone."""
+    def teacher_trajectories(self, split: SplitName) -> dict[str, dict[str, Any]]:
+        """The human flights (marker appended) in the form ``score`` takes."""
+    def score(
+        self,
+        split: SplitName,
+        trajectories: Trajectories,
+        method: Optional[str] = None,
+        profile: ProfileName = "hett_2d",
+        bootstrap: int = 1000,
+        bootstrap_seed: int = 0,
+        allow_missing: bool = False,
+        pool_seed: int = 0,
+        max_hard_distractors: int = 15,
+    ) -> dict[str, Any]:
+        """Scores trajectories: a dict keyed by episode id (tuple repr or tuple) or a path to
+        a native JSONL / CityNav result JSON. Returns the result file as a dict: ``meta``,
+        ``aggregate`` {metric: {mean, ci95}}, ``per_type``, ``episodes`` (per-episode
+        records in split order)."""
+
+class SceneInfo:
+    """The target-agnostic map of one scene (what a backbone sees)."""
+
+    @property
+    def map_name(self) -> str: ...
+    @property
+    def flight_z(self) -> float:
+        """Ground level + 50 m."""
+    @property
+    def image_dim(self) -> int: ...
+    def __len__(self) -> int: ...
+    @property
+    def ids(self) -> npt.NDArray[np.int64]: ...
+    @property
+    def categories(self) -> list[str]: ...
+    @property
+    def names(self) -> list[str]: ...
+    @property
+    def positions(self) -> npt.NDArray[np.float64]:
+        """(n, 3) centres."""
+    @property
+    def dimensions(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def references(self) -> npt.NDArray[np.float64]:
+        """(n, 2) reference points p(a)."""
+    @property
+    def appearance(self) -> Optional[npt.NDArray[np.float32]]:
+        """(n, image_dim) image features, or None."""
+    def index_of(self, object_id: int) -> Optional[int]: ...
+    def objects(self) -> list[dict[str, Any]]: ...
+
+class Runtime:
+    """The RACO runtime on a dataset with a backbone and an optional model bundle."""
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        bundle: Optional[PathLike] = None,
+        backbone: Union[str, Backbone, None] = None,
+        sim_seed: int = 0,
+        perturb: str = "none",
+        perturb_seed: int = 0,
+        require_all_models: bool = False,
+        threads: Optional[int] = None,
+    ) -> None:
+        """``backbone``: ``"simulated"`` (default), ``"replay:FILE"`` or a Python object
+        (``Backbone``). ``bundle``: a model-bundle folder (``manifest.json`` + ONNX); partial
+        bundles load unless ``require_all_models``. ``perturb``: RACO's runtime map only
+        (``delete=0.1``, ``position=5``, ``category=0.2``). ``threads``: a pool of its own
+        (results do not depend on it)."""
+    @property
+    def dataset(self) -> Dataset: ...
+    @property
+    def backbone(self) -> str:
+        """Label, e.g. ``simulated-hett (seed 0)`` or ``python (NAME)``."""
+    @property
+    def backbone_object(self) -> Optional[Backbone]: ...
+    @property
+    def bundle(self) -> Optional[str]: ...
+    @property
+    def models(self) -> list[str]:
+        """Models of the bundle the runtime uses."""
+    @property
+    def thresholds(self) -> dict[str, float]: ...
+    @property
+    def bundle_provenance(self) -> Optional[dict[str, Any]]: ...
+    @property
+    def image_dim(self) -> int: ...
+    @property
+    def perturb(self) -> str: ...
+    @staticmethod
+    def variants() -> list[str]: ...
+    def scene(self, map_name: str, runtime: bool = False) -> SceneInfo:
+        """The clean map the backbone sees, or RACO's (perturbed) map with ``runtime=True``."""
+    def run(self, split: SplitName, variant: VariantName = "full") -> list[dict[str, Any]]:
+        """One dict per episode in split order: ``episode_id``, ``key``, ``cue``, ``g0``,
+        ``stage1_goal``, ``pre``/``boundary``/``terminal`` decisions, ``handoff``,
+        ``trajectory``, ``stage_boundaries``, ``actions_used``, ``path_length_m``."""
+    def evaluate(
+        self,
+        split: SplitName,
+        variant: VariantName = "full",
+        profile: ProfileName = "hett_2d",
+        bootstrap: int = 1000,
+        bootstrap_seed: int = 0,
+    ) -> dict[str, Any]:
+        """Base and ``variant`` scored: ``scores`` {base, variant}, ``paired_vs_base``,
+        ``trigger_rates``, ``path_change_vs_base``, ``diagnosis_base``,
+        ``diagnosis_variant``, ``meta``."""
+    def feature_tables(self, split: SplitName = "train_seen") -> dict[str, Any]:
+        """Training tables from base runs (``raco-cli features``): float32 ``pre_gate``,
+        ``pre_ranker``, ``boundary_gate``, ``terminal`` [rows, features],
+        ``selector_tokens`` [E, 32, T], ``ne`` [E]; int64 ``selector_mask`` [E, 32],
+        ``selector_target``, ``s0``, ``c0``, ``teacher_class``, ``y_boundary`` [E],
+        ``ranker_group``, ``ranker_class``, ``terminal_group``, ``terminal_outcome``;
+        ``episode_ids``; ``features`` and ``schema_hash`` {pre_gate, pre_ranker,
+        boundary_gate, terminal, selector}; ``meta``."""
+    def schema(self) -> dict[str, Any]:
+        """``{"features": {table: [names]}, "schema_hash": {table: hash}, "image_dim": d}``."""

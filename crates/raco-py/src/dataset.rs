@@ -1,0 +1,458 @@
+//! `raco_py.Dataset`: a loaded CityNav/CityRefer dataset (a directory in the real layout, or
+//! the embedded generator in memory), its LG-UVI records, Table 1 and the scorer.
+//!
+//! This is the evaluation side: episodes carry their ground truth here. The runtime
+//! ([`crate::runtime`]) sees only the observable fields.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split};
+use lguvi_core::loader::{BadRecordPolicy, LoadOptions, load_dataset};
+use lguvi_core::metrics::Profile;
+use lguvi_core::model::{Dataset, Episode, EpisodeId, Split};
+use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
+use lguvi_core::source::{DirSource, FileSource, paths};
+use lguvi_core::stats::Bootstrap;
+use lguvi_core::summary::{split_stats, table1};
+use lguvi_core::synth::{SynthConfig, generate};
+use lguvi_core::trajectories::{MethodTrajectory, TrajectorySet, load_trajectories, teacher};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString, PyTuple};
+use raco_runtime::view::{AppearanceTable, load_appearance, runtime_key};
+use raco_runtime::world::{AttributeTable, load_world_files};
+use serde::Serialize;
+
+use crate::convert::{points_array, to_py, trajectory_points};
+use crate::error::{Error, Result};
+
+/// A split name as the library knows it.
+pub fn parse_split(s: &str) -> Result<Split> {
+    Split::parse(s).ok_or_else(|| {
+        Error::input(format!(
+            "unknown split `{s}` (train_seen, val_seen, val_unseen, test_unseen)"
+        ))
+    })
+}
+
+fn parse_profile(s: &str) -> Result<Profile> {
+    Profile::parse(s).ok_or_else(|| {
+        Error::input(format!(
+            "unknown profile `{s}` (hett_2d, citynav_mgp, citynav_vlnce, diagnostic_3d)"
+        ))
+    })
+}
+
+/// A loaded dataset with what the runtime needs from its files (appearance vectors, the
+/// simulated world's attributes), read once at load.
+#[pyclass(name = "Dataset", module = "raco_py", frozen)]
+pub struct PyDataset {
+    pub ds: Dataset,
+    pub scenes: PreparedScenes,
+    pub appearance: Option<AppearanceTable>,
+    pub world_files: Option<(AttributeTable, u64)>,
+}
+
+impl PyDataset {
+    fn from_source(ds: Dataset, src: &dyn FileSource) -> Result<PyDataset> {
+        let appearance = load_appearance(src).map_err(Error::Input)?;
+        let world_files = load_world_files(src).map_err(Error::Input)?;
+        let scenes = PreparedScenes::new(&ds);
+        Ok(PyDataset {
+            ds,
+            scenes,
+            appearance,
+            world_files,
+        })
+    }
+
+    /// The episodes of a loaded split.
+    pub fn split_episodes(&self, split: &str) -> Result<(Split, &[Episode])> {
+        let s = parse_split(split)?;
+        let eps = self.ds.splits.get(&s).ok_or_else(|| {
+            Error::input(format!(
+                "split {s} is not in the dataset ({})",
+                self.ds.source
+            ))
+        })?;
+        Ok((s, eps.episodes.as_slice()))
+    }
+
+    pub fn score_file(
+        &self,
+        split: Split,
+        trajs: &TrajectorySet,
+        method: &str,
+        opts: &ScoreOptions,
+    ) -> Result<ScoreFile> {
+        let mut f = score_split(&self.ds, &self.scenes, split, trajs, method, opts)?;
+        f.meta.tool = "raco_py".into();
+        Ok(f)
+    }
+}
+
+fn build_config(pool_seed: u64, max_hard_distractors: usize) -> BuildConfig {
+    BuildConfig {
+        seed: pool_seed,
+        max_hard_distractors,
+        ..BuildConfig::default()
+    }
+}
+
+#[derive(Serialize)]
+struct Accounting {
+    records_read: usize,
+    marker_filtered: usize,
+    bad_records_skipped: usize,
+    episodes: usize,
+}
+
+/// The dict of one episode (ground truth included: this is the evaluation side).
+fn episode_dict<'py>(py: Python<'py>, e: &Episode) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("episode_id", e.id.to_string())?;
+    d.set_item("key", runtime_key(e))?;
+    d.set_item("split", e.split.as_str())?;
+    d.set_item("map_name", &e.id.map_name)?;
+    d.set_item("object_id", e.id.object_id)?;
+    d.set_item("desc_id", e.id.desc_id)?;
+    d.set_item("record_index", e.record_index)?;
+    d.set_item("instruction", &e.instruction)?;
+    d.set_item("start_xyz", e.start_pose().xyz.to_vec())?;
+    d.set_item("start_yaw_rad", e.start_pose().yaw_rad)?;
+    d.set_item("target_xyz", e.target_position.to_vec())?;
+    d.set_item("dist_marker_to_target_m", e.dist_marker_to_target)?;
+    Ok(d)
+}
+
+/// An episode key: the tuple repr string, or a (map_name, object_id, desc_id) tuple.
+fn episode_key(k: &Bound<'_, PyAny>) -> Result<EpisodeId> {
+    if let Ok(s) = k.cast::<PyString>() {
+        let s = s.to_str()?;
+        return EpisodeId::parse_tuple_repr(s)
+            .ok_or_else(|| Error::input(format!("not an episode tuple repr: {s:?}")));
+    }
+    if let Ok(t) = k.cast::<PyTuple>()
+        && let Ok((map_name, object_id, desc_id)) = t.extract::<(String, i64, i64)>()
+    {
+        return Ok(EpisodeId {
+            map_name,
+            object_id,
+            desc_id,
+        });
+    }
+    Err(Error::input(format!(
+        "trajectory key {}: expected an episode tuple repr string or a (map_name, object_id, desc_id) tuple",
+        k.repr().map(|r| r.to_string()).unwrap_or_default()
+    )))
+}
+
+/// `{episode: {"trajectory": points, "predicted_object_id": id?, "stage_boundaries": [...]?}}`,
+/// or `{episode: points}`.
+fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
+    let mut set = TrajectorySet {
+        format: "python",
+        source: "python dict".into(),
+        ..TrajectorySet::default()
+    };
+    for (k, v) in d.iter() {
+        let id = episode_key(&k)?;
+        let what = format!("trajectory of episode {id}");
+        let (points, predicted, stages) = if let Ok(entry) = v.cast::<PyDict>() {
+            for key in entry.keys() {
+                let key: String = key.extract().unwrap_or_default();
+                if !matches!(
+                    key.as_str(),
+                    "trajectory" | "predicted_object_id" | "stage_boundaries" | "extra"
+                ) {
+                    return Err(Error::input(format!(
+                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, extra)"
+                    )));
+                }
+            }
+            let t = entry
+                .get_item("trajectory")?
+                .ok_or_else(|| Error::input(format!("{what}: missing field `trajectory`")))?;
+            let predicted = match entry.get_item("predicted_object_id")? {
+                Some(p) if !p.is_none() => Some(p.extract::<i64>().map_err(|_| {
+                    Error::input(format!(
+                        "{what}, field `predicted_object_id`: expected an integer or None"
+                    ))
+                })?),
+                _ => None,
+            };
+            let stages = match entry.get_item("stage_boundaries")? {
+                Some(s) if !s.is_none() => s.extract::<Vec<usize>>().map_err(|_| {
+                    Error::input(format!(
+                        "{what}, field `stage_boundaries`: expected a list of indices"
+                    ))
+                })?,
+                _ => Vec::new(),
+            };
+            (trajectory_points(&t, &what)?, predicted, stages)
+        } else {
+            (trajectory_points(&v, &what)?, None, Vec::new())
+        };
+        if set
+            .by_episode
+            .insert(
+                id.clone(),
+                MethodTrajectory {
+                    points,
+                    predicted_object_id: predicted,
+                    stage_boundaries: stages,
+                },
+            )
+            .is_some()
+        {
+            return Err(Error::input(format!(
+                "duplicate trajectory for episode {id}"
+            )));
+        }
+    }
+    Ok(set)
+}
+
+#[pymethods]
+impl PyDataset {
+    /// The embedded synthetic dataset, generated in memory (the real layout, same loader).
+    #[staticmethod]
+    #[pyo3(signature = (seed = lguvi_core::synth::DEFAULT_SEED, scale = lguvi_core::synth::DEFAULT_SCALE))]
+    fn embedded(py: Python<'_>, seed: u64, scale: f64) -> Result<PyDataset> {
+        py.detach(|| {
+            let src = generate(&SynthConfig { seed, scale })?;
+            let ds = load_dataset(&src, &LoadOptions::default())?;
+            PyDataset::from_source(ds, &src)
+        })
+    }
+
+    /// A dataset directory in the CityNav/CityRefer layout; only the split files present
+    /// are loaded.
+    #[staticmethod]
+    #[pyo3(signature = (path, skip_bad_records = false, marker_filter = true, legacy_instruction = false))]
+    fn load(
+        py: Python<'_>,
+        path: PathBuf,
+        skip_bad_records: bool,
+        marker_filter: bool,
+        legacy_instruction: bool,
+    ) -> Result<PyDataset> {
+        py.detach(|| {
+            if !path.is_dir() {
+                return Err(Error::input(format!(
+                    "dataset directory does not exist: {}",
+                    path.display()
+                )));
+            }
+            let present: Vec<Split> = Split::ALL
+                .into_iter()
+                .filter(|s| path.join(paths::split_file(*s)).is_file())
+                .collect();
+            if present.is_empty() {
+                return Err(Error::input(format!(
+                    "no split file (citynav/citynav_{{split}}.json) in the dataset: {}",
+                    path.display()
+                )));
+            }
+            let src = DirSource::new(&path);
+            let opts = LoadOptions {
+                on_bad_record: if skip_bad_records {
+                    BadRecordPolicy::Skip
+                } else {
+                    BadRecordPolicy::Refuse
+                },
+                marker_filter,
+                legacy_instruction,
+                splits: present,
+                ..LoadOptions::default()
+            };
+            let ds = load_dataset(&src, &opts)?;
+            PyDataset::from_source(ds, &src)
+        })
+    }
+
+    /// Where the dataset came from: a directory, or `embedded(seed=…, scale=…)`.
+    #[getter]
+    fn source(&self) -> &str {
+        &self.ds.source
+    }
+
+    /// sha256 of the dataset files read (recorded in every result).
+    #[getter]
+    fn data_hash(&self) -> &str {
+        &self.ds.data_hash
+    }
+
+    /// The loaded splits, in the library's order.
+    #[getter]
+    fn splits(&self) -> Vec<&'static str> {
+        self.ds.splits.keys().map(|s| s.as_str()).collect()
+    }
+
+    /// Map names of the scenes.
+    #[getter]
+    fn maps(&self) -> Vec<String> {
+        self.ds.scenes.keys().cloned().collect()
+    }
+
+    /// Skipped bad records (only with `skip_bad_records=True`), one line each.
+    #[getter]
+    fn issues(&self) -> Vec<String> {
+        self.ds
+            .object_issues
+            .iter()
+            .chain(self.ds.splits.values().flat_map(|s| s.issues.iter()))
+            .map(ToString::to_string)
+            .collect()
+    }
+
+    /// Per split: records read, marker-filtered, bad records skipped, episodes evaluated.
+    fn accounting<'py>(&self, py: Python<'py>) -> Result<Bound<'py, PyAny>> {
+        let a: BTreeMap<&str, Accounting> = self
+            .ds
+            .splits
+            .iter()
+            .map(|(s, d)| {
+                (
+                    s.as_str(),
+                    Accounting {
+                        records_read: d.records_read,
+                        marker_filtered: d.marker_filtered,
+                        bad_records_skipped: d.issues.len(),
+                        episodes: d.episodes.len(),
+                    },
+                )
+            })
+            .collect();
+        to_py(py, &a)
+    }
+
+    /// The episodes of a split in split-file order, ground truth included.
+    fn episodes<'py>(&self, py: Python<'py>, split: &str) -> Result<Vec<Bound<'py, PyDict>>> {
+        let (_, eps) = self.split_episodes(split)?;
+        Ok(eps
+            .iter()
+            .map(|e| episode_dict(py, e))
+            .collect::<PyResult<Vec<_>>>()?)
+    }
+
+    /// The paper's Table 1: one dict per split (or the plain-text table with `text=True`).
+    #[pyo3(signature = (pool_seed = 0, max_hard_distractors = 15, text = false))]
+    fn table1<'py>(
+        &self,
+        py: Python<'py>,
+        pool_seed: u64,
+        max_hard_distractors: usize,
+        text: bool,
+    ) -> Result<Bound<'py, PyAny>> {
+        let cfg = build_config(pool_seed, max_hard_distractors);
+        let rows = py.detach(|| -> Result<Vec<_>> {
+            let mut rows = Vec::new();
+            for (split, sd) in &self.ds.splits {
+                rows.push(split_stats(
+                    *split,
+                    &build_split(&self.scenes, &sd.episodes, &cfg, false)?,
+                ));
+            }
+            Ok(rows)
+        })?;
+        if text {
+            Ok(PyString::new(py, &table1(&rows)).into_any())
+        } else {
+            to_py(py, &rows)
+        }
+    }
+
+    /// The LG-UVI records of a split (the lines of `lguvi_{split}.jsonl`), as dicts.
+    #[pyo3(signature = (split, pool_seed = 0, max_hard_distractors = 15, zone_geometry = true))]
+    fn lguvi_records<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        pool_seed: u64,
+        max_hard_distractors: usize,
+        zone_geometry: bool,
+    ) -> Result<Bound<'py, PyAny>> {
+        let (_, eps) = self.split_episodes(split)?;
+        let cfg = build_config(pool_seed, max_hard_distractors);
+        let records = py.detach(|| build_split(&self.scenes, eps, &cfg, zone_geometry))?;
+        to_py(py, &records)
+    }
+
+    /// The dataset's human (teacher) flights in the form `score` takes.
+    fn teacher_trajectories<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+    ) -> Result<Bound<'py, PyDict>> {
+        let (_, eps) = self.split_episodes(split)?;
+        let set = teacher(eps);
+        let d = PyDict::new(py);
+        for (id, t) in &set.by_episode {
+            let entry = PyDict::new(py);
+            entry.set_item("trajectory", points_array(py, &t.points)?)?;
+            entry.set_item("predicted_object_id", t.predicted_object_id)?;
+            d.set_item(id.to_string(), entry)?;
+        }
+        Ok(d)
+    }
+
+    /// Scores a method on a split. `trajectories` is a dict keyed by episode id (tuple repr
+    /// string or tuple) whose values are `{"trajectory": (n, 3) array or list of points,
+    /// "predicted_object_id": int | None}` or the points alone, or a path to a native JSONL
+    /// or CityNav result JSON file. Returns the result file (meta, aggregate, per_type,
+    /// episodes) as a dict.
+    #[pyo3(signature = (split, trajectories, method = None, profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, allow_missing = false, pool_seed = 0, max_hard_distractors = 15))]
+    #[allow(clippy::too_many_arguments)]
+    fn score<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        trajectories: &Bound<'py, PyAny>,
+        method: Option<String>,
+        profile: &str,
+        bootstrap: usize,
+        bootstrap_seed: u64,
+        allow_missing: bool,
+        pool_seed: u64,
+        max_hard_distractors: usize,
+    ) -> Result<Bound<'py, PyAny>> {
+        let (s, _) = self.split_episodes(split)?;
+        let profile = parse_profile(profile)?;
+        let (set, default_method) = if let Ok(d) = trajectories.cast::<PyDict>() {
+            (trajectories_from_dict(d)?, "python".to_string())
+        } else if let Ok(p) = trajectories.extract::<PathBuf>() {
+            let name = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "method".into());
+            (py.detach(|| load_trajectories(&p))?, name)
+        } else {
+            return Err(Error::input(
+                "trajectories: expected a dict {episode_id: {\"trajectory\": points, ...}} or a path to a trajectory file",
+            ));
+        };
+        let opts = ScoreOptions {
+            profile,
+            build: build_config(pool_seed, max_hard_distractors),
+            bootstrap: Bootstrap {
+                samples: bootstrap.max(1),
+                seed: bootstrap_seed,
+            },
+            allow_missing,
+        };
+        let method = method.unwrap_or(default_method);
+        let f = py.detach(|| self.score_file(s, &set, &method, &opts))?;
+        to_py(py, &f)
+    }
+
+    fn __repr__(&self) -> String {
+        let counts: Vec<String> = self
+            .ds
+            .splits
+            .iter()
+            .map(|(s, d)| format!("{s}={}", d.episodes.len()))
+            .collect();
+        format!("Dataset({}, {})", self.ds.source, counts.join(", "))
+    }
+}

@@ -1,0 +1,557 @@
+//! `raco_py.Runtime`: the RACO runtime on a dataset, with a backbone and an optional model
+//! bundle — online runs, their LG-UVI scores, and the training feature tables.
+//!
+//! With a Rust backbone (`"simulated"`, `"replay:FILE"`) episodes run in parallel on rayon
+//! with the GIL released; results are in episode order and identical at any thread count.
+//! With a Python backbone they run one at a time, in episode order, on one worker thread that
+//! takes the GIL for each backbone call (see [`crate::backbone`]).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use lguvi_core::metrics::Profile;
+use lguvi_core::model::{Episode, EpisodeId, Split};
+use lguvi_core::score::ScoreOptions;
+use lguvi_core::stats::{Bootstrap, paired};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use raco_runtime::backbone::{Backbone, ReplayBackbone};
+use raco_runtime::eval::{
+    Perturbation, diagnose, path_change, run_split, runtime_scenes, trajectories, trigger_rates,
+};
+use raco_runtime::features;
+use raco_runtime::offline::build_tables;
+use raco_runtime::runner::{EpisodeRun, LoadedModels, RunOptions, RuntimeScene, Variant};
+use raco_runtime::view::{SceneView, scene_views};
+use raco_runtime::world::SimulatedBackbone;
+use serde_json::json;
+
+use crate::backbone::{PyBackbone, SceneInfo};
+use crate::convert::{f32_array, i64_array, json_to_py, to_py};
+use crate::dataset::PyDataset;
+use crate::error::{Error, Result, models_error};
+
+fn parse_variant(s: &str) -> Result<Variant> {
+    Variant::parse(s).ok_or_else(|| {
+        let all: Vec<&str> = Variant::ALL.iter().map(|v| v.as_str()).collect();
+        Error::input(format!("unknown variant `{s}` ({})", all.join(", ")))
+    })
+}
+
+enum BackboneKind {
+    Simulated(SimulatedBackbone),
+    Replay(ReplayBackbone),
+    Python(PyBackbone),
+}
+
+impl BackboneKind {
+    fn as_dyn(&self) -> &dyn Backbone {
+        match self {
+            BackboneKind::Simulated(b) => b,
+            BackboneKind::Replay(b) => b,
+            BackboneKind::Python(b) => b,
+        }
+    }
+}
+
+/// The five feature groups: (table name, feature names).
+fn feature_groups(image_dim: usize) -> Vec<(&'static str, Vec<String>)> {
+    let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        ("pre_gate", own(features::PRE_GATE)),
+        ("pre_ranker", own(features::PRE_RANKER)),
+        ("boundary_gate", own(features::BOUNDARY_GATE)),
+        ("terminal", own(features::TERMINAL)),
+        ("selector", features::selector_features(image_dim)),
+    ]
+}
+
+fn hash(names: &[String]) -> String {
+    let r: Vec<&str> = names.iter().map(String::as_str).collect();
+    raco_runtime::bundle::schema_hash(&r)
+}
+
+#[pyclass(name = "Runtime", module = "raco_py", frozen)]
+pub struct PyRuntime {
+    dataset: Py<PyDataset>,
+    world: BTreeMap<String, SceneView>,
+    maps: BTreeMap<String, RuntimeScene>,
+    backbone: BackboneKind,
+    backbone_label: String,
+    models: Option<LoadedModels>,
+    bundle_dir: Option<PathBuf>,
+    perturbation: Perturbation,
+    perturb_spec: String,
+    sim_seed: u64,
+    image_dim: usize,
+    /// A pool of its own: one thread for a Python backbone, `threads` when given.
+    pool: Option<rayon::ThreadPool>,
+    /// Held for the duration of a run with a Python backbone.
+    python_runs: std::sync::Mutex<()>,
+}
+
+impl PyRuntime {
+    fn ds(&self) -> &PyDataset {
+        self.dataset.get()
+    }
+
+    /// Runs a variant on a split (GIL released), in episode order.
+    fn runs(
+        &self,
+        py: Python<'_>,
+        split: &str,
+        variant: &str,
+        log_features: bool,
+    ) -> Result<(Split, Vec<(EpisodeId, EpisodeRun)>)> {
+        let variant = parse_variant(variant)?;
+        if variant.needs_models() && self.models.is_none() {
+            return Err(Error::input(format!(
+                "variant {} needs a model bundle (Runtime(..., bundle=DIR)); without one only base, nearest-type and nearest-type+geometry-terminal run",
+                variant.as_str()
+            )));
+        }
+        let ds = self.ds();
+        let (s, _) = ds.split_episodes(split)?;
+        // Models run in shadow mode in every variant: each run reports what the gates would do.
+        let models = self.models.as_ref().map(LoadedModels::models);
+        let opts = RunOptions {
+            variant,
+            log_features,
+        };
+        let backbone = self.backbone.as_dyn();
+        let work = || {
+            run_split(
+                &ds.ds,
+                s,
+                &self.world,
+                &self.maps,
+                backbone,
+                models.as_ref(),
+                &opts,
+                &|| {},
+            )
+        };
+        let python = match &self.backbone {
+            BackboneKind::Python(b) => Some(b),
+            _ => None,
+        };
+        let (result, failure) = py.detach(|| {
+            // One run at a time through a Python backbone: its calls stay in episode order
+            // and its failure belongs to this run.
+            let _serial =
+                python.map(|_| self.python_runs.lock().unwrap_or_else(|p| p.into_inner()));
+            if let Some(b) = python {
+                b.reset();
+            }
+            let result = match &self.pool {
+                Some(p) => p.install(work),
+                None => work(),
+            };
+            (result, python.and_then(|b| b.take_failure()))
+        });
+        if let (Some(b), Some(e)) = (python, failure) {
+            return Err(b.failure_error(py, e));
+        }
+        Ok((s, result?))
+    }
+
+    fn score_runs(
+        &self,
+        split: Split,
+        runs: &[(EpisodeId, EpisodeRun)],
+        method: &str,
+        opts: &ScoreOptions,
+    ) -> Result<lguvi_core::score::ScoreFile> {
+        self.ds()
+            .score_file(split, &trajectories(runs, method), method, opts)
+    }
+
+    fn meta(&self, split: Split, variant: &str) -> serde_json::Value {
+        let ds = &self.ds().ds;
+        json!({
+            "tool": "raco_py",
+            "version": env!("CARGO_PKG_VERSION"),
+            "split": split,
+            "variant": variant,
+            "backbone": self.backbone_label,
+            "sim_seed": self.sim_seed,
+            "data": ds.source,
+            "data_hash": ds.data_hash,
+            "bundle": self.bundle_note(),
+            "bundle_provenance": self.models.as_ref().map(|m| m.bundle.provenance()),
+            "thresholds": self.models.as_ref().map(|m| m.thresholds),
+            "perturbation": self.perturbation,
+        })
+    }
+
+    fn bundle_note(&self) -> String {
+        match &self.bundle_dir {
+            Some(d) => format!("bundle {}", d.display()),
+            None => "no model bundle".into(),
+        }
+    }
+}
+
+#[pymethods]
+impl PyRuntime {
+    /// `backbone` is `"simulated"` (the embedded dataset's HETT-like backbone, seeded by
+    /// `sim_seed`), `"replay:FILE"` (recorded outputs, JSONL) or a Python object following the
+    /// backbone protocol. `bundle` is a model-bundle folder; a partial bundle loads unless
+    /// `require_all_models`. `perturb` changes RACO's runtime map only (`delete=0.1`,
+    /// `position=5`, `category=0.2`, comma-separated). `threads` sizes a pool of its own
+    /// (default: rayon's global pool); results do not depend on it.
+    #[new]
+    #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        dataset: Py<PyDataset>,
+        bundle: Option<PathBuf>,
+        backbone: Option<&Bound<'_, PyAny>>,
+        sim_seed: u64,
+        perturb: &str,
+        perturb_seed: u64,
+        require_all_models: bool,
+        threads: Option<usize>,
+    ) -> Result<PyRuntime> {
+        let ds = dataset.get();
+        let perturbation = Perturbation::parse(perturb, perturb_seed).map_err(Error::Input)?;
+        let simulated = || {
+            (
+                BackboneKind::Simulated(SimulatedBackbone::new(
+                    &ds.ds,
+                    ds.world_files.clone(),
+                    sim_seed,
+                )),
+                format!("simulated-hett (seed {sim_seed})"),
+            )
+        };
+        let (backbone, backbone_label) = match backbone {
+            None => simulated(),
+            Some(obj) => match obj.extract::<String>() {
+                Ok(s) if s == "simulated" => simulated(),
+                Ok(s) => match s.strip_prefix("replay:") {
+                    Some(f) => (
+                        BackboneKind::Replay(
+                            ReplayBackbone::from_jsonl(std::path::Path::new(f))
+                                .map_err(Error::Input)?,
+                        ),
+                        format!("replay ({f})"),
+                    ),
+                    None => {
+                        return Err(Error::input(format!(
+                            "unknown backbone `{s}` (\"simulated\", \"replay:FILE\", or a Python object with coarse_goal and stage2_action)"
+                        )));
+                    }
+                },
+                Err(_) => {
+                    let b = PyBackbone::new(obj)?;
+                    let label = format!("python ({})", b.name());
+                    (BackboneKind::Python(b), label)
+                }
+            },
+        };
+        let pool_threads = match (&backbone, threads) {
+            (BackboneKind::Python(_), _) => Some(1),
+            (_, Some(0)) => return Err(Error::input("threads must be at least 1")),
+            (_, t) => t,
+        };
+        let pool = match pool_threads {
+            Some(n) => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| Error::runtime(format!("cannot start the worker threads: {e}")))?,
+            ),
+            None => None,
+        };
+        let (world, maps) = py.detach(|| {
+            let world = scene_views(&ds.ds, ds.appearance.as_ref());
+            let maps = runtime_scenes(&world, &perturbation);
+            (world, maps)
+        });
+        let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
+        let models = match &bundle {
+            Some(d) => Some(
+                py.detach(|| LoadedModels::open(d, image_dim, require_all_models))
+                    .map_err(models_error)?,
+            ),
+            None => None,
+        };
+        Ok(PyRuntime {
+            dataset,
+            world,
+            maps,
+            backbone,
+            backbone_label,
+            models,
+            bundle_dir: bundle,
+            perturbation,
+            perturb_spec: perturb.to_string(),
+            sim_seed,
+            image_dim,
+            pool,
+            python_runs: std::sync::Mutex::new(()),
+        })
+    }
+
+    /// The dataset the runtime runs on.
+    #[getter(dataset)]
+    fn dataset_object(&self, py: Python<'_>) -> Py<PyDataset> {
+        self.dataset.clone_ref(py)
+    }
+
+    /// How the backbone is described in results, e.g. `simulated-hett (seed 0)`.
+    #[getter]
+    fn backbone(&self) -> &str {
+        &self.backbone_label
+    }
+
+    /// The Python backbone object, when there is one.
+    #[getter]
+    fn backbone_object<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyAny>> {
+        match &self.backbone {
+            BackboneKind::Python(b) => Some(b.object(py)),
+            _ => None,
+        }
+    }
+
+    /// The bundle folder, or None.
+    #[getter]
+    fn bundle(&self) -> Option<PathBuf> {
+        self.bundle_dir.clone()
+    }
+
+    /// Names of the bundle's models that the runtime uses (empty without a bundle).
+    #[getter]
+    fn models(&self) -> Vec<String> {
+        self.models
+            .as_ref()
+            .map(LoadedModels::present)
+            .unwrap_or_default()
+    }
+
+    /// The decision thresholds in force (the bundle's, else the paper's defaults).
+    #[getter]
+    fn thresholds<'py>(&self, py: Python<'py>) -> Result<Bound<'py, PyAny>> {
+        let t = self
+            .models
+            .as_ref()
+            .map(|m| m.thresholds)
+            .unwrap_or_default();
+        to_py(py, &t)
+    }
+
+    /// The bundle's provenance block, or None.
+    #[getter]
+    fn bundle_provenance<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.models
+            .as_ref()
+            .map(|m| json_to_py(py, m.bundle.provenance()))
+            .transpose()
+    }
+
+    /// Length of the map's image features (the selector's token width depends on it).
+    #[getter]
+    fn image_dim(&self) -> usize {
+        self.image_dim
+    }
+
+    /// The runtime map perturbation as given, e.g. `"none"` or `"delete=0.1"`.
+    #[getter]
+    fn perturb(&self) -> &str {
+        &self.perturb_spec
+    }
+
+    /// Every variant name `run` and `evaluate` take.
+    #[staticmethod]
+    fn variants() -> Vec<&'static str> {
+        Variant::ALL.iter().map(|v| v.as_str()).collect()
+    }
+
+    /// A map: the clean one the backbone sees, or with `runtime=True` RACO's (perturbed) map.
+    #[pyo3(signature = (map_name, runtime = false))]
+    fn scene(&self, map_name: &str, runtime: bool) -> Result<SceneInfo> {
+        let view = if runtime {
+            self.maps.get(map_name).map(|m| &m.view)
+        } else {
+            self.world.get(map_name)
+        };
+        view.map(|v| SceneInfo::new(v.clone()))
+            .ok_or_else(|| Error::input(format!("map `{map_name}` is not in the dataset")))
+    }
+
+    /// Flies every episode of `split` with `variant`; one dict per episode in split order:
+    /// the run's decisions and trajectory (the `extra` of `raco-cli eval --runs`) plus
+    /// `episode_id`.
+    #[pyo3(signature = (split, variant = "full"))]
+    fn run<'py>(&self, py: Python<'py>, split: &str, variant: &str) -> Result<Bound<'py, PyList>> {
+        let (_, runs) = self.runs(py, split, variant, false)?;
+        let rows = runs
+            .iter()
+            .map(|(id, r)| {
+                let d = to_py(py, r)?;
+                d.set_item("episode_id", id.to_string())?;
+                Ok(d)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(PyList::new(py, rows)?)
+    }
+
+    /// Runs base and `variant` on `split` and scores both with LG-UVI: `scores` {base,
+    /// variant} (result files), `paired_vs_base` (deltas with 95% paired bootstrap CI and
+    /// McNemar p), `trigger_rates`, `path_change_vs_base`, `diagnosis_base` /
+    /// `diagnosis_variant` (paper Fig. 1) and `meta`.
+    #[pyo3(signature = (split, variant = "full", profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0))]
+    fn evaluate<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        variant: &str,
+        profile: &str,
+        bootstrap: usize,
+        bootstrap_seed: u64,
+    ) -> Result<Bound<'py, PyAny>> {
+        let profile = Profile::parse(profile).ok_or_else(|| {
+            Error::input(format!(
+                "unknown profile `{profile}` (hett_2d, citynav_mgp, citynav_vlnce, diagnostic_3d)"
+            ))
+        })?;
+        let v = parse_variant(variant)?;
+        let (s, base) = self.runs(py, split, "base", false)?;
+        let (_, runs) = self.runs(py, split, variant, false)?;
+        let boot = Bootstrap {
+            samples: bootstrap.max(1),
+            seed: bootstrap_seed,
+        };
+        let opts = ScoreOptions {
+            profile,
+            bootstrap: boot,
+            ..ScoreOptions::default()
+        };
+        let vname = format!("raco-{}", v.as_str());
+        let out = py.detach(|| -> Result<serde_json::Value> {
+            let f_base = self.score_runs(s, &base, "raco-base", &opts)?;
+            let f_var = self.score_runs(s, &runs, &vname, &opts)?;
+            let deltas = paired(&f_base.episodes, &f_var.episodes, boot);
+            let mut meta = self.meta(s, v.as_str());
+            if let Some(m) = meta.as_object_mut() {
+                m.insert("bootstrap".into(), json!(boot));
+                m.insert("profile".into(), json!(profile));
+            }
+            Ok(json!({
+                "meta": meta,
+                "trigger_rates": trigger_rates(&runs),
+                "path_change_vs_base": path_change(&f_base.episodes, &f_var.episodes),
+                "diagnosis_base": diagnose(&f_base.episodes),
+                "diagnosis_variant": diagnose(&f_var.episodes),
+                "scores": {"base": f_base, "variant": f_var},
+                "paired_vs_base": deltas,
+            }))
+        })?;
+        Ok(json_to_py(py, &out)?)
+    }
+
+    /// The training tables of `split`: frozen-backbone (base) runs with the runtime's feature
+    /// rows, joined with offline labels — the arrays `raco-cli features` writes as .npy
+    /// (float32 features, int64 labels and groups), plus `episode_ids`, `features` and
+    /// `schema_hash` per table (pre_gate, pre_ranker, boundary_gate, terminal, selector) and
+    /// `meta`. Bundle models present run in shadow mode, so later-stage features see the
+    /// earlier stages' outputs.
+    #[pyo3(signature = (split = "train_seen"))]
+    fn feature_tables<'py>(&self, py: Python<'py>, split: &str) -> Result<Bound<'py, PyDict>> {
+        let (s, runs) = self.runs(py, split, "base", true)?;
+        let (_, eps) = self.ds().split_episodes(split)?;
+        let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
+        let groups = feature_groups(self.image_dim);
+        let token_len = groups.last().map_or(0, |g| g.1.len());
+        let t = py
+            .detach(|| build_tables(&runs, &truth, token_len))
+            .map_err(Error::runtime)?;
+        let n = t.episode_ids.len();
+        let d = PyDict::new(py);
+        let table = |data: Vec<f32>, rows: usize, cols: usize| f32_array(py, data, &[rows, cols]);
+        d.set_item(
+            "pre_gate",
+            table(t.pre_gate.data, t.pre_gate.rows, t.pre_gate.cols)?,
+        )?;
+        d.set_item(
+            "pre_ranker",
+            table(t.pre_ranker.data, t.pre_ranker.rows, t.pre_ranker.cols)?,
+        )?;
+        d.set_item(
+            "boundary_gate",
+            table(
+                t.boundary_gate.data,
+                t.boundary_gate.rows,
+                t.boundary_gate.cols,
+            )?,
+        )?;
+        d.set_item(
+            "terminal",
+            table(t.terminal.data, t.terminal.rows, t.terminal.cols)?,
+        )?;
+        d.set_item(
+            "selector_tokens",
+            f32_array(py, t.selector_tokens, &[n, t.selector_k, t.selector_t])?,
+        )?;
+        d.set_item(
+            "selector_mask",
+            i64_array(py, t.selector_mask, &[n, t.selector_k])?,
+        )?;
+        d.set_item("selector_target", i64_array(py, t.selector_target, &[n])?)?;
+        d.set_item("ne", f32_array(py, t.ne, &[n])?)?;
+        for (name, v) in [
+            ("s0", t.s0),
+            ("c0", t.c0),
+            ("teacher_class", t.teacher_class),
+            ("y_boundary", t.y_boundary),
+            ("ranker_group", t.ranker_group),
+            ("ranker_class", t.ranker_class),
+            ("terminal_group", t.terminal_group),
+            ("terminal_outcome", t.terminal_outcome),
+        ] {
+            let len = v.len();
+            d.set_item(name, i64_array(py, v, &[len])?)?;
+        }
+        d.set_item("episode_ids", t.episode_ids)?;
+        let (feats, hashes) = (PyDict::new(py), PyDict::new(py));
+        for (name, names) in &groups {
+            hashes.set_item(name, hash(names))?;
+            feats.set_item(name, names)?;
+        }
+        d.set_item("features", feats)?;
+        d.set_item("schema_hash", hashes)?;
+        let mut meta = self.meta(s, "base");
+        if let Some(m) = meta.as_object_mut() {
+            m.insert("shadow_models".into(), json!(self.models()));
+            m.insert("image_dim".into(), json!(self.image_dim));
+        }
+        d.set_item("meta", json_to_py(py, &meta)?)?;
+        Ok(d)
+    }
+
+    /// The feature lists and schema hashes of every table, without running anything:
+    /// `{"features": {table: [names]}, "schema_hash": {table: hash}, "image_dim": d}`.
+    fn schema<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (feats, hashes) = (PyDict::new(py), PyDict::new(py));
+        for (name, names) in feature_groups(self.image_dim) {
+            hashes.set_item(name, hash(&names))?;
+            feats.set_item(name, names)?;
+        }
+        let d = PyDict::new(py);
+        d.set_item("features", feats)?;
+        d.set_item("schema_hash", hashes)?;
+        d.set_item("image_dim", self.image_dim)?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Runtime({}, backbone={}, {})",
+            self.ds().ds.source,
+            self.backbone_label,
+            self.bundle_note()
+        )
+    }
+}

@@ -1,0 +1,47 @@
+"""`python -m raco_training fit --out DIR [data options]`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m raco_training", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    f = sub.add_parser("fit", help="train every model, calibrate the thresholds and write the bundle")
+    f.add_argument("--out", required=True, type=Path, metavar="DIR", help="bundle folder to write")
+    f.add_argument("--data", metavar="DIR", help="CityNav/CityRefer data root (default: the embedded dataset)")
+    f.add_argument("--embedded-scale", type=float, metavar="S", help="scale of the embedded dataset (raco-cli's default 0.1)")
+    f.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (raco-cli's default 0)")
+    f.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
+    f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
+    f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
+    f.add_argument("--cli", metavar="PATH", help="raco-cli binary (default: $RACO_CLI, target/release/raco-cli, raco-cli on PATH)")
+    f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
+        print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
+        return 1
+    from .fit import fit
+    from .tables import CliError, DataArgs
+
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed)
+    try:
+        fit(args.out, data, seed=args.seed, work=args.work, cli=args.cli, quick=args.quick)
+    except (CliError, ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except AssertionError as e:  # a parity check: the exported model is not the fitted one
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

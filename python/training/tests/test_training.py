@@ -1,0 +1,303 @@
+"""raco_training: the sweeps on hand-made arrays (threshold edges), the schema hash against the
+Rust runtime's, and one end-to-end fit whose bundle the runtime evaluates."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# The package from this source tree, installed or not (no conftest.py: tests/python has one,
+# and test modules there import it as the top-level `conftest`).
+TRAINING = Path(__file__).resolve().parents[1]
+if str(TRAINING) not in sys.path:
+    sys.path.insert(0, str(TRAINING))
+
+from raco_training import bundle, sweeps  # noqa: E402
+from raco_training.tables import REPO_ROOT, calibration_mask, clean  # noqa: E402
+
+
+# --- schema hash -----------------------------------------------------------------------------
+
+
+def test_schema_hash_matches_rust():
+    # raco_runtime::bundle::schema_hash(&["f0", ..., "f5"]), also in the toy bundle's manifest.
+    assert bundle.schema_hash([f"f{i}" for i in range(6)]) == "2cdfe3971099de7c"
+    assert bundle.schema_hash(["t0", "t1", "t2"]) == "d1ef8967db58904e"
+    assert bundle.schema_hash(["f0", "f1"]) != bundle.schema_hash(["f1", "f0"])
+
+
+def test_manifest_round_trip(tmp_path):
+    (tmp_path / "m.onnx").write_bytes(b"model")
+    entry = bundle.model_entry(tmp_path, "m.onnx", "token_scorer", ["a", "b"], max_candidates=32)
+    bundle.write_manifest(tmp_path, {"selector": entry}, {"pre_gate": 0.55}, {"seed": 17})
+    doc = json.loads((tmp_path / "manifest.json").read_text())
+    assert set(doc) == {"format", "models", "thresholds", "provenance"}
+    assert doc["format"] == "raco-bundle/1"
+    assert doc["models"]["selector"]["sha256"] == bundle.sha256_file(tmp_path / "m.onnx")
+    assert doc["models"]["selector"]["max_candidates"] == 32
+    with pytest.raises(ValueError):
+        bundle.write_manifest(tmp_path, {}, {"pre_gate": "0.5"}, {})
+
+
+# --- calibration part and cleaning -----------------------------------------------------------
+
+
+def test_calibration_mask_is_seeded_and_order_free():
+    ids = [f"('m', {i}, 0)" for i in range(2000)]
+    m = calibration_mask(ids, 17)
+    assert 0.17 < m.mean() < 0.23
+    assert np.array_equal(calibration_mask(ids[::-1], 17), m[::-1])
+    assert not np.array_equal(calibration_mask(ids, 18), m)
+
+
+def test_clean_zeroes_invalid_values():
+    x = clean(np.array([[1.5, np.nan, np.inf, -np.inf]]))
+    assert x.dtype == np.float32
+    assert x.tolist() == [[1.5, 0.0, 0.0, 0.0]]
+
+
+# --- pre-stage -------------------------------------------------------------------------------
+
+
+def test_pre_summary_argmax_ties_and_margin():
+    # Episode 0: tie at the top → first row, margin 0. Episode 1: one anchor → margin = u1.
+    # Episode 2: no anchors.
+    u = np.array([0.3, 0.7, 0.7, 0.4])
+    group = np.array([0, 0, 0, 1])
+    d = np.array([10.0, 20.0, 30.0, 90.0])
+    ok = np.array([False, True, False, True])
+    s = sweeps.pre_episode_summary(u, group, 3, d, ok)
+    assert s["has"].tolist() == [True, True, False]
+    assert s["top_row"].tolist() == [1, 3, -1]
+    assert s["u_top"][0] == 0.7 and s["u_margin"][0] == 0.0
+    assert s["u_margin"][1] == 0.4
+    assert s["d_top_m"][0] == 20.0 and s["ok_top"].tolist() == [True, True, False]
+
+
+def _one_anchor_summary(u, d, ok):
+    n = len(u)
+    return sweeps.pre_episode_summary(np.array(u), np.arange(n), n, np.array(d), np.array(ok))
+
+
+def test_pre_point_thresholds_are_inclusive_and_shift_capped():
+    # Each episode sits exactly on one bound; the runtime's pre_accept uses >= and <= 80 m.
+    s = _one_anchor_summary([0.5, 0.5, 0.5, 0.5, 0.4999], [80.0, 80.001, 10.0, 10.0, 10.0], [True] * 5)
+    rho = np.array([0.55, 0.55, 0.55, 0.5499, 0.9])
+    s0 = np.zeros(5, dtype=bool)
+    p = sweeps.pre_stage_point(rho, s, s0, 0.55, 0.5, 0.5)
+    # accepted: episode 0 (shift exactly 80 m) and 2; not 1 (80.001 m), 3 (ρ below), 4 (u below)
+    assert p["accepted"] == 2 and p["proxy_rescues"] == 2 and p["proxy_hurts"] == 0
+
+
+def test_pre_sweep_picks_the_no_harm_configuration():
+    # e0, e1 fail and have a good a*; e2 succeeds but its a* is wrong (accepting it hurts);
+    # e3 succeeds with a good a* (accepting it changes nothing).
+    s = _one_anchor_summary([0.8, 0.6, 0.5, 0.9], [10.0] * 4, [True, True, False, True])
+    rho = np.array([0.9, 0.6, 0.7, 0.2])
+    s0 = np.array([False, False, True, True])
+    r = sweeps.pre_stage_sweep(rho, s, s0)
+    assert r["fallback"] is None
+    # Success 4/4 needs e0, e1 accepted and e2 not: τu in (0.5, 0.6]; τρ ≤ 0.6. Ties → fewer
+    # accepted (e3 out: τρ > 0.2), then the first in grid order.
+    assert r["thresholds"] == {"pre_gate": 0.25, "pre_rank": 0.55, "pre_margin": 0.0}
+    c = r["chosen"]
+    assert (c["accepted"], c["proxy_rescues"], c["proxy_hurts"]) == (2, 2, 0)
+    assert c["proxy_success_rate"] == 1.0 and c["no_harm"] == 1.0 and c["anchor_precision"] == 1.0
+
+
+def test_pre_sweep_no_harm_bound_is_inclusive_and_has_a_fallback():
+    # 50 successful episodes, one with a wrong a* that every setting accepts: no-harm 0.98
+    # exactly qualifies at the 0.98 bound, and nothing qualifies at 0.99.
+    n = 51
+    u = [0.99] * n
+    ok = [True] * n
+    ok[0] = False
+    s = _one_anchor_summary(u, [5.0] * n, ok)
+    rho = np.full(n, 0.99)
+    s0 = np.ones(n, dtype=bool)
+    s0[1] = False  # one failing episode to rescue
+    r = sweeps.pre_stage_sweep(rho, s, s0)
+    assert r["fallback"] is None and r["chosen"]["no_harm"] == pytest.approx(0.98)
+    r = sweeps.pre_stage_sweep(rho, s, s0, no_harm_min=0.99)
+    assert r["fallback"] is not None
+
+
+# --- boundary --------------------------------------------------------------------------------
+
+
+def test_boundary_sweep_edges_are_exact():
+    # Top 4 by p: y = 1, 1, 1, 0 (precision 0.75 exactly), the 4th originally successful; 39 more
+    # successful rows make no-harm 1 − 1/40 = 0.975 exactly; coverage 4/44 is in [0.05, 0.12].
+    n = 44
+    p = np.arange(1, n + 1) / 64.0
+    y = np.zeros(n, dtype=bool)
+    s0 = np.zeros(n, dtype=bool)
+    y[[-1, -2, -3]] = True
+    s0[-4] = True
+    s0[1:40] = True
+    r = sweeps.boundary_sweep(p, y, s0)
+    assert r["fallback"] is None
+    c = r["chosen"]
+    # Strict `p > τ`: τ is the 5th-highest probability, which itself is not flagged.
+    assert r["threshold"] == p[-5]
+    assert (c["flagged"], c["precision"], c["no_harm"]) == (4, 0.75, 0.975)
+    assert c["coverage"] == pytest.approx(4 / 44)
+
+
+def test_boundary_sweep_prefers_largest_coverage_and_reports_fallback():
+    n = 20
+    p = np.arange(1, n + 1) / 32.0
+    y = np.zeros(n, dtype=bool)
+    y[-3:] = True
+    s0 = np.zeros(n, dtype=bool)
+    s0[:5] = True
+    r = sweeps.boundary_sweep(p, y, s0)
+    # Coverage ≤ 0.12 allows 2 of 20 flagged (3 would be 0.15): τ = 3rd-highest p.
+    assert r["fallback"] is None and r["threshold"] == p[-3] and r["chosen"]["flagged"] == 2
+    # No positives at all: nothing qualifies; the fallback keeps coverage closest to 0.05.
+    r = sweeps.boundary_sweep(p, np.zeros(n, dtype=bool), s0)
+    assert r["fallback"] is not None
+    assert r["chosen"]["flagged"] == 1 and r["threshold"] == p[-2]
+
+
+# --- terminal --------------------------------------------------------------------------------
+
+
+def _terminal_case():
+    alpha = np.tile(np.array(sweeps.ALPHAS), 3)
+    group = np.repeat([4, 7, 9], 5)
+    p = np.array(
+        [
+            [0.2, 0.6, 0.6, 0.1, 0.1],  # best α 0.5 (tie with 0.75 → smaller α): a rescue
+            [0.9, 0.1, 0.1, 0.1, 0.1],  # best α 0: abstains whatever τ
+            [0.1, 0.3, 0.2, 0.2, 0.2],  # best α 0.5: a hurt
+        ]
+    ).ravel()
+    outcome = np.array([[2, 0, 0, 2, 2], [2, 2, 2, 2, 2], [3, 1, 3, 3, 3]]).ravel()
+    return sweeps.terminal_choices(p, group, alpha, outcome)
+
+
+def test_terminal_choice_and_strict_threshold():
+    ch = _terminal_case()
+    assert ch["alpha_best"].tolist() == [0.5, 0.0, 0.5]
+    assert ch["group"].tolist() == [4, 7, 9]
+    assert ch["orig_success"].tolist() == [False, False, True]
+    assert sweeps.terminal_point(ch, 0.6)["applied"] == 0  # p = 0.6 is not > 0.6
+    q = sweeps.terminal_point(ch, 0.59)
+    assert (q["applied"], q["rescues"], q["hurts"]) == (1, 1, 0)
+    q = sweeps.terminal_point(ch, 0.25)
+    assert (q["applied"], q["rescues"], q["hurts"], q["no_harm"]) == (2, 1, 1, 0.0)
+
+
+def test_terminal_sweep_constraints_and_ties():
+    ch = _terminal_case()
+    # Rate bound 0.34 admits one application of 3: τ in [0.30, 0.59] nets +1; ties → larger τ.
+    r = sweeps.terminal_sweep(ch, max_rate=0.34)
+    assert r["threshold"] == 0.59 and r["chosen"]["net_rescue"] == 1 and r["fallback"] is None
+    # The paper's bound 0.321 < 1/3 rules that out: only abstaining settings remain.
+    r = sweeps.terminal_sweep(ch)
+    assert r["threshold"] == 0.95 and r["chosen"]["applied"] == 0 and r["fallback"] is None
+
+
+def test_terminal_rows_must_follow_the_alpha_order():
+    ch = _terminal_case()
+    assert ch["p_best"].size == 3
+    with pytest.raises(ValueError):
+        sweeps.terminal_choices(np.zeros(5), np.zeros(5), np.array([0.0, 0.5, 1.0, 0.75, 1.25]), np.zeros(5))
+    with pytest.raises(ValueError):
+        sweeps.terminal_choices(np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4))
+
+
+# --- packaging -------------------------------------------------------------------------------
+
+
+def test_gradient_boosting_part_imports_without_torch():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'onnxscript'):\n"
+        "            raise ImportError('blocked: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import raco_training.fit, raco_training.hgb, raco_training.sweeps, raco_training.tables\n"
+        "assert 'torch' not in sys.modules\n"
+        "assert 'torch' not in raco_training.fit.versions()\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+# --- end to end ------------------------------------------------------------------------------
+
+SCALE = "0.03"
+
+
+@pytest.fixture(scope="module")
+def raco_cli() -> str:
+    from raco_training.tables import CliError, find_cli
+
+    try:
+        return find_cli()
+    except CliError:
+        subprocess.run(["cargo", "build", "--release", "-p", "raco-cli"], cwd=REPO_ROOT, check=True)
+        return str(REPO_ROOT / "target" / "release" / "raco-cli")
+
+
+@pytest.mark.cli
+def test_fit_quick_then_eval(tmp_path, raco_cli):
+    out = tmp_path / "bundle"
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    proc = subprocess.run(
+        [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--embedded-scale", SCALE,
+         "--quick", "--cli", raco_cli, "--work", str(tmp_path / "work")],
+        env=env, capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert sorted(manifest["models"]) == ["boundary_gate", "pre_gate", "pre_ranker", "selector", "terminal"]
+    tables = json.loads((tmp_path / "work" / "stage_b" / "tables.json").read_text())["tables"]
+    for name, m in manifest["models"].items():
+        assert m["features"] == tables[name]["features"]
+        assert m["schema_hash"] == tables[name]["schema_hash"] == bundle.schema_hash(m["features"])
+        assert m["sha256"] == bundle.sha256_file(out / m["file"])
+    assert manifest["models"]["selector"]["max_candidates"] == 32
+    th = manifest["thresholds"]
+    assert set(th) == {"pre_gate", "pre_rank", "pre_margin", "boundary_gate", "terminal_prob", "terminal_score"}
+    assert th["terminal_score"] == 0.0
+    assert 0.0 < th["terminal_prob"] < 1.0 and 0.0 < th["boundary_gate"] < 1.0
+    report = json.loads((out / "training_report.json").read_text())
+    assert all(0.0 <= d <= 1e-5 for d in report["parity_max_abs_diff"].values())
+    meta = json.loads((tmp_path / "work" / "stage_b" / "tables.json").read_text())
+    assert report["provenance"]["data_hash"] == manifest["provenance"]["data_hash"] == meta["data_hash"]
+    assert manifest["provenance"]["seed"] == 17 and manifest["provenance"]["quick"] is True
+    # No stray staging folders next to the bundle.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle", "work"]
+
+    ev = subprocess.run(
+        [raco_cli, "eval", "--split", "val_seen", "--variant", "full", "--bundle", str(out),
+         "--embedded-scale", SCALE, "--bootstrap", "100"],
+        capture_output=True, text=True,
+    )
+    assert ev.returncode == 0, ev.stderr[-4000:]
+    assert "RACO (full)" in ev.stdout
+
+
+def test_fit_reports_a_failing_cli_and_leaves_nothing(tmp_path):
+    fake = tmp_path / "fake-cli"
+    fake.write_text("#!/bin/sh\necho 'error: split train_seen is not in the dataset' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    out = tmp_path / "bundle"
+    proc = subprocess.run(
+        [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--cli", str(fake)],
+        env=env, capture_output=True, text=True,
+    )
+    assert proc.returncode == 1
+    assert "exit code 1" in proc.stderr and "split train_seen is not in the dataset" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fake-cli"]
