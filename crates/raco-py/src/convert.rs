@@ -54,10 +54,10 @@ pub fn to_py<'py, T: Serialize + ?Sized>(py: Python<'py>, value: &T) -> Result<B
     Ok(json_to_py(py, &v)?)
 }
 
-/// A flat f32 buffer as a C-ordered numpy array of `shape`.
-pub fn f32_array<'py>(
+/// A flat buffer as a C-ordered numpy array of `shape`.
+fn array<'py, T: numpy::Element>(
     py: Python<'py>,
-    data: Vec<f32>,
+    data: Vec<T>,
     shape: &[usize],
 ) -> Result<Bound<'py, PyAny>> {
     check_len(data.len(), shape)?;
@@ -66,16 +66,22 @@ pub fn f32_array<'py>(
         .into_any())
 }
 
-/// A flat i64 buffer as a C-ordered numpy array of `shape`.
+/// float32 features as a numpy array of `shape`.
+pub fn f32_array<'py>(
+    py: Python<'py>,
+    data: Vec<f32>,
+    shape: &[usize],
+) -> Result<Bound<'py, PyAny>> {
+    array(py, data, shape)
+}
+
+/// int64 labels and groups as a numpy array of `shape`.
 pub fn i64_array<'py>(
     py: Python<'py>,
     data: Vec<i64>,
     shape: &[usize],
 ) -> Result<Bound<'py, PyAny>> {
-    check_len(data.len(), shape)?;
-    Ok(PyArray1::from_vec(py, data)
-        .reshape(shape.to_vec())?
-        .into_any())
+    array(py, data, shape)
 }
 
 /// An (n, 3) float64 array of points.

@@ -456,11 +456,17 @@ impl PyRuntime {
     /// rows, joined with offline labels — the arrays `raco-cli features` writes as .npy
     /// (float32 features, int64 labels and groups), plus `episode_ids`, `features` and
     /// `schema_hash` per table (pre_gate, pre_ranker, boundary_gate, terminal, selector) and
-    /// `meta`. Bundle models present run in shadow mode, so later-stage features see the
-    /// earlier stages' outputs.
-    #[pyo3(signature = (split = "train_seen"))]
-    fn feature_tables<'py>(&self, py: Python<'py>, split: &str) -> Result<Bound<'py, PyDict>> {
-        let (s, runs) = self.runs(py, split, "base", true)?;
+    /// `meta`. The rows come from runs of `variant` (default base: the frozen backbone alone);
+    /// bundle models the variant does not act on run in shadow mode, so later-stage features see
+    /// the earlier stages' outputs. `raco-cli features --variant V` writes the same arrays.
+    #[pyo3(signature = (split = "train_seen", variant = "base"))]
+    fn feature_tables<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        variant: &str,
+    ) -> Result<Bound<'py, PyDict>> {
+        let (s, runs) = self.runs(py, split, variant, true)?;
         let (_, eps) = self.ds().split_episodes(split)?;
         let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
         let groups = feature_groups(self.image_dim);
@@ -522,7 +528,7 @@ impl PyRuntime {
         }
         d.set_item("features", feats)?;
         d.set_item("schema_hash", hashes)?;
-        let mut meta = self.meta(s, "base");
+        let mut meta = self.meta(s, variant);
         if let Some(m) = meta.as_object_mut() {
             m.insert("shadow_models".into(), json!(self.models()));
             m.insert("image_dim".into(), json!(self.image_dim));

@@ -18,7 +18,6 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
     f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
     f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
-    f.add_argument("--cli", metavar="PATH", help="raco-cli binary (default: $RACO_CLI, target/release/raco-cli, raco-cli on PATH)")
     f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
     return p
 
@@ -29,12 +28,12 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
     from .fit import fit
-    from .tables import CliError, DataArgs
+    from .tables import DataArgs
 
     data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed)
     try:
-        fit(args.out, data, seed=args.seed, work=args.work, cli=args.cli, quick=args.quick)
-    except (CliError, ValueError, OSError) as e:
+        fit(args.out, data, seed=args.seed, work=args.work, quick=args.quick)
+    except (ValueError, OSError) as e:  # raco_py.InputError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 1
     except AssertionError as e:  # a parity check: the exported model is not the fitted one

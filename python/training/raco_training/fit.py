@@ -1,6 +1,8 @@
 """`python -m raco_training fit`: the whole bundle from one command.
 
-1. Stage-A tables: frozen-backbone runs on Train Seen without models (`raco-cli features`).
+1. Stage-A tables: frozen-backbone runs on Train Seen without models, the runtime's own feature
+   rows and offline labels through `raco_py` (`Runtime.feature_tables`, the code `raco-cli
+   features` runs too).
 2. A calibration part (~20% of Train Seen episodes, by hashed episode id); the rest is fitted.
 3. Candidate selector (torch) → `selector.onnx`.
 4. Pre-stage gate and ranker (HGB) → `pre_gate.onnx`, `pre_ranker.onnx`.
@@ -13,8 +15,8 @@
    which thus see the endpoints a full run reaches before its terminal step.
 9. The bundle: five ONNX files, `manifest.json`, `training_report.json`, each ONNX model
    checked against its scikit-learn / torch original on the calibration rows.
-10. An online check: the bundle runs on the calibration episodes (`raco-cli eval --split
-    train_seen`), and the report sets the online SR beside the offline proxies.
+10. An online check: the bundle runs on the calibration episodes (`raco_py`
+    `Runtime.evaluate("train_seen")`), and the report sets the online SR beside the offline proxies.
 
 Val and test splits are never read.
 """
@@ -33,7 +35,7 @@ import numpy as np
 
 from . import __version__, hgb, sweeps
 from .bundle import code_revision, model_entry, publish, write_json, write_manifest
-from .tables import REPO_ROOT, DataArgs, Tables, calibration_mask, clean, find_cli, load_tables, run_features
+from .tables import REPO_ROOT, DataArgs, Tables, calibration_mask, clean, compute_tables
 
 CALIBRATION_FRACTION = 0.2
 PRE_GATE_WEIGHTS = {0: 2.5, 1: 1.0, 2: 1.2}  # teacher class keep / positive correction / ambiguous
@@ -243,11 +245,12 @@ def fit_terminal(b: Tables, cal: np.ndarray, folder: Path) -> dict:
     parity = hgb.parity(model, path, x[row_cal], "terminal")
     p = hgb.onnx_proba(path, x[row_cal])
     alpha = x[row_cal][:, b.features["terminal"].index("alpha")]
-    ch = sweeps.terminal_choices(p, group[row_cal], alpha, outcome[row_cal])
+    ch = sweeps.terminal_choices(p, group[row_cal], alpha, outcome[row_cal], n_episodes=int(cal.sum()))
     sweep = sweeps.terminal_sweep(ch)
     c = sweep["chosen"]
     log(
-        f"terminal: τT {c['terminal_prob']}: {c['applied']}/{c['eligible']} applied ({c['application_rate']:.3f}), "
+        f"terminal: τT {c['terminal_prob']}: {c['applied']} of {c['eligible']} eligible applied "
+        f"({c['application_rate']:.3f} of {c['episodes']} episodes), "
         f"{c['rescues']} rescues, {c['hurts']} hurts, no-harm {c['no_harm']:.4f}"
         + (f" [FALLBACK: {sweep['fallback']}]" if sweep["fallback"] else "")
     )
@@ -286,18 +289,16 @@ def fit(
     data: DataArgs,
     seed: int = 17,
     work: Path | None = None,
-    cli: str | None = None,
     quick: bool = False,
 ) -> dict:
     out = Path(out)
-    cli = find_cli(cli)
     own_work = work is None
     work = Path(tempfile.mkdtemp(prefix="raco-training-")) if own_work else Path(work)
     work.mkdir(parents=True, exist_ok=True)
     # The bundle is assembled beside OUT and moved into place only when complete.
     staging = out.with_name(out.name + ".partial")
     try:
-        return _fit(out, staging, data, seed, work, cli, quick)
+        return _fit(out, staging, data, seed, work, quick)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
@@ -313,11 +314,10 @@ def _fresh(folder: Path) -> Path:
     return folder
 
 
-def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: str, quick: bool) -> dict:
+def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick: bool) -> dict:
     t_start = time.time()
     # 1. Stage-A tables.
-    run_features(cli, _fresh(work / "stage_a"), data, None)
-    a = load_tables(work / "stage_a")
+    a = compute_tables(data, None)
     # 2. Calibration part.
     cal = calibration_mask(a.episode_ids, seed, CALIBRATION_FRACTION)
     log(f"train_seen: {a.n_episodes} episodes, {int(cal.sum())} calibration, {int((~cal).sum())} fit")
@@ -354,8 +354,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: s
     for name in ("selector", "pre_gate", "pre_ranker"):
         shutil.copyfile(partial / MODEL_FILES[name], probe / MODEL_FILES[name])
     write_manifest(probe, models, {"pre_gate": 0.0, "pre_rank": 0.0, "pre_margin": -1.0}, provenance)
-    run_features(cli, _fresh(work / "stage_probe"), data, probe, "pre-only")
-    pr = load_tables(work / "stage_probe")
+    pr = compute_tables(data, probe, "pre-only")
     rho, summary, s0_cal = pre["sweep_inputs"]
     measured = dict(summary, ok_top=pr["s0"][cal].astype(bool))
     online_sweep = sweeps.pre_stage_sweep(rho, measured, s0_cal)
@@ -370,8 +369,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: s
         f"SR {c['proxy_success_rate']:.3f}, no-harm {c['no_harm']:.4f}"
     )
     write_manifest(partial, models, thresholds, provenance)
-    run_features(cli, _fresh(work / "stage_b"), data, partial, "pre-only")
-    b = load_tables(work / "stage_b")
+    b = compute_tables(data, partial, "pre-only")
     if b.episode_ids != a.episode_ids:
         raise ValueError(f"{b.folder}: the Stage-B episodes differ from Stage A")
     # Features computed before Stage 1 cannot depend on what the pre-stage then does.
@@ -392,8 +390,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: s
     models_c = dict(models)
     models_c["boundary_gate"] = model_entry(partial_c, MODEL_FILES["boundary_gate"], "classifier", b.features["boundary_gate"])
     write_manifest(partial_c, models_c, {**thresholds, "boundary_gate": boundary["threshold"]}, provenance)
-    run_features(cli, _fresh(work / "stage_c"), data, partial_c, "pre+boundary")
-    c_tables = load_tables(work / "stage_c")
+    c_tables = compute_tables(data, partial_c, "pre+boundary")
     if c_tables.episode_ids != a.episode_ids:
         raise ValueError(f"{c_tables.folder}: the Stage-C episodes differ from Stage A")
     terminal = fit_terminal(c_tables, cal, staging)
@@ -414,7 +411,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: s
         "pre_ranker": pre["parity"]["pre_ranker"],
         "boundary_gate": boundary["parity"],
         "terminal": terminal["parity"],
-        "selector": max(selector["parity"]["max_abs_diff_padded"], selector["parity"]["max_abs_diff_unpadded"]),
+        "selector": selector["parity"]["max_abs_diff_probabilities"],
     }
     calibration = {
         "pre_stage": pre["report"]["sweep"]["chosen"],
@@ -474,7 +471,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, cli: s
     from .online import online_check
 
     cal_ids = {eid for eid, c in zip(a.episode_ids, cal) if c}
-    online = online_check(cli, staging, data, cal_ids, work)
+    online = online_check(staging, data, cal_ids)
     report["online_check_calibration"] = online
     log(
         f"online on {online['episodes']} calibration episodes: base SR {online['base_sr']:.3f}; "

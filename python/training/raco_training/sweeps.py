@@ -238,8 +238,14 @@ def boundary_sweep(
 # --- terminal --------------------------------------------------------------------------------
 
 
-def terminal_choices(p: np.ndarray, group: np.ndarray, alpha: np.ndarray, outcome: np.ndarray) -> dict:
-    """Per eligible episode, the argmax-α row (ties to the smaller α, i.e. the earlier row)."""
+def terminal_choices(
+    p: np.ndarray, group: np.ndarray, alpha: np.ndarray, outcome: np.ndarray, n_episodes: int | None = None
+) -> dict:
+    """Per eligible episode, the argmax-α row (ties to the smaller α, i.e. the earlier row).
+
+    `n_episodes` is the number of episodes the application rate is a share of: all calibration
+    episodes (our reading of S1.4's 32.1% bound, which matches the 29.9% terminal trigger rate
+    of S5, a share of all test episodes); default the eligible ones."""
     p = np.asarray(p, dtype=np.float64)
     n_alpha = len(ALPHAS)
     if p.size % n_alpha:
@@ -261,6 +267,7 @@ def terminal_choices(p: np.ndarray, group: np.ndarray, alpha: np.ndarray, outcom
         "outcome_best": out[rows, best],
         "orig_success": np.isin(out[:, 0], (1, 3)),
         "group": g[:, 0],
+        "n_episodes": int(e if n_episodes is None else n_episodes),
     }
 
 
@@ -274,7 +281,8 @@ def terminal_point(ch: dict, tau: float) -> dict:
         "terminal_prob": float(tau),
         "eligible": int(e),
         "applied": int(applied.sum()),
-        "application_rate": _ratio(applied.sum(), e, 0.0),
+        "episodes": int(ch.get("n_episodes", e)),
+        "application_rate": _ratio(applied.sum(), ch.get("n_episodes", e), 0.0),
         "rescues": rescues,
         "hurts": hurts,
         "net_rescue": rescues - hurts,

@@ -1,18 +1,13 @@
-"""Feature tables from `raco-cli features`, and the calibration part of Train Seen.
+"""Feature tables from the runtime through `raco_py`, and the calibration part of Train Seen.
 
-The rows are the runtime's own feature code (Rust), exported with offline labels built from
-ground truth after the frozen-backbone runs (`crates/raco-runtime/src/offline.rs` defines every
-file and label). Nothing here recomputes a feature.
+The rows are the runtime's own feature code (Rust), returned with offline labels built from
+ground truth after the runs (`crates/raco-runtime/src/offline.rs` defines every table and
+label; `raco-cli features` writes the same arrays as .npy). Nothing here recomputes a feature.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import shutil
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,32 +23,9 @@ ROW_ARRAYS = ("ranker_group", "ranker_class", "terminal_group", "terminal_outcom
 FEATURE_TABLES = ("pre_gate", "pre_ranker", "boundary_gate", "terminal", "selector")
 
 
-class CliError(RuntimeError):
-    pass
-
-
-def find_cli(explicit: str | None = None) -> str:
-    """`--cli`, else `$RACO_CLI`, else the release build of this checkout, else `raco-cli` on PATH."""
-    if explicit:
-        return explicit
-    env = os.environ.get("RACO_CLI")
-    if env:
-        return env
-    built = REPO_ROOT / "target" / "release" / "raco-cli"
-    if built.is_file():
-        return str(built)
-    on_path = shutil.which("raco-cli")
-    if on_path:
-        return on_path
-    raise CliError(
-        "raco-cli not found: pass --cli PATH, set RACO_CLI, or build it with "
-        "`cargo build --release -p raco-cli`"
-    )
-
-
 @dataclass(frozen=True)
 class DataArgs:
-    """Which dataset and backbone noise `raco-cli` runs on (passed through unchanged)."""
+    """Which dataset and backbone noise the runtime runs on."""
 
     data: str | None = None
     embedded_scale: float | None = None
@@ -72,28 +44,10 @@ class DataArgs:
         return args
 
 
-def run_features(cli: str, out: Path, data: DataArgs, bundle: Path | None, variant: str = "base") -> None:
-    """`raco-cli features --split train_seen --variant V` into `out`, without a bundle or with a
-    partial one (whose models then act as the variant says, or run in shadow mode)."""
-    cmd = [cli, "features", "--split", "train_seen", "--variant", variant, "--out", str(out)]
-    cmd += ["--no-bundle"] if bundle is None else ["--bundle", str(bundle)]
-    cmd += data.cli_args()
-    print("$ " + " ".join(cmd), file=sys.stderr)
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-    except OSError as e:
-        raise CliError(f"cannot run {cli}: {e}") from e
-    if proc.returncode != 0:
-        raise CliError(
-            f"`{' '.join(cmd)}` failed with exit code {proc.returncode}:\n{proc.stderr.strip()}"
-        )
-    if proc.stdout.strip():
-        print(proc.stdout.strip(), file=sys.stderr)
-
-
 @dataclass
 class Tables:
-    """One `raco-cli features` export: feature matrices, labels and `tables.json`."""
+    """One set of training tables (from `raco_py`, or a `raco-cli features` folder): feature
+    matrices, labels and their metadata."""
 
     folder: Path
     meta: dict
@@ -109,37 +63,45 @@ class Tables:
         return len(self.episode_ids)
 
 
-def load_tables(folder: Path) -> Tables:
-    folder = Path(folder)
-    meta = json.loads((folder / "tables.json").read_text())
-    features: dict[str, list[str]] = {}
-    arrays: dict[str, np.ndarray] = {}
-    for name in FEATURE_TABLES:
-        t = meta["tables"][name]
-        feats = list(t["features"])
-        # The hash the runtime wrote must be the one this package writes into manifests.
-        if schema_hash(feats) != t["schema_hash"]:
+_DATASETS: dict = {}
+
+
+def open_dataset(data: DataArgs):
+    """The `raco_py` dataset of `data`, loaded once per process."""
+    import raco_py
+
+    key = (data.data, data.embedded_scale, data.embedded_seed)
+    if key not in _DATASETS:
+        if data.data is not None:
+            _DATASETS[key] = raco_py.Dataset.load(str(data.data))
+        else:
+            kw = {}
+            if data.embedded_scale is not None:
+                kw["scale"] = float(data.embedded_scale)
+            if data.embedded_seed is not None:
+                kw["seed"] = int(data.embedded_seed)
+            _DATASETS[key] = raco_py.Dataset.embedded(**kw)
+    return _DATASETS[key]
+
+
+def compute_tables(data: DataArgs, bundle: Path | None, variant: str = "base") -> Tables:
+    """Train Seen feature tables and offline labels straight from the runtime (`raco_py`): runs of
+    `variant` with the (possibly partial) `bundle`, the same arrays `raco-cli features` writes."""
+    import raco_py
+
+    rt = raco_py.Runtime(open_dataset(data), bundle=None if bundle is None else str(bundle), sim_seed=int(data.sim_seed))
+    d = rt.feature_tables("train_seen", variant)
+    features = {name: list(d["features"][name]) for name in FEATURE_TABLES}
+    for name, feats in features.items():
+        if schema_hash(feats) != d["schema_hash"][name]:
             raise ValueError(
-                f"{folder / 'tables.json'}: schema hash of table {name} is {t['schema_hash']}, "
-                f"this package computes {schema_hash(feats)}"
+                f"raco_py: schema hash of table {name} is {d['schema_hash'][name]}, this package computes {schema_hash(feats)}"
             )
-        features[name] = feats
-        a = np.load(folder / t["file"])
-        if list(a.shape) != list(t["shape"]):
-            raise ValueError(f"{folder / t['file']}: shape {a.shape}, tables.json says {t['shape']}")
-        arrays[name] = a
+    arrays = {name: d["selector_tokens"] if name == "selector" else d[name] for name in FEATURE_TABLES}
     for name in EPISODE_ARRAYS + ROW_ARRAYS:
-        arrays[name] = np.load(folder / f"{name}.npy")
-    ids = list(meta["episode_ids"])
-    n = len(ids)
-    for name in EPISODE_ARRAYS:
-        if arrays[name].shape[0] != n:
-            raise ValueError(f"{folder / (name + '.npy')}: {arrays[name].shape[0]} rows for {n} episodes")
-    if arrays["ranker_group"].shape[0] != arrays["pre_ranker"].shape[0]:
-        raise ValueError(f"{folder}: ranker_group and pre_ranker differ in length")
-    if arrays["terminal_group"].shape[0] != arrays["terminal"].shape[0]:
-        raise ValueError(f"{folder}: terminal_group and terminal differ in length")
-    return Tables(folder=folder, meta=meta, episode_ids=ids, features=features, arrays=arrays)
+        arrays[name] = d[name]
+    label = f"raco_py:{variant}" + ("" if bundle is None else f":{bundle}")
+    return Tables(folder=Path(label), meta=dict(d["meta"]), episode_ids=list(d["episode_ids"]), features=features, arrays=arrays)
 
 
 def calibration_mask(episode_ids: list[str], seed: int, fraction: float = 0.2) -> np.ndarray:

@@ -201,7 +201,8 @@ def test_terminal_sweep_constraints_and_ties():
     assert r["threshold"] == 0.59 and r["chosen"]["net_rescue"] == 1 and r["fallback"] is None
     # The paper's bound 0.321 < 1/3 rules that out: only abstaining settings remain.
     r = sweeps.terminal_sweep(ch)
-    assert r["threshold"] == 0.95 and r["chosen"]["applied"] == 0 and r["fallback"] is None
+    assert r["threshold"] == sweeps.TERMINAL_GRID[-1] == 0.995
+    assert r["chosen"]["applied"] == 0 and r["fallback"] is None
 
 
 def test_terminal_rows_must_follow_the_alpha_order():
@@ -240,13 +241,12 @@ SCALE = "0.03"
 
 @pytest.fixture(scope="module")
 def raco_cli() -> str:
-    from raco_training.tables import CliError, find_cli
-
-    try:
-        return find_cli()
-    except CliError:
+    if os.environ.get("RACO_CLI"):
+        return os.environ["RACO_CLI"]
+    built = REPO_ROOT / "target" / "release" / "raco-cli"
+    if not built.is_file():
         subprocess.run(["cargo", "build", "--release", "-p", "raco-cli"], cwd=REPO_ROOT, check=True)
-        return str(REPO_ROOT / "target" / "release" / "raco-cli")
+    return str(built)
 
 
 @pytest.mark.cli
@@ -255,16 +255,19 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
     env = dict(os.environ, PYTHONPATH=str(TRAINING))
     proc = subprocess.run(
         [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--embedded-scale", SCALE,
-         "--quick", "--cli", raco_cli, "--work", str(tmp_path / "work")],
+         "--quick", "--work", str(tmp_path / "work")],
         env=env, capture_output=True, text=True,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
     manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(manifest["models"]) == ["boundary_gate", "pre_gate", "pre_ranker", "selector", "terminal"]
-    tables = json.loads((tmp_path / "work" / "stage_b" / "tables.json").read_text())["tables"]
+    import raco_py
+
+    ds = raco_py.Dataset.embedded(scale=float(SCALE))
+    schema = raco_py.Runtime(ds).schema()
     for name, m in manifest["models"].items():
-        assert m["features"] == tables[name]["features"]
-        assert m["schema_hash"] == tables[name]["schema_hash"] == bundle.schema_hash(m["features"])
+        assert m["features"] == schema["features"][name]
+        assert m["schema_hash"] == schema["schema_hash"][name] == bundle.schema_hash(m["features"])
         assert m["sha256"] == bundle.sha256_file(out / m["file"])
     assert manifest["models"]["selector"]["max_candidates"] == 32
     th = manifest["thresholds"]
@@ -273,8 +276,7 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
     assert 0.0 < th["terminal_prob"] < 1.0 and 0.0 < th["boundary_gate"] < 1.0
     report = json.loads((out / "training_report.json").read_text())
     assert all(0.0 <= d <= 1e-5 for d in report["parity_max_abs_diff"].values())
-    meta = json.loads((tmp_path / "work" / "stage_b" / "tables.json").read_text())
-    assert report["provenance"]["data_hash"] == manifest["provenance"]["data_hash"] == meta["data_hash"]
+    assert report["provenance"]["data_hash"] == manifest["provenance"]["data_hash"] == ds.data_hash
     assert manifest["provenance"]["seed"] == 17 and manifest["provenance"]["quick"] is True
     # No stray staging folders next to the bundle.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bundle", "work"]
@@ -288,16 +290,14 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
     assert "RACO (full)" in ev.stdout
 
 
-def test_fit_reports_a_failing_cli_and_leaves_nothing(tmp_path):
-    fake = tmp_path / "fake-cli"
-    fake.write_text("#!/bin/sh\necho 'error: split train_seen is not in the dataset' >&2\nexit 1\n")
-    fake.chmod(0o755)
+def test_fit_refuses_bad_data_and_leaves_nothing(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(TRAINING))
     out = tmp_path / "bundle"
+    missing = tmp_path / "no-such-dataset"
     proc = subprocess.run(
-        [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--cli", str(fake)],
+        [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--data", str(missing)],
         env=env, capture_output=True, text=True,
     )
-    assert proc.returncode == 1
-    assert "exit code 1" in proc.stderr and "split train_seen is not in the dataset" in proc.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fake-cli"]
+    assert proc.returncode == 1, proc.stderr
+    assert str(missing) in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+    assert list(tmp_path.iterdir()) == []

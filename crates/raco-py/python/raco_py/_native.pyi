@@ -222,8 +222,9 @@ class Runtime:
         """Base and ``variant`` scored: ``scores`` {base, variant}, ``paired_vs_base``,
         ``trigger_rates``, ``path_change_vs_base``, ``diagnosis_base``,
         ``diagnosis_variant``, ``meta``."""
-    def feature_tables(self, split: SplitName = "train_seen") -> dict[str, Any]:
-        """Training tables from base runs (``raco-cli features``): float32 ``pre_gate``,
+    def feature_tables(self, split: SplitName = "train_seen", variant: str = "base") -> dict[str, Any]:
+        """Training tables from runs of ``variant`` (``raco-cli features --variant``; models of the
+        bundle the variant does not act on run in shadow mode): float32 ``pre_gate``,
         ``pre_ranker``, ``boundary_gate``, ``terminal`` [rows, features],
         ``selector_tokens`` [E, 32, T], ``ne`` [E]; int64 ``selector_mask`` [E, 32],
         ``selector_target``, ``s0``, ``c0``, ``teacher_class``, ``y_boundary`` [E],
