@@ -28,9 +28,11 @@ def sha256_file(path: Path) -> str:
 
 
 def code_revision(repo: Path) -> str:
+    """The short commit, with `-dirty` when tracked files differ from it (the bundle was then
+    trained by code that commit does not hold exactly)."""
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
+            ["git", "describe", "--always", "--dirty", "--abbrev=7", "--exclude=*"],
             cwd=repo,
             capture_output=True,
             text=True,
