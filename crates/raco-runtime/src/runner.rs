@@ -731,7 +731,8 @@ pub fn run_episode(
             };
             match (terminal_mode, choice) {
                 (TerminalMode::Fixed5m, _) => {
-                    terminal.alpha = f64::NAN;
+                    // Reported as the equivalent scale of the geometry move (5 m = α · m_geo).
+                    terminal.alpha = 5.0 / m_geo(d_t);
                     terminal.move_m = 5.0f64.min(d_t);
                     terminal.applied = true;
                 }
@@ -752,10 +753,6 @@ pub fn run_episode(
             log.terminal = rows;
         }
     }
-    if terminal.alpha.is_nan() {
-        terminal.alpha = 0.0;
-    }
-
     if opts.log_features {
         log.pre_gate = gate_row;
         log.pre_ranker = rank_rows;
