@@ -210,7 +210,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     })
 }
 
-fn progress(n: usize, what: &str) -> ProgressBar {
+pub fn progress(n: usize, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(n as u64);
     if let Ok(s) = ProgressStyle::with_template("{msg:>24} [{bar:30}] {pos}/{len} {elapsed}") {
         pb.set_style(s.progress_chars("=> "));

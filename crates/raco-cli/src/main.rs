@@ -6,6 +6,8 @@
 mod commands;
 mod data;
 mod eval;
+mod report;
+mod reproduce;
 mod table;
 
 use std::path::PathBuf;
@@ -98,6 +100,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Export the runtime's feature tables and offline labels (training input).
     Features(eval::FeaturesArgs),
+    /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -109,6 +113,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Compare(args) => commands::compare(&args),
         Command::Eval(args) => eval::eval(&args),
         Command::Features(args) => eval::features(&args),
+        Command::Reproduce(args) => reproduce::reproduce(&args),
     }
 }
 
