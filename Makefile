@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run demo train results test test-rust test-python bench fmt lint clean
+.PHONY: help setup run demo train results reproduce test test-rust test-python bench fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -22,8 +22,11 @@ run: setup ## The main job: RACO online on test_unseen of the embedded dataset, 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded
 	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
 
-results: setup ## Regenerate the README's results table from raco-cli eval runs
-	$(PYTHON) python/tools/results_table.py
+reproduce: setup ## Every paper table and figure: out/reproduce/report.{md,json,html}, figures/ (cached runs reused)
+	$(CLI) reproduce --out $(OUT)/reproduce
+
+results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json
+	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json
 
 demo: setup ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) synth --out $(DATA)
