@@ -125,7 +125,7 @@ pub fn markdown(title: &str, header: &[String], sections: &[Section]) -> String 
 
 const CSS: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;max-width:1200px;color:#222;padding:0 1em}\
 h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}h3{font-size:1.05em}\
-table{border-collapse:collapse;margin:.5em 0 .3em;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}\
+table{border-collapse:collapse;margin:.5em 0 .3em;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}td{white-space:nowrap}\
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}p.note{font-size:.85em;color:#555;margin-top:.2em}\
 figure{margin:1em 0;display:inline-block;vertical-align:top}figcaption{font-size:.85em;color:#444;max-width:560px}\
 nav a{margin-right:1em}.meta{font-size:.9em;color:#444}";
