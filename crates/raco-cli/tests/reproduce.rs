@@ -37,6 +37,10 @@ fn repo_root() -> PathBuf {
 }
 
 fn reproduce(out: &Path) -> Output {
+    reproduce_with(out, "100")
+}
+
+fn reproduce_with(out: &Path, bootstrap: &str) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
         .current_dir(repo_root())
         .args([
@@ -44,7 +48,7 @@ fn reproduce(out: &Path) -> Output {
             "--embedded-scale",
             "0.03",
             "--bootstrap",
-            "100",
+            bootstrap,
             "--bundle",
         ])
         .arg(repo_root().join("models/embedded"))
@@ -165,6 +169,31 @@ fn reproduce_writes_every_table_and_reruns_from_the_cache_identically() {
     {
         assert!(read(&out.join(f)) == b, "{f} differs on the cached rerun");
     }
+}
+
+#[test]
+fn the_cache_key_covers_the_settings() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let out = d.path().join("rep");
+    let first = reproduce_with(&out, "50");
+    assert!(!String::from_utf8_lossy(&first.stderr).contains(": cached"));
+    let n = std::fs::read_dir(out.join("cache"))
+        .expect("cache/")
+        .count();
+    assert_eq!(n, 27, "one cache entry per run");
+    // Other bootstrap settings change the scored files: nothing may come from the cache.
+    let other = reproduce_with(&out, "60");
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(
+        !err.contains(": cached"),
+        "stale cache entries reused: {err}"
+    );
+    assert_eq!(
+        std::fs::read_dir(out.join("cache"))
+            .expect("cache/")
+            .count(),
+        54
+    );
 }
 
 #[test]
