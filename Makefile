@@ -15,6 +15,7 @@ setup: ## Install the Python packages, build the CLI (release) and install the r
 	rm -rf target/wheels
 	cd crates/raco-py && maturin build --release --locked --quiet --target-dir ../../target/maturin --out ../../target/wheels
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/raco_py-*.whl
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
 run: setup ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
 	$(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
