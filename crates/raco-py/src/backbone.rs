@@ -12,7 +12,8 @@
 //!
 //! `episode` holds only what the agent is told: `key`, `map_name`, `instruction`, `start_xyz`,
 //! `start_yaw_rad`. `state` holds `position` [x, y, z], `yaw_rad`, `handoff` [x, y],
-//! `coarse_goal` [x, y, z] (the goal Stage 1 flew to, after any pre-stage correction), `step`
+//! `coarse_goal` [x, y, z] (the goal in force: Stage 1's after any pre-stage correction, or the
+//! boundary anchor after a boundary replan), `step`
 //! (Stage-2 actions taken so far), `actions_left`, and `trajectory` (an (n, 3) float64 array of
 //! the poses so far).
 //!

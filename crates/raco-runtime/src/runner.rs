@@ -44,6 +44,16 @@ pub const REPLAN_TOLERANCE_M: f64 = 8.0;
 pub const REPLAN_MAX_STEPS: usize = 8;
 pub const TERMINAL_BAND_M: [f64; 2] = [20.0, 35.0];
 
+/// The threshold names a bundle may set (a misspelt one would silently keep the default).
+pub const THRESHOLD_NAMES: [&str; 6] = [
+    "pre_gate",
+    "pre_rank",
+    "pre_margin",
+    "boundary_gate",
+    "terminal_prob",
+    "terminal_score",
+];
+
 /// Decision thresholds; defaults are the paper's, a bundle overrides them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Thresholds {
@@ -195,6 +205,12 @@ pub enum ModelsError {
     Bundle(#[from] crate::bundle::BundleError),
     #[error(transparent)]
     Onnx(#[from] OrtError),
+    #[error("bundle threshold `{name}` is not one the runtime reads ({known}): {path}")]
+    UnknownThreshold {
+        name: String,
+        known: String,
+        path: String,
+    },
 }
 
 /// A loaded, validated bundle with its sessions.
@@ -251,6 +267,17 @@ impl LoadedModels {
             },
         ];
         let bundle = Bundle::load(dir, &expected)?;
+        if let Some(name) = bundle
+            .thresholds()
+            .keys()
+            .find(|k| !THRESHOLD_NAMES.contains(&k.as_str()))
+        {
+            return Err(ModelsError::UnknownThreshold {
+                name: name.clone(),
+                known: THRESHOLD_NAMES.join(", "),
+                path: bundle.manifest_path().display().to_string(),
+            });
+        }
         let pool = bundle.open_pool()?;
         let thresholds = Thresholds::from_bundle(&bundle);
         Ok(LoadedModels {
@@ -515,6 +542,21 @@ pub fn run_episode(
         .iter()
         .filter_map(|(id, s)| scene.index_of(*id).map(|i| (i, *s)))
         .collect();
+    let text = backbone.text_feature(ep);
+    if let Some(t) = &text
+        && map.image_dim > 0
+        && t.len() != map.image_dim
+    {
+        return Err(RunError::Backbone(BackboneError {
+            backbone: backbone.name().to_string(),
+            message: format!(
+                "episode {}: text feature has {} values, the map's image features {}",
+                ep.key(),
+                t.len(),
+                map.image_dim
+            ),
+        }));
+    }
     let ctx = EpisodeContext {
         scene,
         index: &map.index,
@@ -522,7 +564,7 @@ pub fn run_episode(
         start: ep.start_pose.xy(),
         g0: g0xy,
         object_scores,
-        text: backbone.text_feature(ep),
+        text,
         landmarks: landmarks(scene, &parsed),
         image_dim: map.image_dim,
     };
@@ -645,7 +687,11 @@ pub fn run_episode(
         boundary.reached = r.reached;
     }
 
-    // Stage 2.
+    // Stage 2, toward the coarse goal in force: p(a_B*) after a boundary replan (S1.3).
+    let stage2_goal = match (boundary.triggered, boundary.anchor) {
+        (true, Some(k)) => scene.objects[anchors[k].index].reference,
+        _ => stage1_goal,
+    };
     flight.begin(Stage::Stage2);
     let s2_from = flight.poses.len();
     let handoff = flight.xy();
@@ -657,7 +703,7 @@ pub fn run_episode(
             &Stage2Context {
                 flight: &flight,
                 handoff,
-                coarse_goal: [stage1_goal[0], stage1_goal[1], scene.flight_z],
+                coarse_goal: [stage2_goal[0], stage2_goal[1], scene.flight_z],
                 step,
             },
         )?;

@@ -211,3 +211,51 @@ fn perturbations_change_only_the_runtime_map() {
     assert!(Perturbation::parse("size=2", 0).is_err());
     assert!(Perturbation::parse("none", 0).unwrap().is_none());
 }
+
+#[test]
+fn a_misspelt_threshold_is_refused() {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/embedded");
+    let dir = tempfile::tempdir().unwrap();
+    for e in std::fs::read_dir(&src).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, dir.path().join(p.file_name().unwrap())).unwrap();
+    }
+    let m = dir.path().join("manifest.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&m).unwrap()).unwrap();
+    v["thresholds"]["pre_gte"] = serde_json::json!(0.35);
+    std::fs::write(&m, serde_json::to_vec(&v).unwrap()).unwrap();
+    let e = match LoadedModels::open(dir.path(), lguvi_core::synth::APPEARANCE_DIM, true) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a bundle with an unknown threshold loaded"),
+    };
+    assert!(
+        e.contains("`pre_gte`") && e.contains("manifest.json"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_text_feature_of_the_wrong_length_is_an_error() {
+    let w = world();
+    let rec = Recorder::new(&w.sim);
+    run(&w, &w.ds, Split::ValSeen, &rec, None, Variant::Base);
+    let mut records = rec.into_records();
+    records[0].text_feature = Some(vec![0.0; 3]);
+    let replay = ReplayBackbone::new(records);
+    let e = run_split(
+        &w.ds,
+        Split::ValSeen,
+        &w.views,
+        &w.maps,
+        &replay,
+        None,
+        &RunOptions {
+            variant: Variant::Base,
+            log_features: false,
+        },
+        &|| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("text feature has 3 values"), "{e}");
+}
