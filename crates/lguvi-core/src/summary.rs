@@ -61,20 +61,27 @@ fn split_title(s: Split) -> &'static str {
     }
 }
 
+/// The column names of Table 1, for every rendering of it (text here, Markdown in reports).
+pub const TABLE1_COLUMNS: [&str; 9] = [
+    "Split",
+    "Episodes",
+    "Building",
+    "Car",
+    "Ground",
+    "Parking",
+    "Avg. Cand.",
+    "Avg. Hard Distr.",
+    "Zone Policy",
+];
+
 /// Plain-text Table 1, one row per split.
 pub fn table1(rows: &[SplitStats]) -> String {
     let mut out = String::new();
+    let c = TABLE1_COLUMNS;
     let _ = writeln!(
         out,
-        "{:<12} {:>9} {:>9} {:>7} {:>7} {:>8} {:>11} {:>16}  Zone Policy",
-        "Split",
-        "Episodes",
-        "Building",
-        "Car",
-        "Ground",
-        "Parking",
-        "Avg. Cand.",
-        "Avg. Hard Distr.",
+        "{:<12} {:>9} {:>9} {:>7} {:>7} {:>8} {:>11} {:>16}  {}",
+        c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8],
     );
     for r in rows {
         let t = |k: &str| r.by_type.get(k).copied().unwrap_or(0);

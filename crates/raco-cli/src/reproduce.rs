@@ -533,17 +533,7 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
     let mut t1 = Table::new(
         "table1",
         "Table 1: LG-UVI statistics",
-        &[
-            "Split",
-            "Episodes",
-            "Building",
-            "Car",
-            "Ground",
-            "Parking",
-            "Avg. Cand.",
-            "Avg. Hard Distr.",
-            "Zone Policy",
-        ],
+        &lguvi_core::summary::TABLE1_COLUMNS,
         "From `raco-cli stats`: candidate pools and hard distractors of the LG-UVI builder.",
     );
     let cfg = crate::commands::build_config(&ctx.a.rt.build);
