@@ -153,6 +153,12 @@ pub fn load_trajectories(path: &Path) -> Result<TrajectorySet, TrajectoryError> 
     parse_native_jsonl(&bytes, &p)
 }
 
+/// The first line of a `raco-cli eval --runs` file: `{"provenance": {...}}`, no episode.
+fn is_provenance_header(line: &str) -> bool {
+    serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(line)
+        .is_ok_and(|m| m.contains_key("provenance") && !m.contains_key("episode_id"))
+}
+
 fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {
     let mut set = TrajectorySet {
         format: "native_jsonl",
@@ -160,6 +166,7 @@ fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, Traject
         ..Default::default()
     };
     let mut first_line: BTreeMap<EpisodeId, usize> = BTreeMap::new();
+    let mut seen_line = false;
     for (i, line) in bytes.split(|&b| b == b'\n').enumerate() {
         let lineno = i + 1;
         if line.iter().all(u8::is_ascii_whitespace) {
@@ -174,6 +181,11 @@ fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, Traject
         };
         let text = jsonscan::sanitize(line)
             .map_err(|b| rec_err(b.field.clone(), "invalid UTF-8".into()))?;
+        let first = !seen_line;
+        seen_line = true;
+        if first && is_provenance_header(&text) {
+            continue;
+        }
         let de = &mut serde_json::Deserializer::from_str(&text);
         let raw: RawNative = serde_path_to_error::deserialize(de).map_err(|e| {
             let field = e.path().to_string();
@@ -339,6 +351,17 @@ mod tests {
         }];
         assert_eq!(t.points, vec![[0.0, 0.0, 50.0], [3.0, 4.0, 50.0]]);
         assert_eq!(t.predicted_object_id, Some(7));
+    }
+
+    #[test]
+    fn native_jsonl_skips_a_provenance_header_only_on_the_first_line() {
+        let rec = "{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,50]]}\n";
+        let header = "{\"provenance\": {\"tool\": \"raco-cli\"}}\n";
+        let (_d, p) = write("h.jsonl", format!("\n{header}{rec}").as_bytes());
+        assert_eq!(load_trajectories(&p).expect("parses").by_episode.len(), 1);
+        let (_d, p) = write("h2.jsonl", format!("{rec}{header}").as_bytes());
+        let e = load_trajectories(&p).expect_err("a header after a record is a bad record");
+        assert!(e.to_string().contains("line 2"), "{e}");
     }
 
     #[test]

@@ -17,7 +17,8 @@ use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
 use lguvi_core::trajectories::{load_trajectories, teacher};
 
-use crate::{BuildArgs, DataArgs, data, table};
+use crate::provenance::{provenance, sha256_hex, stamp};
+use crate::{BuildArgs, DataArgs, Format, data, table};
 
 pub fn build_config(b: &BuildArgs) -> BuildConfig {
     BuildConfig {
@@ -42,7 +43,16 @@ fn parse_profile(s: &str) -> Result<Profile, String> {
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let mut bytes = serde_json::to_vec_pretty(value).context("serialising results")?;
     bytes.push(b'\n');
-    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))
+    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    log::debug!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `--format json`: the result file's JSON on stdout.
+pub fn print_json<T: Serialize>(value: &T) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value).context("serialising results")?;
+    println!("{text}");
+    Ok(())
 }
 
 pub fn synth(out: &Path, seed: u64, scale: f64) -> anyhow::Result<()> {
@@ -115,6 +125,7 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
         .chain(ds.splits.values().flat_map(|s| s.issues.iter()))
         .collect();
     let report = serde_json::json!({
+        "provenance": provenance(Some(&ds.data_hash), &[]),
         "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
         "splits": accounts(&ds),
         "table1": stats,
@@ -136,7 +147,12 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn stats(d: &DataArgs, b: &BuildArgs, json: Option<&Path>) -> anyhow::Result<()> {
+pub fn stats(
+    d: &DataArgs,
+    b: &BuildArgs,
+    json: Option<&Path>,
+    format: Format,
+) -> anyhow::Result<()> {
     let ds = data::open(d)?;
     let cfg = build_config(b);
     let scenes = PreparedScenes::new(&ds);
@@ -147,8 +163,19 @@ pub fn stats(d: &DataArgs, b: &BuildArgs, json: Option<&Path>) -> anyhow::Result
             &build_split(&scenes, &sd.episodes, &cfg, false)?,
         ));
     }
-    print!("{}", table1(&rows));
     let c = contour_report(&scenes);
+    let v = serde_json::json!({
+        "provenance": provenance(Some(&ds.data_hash), &[]),
+        "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
+        "table1": rows, "splits": accounts(&ds), "contours": c,
+    });
+    if let Some(p) = json {
+        write_json(p, &v)?;
+    }
+    if format == Format::Json {
+        return print_json(&v);
+    }
+    print!("{}", table1(&rows));
     println!(
         "\n{:<12} {:>12} {:>15} {:>14} {:>10}",
         "Split", "records read", "marker-filtered", "bad skipped", "evaluated"
@@ -163,13 +190,6 @@ pub fn stats(d: &DataArgs, b: &BuildArgs, json: Option<&Path>) -> anyhow::Result
         "contours: {} repaired (convex hull), {} replaced by the footprint box",
         c.repaired, c.fallback_box
     );
-    if let Some(p) = json {
-        let v = serde_json::json!({
-            "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
-            "table1": rows, "splits": accounts(&ds), "contours": c,
-        });
-        write_json(p, &v)?;
-    }
     Ok(())
 }
 
@@ -191,9 +211,12 @@ pub struct ScoreArgs {
     method: Option<String>,
     #[arg(long, default_value = "hett_2d", value_parser = parse_profile)]
     profile: Profile,
-    /// Write the result file (meta, aggregates, per-type, per-episode records).
+    /// Write the result file (provenance, meta, aggregates, per-type, per-episode records).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// table or json (stdout; json is what --json writes).
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    format: Format,
     /// Score the episodes that have a trajectory instead of refusing when some are missing.
     #[arg(long)]
     allow_missing: bool,
@@ -236,15 +259,20 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     let scenes = PreparedScenes::new(&ds);
     let result = score_split(&ds, &scenes, a.split, &trajs, &method, &opts)?;
     if result.meta.extra_trajectories > 0 {
-        eprintln!(
-            "note: {} trajectories are for episodes not in {} (ignored)",
-            result.meta.extra_trajectories, a.split
+        log::warn!(
+            "{} trajectories are for episodes not in {} (ignored)",
+            result.meta.extra_trajectories,
+            a.split
         );
     }
-    print!("{}", table::score_table(&result));
+    let stamped = stamp(provenance(Some(&ds.data_hash), &[]), &result);
     if let Some(p) = &a.json {
-        write_json(p, &result)?;
+        write_json(p, &stamped)?;
     }
+    if a.format == Format::Json {
+        return print_json(&stamped);
+    }
+    print!("{}", table::score_table(&result));
     Ok(())
 }
 
@@ -254,22 +282,28 @@ pub struct CompareArgs {
     a: PathBuf,
     /// Result file of the run compared with it (B).
     b: PathBuf,
+    /// Write the deltas (provenance, meta, per-metric paired deltas) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// table or json (stdout; json is what --json writes).
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    format: Format,
     #[arg(long, default_value_t = 1000)]
     bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     bootstrap_seed: u64,
 }
 
-fn read_result(p: &Path) -> anyhow::Result<ScoreFile> {
+fn read_result(p: &Path) -> anyhow::Result<(ScoreFile, Vec<u8>)> {
     let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-    serde_json::from_slice(&bytes)
-        .map_err(|e| anyhow::anyhow!("not a raco-cli result file ({e}): {}", p.display()))
+    log::debug!("read {}", p.display());
+    let f = serde_json::from_slice(&bytes)
+        .map_err(|e| anyhow::anyhow!("not a raco-cli result file ({e}): {}", p.display()))?;
+    Ok((f, bytes))
 }
 
 pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
-    let (a, b) = (read_result(&c.a)?, read_result(&c.b)?);
+    let ((a, bytes_a), (b, bytes_b)) = (read_result(&c.a)?, read_result(&c.b)?);
     if a.meta.profile != b.meta.profile {
         bail!(
             "profiles differ: {} is {}, {} is {}",
@@ -309,18 +343,24 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
         seed: c.bootstrap_seed,
     };
     let rows = paired(&a.episodes, &b.episodes, boot);
-    print!(
-        "{}",
-        table::compare_table(&a.meta.method, &b.meta.method, a.episodes.len(), &rows)
-    );
-    if let Some(p) = &c.json {
-        let v = serde_json::json!({
+    // The data of a comparison are the two result files.
+    let data_hash = sha256_hex(&[&bytes_a, &bytes_b]);
+    let v = serde_json::json!({
+            "provenance": provenance(Some(&data_hash), &[]),
             "meta": {"tool": "raco-cli", "version": env!("CARGO_PKG_VERSION"), "a": c.a.display().to_string(),
                      "b": c.b.display().to_string(), "a_method": a.meta.method, "b_method": b.meta.method,
                      "split": a.meta.split, "profile": a.meta.profile, "episodes": a.episodes.len(), "bootstrap": boot},
             "deltas": rows,
-        });
+    });
+    if let Some(p) = &c.json {
         write_json(p, &v)?;
     }
+    if c.format == Format::Json {
+        return print_json(&v);
+    }
+    print!(
+        "{}",
+        table::compare_table(&a.meta.method, &b.meta.method, a.episodes.len(), &rows)
+    );
     Ok(())
 }

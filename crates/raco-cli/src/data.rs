@@ -39,6 +39,7 @@ pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn Fil
                     dir.display()
                 );
             }
+            log::debug!("reading the dataset from {}", dir.display());
             let src = DirSource::new(dir);
             let ds = load_dataset(
                 &src,
@@ -55,7 +56,7 @@ pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn Fil
                 scale: args.embedded_scale,
             };
             let src = generate(&cfg)?;
-            eprintln!(
+            log::info!(
                 "using the embedded dataset ({}); pass --data DIR for real CityNav data",
                 src.label
             );
@@ -68,7 +69,7 @@ pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn Fil
         .iter()
         .chain(ds.splits.values().flat_map(|s| s.issues.iter()))
     {
-        eprintln!("skipped bad record: {issue}");
+        log::warn!("skipped bad record: {issue}");
     }
     Ok((ds, src))
 }

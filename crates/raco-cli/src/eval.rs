@@ -71,9 +71,6 @@ pub struct RuntimeArgs {
     pub perturb: String,
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub perturb_seed: u64,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -86,9 +83,12 @@ pub struct EvalArgs {
     /// action-len-21, fixed-5m, scale-adaptive, nearest-type, nearest-type+geometry-terminal.
     #[arg(long, default_value = "full", value_parser = parse_variant)]
     pub variant: Variant,
-    /// Write everything (meta, scores, diagnostics) as JSON.
+    /// Write everything (provenance, meta, scores, diagnostics) as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// table or json (stdout; json is what --json writes).
+    #[arg(long, value_enum, default_value_t = crate::Format::Table)]
+    pub format: crate::Format,
     /// Write the variant's per-episode runs (trajectory, decisions) as JSONL; `raco-cli score
     /// --trajectories` reads it.
     #[arg(long, value_name = "FILE")]
@@ -131,25 +131,11 @@ fn unreachable_backbone() -> &'static dyn Backbone {
     EMPTY.get_or_init(ReplayBackbone::default)
 }
 
-pub fn init_threads(n: Option<usize>) -> anyhow::Result<()> {
-    if let Some(n) = n {
-        if n == 0 {
-            bail!("--threads must be at least 1");
-        }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .context("cannot start the worker threads")?;
-    }
-    Ok(())
-}
-
 pub fn setup(a: &RuntimeArgs) -> anyhow::Result<Setup> {
     setup_with(a, true)
 }
 
 pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<Setup> {
-    init_threads(a.threads)?;
     let (ds, src) = data::open_with_source(&a.data)?;
     let src: &dyn FileSource = src.as_ref();
     let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
@@ -161,7 +147,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     let (sim, replay, backbone_label) = if a.backbone == "simulated" {
         let files = load_world_files(src).map_err(anyhow::Error::msg)?;
         if files.is_none() {
-            eprintln!(
+            log::info!(
                 "note: the dataset has no lguvi_synth appearance file; the simulated backbone perceives by geometry only"
             );
         }
@@ -211,7 +197,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
 }
 
 pub fn progress(n: usize, what: &str) -> ProgressBar {
-    let pb = ProgressBar::new(n as u64);
+    let pb = crate::logging::bar(n as u64);
     if let Ok(s) = ProgressStyle::with_template("{msg:>24} [{bar:30}] {pos}/{len} {elapsed}") {
         pb.set_style(s.progress_chars("=> "));
     }
@@ -425,8 +411,13 @@ struct RunLine<'a> {
     extra: &'a EpisodeRun,
 }
 
-pub fn write_runs(path: &Path, runs: &[(EpisodeId, EpisodeRun)]) -> anyhow::Result<()> {
-    let mut bytes = Vec::new();
+/// The runs as JSONL, after a provenance header line (the trajectory loader skips it).
+pub fn write_runs(
+    path: &Path,
+    provenance: &crate::provenance::Provenance,
+    runs: &[(EpisodeId, EpisodeRun)],
+) -> anyhow::Result<()> {
+    let mut bytes = crate::provenance::jsonl_header(provenance)?;
     for (id, r) in runs {
         serde_json::to_writer(
             &mut bytes,
@@ -439,7 +430,9 @@ pub fn write_runs(path: &Path, runs: &[(EpisodeId, EpisodeRun)]) -> anyhow::Resu
         )?;
         bytes.push(b'\n');
     }
-    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))
+    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    log::debug!("wrote {}", path.display());
+    Ok(())
 }
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
@@ -451,7 +444,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let mut variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
         if variant == Variant::Full && a.rt.bundle.is_none() {
-            eprintln!(
+            log::warn!(
                 "no model bundle ({DEFAULT_BUNDLE} not found, no --bundle): running the model-free variants only (base, nearest-type+geometry-terminal)"
             );
             variant = Variant::NearestTypeGeometryTerminal;
@@ -475,6 +468,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     if let Some(p) = &a.record_backbone {
         let bytes = ReplayBackbone::to_jsonl(&rec.into_records())?;
         write_atomic(p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
+        log::debug!("wrote {}", p.display());
     }
     let random_seed = 0;
     let eps = &s.ds.splits[&split].episodes;
@@ -500,6 +494,48 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let d_var = diagnose(&f_var.episodes);
     let modes = coarse_modes(&s, split);
 
+    let prov =
+        crate::provenance::provenance(Some(&s.ds.data_hash), &[("random_seed", random_seed)]);
+    if let Some(p) = &a.runs {
+        write_runs(p, &prov, &runs)?;
+    }
+    let mut scores = BTreeMap::new();
+    scores.insert("random", &f_random);
+    scores.insert("teacher", &f_teacher);
+    scores.insert("base", &f_base);
+    scores.insert("variant", &f_var);
+    let out = EvalOut {
+        meta: EvalMeta {
+            tool: "raco-cli",
+            version: env!("CARGO_PKG_VERSION"),
+            split,
+            variant: variant.as_str(),
+            backbone: &s.backbone_label,
+            sim_seed: a.rt.sim_seed,
+            data: &s.ds.source,
+            data_hash: &s.ds.data_hash,
+            bundle: &s.bundle_note,
+            bundle_provenance: s.models.as_ref().map(|m| m.bundle.provenance()),
+            thresholds: s.models.as_ref().map(|m| m.thresholds),
+            perturbation: s.perturbation,
+            random_seed,
+            bootstrap: boot,
+        },
+        coarse_modes: modes.clone(),
+        trigger_rates: rates.clone(),
+        path_change_vs_base: pc.clone(),
+        diagnosis_base: d_base.clone(),
+        diagnosis_variant: d_var.clone(),
+        scores,
+        paired_vs_base: deltas.clone(),
+    };
+    let stamped = crate::provenance::stamp(prov, &out);
+    if let Some(p) = &a.json {
+        crate::commands::write_json(p, &stamped)?;
+    }
+    if a.format == crate::Format::Json {
+        return crate::commands::print_json(&stamped);
+    }
     let n = eps.len();
     println!(
         "RACO eval: split {split}, {n} episodes; backbone {}; {}; variant {}{}",
@@ -565,44 +601,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     }
     print!("{}", diagnosis_text("RACO-Base", &d_base));
     print!("{}", diagnosis_text(&vname, &d_var));
-    eprintln!("ran base and {} in {elapsed:.2} s", variant.as_str());
-
-    if let Some(p) = &a.runs {
-        write_runs(p, &runs)?;
-    }
-    if let Some(p) = &a.json {
-        let mut scores = BTreeMap::new();
-        scores.insert("random", &f_random);
-        scores.insert("teacher", &f_teacher);
-        scores.insert("base", &f_base);
-        scores.insert("variant", &f_var);
-        let out = EvalOut {
-            meta: EvalMeta {
-                tool: "raco-cli",
-                version: env!("CARGO_PKG_VERSION"),
-                split,
-                variant: variant.as_str(),
-                backbone: &s.backbone_label,
-                sim_seed: a.rt.sim_seed,
-                data: &s.ds.source,
-                data_hash: &s.ds.data_hash,
-                bundle: &s.bundle_note,
-                bundle_provenance: s.models.as_ref().map(|m| m.bundle.provenance()),
-                thresholds: s.models.as_ref().map(|m| m.thresholds),
-                perturbation: s.perturbation,
-                random_seed,
-                bootstrap: boot,
-            },
-            coarse_modes: modes,
-            trigger_rates: rates,
-            path_change_vs_base: pc,
-            diagnosis_base: d_base,
-            diagnosis_variant: d_var,
-            scores,
-            paired_vs_base: deltas,
-        };
-        crate::commands::write_json(p, &out)?;
-    }
+    log::debug!("ran base and {} in {elapsed:.2} s", variant.as_str());
     Ok(())
 }
 
@@ -640,6 +639,7 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
     let tables = raco_runtime::offline::build_tables(&runs, &truth, sel.len())
         .map_err(anyhow::Error::msg)?;
     let meta = serde_json::json!({
+        "provenance": crate::provenance::provenance(Some(&s.ds.data_hash), &[]),
         "tool": "raco-cli",
         "version": env!("CARGO_PKG_VERSION"),
         "split": split,
@@ -653,6 +653,10 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
         "image_dim": image_dim,
     });
     raco_runtime::offline::write_tables(&a.out, &tables, &sel, meta).map_err(anyhow::Error::msg)?;
+    log::debug!(
+        "wrote the feature tables and tables.json to {}",
+        a.out.display()
+    );
     println!(
         "wrote feature tables of {} episodes of {split} ({} ranker rows, {} terminal rows) to {}",
         tables.episode_ids.len(),

@@ -1,19 +1,27 @@
 //! `raco-cli`: LG-UVI from the command line.
 //!
-//! Results go to stdout (plain tables; `--json FILE` for machines), logs to stderr. Exit codes:
-//! 0 success, 1 bad input (one line naming file, record and field), 2 internal error.
+//! Results go to stdout (tables, or `--format json`; `--json FILE` writes a result file with its
+//! provenance), logs and progress to stderr (`-q` silences them, `-v` adds detail). Exit codes:
+//! 0 success, 1 bad input (one line naming file, record and field; usage errors too), 2
+//! internal error (a bug). Options may come from a TOML file (`--config`), see `config.rs` and
+//! docs/cli.md.
 
 mod commands;
+mod config;
 mod data;
 mod eval;
+mod logging;
+mod provenance;
 mod report;
 mod reproduce;
 mod table;
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Args, Parser, Subcommand};
+use anyhow::{Context, bail};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 
 #[derive(Parser)]
 #[command(
@@ -22,8 +30,42 @@ use clap::{Args, Parser, Subcommand};
     about = "LG-UVI benchmark and RACO runtime for inspection-oriented UAV VLN"
 )]
 struct Cli {
+    #[command(flatten)]
+    global: GlobalArgs,
     #[command(subcommand)]
     command: Command,
+}
+
+/// Options every subcommand takes (before or after its name).
+#[derive(Args, Debug)]
+struct GlobalArgs {
+    /// No progress bars and no notes: only results (stdout) and errors (stderr).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// More notes on stderr: timings, files read and written (-vv: everything).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    /// Worker threads (default: all cores). Results are byte-identical at any count.
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    /// Read options from a TOML file: one table per subcommand ([eval], [score], ...), shared
+    /// keys at the top level; the command line overrides the file.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print the subcommand's effective configuration as TOML (every option, defaults
+    /// included) and exit without running it.
+    #[arg(long, global = true)]
+    show_config: bool,
+}
+
+/// How results are printed on stdout.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Format {
+    /// Aligned text tables for people.
+    #[default]
+    Table,
+    /// The result file's JSON (with its provenance), for machines.
+    Json,
 }
 
 /// Where the dataset comes from and how dirty records are treated.
@@ -91,6 +133,9 @@ enum Command {
         /// Also write the statistics as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
+        /// table or json (stdout).
+        #[arg(long, value_enum, default_value_t = Format::Table)]
+        format: Format,
     },
     /// Score a method's trajectories on one split.
     Score(commands::ScoreArgs),
@@ -108,7 +153,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth { out, seed, scale } => commands::synth(&out, seed, scale),
         Command::Build { data, build, out } => commands::build(&data, &build, &out),
-        Command::Stats { data, build, json } => commands::stats(&data, &build, json.as_deref()),
+        Command::Stats {
+            data,
+            build,
+            json,
+            format,
+        } => commands::stats(&data, &build, json.as_deref(), format),
         Command::Score(args) => commands::score(&args),
         Command::Compare(args) => commands::compare(&args),
         Command::Eval(args) => eval::eval(&args),
@@ -117,25 +167,102 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn main() -> ExitCode {
+/// One rayon pool for the whole run, sized by `--threads` (rayon's default, all cores or
+/// `RAYON_NUM_THREADS`, without it).
+fn init_threads(n: Option<usize>) -> anyhow::Result<()> {
+    if let Some(n) = n {
+        if n == 0 {
+            bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    Ok(())
+}
+
+/// What the process ends with.
+#[derive(Debug, PartialEq, Eq)]
+enum Outcome {
+    /// Ran (or printed help / version / the configuration).
+    Done,
+    /// A usage error, a bad config file or bad input: exit 1.
+    BadInput,
+}
+
+fn parse_and_run(raw: Vec<OsString>) -> anyhow::Result<Outcome> {
+    let mut cmd = Cli::command().args_override_self(true);
+    let argv = config::expand(&mut cmd, raw)?;
     // Usage errors are bad input (exit 1), not clap's default 2, which we keep for bugs.
-    let cli = match Cli::try_parse() {
-        Ok(cli) => cli,
+    let matches = match cmd.try_get_matches_from_mut(argv) {
+        Ok(m) => m,
         Err(e) => {
-            let code = if e.use_stderr() { 1 } else { 0 };
             let _ = e.print();
-            return ExitCode::from(code);
+            return Ok(if e.use_stderr() {
+                Outcome::BadInput
+            } else {
+                Outcome::Done
+            });
         }
     };
-    match std::panic::catch_unwind(|| run(cli)) {
-        Ok(Ok(())) => ExitCode::SUCCESS,
+    let cli = Cli::from_arg_matches(&matches).map_err(|e| anyhow::anyhow!("{e}"))?;
+    logging::init(cli.global.quiet, cli.global.verbose);
+    let (name, sub_m) = matches.subcommand().context("no subcommand")?;
+    let sub = cmd.find_subcommand(name).context("no subcommand")?;
+    let effective = config::Effective::from_matches(sub, sub_m)?;
+    if cli.global.show_config {
+        print!("{}", effective.show());
+        return Ok(Outcome::Done);
+    }
+    provenance::set_context(provenance::RunContext {
+        command: effective.command.clone(),
+        config_hash: effective.hash(),
+        seeds: effective.seeds(),
+    });
+    init_threads(cli.global.threads)?;
+    run(cli)?;
+    Ok(Outcome::Done)
+}
+
+/// The exit code of a run: 0 done, 1 bad input (an error returned), 2 a bug (a panic).
+fn exit_code(r: std::thread::Result<anyhow::Result<Outcome>>) -> u8 {
+    match r {
+        Ok(Ok(Outcome::Done)) => 0,
+        Ok(Ok(Outcome::BadInput)) => 1,
         Ok(Err(e)) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(1)
+            1
         }
         Err(_) => {
             eprintln!("internal error (a bug): please report it with the command you ran");
-            ExitCode::from(2)
+            2
         }
+    }
+}
+
+fn main() -> ExitCode {
+    let raw: Vec<OsString> = std::env::args_os().collect();
+    ExitCode::from(exit_code(std::panic::catch_unwind(|| parse_and_run(raw))))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn errors_exit_1_and_panics_exit_2() {
+        assert_eq!(exit_code(Ok(Ok(Outcome::Done))), 0);
+        assert_eq!(exit_code(Ok(Ok(Outcome::BadInput))), 1);
+        assert_eq!(exit_code(Ok(Err(anyhow::anyhow!("bad record")))), 1);
+        let panicked = std::panic::catch_unwind(|| -> anyhow::Result<Outcome> {
+            panic!("a bug");
+        });
+        assert_eq!(exit_code(panicked), 2);
+    }
+
+    #[test]
+    fn the_command_definition_is_consistent() {
+        Cli::command().debug_assert();
     }
 }

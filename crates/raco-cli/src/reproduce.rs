@@ -191,11 +191,11 @@ impl Ctx<'_> {
                 std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
             match serde_json::from_slice::<CachedRun>(&bytes) {
                 Ok(r) if r.key == key => {
-                    eprintln!("  {label}: cached");
+                    log::info!("  {label}: cached");
                     self.hits += 1;
                     return Ok(r);
                 }
-                _ => eprintln!(
+                _ => log::info!(
                     "  {label}: cache entry unreadable, recomputing ({})",
                     path.display()
                 ),
@@ -283,7 +283,7 @@ impl Ctx<'_> {
         };
         let bytes = serde_json::to_vec(&run).context("serialising a cache entry")?;
         write_atomic(&path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
-        eprintln!("  {label}: ran {n} episodes in {seconds:.2} s");
+        log::info!("  {label}: ran {n} episodes in {seconds:.2} s");
         self.computed += 1;
         Ok(run)
     }
@@ -335,7 +335,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     if a.rt.perturb != "none" {
         bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
     }
-    eprintln!("[1/5] setup: dataset, world, backbone, bundle");
+    log::info!("[1/5] setup: dataset, world, backbone, bundle");
     let s = setup(&a.rt)?;
     if s.models.is_none() {
         bail!(
@@ -382,12 +382,12 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         runs: BTreeMap::new(),
     };
 
-    eprintln!("[2/5] main results and inspection diagnostics (Tables 2, 3, S5)");
+    log::info!("[2/5] main results and inspection diagnostics (Tables 2, 3, S5)");
     for sp in MAIN_SPLITS {
         ctx.run(sp, Variant::Base, "none")?;
         ctx.run(sp, Variant::Full, "none")?;
     }
-    eprintln!("[3/5] module and terminal ablations (Table 5, S2)");
+    log::info!("[3/5] module and terminal ablations (Table 5, S2)");
     let ablation = [
         Variant::PreOnly,
         Variant::BoundaryOnly,
@@ -401,14 +401,14 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             ctx.run(sp, v, "none")?;
         }
     }
-    eprintln!("[4/5] map-aware heuristics (S3) and map perturbations (S4)");
+    log::info!("[4/5] map-aware heuristics (S3) and map perturbations (S4)");
     for v in [Variant::NearestType, Variant::NearestTypeGeometryTerminal] {
         ctx.run(Split::TestUnseen, v, "none")?;
     }
     for (p, _) in PERTURBATIONS {
         ctx.run(Split::ValUnseen, Variant::Full, p)?;
     }
-    eprintln!("[5/5] tables, figures, report");
+    log::info!("[5/5] tables, figures, report");
     let mut reference = BTreeMap::new();
     for sp in MAIN_SPLITS {
         let eps = &ctx.s.ds.splits[&sp].episodes;
@@ -459,6 +459,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             .push(serde_json::json!({"file": format!("figures/{}", f.file), "caption": f.caption}));
     }
     let json = serde_json::json!({
+        "provenance": crate::provenance::provenance(Some(&ctx.s.ds.data_hash), &[]),
         "meta": {
             "tool": "raco-cli",
             "version": env!("CARGO_PKG_VERSION"),
@@ -501,7 +502,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         figures.len(),
         a.out.display()
     );
-    eprintln!(
+    log::info!(
         "reproduce: {} runs ({} cached, {} computed), total time {wall:.2} s",
         ctx.runs.len(),
         ctx.hits,

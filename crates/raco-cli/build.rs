@@ -1,0 +1,60 @@
+//! Records the git revision the binary is built from, for the provenance of every result file.
+//!
+//! `RACO_GIT_REVISION` is the commit (`git rev-parse HEAD`) or `unknown` when there is no git
+//! (a source tarball, a crates.io build); `RACO_GIT_DIRTY` is `true` when tracked files had
+//! uncommitted changes, `false` when clean, `unknown` without git. The script reruns when HEAD,
+//! the branch's ref, packed-refs or the index change (a commit, a checkout, `git add`); an edit
+//! that is not staged does not rerun it, so the dirty flag is as of the last of those events.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn git(args: &[&str]) -> Option<String> {
+    let out = Command::new("git").args(args).output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    Some(String::from_utf8(out.stdout).ok()?.trim().to_string())
+}
+
+fn main() {
+    let revision = git(&["rev-parse", "HEAD"]).filter(|r| !r.is_empty());
+    let dirty = match &revision {
+        None => "unknown",
+        Some(_) => match git(&["status", "--porcelain", "--untracked-files=no"]) {
+            Some(s) if s.is_empty() => "false",
+            Some(_) => "true",
+            None => "unknown",
+        },
+    };
+    println!(
+        "cargo:rustc-env=RACO_GIT_REVISION={}",
+        revision.as_deref().unwrap_or("unknown")
+    );
+    println!("cargo:rustc-env=RACO_GIT_DIRTY={dirty}");
+    println!("cargo:rerun-if-changed=build.rs");
+    // In a worktree `.git` is a file; ask git where HEAD and the refs live.
+    let git_dir = git(&["rev-parse", "--absolute-git-dir"]).map(PathBuf::from);
+    let common = git(&["rev-parse", "--git-common-dir"]).map(PathBuf::from);
+    if let Some(d) = &git_dir {
+        watch(&d.join("HEAD"));
+        watch(&d.join("index"));
+        let common = match &common {
+            Some(c) if c.is_absolute() => c.clone(),
+            Some(c) => std::env::current_dir()
+                .map(|w| w.join(c))
+                .unwrap_or_else(|_| d.clone()),
+            None => d.clone(),
+        };
+        watch(&common.join("packed-refs"));
+        if let Some(r) = git(&["symbolic-ref", "-q", "HEAD"]) {
+            watch(&common.join(r));
+        }
+    }
+}
+
+fn watch(p: &Path) {
+    if p.exists() {
+        println!("cargo:rerun-if-changed={}", p.display());
+    }
+}
