@@ -372,7 +372,9 @@ def test_run_base_and_heuristic(ds, rt):
 
 def test_run_matches_cli_eval_runs(rt, cli_eval):
     ours = rt.run(SPLIT, HEURISTIC)
-    lines = [json.loads(x) for x in (cli_eval / "runs.jsonl").read_text().splitlines()]
+    header, *lines = [json.loads(x) for x in (cli_eval / "runs.jsonl").read_text().splitlines()]
+    # The first line is the run's provenance (the trajectory loader skips it).
+    assert header["provenance"]["command"] == "eval" and "episode_id" not in header
     assert [x["episode_id"] for x in lines] == [r["episode_id"] for r in ours]
     for line, r in zip(lines, ours):
         assert line["trajectory"] == r["trajectory"]

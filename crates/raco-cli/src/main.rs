@@ -38,6 +38,7 @@ struct Cli {
 
 /// Options every subcommand takes (before or after its name).
 #[derive(Args, Debug)]
+#[command(next_help_heading = "Global options")]
 struct GlobalArgs {
     /// No progress bars and no notes: only results (stdout) and errors (stderr).
     #[arg(short, long, global = true, conflicts_with = "verbose")]

@@ -361,6 +361,8 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot create {}", cache.display()))?;
     std::fs::create_dir_all(a.out.join("figures"))
         .with_context(|| format!("cannot create {}", a.out.join("figures").display()))?;
+    // Everything a run's numbers depend on, and deliberately not the git revision: with it,
+    // every commit would recompute every run (docs/cli.md, "Provenance").
     let key_base = format!(
         "raco-cli {}\ndata={}\nbundle={bundle_sha}\nbackbone={}\nsim_seed={}\nperturb_seed={}\nbootstrap={}/{}\nbuild={:?}",
         env!("CARGO_PKG_VERSION"),

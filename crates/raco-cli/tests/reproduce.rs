@@ -98,6 +98,10 @@ fn reproduce_writes_every_table_and_reruns_from_the_cache_identically() {
     assert!(md.matches(" [").count() > 50, "too few paired intervals");
     let json: serde_json::Value =
         serde_json::from_slice(&read(&out.join("report.json"))).expect("report.json parses");
+    let prov = &json["provenance"];
+    assert_eq!(prov["command"], "reproduce");
+    assert_eq!(prov["data_hash"], json["meta"]["data_hash"]);
+    assert!(prov["config_hash"].as_str().is_some_and(|h| h.len() == 64));
     for id in SECTIONS.iter().filter(|s| !s.starts_with("fig")) {
         let rows = json["tables"][id]["rows"].as_array();
         assert!(
