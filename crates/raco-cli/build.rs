@@ -3,8 +3,9 @@
 //! `RACO_GIT_REVISION` is the commit (`git rev-parse HEAD`) or `unknown` when there is no git
 //! (a source tarball, a crates.io build); `RACO_GIT_DIRTY` is `true` when tracked files had
 //! uncommitted changes, `false` when clean, `unknown` without git. The script reruns when HEAD,
-//! the branch's ref, packed-refs or the index change (a commit, a checkout, `git add`); an edit
-//! that is not staged does not rerun it, so the dirty flag is as of the last of those events.
+//! the branch's ref, packed-refs or the index change (a commit, a checkout, `git add`) and when a
+//! source file of the binary changes (this crate's and the two library crates' `src/`); an edit
+//! elsewhere (docs, Python) does not rerun it, so there the dirty flag is as of the last build.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -33,6 +34,10 @@ fn main() {
     );
     println!("cargo:rustc-env=RACO_GIT_DIRTY={dirty}");
     println!("cargo:rerun-if-changed=build.rs");
+    // Directories: cargo reruns when any file under them changes.
+    for d in ["src", "../lguvi-core/src", "../lguvi-core/data", "../raco-runtime/src"] {
+        watch(Path::new(d));
+    }
     // In a worktree `.git` is a file; ask git where HEAD and the refs live.
     let git_dir = git(&["rev-parse", "--absolute-git-dir"]).map(PathBuf::from);
     let common = git(&["rev-parse", "--git-common-dir"]).map(PathBuf::from);

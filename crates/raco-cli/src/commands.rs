@@ -125,14 +125,16 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
         .chain(ds.splits.values().flat_map(|s| s.issues.iter()))
         .collect();
     let report = serde_json::json!({
-        "provenance": provenance(Some(&ds.data_hash), &[]),
         "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
         "splits": accounts(&ds),
         "table1": stats,
         "contours": contour_report(&scenes),
         "bad_records": issues,
     });
-    write_json(&out.join("lguvi_build_report.json"), &report)?;
+    write_json(
+        &out.join("lguvi_build_report.json"),
+        &stamp(provenance(Some(&ds.data_hash), &[]), &report),
+    )?;
     print!("{}", table1(&stats));
     let c = contour_report(&scenes);
     println!(
@@ -165,10 +167,10 @@ pub fn stats(
     }
     let c = contour_report(&scenes);
     let v = serde_json::json!({
-        "provenance": provenance(Some(&ds.data_hash), &[]),
         "meta": Meta { tool: "raco-cli", version: env!("CARGO_PKG_VERSION"), data: &ds.source, data_hash: &ds.data_hash, build: cfg },
         "table1": rows, "splits": accounts(&ds), "contours": c,
     });
+    let v = stamp(provenance(Some(&ds.data_hash), &[]), &v);
     if let Some(p) = json {
         write_json(p, &v)?;
     }
@@ -346,12 +348,12 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
     // The data of a comparison are the two result files.
     let data_hash = sha256_hex(&[&bytes_a, &bytes_b]);
     let v = serde_json::json!({
-            "provenance": provenance(Some(&data_hash), &[]),
             "meta": {"tool": "raco-cli", "version": env!("CARGO_PKG_VERSION"), "a": c.a.display().to_string(),
                      "b": c.b.display().to_string(), "a_method": a.meta.method, "b_method": b.meta.method,
                      "split": a.meta.split, "profile": a.meta.profile, "episodes": a.episodes.len(), "bootstrap": boot},
             "deltas": rows,
     });
+    let v = stamp(provenance(Some(&data_hash), &[]), &v);
     if let Some(p) = &c.json {
         write_json(p, &v)?;
     }

@@ -461,7 +461,6 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             .push(serde_json::json!({"file": format!("figures/{}", f.file), "caption": f.caption}));
     }
     let json = serde_json::json!({
-        "provenance": crate::provenance::provenance(Some(&ctx.s.ds.data_hash), &[]),
         "meta": {
             "tool": "raco-cli",
             "version": env!("CARGO_PKG_VERSION"),
@@ -483,6 +482,10 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         "tables": tables,
         "figures": figures,
     });
+    let json = crate::provenance::stamp(
+        crate::provenance::provenance(Some(&ctx.s.ds.data_hash), &[]),
+        &json,
+    );
     let mut jb = serde_json::to_vec_pretty(&json).context("serialising the report")?;
     jb.push(b'\n');
     for (name, bytes) in [
