@@ -9,12 +9,13 @@ OUT := out
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
+# raco_py is installed as users install it: `pip install .` (the root pyproject.toml, maturin).
+# No build isolation: maturin comes from requirements.txt, so pip downloads nothing more; a target
+# dir of its own keeps this build and `cargo test` from rebuilding each other.
 setup: ## Install the Python packages, build the CLI (release) and install the raco_py bindings
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
 	cargo build --release --locked -p raco-cli
-	rm -rf target/wheels
-	cd crates/raco-py && maturin build --release --locked --quiet --target-dir ../../target/maturin --out ../../target/wheels
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/raco_py-*.whl
+	CARGO_TARGET_DIR=target/maturin $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
 run: setup ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
