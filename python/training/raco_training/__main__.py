@@ -27,13 +27,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
-    from .fit import fit
+    from .fit import MissingExtra, fit
     from .tables import DataArgs
 
     data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed)
     try:
         fit(args.out, data, seed=args.seed, work=args.work, quick=args.quick)
-    except (ValueError, OSError) as e:  # raco_py.InputError is a ValueError
+    except (ValueError, OSError, MissingExtra) as e:  # raco_py.InputError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 1
     except AssertionError as e:  # a parity check: the exported model is not the fitted one

@@ -51,6 +51,47 @@ MODEL_FILES = {
 }
 
 
+SELECTOR_EXTRA_INSTALL = "pip install './python/training[selector]'"
+
+
+class MissingExtra(RuntimeError):
+    """An optional dependency of the step asked for is not installed (the CLI: exit 1)."""
+
+
+def require_selector_extra() -> None:
+    """Refuses, before any work, when the candidate selector cannot be trained here.
+
+    The selector needs torch and onnxscript (the ``selector`` extra); everything else in the
+    package runs without them. ``fit`` checks first because a bundle without a selector would
+    be a different runtime: the boundary correction picks its anchor from the selector's
+    scores, so without one it never acts.
+
+    >>> import sys
+    >>> real = sys.modules.get("torch")
+    >>> sys.modules["torch"] = None  # as if torch were not installed
+    >>> try:
+    ...     require_selector_extra()
+    ... except MissingExtra as e:
+    ...     print(e)
+    the candidate selector needs torch and onnxscript (missing: torch); install the selector extra: pip install './python/training[selector]'
+    >>> if real is None:
+    ...     del sys.modules["torch"]
+    ... else:
+    ...     sys.modules["torch"] = real
+    """
+    missing = []
+    for module in ("torch", "onnxscript"):
+        try:
+            __import__(module)
+        except ImportError:
+            missing.append(module)
+    if missing:
+        raise MissingExtra(
+            f"the candidate selector needs torch and onnxscript (missing: {', '.join(missing)}); "
+            f"install the selector extra: {SELECTOR_EXTRA_INSTALL}"
+        )
+
+
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -291,6 +332,7 @@ def fit(
     work: Path | None = None,
     quick: bool = False,
 ) -> dict:
+    require_selector_extra()
     out = Path(out)
     own_work = work is None
     work = Path(tempfile.mkdtemp(prefix="raco-training-")) if own_work else Path(work)
