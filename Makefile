@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run demo train results reproduce test test-rust test-python bench fmt lint clean
+.PHONY: help setup run demo train results reproduce test test-rust test-python test-types bench fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -36,13 +36,20 @@ demo: setup ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) stats --data $(DATA)
 	$(CLI) score --data $(DATA) --split val_seen --method teacher --json $(OUT)/teacher_val_seen.json
 
-test: setup test-rust test-python ## Every test: Rust (unit, integration, property) and Python (reference parity)
+test: setup test-rust test-python test-types ## Every test: Rust (unit, integration, property), Python (reference parity, doctests, docs), stubs
 
 test-rust:
 	cargo test --workspace --release --locked
 
 test-python:
 	RACO_CLI=$(CURDIR)/$(CLI) RACO_PY_REQUIRED=1 PYTHONPATH=$(CURDIR)/python/training $(PYTHON) -m pytest
+
+# The installed raco_py's stubs against its native module, and mypy --strict over raco_py and a
+# typed usage file (raco_training is not annotated for --strict).
+test-types:
+	$(PYTHON) -m mypy.stubtest raco_py --allowlist crates/raco-py/stubtest-allowlist.txt
+	$(PYTHON) -m mypy --strict --cache-dir target/mypy -p raco_py
+	$(PYTHON) -m mypy --strict --cache-dir target/mypy tests/python/typing_usage.py
 
 bench: setup ## LG-UVI build + score at --scale 1 vs the Python reference; RACO online eval of test_unseen at --scale 1
 	cargo bench --locked -p lguvi-core --bench build_score

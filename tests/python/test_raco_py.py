@@ -1,7 +1,6 @@
 """The Python bindings (`import raco_py`): every function, against the CLI where both exist.
 
-Build the bindings first: `cd crates/raco-py && maturin develop --release --target-dir
-../../target/maturin`. Without them this module is skipped, unless RACO_PY_REQUIRED is set
+Install the bindings first: `pip install .` at the repository root (`make setup` does). Without them this module is skipped, unless RACO_PY_REQUIRED is set
 (CI sets it), which turns the missing module into an error.
 """
 from __future__ import annotations
@@ -24,8 +23,8 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
     if os.environ.get("RACO_PY_REQUIRED"):
         raise
     pytest.skip(
-        f"raco_py is not importable ({exc}); build it with `cd crates/raco-py && maturin develop "
-        "--release` (set RACO_PY_REQUIRED=1 to make this an error)",
+        f"raco_py is not importable ({exc}); install it with `pip install .` at the repository "
+        "root (set RACO_PY_REQUIRED=1 to make this an error)",
         allow_module_level=True,
     )
 

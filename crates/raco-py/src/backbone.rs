@@ -37,6 +37,15 @@ use crate::error::{Error, Result};
 
 /// The map of one scene as a backbone (or any caller) sees it: target-agnostic objects with
 /// their category, geometry and image feature.
+///
+/// ```python
+/// >>> rt = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03))
+/// >>> scene = rt.scene("birmingham_block_0")
+/// >>> i = scene.index_of(int(scene.ids[0]))
+/// >>> i, scene.categories[i] in ("Building", "Car", "Ground", "Parking"), scene.references.shape
+/// (0, True, (83, 2))
+///
+/// ```
 #[pyclass(name = "SceneInfo", module = "raco_py", frozen)]
 pub struct SceneInfo {
     view: SceneView,

@@ -45,6 +45,16 @@ fn parse_profile(s: &str) -> Result<Profile> {
 
 /// A loaded dataset with what the runtime needs from its files (appearance vectors, the
 /// simulated world's attributes), read once at load.
+///
+/// ```python
+/// >>> import raco_py
+/// >>> ds = raco_py.Dataset.embedded(seed=0, scale=0.03)
+/// >>> ds
+/// Dataset(embedded(seed=0, scale=0.03), train_seen=656, val_seen=74, val_unseen=81, test_unseen=158)
+/// >>> ds.accounting()["val_seen"]
+/// {'bad_records_skipped': 0, 'episodes': 74, 'marker_filtered': 2, 'records_read': 76}
+///
+/// ```
 #[pyclass(name = "Dataset", module = "raco_py", frozen)]
 pub struct PyDataset {
     pub ds: Dataset,
@@ -216,8 +226,16 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
 #[pymethods]
 impl PyDataset {
     /// The embedded synthetic dataset, generated in memory (the real layout, same loader).
+    ///
+    /// ```python
+    /// >>> raco_py.Dataset.embedded().source  # the defaults, as the signature says
+    /// 'embedded(seed=0, scale=0.1)'
+    /// >>> raco_py.Dataset.embedded(scale=0.03).splits
+    /// ['train_seen', 'val_seen', 'val_unseen', 'test_unseen']
+    ///
+    /// ```
     #[staticmethod]
-    #[pyo3(signature = (seed = lguvi_core::synth::DEFAULT_SEED, scale = lguvi_core::synth::DEFAULT_SCALE))]
+    #[pyo3(signature = (seed = lguvi_core::synth::DEFAULT_SEED, scale = lguvi_core::synth::DEFAULT_SCALE), text_signature = "(seed=0, scale=0.1)")]
     fn embedded(py: Python<'_>, seed: u64, scale: f64) -> Result<PyDataset> {
         py.detach(|| {
             let src = generate(&SynthConfig { seed, scale })?;
@@ -227,7 +245,16 @@ impl PyDataset {
     }
 
     /// A dataset directory in the CityNav/CityRefer layout; only the split files present
-    /// are loaded.
+    /// are loaded. A malformed record raises `InputError` naming file, record and field,
+    /// unless `skip_bad_records` (then it is listed in `issues`).
+    ///
+    /// ```python
+    /// >>> raco_py.Dataset.load("no/such/dir")
+    /// Traceback (most recent call last):
+    ///     ...
+    /// raco_py.InputError: dataset directory does not exist: no/such/dir
+    ///
+    /// ```
     #[staticmethod]
     #[pyo3(signature = (path, skip_bad_records = false, marker_filter = true, legacy_instruction = false))]
     fn load(
@@ -337,6 +364,13 @@ impl PyDataset {
     }
 
     /// The paper's Table 1: one dict per split (or the plain-text table with `text=True`).
+    ///
+    /// ```python
+    /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
+    /// >>> print(ds.table1(text=True).splitlines()[2])
+    /// Val Seen            74        32      37       4        1       29.81            14.61  center / contour
+    ///
+    /// ```
     #[pyo3(signature = (pool_seed = 0, max_hard_distractors = 15, text = false))]
     fn table1<'py>(
         &self,
@@ -380,6 +414,14 @@ impl PyDataset {
     }
 
     /// The dataset's human (teacher) flights in the form `score` takes.
+    ///
+    /// ```python
+    /// >>> teacher = raco_py.Dataset.embedded(scale=0.03).teacher_trajectories("val_seen")
+    /// >>> entry = teacher["('cambridge_block_9', 260, 0)"]
+    /// >>> entry["trajectory"].shape[1], entry["predicted_object_id"]  # a human names no object
+    /// (3, None)
+    ///
+    /// ```
     fn teacher_trajectories<'py>(
         &self,
         py: Python<'py>,
@@ -402,6 +444,17 @@ impl PyDataset {
     /// "predicted_object_id": int | None}` or the points alone, or a path to a native JSONL
     /// or CityNav result JSON file. Returns the result file (meta, aggregate, per_type,
     /// episodes) as a dict.
+    ///
+    /// ```python
+    /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
+    /// >>> mine = {e["episode_id"]: [e["start_xyz"], e["target_xyz"]] for e in ds.episodes("val_seen")}
+    /// >>> r = ds.score("val_seen", mine, method="straight-to-target", bootstrap=100)
+    /// >>> sorted(r["aggregate"])
+    /// ['FVR', 'ISR', 'NE', 'OSA', 'OSR', 'SPL', 'SR', 'Zone-SR']
+    /// >>> r["aggregate"]["SR"]["mean"], r["meta"]["method"]
+    /// (1.0, 'straight-to-target')
+    ///
+    /// ```
     #[pyo3(signature = (split, trajectories, method = None, profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, allow_missing = false, pool_seed = 0, max_hard_distractors = 15))]
     #[allow(clippy::too_many_arguments)]
     fn score<'py>(

@@ -71,6 +71,22 @@ fn hash(names: &[String]) -> String {
     raco_runtime::bundle::schema_hash(&r)
 }
 
+/// The RACO runtime on a dataset with a backbone and an optional model bundle:
+/// `Runtime(dataset, bundle=None, backbone=None, sim_seed=0, perturb="none", perturb_seed=0,
+/// require_all_models=False, threads=None)`.
+///
+/// ```python
+/// >>> import raco_py
+/// >>> ds = raco_py.Dataset.embedded(scale=0.03)
+/// >>> rt = raco_py.Runtime(ds, bundle="models/embedded")  # run from the repository root
+/// >>> rt.backbone, rt.models
+/// ('simulated-hett (seed 0)', ['pre_gate', 'pre_ranker', 'boundary_gate', 'terminal', 'selector'])
+/// >>> ev = rt.evaluate("val_seen", "full", bootstrap=100)
+/// >>> base, full = (ev["scores"][k]["aggregate"]["SR"]["mean"] for k in ("base", "variant"))
+/// >>> 0.0 <= base <= 1.0 and 0.0 <= full <= 1.0
+/// True
+///
+/// ```
 #[pyclass(name = "Runtime", module = "raco_py", frozen)]
 pub struct PyRuntime {
     dataset: Py<PyDataset>,
@@ -364,12 +380,26 @@ impl PyRuntime {
     }
 
     /// Every variant name `run` and `evaluate` take.
+    ///
+    /// ```python
+    /// >>> raco_py.Runtime.variants()[:5]
+    /// ['base', 'pre-only', 'boundary-only', 'pre+boundary', 'full']
+    ///
+    /// ```
     #[staticmethod]
     fn variants() -> Vec<&'static str> {
         Variant::ALL.iter().map(|v| v.as_str()).collect()
     }
 
     /// A map: the clean one the backbone sees, or with `runtime=True` RACO's (perturbed) map.
+    ///
+    /// ```python
+    /// >>> rt = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03))
+    /// >>> scene = rt.scene("birmingham_block_0")
+    /// >>> scene, scene.positions.shape
+    /// (SceneInfo(birmingham_block_0, 83 objects, image_dim=32), (83, 3))
+    ///
+    /// ```
     #[pyo3(signature = (map_name, runtime = false))]
     fn scene(&self, map_name: &str, runtime: bool) -> Result<SceneInfo> {
         let view = if runtime {
@@ -384,6 +414,14 @@ impl PyRuntime {
     /// Flies every episode of `split` with `variant`; one dict per episode in split order:
     /// the run's decisions and trajectory (the `extra` of `raco-cli eval --runs`) plus
     /// `episode_id`.
+    ///
+    /// ```python
+    /// >>> rt = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03))  # no bundle: base runs
+    /// >>> first = rt.run("val_seen", "base")[0]
+    /// >>> first["episode_id"], len(first["trajectory"][0]), first["stage_boundaries"]
+    /// ("('cambridge_block_9', 260, 0)", 3, [1, 10])
+    ///
+    /// ```
     #[pyo3(signature = (split, variant = "full"))]
     fn run<'py>(&self, py: Python<'py>, split: &str, variant: &str) -> Result<Bound<'py, PyList>> {
         let (_, runs) = self.runs(py, split, variant, false)?;
@@ -459,6 +497,13 @@ impl PyRuntime {
     /// `meta`. The rows come from runs of `variant` (default base: the frozen backbone alone);
     /// bundle models the variant does not act on run in shadow mode, so later-stage features see
     /// the earlier stages' outputs. `raco-cli features --variant V` writes the same arrays.
+    ///
+    /// ```python
+    /// >>> t = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03)).feature_tables("train_seen")
+    /// >>> t["pre_gate"].shape == (656, len(t["features"]["pre_gate"])), t["pre_gate"].dtype
+    /// (True, dtype('float32'))
+    ///
+    /// ```
     #[pyo3(signature = (split = "train_seen", variant = "base"))]
     fn feature_tables<'py>(
         &self,

@@ -19,7 +19,11 @@ FEATURES_TAG = "raco-features/1"
 
 
 def schema_hash(features: list[str]) -> str:
-    """The runtime's `bundle::schema_hash`: sha256 of a version line and the ordered names."""
+    """The runtime's `bundle::schema_hash`: sha256 of a version line and the ordered names.
+
+    >>> schema_hash(["t0", "t1", "t2"])  # raco_runtime::bundle::schema_hash gives the same
+    'd1ef8967db58904e'
+    """
     return hashlib.sha256((FEATURES_TAG + "\n" + "\n".join(features)).encode()).hexdigest()[:16]
 
 

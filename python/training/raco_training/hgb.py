@@ -101,7 +101,18 @@ def onnx_proba(path: Path, x: np.ndarray) -> np.ndarray:
 
 
 def parity(model, path: Path, x: np.ndarray, name: str) -> float:
-    """Max |ONNX Runtime − scikit-learn| of P(class 1) on the same float32 rows; fails loudly."""
+    """Max |ONNX Runtime − scikit-learn| of P(class 1) on the same float32 rows; fails loudly.
+
+    >>> import tempfile
+    >>> rng = np.random.default_rng(0)
+    >>> x = rng.normal(size=(400, 3)).astype(np.float32)
+    >>> y = (x[:, 0] + 0.3 * rng.normal(size=400) > 0).astype(np.int64)
+    >>> model = fit(pre_gate_model(), x, y, np.ones(400))
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = export(model, 3, Path(d) / "gate.onnx", "gate")
+    ...     print(parity(model, path, x, "gate") <= PARITY_TOL)
+    True
+    """
     x = np.asarray(x, dtype=np.float32)
     if x.shape[0] == 0:
         return 0.0

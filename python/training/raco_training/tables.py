@@ -25,7 +25,13 @@ FEATURE_TABLES = ("pre_gate", "pre_ranker", "boundary_gate", "terminal", "select
 
 @dataclass(frozen=True)
 class DataArgs:
-    """Which dataset and backbone noise the runtime runs on."""
+    """Which dataset and backbone noise the runtime runs on.
+
+    >>> DataArgs(embedded_scale=0.03).cli_args()  # the same data for raco-cli
+    ['--embedded-scale', '0.03', '--sim-seed', '0']
+    >>> DataArgs(data="citynav", sim_seed=3).cli_args()
+    ['--data', 'citynav', '--sim-seed', '3']
+    """
 
     data: str | None = None
     embedded_scale: float | None = None
@@ -86,7 +92,12 @@ def open_dataset(data: DataArgs):
 
 def compute_tables(data: DataArgs, bundle: Path | None, variant: str = "base") -> Tables:
     """Train Seen feature tables and offline labels straight from the runtime (`raco_py`): runs of
-    `variant` with the (possibly partial) `bundle`, the same arrays `raco-cli features` writes."""
+    `variant` with the (possibly partial) `bundle`, the same arrays `raco-cli features` writes.
+
+    >>> t = compute_tables(DataArgs(embedded_scale=0.03), None)
+    >>> t.n_episodes, t["pre_gate"].shape == (t.n_episodes, len(t.features["pre_gate"]))
+    (656, True)
+    """
     import raco_py
 
     rt = raco_py.Runtime(open_dataset(data), bundle=None if bundle is None else str(bundle), sim_seed=int(data.sim_seed))
@@ -109,6 +120,11 @@ def calibration_mask(episode_ids: list[str], seed: int, fraction: float = 0.2) -
 
     Hashing the id (not the row order) keeps an episode's part the same whatever else the
     dataset holds or how it is ordered.
+
+    >>> ids = [f"('m', {i}, 0)" for i in range(1000)]
+    >>> cal = calibration_mask(ids, seed=17)
+    >>> int(cal.sum()), bool(calibration_mask(ids[::-1], seed=17)[::-1].tolist() == cal.tolist())
+    (199, True)
     """
     u = np.empty(len(episode_ids))
     for i, eid in enumerate(episode_ids):
@@ -118,6 +134,10 @@ def calibration_mask(episode_ids: list[str], seed: int, fraction: float = 0.2) -
 
 
 def clean(x: np.ndarray) -> np.ndarray:
-    """float32 with NaN and ±inf replaced by 0 (paper S1.2: invalid values are zero)."""
+    """float32 with NaN and ±inf replaced by 0 (paper S1.2: invalid values are zero).
+
+    >>> clean(np.array([1.5, np.nan, -np.inf]))
+    array([1.5, 0. , 0. ], dtype=float32)
+    """
     x = np.asarray(x, dtype=np.float32)
     return np.where(np.isfinite(x), x, np.float32(0.0)).astype(np.float32)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import os
-from typing import Any, Literal, Mapping, Optional, Sequence, TypedDict, Union, overload
+from typing import Any, Literal, Optional, Union, final, overload
 
 import numpy as np
 import numpy.typing as npt
 
 from raco_py.backbone import Backbone
+from raco_py.types import PathLike, ProfileName, SplitName, Trajectories, VariantName
+
+__all__ = ["Dataset", "InputError", "RacoError", "Runtime", "SceneInfo", "__version__"]
 
 __version__: str
 
@@ -26,38 +28,7 @@ class RacoError(RuntimeError):
     original exception is ``__cause__``.
     """
 
-SplitName = Literal["train_seen", "val_seen", "val_unseen", "test_unseen"]
-ProfileName = Literal["hett_2d", "citynav_mgp", "citynav_vlnce", "diagnostic_3d"]
-VariantName = Literal[
-    "base",
-    "pre-only",
-    "boundary-only",
-    "pre+boundary",
-    "full",
-    "full-no-type-filter",
-    "terminal-none",
-    "action-len-21",
-    "fixed-5m",
-    "scale-adaptive",
-    "nearest-type",
-    "nearest-type+geometry-terminal",
-]
-PathLike = Union[str, "os.PathLike[str]"]
-Points = Union[npt.NDArray[np.floating[Any]], Sequence[Sequence[float]]]
-
-class TrajectoryEntry(TypedDict, total=False):
-    """Only ``trajectory`` is required; columns beyond x, y, z (yaw, ...) are ignored."""
-
-    trajectory: Points
-    predicted_object_id: Optional[int]
-    stage_boundaries: Sequence[int]
-    extra: Any
-
-Trajectories = Union[
-    Mapping[Union[str, tuple[str, int, int]], Union[TrajectoryEntry, Points]],
-    PathLike,
-]
-
+@final
 class Dataset:
     """A loaded CityNav/CityRefer dataset (the evaluation side: ground truth included)."""
 
@@ -133,6 +104,7 @@ class Dataset:
         ``aggregate`` {metric: {mean, ci95}}, ``per_type``, ``episodes`` (per-episode
         records in split order)."""
 
+@final
 class SceneInfo:
     """The target-agnostic map of one scene (what a backbone sees)."""
 
@@ -164,11 +136,12 @@ class SceneInfo:
     def index_of(self, object_id: int) -> Optional[int]: ...
     def objects(self) -> list[dict[str, Any]]: ...
 
+@final
 class Runtime:
     """The RACO runtime on a dataset with a backbone and an optional model bundle."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         dataset: Dataset,
         bundle: Optional[PathLike] = None,
         backbone: Union[str, Backbone, None] = None,
@@ -177,7 +150,7 @@ class Runtime:
         perturb_seed: int = 0,
         require_all_models: bool = False,
         threads: Optional[int] = None,
-    ) -> None:
+    ) -> Runtime:
         """``backbone``: ``"simulated"`` (default), ``"replay:FILE"`` or a Python object
         (``Backbone``). ``bundle``: a model-bundle folder (``manifest.json`` + ONNX); partial
         bundles load unless ``require_all_models``. ``perturb``: RACO's runtime map only

@@ -6,7 +6,7 @@ state)`` (and optionally ``text_feature(episode)`` and ``name``); see ``raco_py.
 
 from __future__ import annotations
 
-from typing import Callable, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 from raco_py._native import SceneInfo
 
@@ -26,14 +26,14 @@ class StraightToGoal:
 
     def __init__(
         self,
-        goals: Mapping[str, Point] | Callable[[dict, SceneInfo], Point],
+        goals: Mapping[str, Point] | Callable[[dict[str, Any], SceneInfo], Point],
         object_scores: Optional[Mapping[str, Sequence[tuple[int, float]]]] = None,
     ) -> None:
         self.goals = goals
         self.object_scores = object_scores or {}
         self.calls = {"coarse_goal": 0, "stage2_action": 0}
 
-    def coarse_goal(self, episode: dict, scene: SceneInfo) -> dict:
+    def coarse_goal(self, episode: dict[str, Any], scene: SceneInfo) -> dict[str, Any]:
         self.calls["coarse_goal"] += 1
         if callable(self.goals):
             g = self.goals(episode, scene)
@@ -44,7 +44,7 @@ class StraightToGoal:
             "object_scores": list(self.object_scores.get(episode["key"], [])),
         }
 
-    def stage2_action(self, episode: dict, state: dict) -> Optional[Point]:
+    def stage2_action(self, episode: dict[str, Any], state: dict[str, Any]) -> Optional[Point]:
         self.calls["stage2_action"] += 1
         return None
 
@@ -57,8 +57,8 @@ class Failing:
     def __init__(self, message: str = "backbone exploded") -> None:
         self.message = message
 
-    def coarse_goal(self, episode: dict, scene: SceneInfo) -> dict:
+    def coarse_goal(self, episode: dict[str, Any], scene: SceneInfo) -> dict[str, Any]:
         raise ValueError(self.message)
 
-    def stage2_action(self, episode: dict, state: dict) -> Optional[Point]:
+    def stage2_action(self, episode: dict[str, Any], state: dict[str, Any]) -> Optional[Point]:
         return None
