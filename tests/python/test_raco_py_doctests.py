@@ -74,3 +74,11 @@ def test_docstring_examples(test, monkeypatch):
     result = runner.run(test, out=out.append, clear_globs=False)
     assert result.failed == 0, "".join(out)
     assert result.attempted == len(test.examples) > 0
+
+
+def test_typing_usage_runs():
+    # The file mypy --strict checks (make test-types) is real code: it runs and scores.
+    import typing_usage
+
+    got = typing_usage.main()
+    assert got == {"SR": 1.0, "runs": 74.0}

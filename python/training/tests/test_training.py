@@ -216,6 +216,8 @@ def test_terminal_rows_must_follow_the_alpha_order():
 
 # --- packaging -------------------------------------------------------------------------------
 
+SCALE = "0.03"
+
 
 def test_gradient_boosting_part_imports_without_torch():
     code = (
@@ -234,9 +236,68 @@ def test_gradient_boosting_part_imports_without_torch():
     assert proc.returncode == 0, proc.stderr
 
 
-# --- end to end ------------------------------------------------------------------------------
+# Makes `import torch` / `import onnxscript` fail in a child process, as in an install without
+# the `selector` extra (torch is installed here, so a venv without it would need a second copy
+# of everything else).
+BLOCK_TORCH = (
+    "import sys\n"
+    "class Block:\n"
+    "    def find_spec(self, name, path=None, target=None):\n"
+    "        if name.split('.')[0] in ('torch', 'onnxscript'):\n"
+    "            raise ImportError('No module named ' + repr(name))\n"
+    "sys.meta_path.insert(0, Block())\n"
+)
 
-SCALE = "0.03"
+
+def test_everything_but_the_selector_fits_without_torch(tmp_path):
+    # The gradient-boosting models fit, export to ONNX and match scikit-learn on real tables
+    # from the runtime, with torch unimportable.
+    code = BLOCK_TORCH + (
+        "from pathlib import Path\n"
+        "from raco_training import fit\n"
+        "from raco_training.bundle import model_entry, write_manifest\n"
+        "from raco_training.tables import DataArgs, calibration_mask, compute_tables\n"
+        "data = DataArgs(embedded_scale=0.03)\n"
+        "a = compute_tables(data, None)\n"
+        "cal = calibration_mask(a.episode_ids, 17)\n"
+        f"out = Path({str(tmp_path)!r})\n"
+        "pre = fit.fit_pre_stage(a, cal, out)\n"
+        "models = {n: model_entry(out, n + '.onnx', 'classifier', a.features[n]) for n in ('pre_gate', 'pre_ranker')}\n"
+        "write_manifest(out, models, pre['thresholds'], {'seed': 17})\n"
+        "b = compute_tables(data, out, 'pre-only')\n"
+        "boundary = fit.fit_boundary(b, cal, out)\n"
+        "models['boundary_gate'] = model_entry(out, 'boundary_gate.onnx', 'classifier', b.features['boundary_gate'])\n"
+        "write_manifest(out, models, {**pre['thresholds'], 'boundary_gate': boundary['threshold']}, {'seed': 17})\n"
+        "c = compute_tables(data, out, 'pre+boundary')\n"
+        "terminal = fit.fit_terminal(c, cal, out)\n"
+        "parity = [pre['parity']['pre_gate'], pre['parity']['pre_ranker'], boundary['parity'], terminal['parity']]\n"
+        "assert all(0.0 <= d <= 1e-5 for d in parity), parity\n"
+        "assert 'torch' not in sys.modules and 'onnxscript' not in sys.modules\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "boundary_gate.onnx", "manifest.json", "pre_gate.onnx", "pre_ranker.onnx", "terminal.onnx"]
+
+
+def test_fit_without_torch_names_the_extra_and_writes_nothing(tmp_path):
+    code = BLOCK_TORCH + "from raco_training.__main__ import main\nsys.exit(main(sys.argv[1:]))\n"
+    out = tmp_path / "bundle"
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "fit", "--out", str(out), "--embedded-scale", SCALE, "--quick"],
+        env=env, capture_output=True, text=True,
+    )
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr == (
+        "error: the candidate selector needs torch and onnxscript (missing: torch, onnxscript); "
+        "install the selector extra: pip install './python/training[selector]'\n"
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- end to end ------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
