@@ -365,6 +365,14 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
     log(f"train_seen: {a.n_episodes} episodes, {int(cal.sum())} calibration, {int((~cal).sum())} fit")
     if cal.sum() == 0 or (~cal).sum() == 0:
         raise ValueError(f"train_seen has {a.n_episodes} episodes: too few for a calibration part")
+    if not any(f.startswith("txt_") for f in a.features["selector"]):
+        # Real CityNav has no per-object image features: the selector's tokens are then geometry
+        # only, with no text feature to cross-attend, and the bundle's schema would not match.
+        raise ValueError(
+            f"{a.meta.get('data', data.data)}: the dataset has no image features "
+            "(lguvi_synth/object_appearance.json), which the candidate selector needs; "
+            "see docs/tasks/real-citynav.md"
+        )
 
     partial = _fresh(work / "partial")
     revision = code_revision(REPO_ROOT)
