@@ -46,7 +46,7 @@ test-python:
 
 # The installed raco_py's stubs against its native module, and mypy --strict over raco_py and a
 # typed usage file (raco_training is not annotated for --strict).
-test-types:
+test-types: ## raco_py's stubs against the installed module (stubtest) and mypy --strict
 	$(PYTHON) -m mypy.stubtest raco_py --allowlist crates/raco-py/stubtest-allowlist.txt
 	$(PYTHON) -m mypy --strict --cache-dir target/mypy -p raco_py
 	$(PYTHON) -m mypy --strict --cache-dir target/mypy tests/python/typing_usage.py
