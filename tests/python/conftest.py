@@ -15,6 +15,9 @@ if str(HERE) not in sys.path:
 
 import lguvi_reference as ref  # noqa: E402
 
+# Imported by test_raco_py_doctests.py (which skips without raco_py), not by --doctest-modules.
+collect_ignore = ["typing_usage.py"]
+
 SYNTH_SEED = 5
 SYNTH_SCALE = "0.03"
 
