@@ -4,17 +4,18 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run demo train results reproduce test test-rust test-python bench fmt lint clean
+.PHONY: help setup run demo train results reproduce test test-rust test-python test-types bench fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
+# raco_py is installed as users install it: `pip install .` (the root pyproject.toml, maturin).
+# No build isolation: maturin comes from requirements.txt, so pip downloads nothing more; a target
+# dir of its own keeps this build and `cargo test` from rebuilding each other.
 setup: ## Install the Python packages, build the CLI (release) and install the raco_py bindings
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
 	cargo build --release --locked -p raco-cli
-	rm -rf target/wheels
-	cd crates/raco-py && maturin build --release --locked --quiet --target-dir ../../target/maturin --out ../../target/wheels
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/raco_py-*.whl
+	CARGO_TARGET_DIR=target/maturin $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
 run: setup ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
@@ -35,13 +36,20 @@ demo: setup ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) stats --data $(DATA)
 	$(CLI) score --data $(DATA) --split val_seen --method teacher --json $(OUT)/teacher_val_seen.json
 
-test: setup test-rust test-python ## Every test: Rust (unit, integration, property) and Python (reference parity)
+test: setup test-rust test-python test-types ## Every test: Rust (unit, integration, property), Python (reference parity, doctests, docs), stubs
 
 test-rust:
 	cargo test --workspace --release --locked
 
 test-python:
 	RACO_CLI=$(CURDIR)/$(CLI) RACO_PY_REQUIRED=1 PYTHONPATH=$(CURDIR)/python/training $(PYTHON) -m pytest
+
+# The installed raco_py's stubs against its native module, and mypy --strict over raco_py and a
+# typed usage file (raco_training is not annotated for --strict).
+test-types: ## raco_py's stubs against the installed module (stubtest) and mypy --strict
+	$(PYTHON) -m mypy.stubtest raco_py --allowlist crates/raco-py/stubtest-allowlist.txt
+	$(PYTHON) -m mypy --strict --cache-dir target/mypy -p raco_py
+	$(PYTHON) -m mypy --strict --cache-dir target/mypy tests/python/typing_usage.py
 
 bench: setup ## LG-UVI build + score at --scale 1 vs the Python reference; RACO online eval of test_unseen at --scale 1
 	cargo bench --locked -p lguvi-core --bench build_score
