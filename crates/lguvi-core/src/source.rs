@@ -87,8 +87,55 @@ pub mod paths {
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename, so a failed
 /// or interrupted write never leaves a half-written file at `path`.
+///
+/// A destination that exists and is not a regular file (`/dev/stdout`, a FIFO, `/dev/full`) is
+/// written in place instead: renaming over it would replace the device with a plain file. A
+/// symbolic link is followed, so the file it points to is replaced, not the link.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, bytes, |p| std::fs::File::create(p))
+}
+
+/// A temporary file [`write_atomic_with`] can flush to disk before the rename.
+pub trait DurableWrite: std::io::Write {
+    fn sync(&mut self) -> std::io::Result<()>;
+}
+
+impl DurableWrite for std::fs::File {
+    fn sync(&mut self) -> std::io::Result<()> {
+        self.sync_all()
+    }
+}
+
+/// [`write_atomic`] with the temporary file opened by `create` (tests pass a writer that fails
+/// part-way, as a full disk does).
+pub fn write_atomic_with<W: DurableWrite>(
+    path: &Path,
+    bytes: &[u8],
+    create: impl FnOnce(&Path) -> std::io::Result<W>,
+) -> std::io::Result<()> {
     use std::io::Write;
+    let resolved;
+    let path = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => {
+            resolved = std::fs::canonicalize(path)?;
+            resolved.as_path()
+        }
+        _ => path,
+    };
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::IsADirectory,
+                "is a directory",
+            ));
+        }
+        Ok(m) if !m.is_file() => {
+            let mut f = std::fs::OpenOptions::new().write(true).open(path)?;
+            f.write_all(bytes)?;
+            return f.flush();
+        }
+        _ => {}
+    }
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -100,13 +147,143 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
+        f.sync()?;
+        drop(f);
         std::fs::rename(&tmp, path)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    /// A file that takes `left` more bytes and then fails as a full disk does (ENOSPC).
+    struct FailAfter {
+        file: std::fs::File,
+        left: usize,
+    }
+
+    impl Write for FailAfter {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.left == 0 {
+                return Err(std::io::Error::from_raw_os_error(28));
+            }
+            let n = buf.len().min(self.left).min(7);
+            self.left -= n;
+            self.file.write(&buf[..n])
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            self.file.flush()
+        }
+    }
+
+    impl DurableWrite for FailAfter {
+        fn sync(&mut self) -> std::io::Result<()> {
+            self.file.sync_all()
+        }
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_full_disk_leaves_the_old_file_and_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("out.json");
+        std::fs::write(&dest, b"old contents").unwrap();
+        for limit in [0, 1, 100, 4095] {
+            let err = write_atomic_with(&dest, &[b'x'; 4096], |p| {
+                Ok(FailAfter {
+                    file: std::fs::File::create(p)?,
+                    left: limit,
+                })
+            })
+            .unwrap_err();
+            assert_eq!(err.raw_os_error(), Some(28), "{err}");
+            assert_eq!(std::fs::read(&dest).unwrap(), b"old contents");
+            assert_eq!(
+                names(dir.path()),
+                ["out.json"],
+                "temporary left after {limit} bytes"
+            );
+        }
+        // Without a previous file the destination does not appear at all.
+        let fresh = dir.path().join("new.json");
+        assert!(
+            write_atomic_with(&fresh, b"abcdefghijk", |p| Ok(FailAfter {
+                file: std::fs::File::create(p)?,
+                left: 3,
+            }))
+            .is_err()
+        );
+        assert!(!fresh.exists());
+        assert_eq!(names(dir.path()), ["out.json"]);
+        // A writer with room enough replaces the file.
+        write_atomic_with(&dest, b"new", |p| {
+            Ok(FailAfter {
+                file: std::fs::File::create(p)?,
+                left: 3,
+            })
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"new");
+    }
+
+    #[test]
+    fn a_failing_create_or_rename_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = write_atomic_with(
+            &dir.path().join("a"),
+            b"x",
+            |_| -> std::io::Result<std::fs::File> { Err(std::io::Error::from_raw_os_error(28)) },
+        )
+        .unwrap_err();
+        assert_eq!(err.raw_os_error(), Some(28));
+        assert!(names(dir.path()).is_empty());
+        // The destination is a directory: refused, nothing written inside or beside it.
+        std::fs::create_dir(dir.path().join("d")).unwrap();
+        assert!(write_atomic(&dir.path().join("d"), b"x").is_err());
+        assert_eq!(names(dir.path()), ["d"]);
+        assert!(names(&dir.path().join("d")).is_empty());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_symlink_is_followed_and_a_device_is_written_in_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("target.json");
+        std::fs::write(&target, b"old").unwrap();
+        let link = dir.path().join("link.json");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        write_atomic(&link, b"new").unwrap();
+        assert!(
+            std::fs::symlink_metadata(&link)
+                .unwrap()
+                .file_type()
+                .is_symlink()
+        );
+        assert_eq!(std::fs::read(&target).unwrap(), b"new");
+        // /dev/null takes the bytes and stays a device.
+        write_atomic(Path::new("/dev/null"), b"discarded").unwrap();
+        assert!(!std::fs::metadata("/dev/null").unwrap().is_file());
+        // /dev/full fails as a full disk and stays a device.
+        if std::fs::metadata("/dev/full").is_ok_and(|m| !m.is_file()) {
+            let err = write_atomic(Path::new("/dev/full"), b"x").unwrap_err();
+            assert_eq!(err.raw_os_error(), Some(28), "{err}");
+            assert!(!std::fs::metadata("/dev/full").unwrap().is_file());
+        }
+    }
 }
