@@ -206,10 +206,7 @@ pub struct ScoreArgs {
 
 pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     let ds = data::open(&a.data)?;
-    let sd = ds
-        .splits
-        .get(&a.split)
-        .with_context(|| format!("split {} not loaded", a.split))?;
+    let sd = data::split_episodes(&ds, a.split, &a.data)?;
     let (trajs, method) = match (&a.trajectories, a.method.as_deref()) {
         (Some(p), m) => {
             let name = m.map(str::to_string).unwrap_or_else(|| {

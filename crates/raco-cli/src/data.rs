@@ -1,7 +1,7 @@
 //! Opening the dataset a command works on: a directory, or the embedded generator in memory.
 
 use lguvi_core::loader::{BadRecordPolicy, LoadOptions, load_dataset};
-use lguvi_core::model::{Dataset, Split};
+use lguvi_core::model::{Dataset, Split, SplitEpisodes};
 use lguvi_core::source::{DirSource, FileSource, paths};
 use lguvi_core::synth::{SynthConfig, generate};
 
@@ -71,4 +71,34 @@ pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn Fil
         eprintln!("skipped bad record: {issue}");
     }
     Ok((ds, src))
+}
+
+/// How to name a split's file in messages.
+fn split_file_label(args: &DataArgs, split: Split) -> String {
+    match &args.data {
+        Some(dir) => dir.join(paths::split_file(split)).display().to_string(),
+        None => format!("embedded:{}", paths::split_file(split)),
+    }
+}
+
+/// The episodes of `split`, refusing a split the dataset does not have or that has no episode
+/// left to evaluate (every record skipped or marker-filtered): means over zero episodes are NaN.
+pub fn split_episodes<'d>(
+    ds: &'d Dataset,
+    split: Split,
+    args: &DataArgs,
+) -> anyhow::Result<&'d SplitEpisodes> {
+    let file = split_file_label(args, split);
+    let Some(sd) = ds.splits.get(&split) else {
+        anyhow::bail!("split {split} is not in the dataset (no such split file): {file}");
+    };
+    if sd.episodes.is_empty() {
+        anyhow::bail!(
+            "split {split} has no episodes to evaluate ({} records read, {} marker-filtered, {} bad records skipped): {file}",
+            sd.records_read,
+            sd.marker_filtered,
+            sd.issues.len()
+        );
+    }
+    Ok(sd)
 }

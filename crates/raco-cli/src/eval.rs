@@ -445,9 +445,7 @@ pub fn write_runs(path: &Path, runs: &[(EpisodeId, EpisodeRun)]) -> anyhow::Resu
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let s = setup(&a.rt)?;
     let split = a.split;
-    if !s.ds.splits.contains_key(&split) {
-        bail!("split {split} is not in the dataset");
-    }
+    data::split_episodes(&s.ds, split, &a.rt.data)?;
     let mut variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
         if variant == Variant::Full && a.rt.bundle.is_none() {
@@ -629,9 +627,7 @@ pub struct FeaturesArgs {
 pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
     let s = setup_with(&a.rt, false)?;
     let split = a.split;
-    let Some(eps) = s.ds.splits.get(&split) else {
-        bail!("split {split} is not in the dataset");
-    };
+    let eps = data::split_episodes(&s.ds, split, &a.rt.data)?;
     let runs = run_variant(&s, split, a.variant, true, s.backbone())?;
     let truth: BTreeMap<EpisodeId, &lguvi_core::model::Episode> =
         eps.episodes.iter().map(|e| (e.id.clone(), e)).collect();

@@ -343,11 +343,8 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         );
     }
     for sp in MAIN_SPLITS {
-        if !s.ds.splits.contains_key(&sp) {
-            bail!(
-                "split {sp} is not in the dataset (reproduce needs val_seen, val_unseen and test_unseen)"
-            );
-        }
+        // reproduce needs val_seen, val_unseen and test_unseen, each with episodes.
+        crate::data::split_episodes(&s.ds, sp, &a.rt.data)?;
     }
     let bundle_sha = match &s.models {
         Some(m) => {

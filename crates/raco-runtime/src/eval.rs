@@ -131,7 +131,13 @@ pub fn runtime_scenes(
 ) -> BTreeMap<String, RuntimeScene> {
     views
         .par_iter()
-        .map(|(k, v)| (k.clone(), RuntimeScene::new(perturbation.apply(v))))
+        .map(|(k, v)| {
+            let mut scene = RuntimeScene::new(perturbation.apply(v));
+            // The image-feature width is the sensor's, not the perturbed map's: a map whose
+            // objects were all deleted still feeds the models vectors of that width.
+            scene.image_dim = crate::runner::appearance_dim(v);
+            (k.clone(), scene)
+        })
         .collect::<Vec<_>>()
         .into_iter()
         .collect()

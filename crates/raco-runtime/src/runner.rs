@@ -416,17 +416,21 @@ pub struct RuntimeScene {
 impl RuntimeScene {
     pub fn new(view: SceneView) -> RuntimeScene {
         let index = AnchorIndex::new(&view);
-        let image_dim = view
-            .objects
-            .iter()
-            .find_map(|o| o.appearance.as_ref().map(Vec::len))
-            .unwrap_or(0);
+        let image_dim = appearance_dim(&view);
         RuntimeScene {
             view,
             index,
             image_dim,
         }
     }
+}
+
+/// The length of the scene's image features (0 when no object has an appearance vector).
+pub fn appearance_dim(view: &SceneView) -> usize {
+    view.objects
+        .iter()
+        .find_map(|o| o.appearance.as_ref().map(Vec::len))
+        .unwrap_or(0)
 }
 
 /// Whether the pre-stage correction is accepted (Γ_pre of S1.2).

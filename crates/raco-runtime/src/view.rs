@@ -177,40 +177,93 @@ fn centroid(pts: &[[f64; 2]]) -> [f64; 2] {
 /// Appearance vectors per map and object id, from `lguvi_synth/object_appearance.json`.
 pub type AppearanceTable = BTreeMap<String, BTreeMap<i64, Vec<f32>>>;
 
-/// Reads the appearance file when the dataset has one (`Ok(None)` otherwise). Only the vectors
-/// are kept: the attribute names next to them are the generator's labels, not observations.
-pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, String> {
-    let Some(bytes) = src.read(paths::APPEARANCE).map_err(|e| {
-        format!(
-            "cannot read appearance file: {e}: {}",
-            src.display(paths::APPEARANCE)
-        )
-    })?
+/// The fields of `lguvi_synth/manifest.json` the runtime relies on.
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct SynthManifest {
+    pub generator: String,
+    pub seed: u64,
+    pub appearance_dim: usize,
+}
+
+/// Reads and checks the embedded generator's manifest when the dataset has one: a generator
+/// other than [`lguvi_core::synth::GENERATOR_VERSION`] wrote files this runtime may misread.
+pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>, String> {
+    let file = src.display(paths::SYNTH_MANIFEST);
+    let Some(bytes) = src
+        .read(paths::SYNTH_MANIFEST)
+        .map_err(|e| format!("cannot read the generator manifest ({e}): {file}"))?
     else {
         return Ok(None);
     };
+    let mut de = serde_json::Deserializer::from_slice(&bytes);
+    let m: SynthManifest = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = e.path().to_string();
+        let inner = e.into_inner().to_string();
+        let inner = inner
+            .split(" at line ")
+            .next()
+            .unwrap_or_default()
+            .to_string();
+        format!("generator manifest, field `{field}`: {inner}: {file}")
+    })?;
+    let want = lguvi_core::synth::GENERATOR_VERSION;
+    if m.generator != want {
+        return Err(format!(
+            "generator manifest, field `generator`: {:?}, this runtime reads {want:?}: {file}",
+            m.generator
+        ));
+    }
+    Ok(Some(m))
+}
+
+/// Reads the appearance file when the dataset has one (`Ok(None)` otherwise). Only the vectors
+/// are kept: the attribute names next to them are the generator's labels, not observations.
+/// Every vector must be finite and as long as the manifest's `appearance_dim` (or, without a
+/// manifest, as the first one): a short vector would silently shift the selector's features.
+pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, String> {
+    let file = src.display(paths::APPEARANCE);
+    let Some(bytes) = src
+        .read(paths::APPEARANCE)
+        .map_err(|e| format!("cannot read appearance file: {e}: {file}"))?
+    else {
+        return Ok(None);
+    };
+    let manifest = load_synth_manifest(src)?;
     #[derive(serde::Deserialize)]
     struct Entry {
         appearance: Vec<f32>,
     }
-    let parsed: BTreeMap<String, BTreeMap<String, Entry>> = serde_json::from_slice(&bytes)
-        .map_err(|e| {
-            format!(
-                "bad appearance file: {e}: {}",
-                src.display(paths::APPEARANCE)
-            )
+    let mut de = serde_json::Deserializer::from_slice(&bytes);
+    let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
+        serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let field = e.path().to_string();
+            let inner = e.into_inner().to_string();
+            format!("bad appearance file, field `{field}`: {inner}: {file}")
         })?;
+    let mut want = manifest.map(|m| (m.appearance_dim, "the manifest's appearance_dim"));
     let mut out = AppearanceTable::new();
     for (map, objs) in parsed {
         let mut m = BTreeMap::new();
         for (id, e) in objs {
-            let id: i64 = id.parse().map_err(|_| {
-                format!(
-                    "bad appearance file: map `{map}`, key `{id}` is not an object id: {}",
-                    src.display(paths::APPEARANCE)
-                )
+            let id_num: i64 = id.parse().map_err(|_| {
+                format!("bad appearance file: map `{map}`, key `{id}` is not an object id: {file}")
             })?;
-            m.insert(id, e.appearance);
+            let n = e.appearance.len();
+            match want {
+                Some((dim, from)) if dim != n => {
+                    return Err(format!(
+                        "appearance file: record `{map}/{id}`, field `appearance`: {n} values, expected {dim} ({from}): {file}"
+                    ));
+                }
+                None => want = Some((n, "the first vector's length")),
+                _ => {}
+            }
+            if let Some(k) = e.appearance.iter().position(|x| !x.is_finite()) {
+                return Err(format!(
+                    "appearance file: record `{map}/{id}`, field `appearance[{k}]`: not a finite number: {file}"
+                ));
+            }
+            m.insert(id_num, e.appearance);
         }
         out.insert(map, m);
     }

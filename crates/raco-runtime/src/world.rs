@@ -56,16 +56,15 @@ pub fn load_world_files(src: &dyn FileSource) -> Result<Option<(AttributeTable, 
         src.read(p)
             .map_err(|e| format!("cannot read {}: {e}", src.display(p)))
     };
-    let (Some(app), Some(man)) = (read(paths::APPEARANCE)?, read(paths::SYNTH_MANIFEST)?) else {
+    let (Some(app), Some(man)) = (
+        read(paths::APPEARANCE)?,
+        crate::view::load_synth_manifest(src)?,
+    ) else {
         return Ok(None);
     };
     #[derive(serde::Deserialize)]
     struct Entry {
         attributes: BTreeMap<String, String>,
-    }
-    #[derive(serde::Deserialize)]
-    struct Manifest {
-        seed: u64,
     }
     let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
         serde_json::from_slice(&app).map_err(|e| {
@@ -74,12 +73,6 @@ pub fn load_world_files(src: &dyn FileSource) -> Result<Option<(AttributeTable, 
                 src.display(paths::APPEARANCE)
             )
         })?;
-    let man: Manifest = serde_json::from_slice(&man).map_err(|e| {
-        format!(
-            "bad generator manifest: {e}: {}",
-            src.display(paths::SYNTH_MANIFEST)
-        )
-    })?;
     let mut out = AttributeTable::new();
     for (map, objs) in parsed {
         let m = out.entry(map).or_default();
