@@ -236,15 +236,23 @@ impl Model {
             message,
             path: path.to_path_buf(),
         })?;
-        if let (Some(want), Some(declared)) = (n_features, declared)
-            && want != declared
-        {
+        let mismatch = match (n_features, declared) {
+            (Some(want), Some(declared)) if want != declared => Some(format!(
+                "input {input:?} has {declared} features on its last axis, expected {want} \
+                 (the bundle's feature list)"
+            )),
+            // A dynamic feature axis would take rows of any width: the feature list could not
+            // be checked against the model at all.
+            (Some(want), None) => Some(format!(
+                "input {input:?} has a dynamic feature axis, expected a fixed {want} (the \
+                 bundle's feature list)"
+            )),
+            _ => None,
+        };
+        if let Some(message) = mismatch {
             return Err(OrtError::Signature {
                 kind,
-                message: format!(
-                    "input {input:?} has {declared} features on its last axis, expected {want} \
-                     (the bundle's feature list)"
-                ),
+                message,
                 path: path.to_path_buf(),
             });
         }
@@ -484,6 +492,16 @@ fn find<'a>(
     }
 }
 
+/// The runtime batches rows (episodes' anchors, candidate sets), so axis 0 must be dynamic.
+fn dynamic_batch(name: &str, shape: &[i64]) -> Result<(), String> {
+    match shape.first() {
+        Some(&n) if n >= 0 => Err(format!(
+            "input {name:?}: expected a dynamic batch axis (?), found a fixed size {n}"
+        )),
+        _ => Ok(()),
+    }
+}
+
 fn static_dim(dim: i64) -> Option<usize> {
     usize::try_from(dim).ok()
 }
@@ -510,6 +528,17 @@ fn check_signature(
                 rank: 2,
             };
             let shape = check_outlet("input", input, &want_input)?;
+            // raco_training and skl2onnx name it "input"; another name means another exporter
+            // (or a model for another runtime), whose column order nothing vouches for.
+            if input.name() != want_input.name {
+                return Err(format!(
+                    "input {:?}: expected the name \"input\" (float32 [?, d]), found {:?} {}",
+                    input.name(),
+                    input.name(),
+                    describe(input.dtype())
+                ));
+            }
+            dynamic_batch(input.name(), shape)?;
             let zipmap = "; was it converted with options={id(clf): {\"zipmap\": False}}?";
             find(
                 "output",
@@ -562,7 +591,8 @@ fn check_signature(
                 ));
             }
             let token_shape = find("input", inputs, &tokens, "")?;
-            find("input", inputs, &mask, "")?;
+            dynamic_batch(tokens.name, token_shape)?;
+            dynamic_batch(mask.name, find("input", inputs, &mask, "")?)?;
             find(
                 "output",
                 outputs,
@@ -599,10 +629,20 @@ impl WorkerModels {
         let models = specs
             .iter()
             .map(|s| {
-                Ok((
-                    s.name.clone(),
-                    Model::open(&s.path, s.kind, Some(s.n_features))?,
-                ))
+                let model =
+                    Model::open(&s.path, s.kind, Some(s.n_features)).map_err(|e| match e {
+                        OrtError::Signature {
+                            kind,
+                            message,
+                            path,
+                        } => OrtError::Signature {
+                            kind,
+                            message: format!("bundle model {}, {message}", s.name),
+                            path,
+                        },
+                        other => other,
+                    })?;
+                Ok((s.name.clone(), model))
             })
             .collect::<Result<Vec<_>, OrtError>>()?;
         Ok(WorkerModels {

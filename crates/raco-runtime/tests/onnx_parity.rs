@@ -10,6 +10,7 @@ use raco_runtime::bundle::{Bundle, BundleError, ExpectedModel, schema_hash};
 use raco_runtime::onnx::{self, Model, ModelKind, OrtError};
 use rayon::prelude::*;
 use serde_json::Value;
+use sha2::{Digest, Sha256};
 
 const GATE_FEATURES: [&str; 6] = ["f0", "f1", "f2", "f3", "f4", "f5"];
 const TOKEN_FEATURES: [&str; 3] = ["t0", "t1", "t2"];
@@ -406,7 +407,7 @@ fn model_of_the_wrong_kind_fails_when_the_pool_opens() {
     let text = err.to_string();
     assert!(matches!(err, OrtError::Signature { .. }), "{text}");
     assert!(
-        text.contains(r#"not a valid classifier: expected exactly one input (float32 [n, d]), found 2: "tokens" float32 [?, ?, 3], "mask" bool [?, ?]"#),
+        text.contains(r#"not a valid classifier: bundle model toy_gate, expected exactly one input (float32 [n, d]), found 2: "tokens" float32 [?, ?, 3], "mask" bool [?, ?]"#),
         "{text}"
     );
     assert!(
@@ -525,4 +526,81 @@ fn python_without_the_wheel_is_a_clear_error() {
         text.contains("pip install onnxruntime, or set ORT_DYLIB_PATH"),
         "{text}"
     );
+}
+
+/// Models whose signature is wrong in one way (`python/tools/make_bad_models.py`), put in place of
+/// the toy gate with the manifest's sha256 updated, so only the signature check can refuse them.
+#[test]
+fn a_model_with_the_wrong_signature_is_refused_before_use() {
+    let bad = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/bad_models");
+    let cases = [
+        ("good", None),
+        (
+            "wrong_width",
+            Some(
+                r#"input "input" has 5 features on its last axis, expected 6 (the bundle's feature list)"#,
+            ),
+        ),
+        (
+            "wrong_dtype",
+            Some(r#"input "input" should be float32 of rank 2, found float64 [?, 6]"#),
+        ),
+        (
+            "wrong_name",
+            Some(
+                r#"input "features": expected the name "input" (float32 [?, d]), found "features" float32 [?, 6]"#,
+            ),
+        ),
+        (
+            "fixed_batch",
+            Some(r#"input "input": expected a dynamic batch axis (?), found a fixed size 1"#),
+        ),
+        (
+            "dynamic_width",
+            Some(r#"input "input" has a dynamic feature axis, expected a fixed 6"#),
+        ),
+    ];
+    for (stem, want) in cases {
+        let dir = copy_bundle();
+        let bytes = std::fs::read(bad.join(format!("{stem}.onnx"))).unwrap();
+        std::fs::write(dir.path().join("clf.onnx"), &bytes).unwrap();
+        let sha: String = Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect();
+        edit_manifest(dir.path(), |m| {
+            m["models"]["toy_gate"]["sha256"] = Value::from(sha)
+        });
+        let bundle = Bundle::load(dir.path(), &expected()).unwrap();
+        match (bundle.open_pool(), want) {
+            (Ok(pool), None) => {
+                let p = pool
+                    .with(|w| w.predict_proba("toy_gate", &[0.0; 6], 6))
+                    .unwrap();
+                assert_eq!(p.len(), 1);
+            }
+            (Err(e), Some(want)) => {
+                let text = e.to_string();
+                assert!(matches!(e, OrtError::Signature { .. }), "{stem}: {text}");
+                assert!(
+                    text.contains(&format!(
+                        "not a valid classifier: bundle model toy_gate, {want}"
+                    )),
+                    "{stem}: {text}"
+                );
+                assert!(
+                    text.ends_with(&dir.path().join("clf.onnx").display().to_string()),
+                    "{text}"
+                );
+            }
+            (Ok(_), Some(want)) => panic!("{stem} was accepted; expected `{want}`"),
+            (Err(e), None) => panic!("{stem} was refused: {e}"),
+        }
+    }
+    // The sha256 check comes first: the same file without the manifest updated is refused as
+    // tampered, before ONNX Runtime ever parses it.
+    let dir = copy_bundle();
+    std::fs::copy(bad.join("good.onnx"), dir.path().join("clf.onnx")).unwrap();
+    let err = Bundle::load(dir.path(), &expected()).unwrap_err();
+    assert!(matches!(err, BundleError::Sha256 { .. }), "{err}");
 }
