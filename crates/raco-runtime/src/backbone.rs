@@ -189,34 +189,94 @@ impl Backbone for Recorder<'_> {
 #[derive(Debug, Clone, Default)]
 pub struct ReplayBackbone {
     records: BTreeMap<String, BackboneRecord>,
+    /// `replay (FILE)` when read from a file, so that errors name it.
+    label: String,
 }
 
 impl ReplayBackbone {
     pub fn new(records: impl IntoIterator<Item = BackboneRecord>) -> Self {
         ReplayBackbone {
             records: records.into_iter().map(|r| (r.key.clone(), r)).collect(),
+            label: "replay".to_string(),
         }
     }
 
-    /// Reads the JSONL replay format; errors name the file, line and field.
+    /// Reads the JSONL replay format; errors name the file, line (record) and field. Non-finite
+    /// numbers and a second record for the same episode key are refused: either would replay
+    /// silently wrong flights.
     pub fn from_jsonl(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
+        let bytes = std::fs::read(path)
             .map_err(|e| format!("cannot read backbone records: {e}: {}", path.display()))?;
-        let mut out = Vec::new();
+        let text = std::str::from_utf8(&bytes).map_err(|e| {
+            let line = bytes[..e.valid_up_to()]
+                .iter()
+                .filter(|b| **b == b'\n')
+                .count()
+                + 1;
+            format!(
+                "line {line}: bad backbone record: invalid UTF-8 at byte {}: {}",
+                e.valid_up_to(),
+                path.display()
+            )
+        })?;
+        let mut out: Vec<BackboneRecord> = Vec::new();
+        let mut first: BTreeMap<String, usize> = BTreeMap::new();
         for (i, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
                 continue;
             }
-            let r: BackboneRecord = serde_json::from_str(line).map_err(|e| {
+            let bad = |field: &str, msg: &str| {
                 format!(
-                    "line {}: bad backbone record: {e}: {}",
+                    "line {}, field `{field}`: bad backbone record: {msg}: {}",
                     i + 1,
                     path.display()
                 )
+            };
+            let mut de = serde_json::Deserializer::from_str(line);
+            let r: BackboneRecord = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+                let field = e.path().to_string();
+                let msg = e.into_inner().to_string();
+                let msg = msg
+                    .split(" at line ")
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                bad(&field, &msg)
             })?;
+            let finite = |field: &str, xs: &[f64]| match xs.iter().position(|x| !x.is_finite()) {
+                Some(k) => Err(bad(&format!("{field}[{k}]"), "not a finite number")),
+                None => Ok(()),
+            };
+            finite("coarse_goal", &r.coarse_goal)?;
+            if let Some(t) = &r.text_feature {
+                let t: Vec<f64> = t.iter().map(|x| f64::from(*x)).collect();
+                finite("text_feature", &t)?;
+            }
+            if let Some(h) = &r.handoff {
+                finite("handoff", h)?;
+            }
+            for (s, step) in r.stage2.iter().enumerate() {
+                if let Some(xy) = step {
+                    finite(&format!("stage2[{s}]"), xy)?;
+                }
+            }
+            if let Some(k) = r.object_scores.iter().position(|(_, s)| !s.is_finite()) {
+                return Err(bad(
+                    &format!("object_scores[{k}][1]"),
+                    "not a finite number",
+                ));
+            }
+            if let Some(prev) = first.insert(r.key.clone(), i + 1) {
+                return Err(bad(
+                    "key",
+                    &format!("duplicate episode key {}, first at line {prev}", r.key),
+                ));
+            }
             out.push(r);
         }
-        Ok(Self::new(out))
+        let mut replay = Self::new(out);
+        replay.label = format!("replay ({})", path.display());
+        Ok(replay)
     }
 
     pub fn to_jsonl(records: &[BackboneRecord]) -> Result<Vec<u8>, serde_json::Error> {
@@ -230,7 +290,7 @@ impl ReplayBackbone {
 
     fn get(&self, ep: &RuntimeEpisode) -> Result<&BackboneRecord, BackboneError> {
         self.records.get(ep.key()).ok_or_else(|| BackboneError {
-            backbone: "replay".into(),
+            backbone: self.name().to_string(),
             message: format!("no record for episode key {}", ep.key()),
         })
     }
@@ -238,7 +298,11 @@ impl ReplayBackbone {
 
 impl Backbone for ReplayBackbone {
     fn name(&self) -> &str {
-        "replay"
+        if self.label.is_empty() {
+            "replay"
+        } else {
+            &self.label
+        }
     }
 
     fn coarse_goal(

@@ -211,7 +211,24 @@ pub enum ModelsError {
         known: String,
         path: String,
     },
+    #[error(
+        "bundle manifest field `thresholds.{name}`: {value} is outside [0, 1] (it gates a probability): {path}"
+    )]
+    BadThreshold {
+        name: String,
+        value: f64,
+        path: String,
+    },
 }
+
+/// The thresholds compared with a model's probability (the others, `terminal_score`, with a score).
+const PROBABILITY_THRESHOLDS: [&str; 5] = [
+    "pre_gate",
+    "pre_rank",
+    "pre_margin",
+    "boundary_gate",
+    "terminal_prob",
+];
 
 /// A loaded, validated bundle with its sessions.
 pub struct LoadedModels {
@@ -275,6 +292,15 @@ impl LoadedModels {
             return Err(ModelsError::UnknownThreshold {
                 name: name.clone(),
                 known: THRESHOLD_NAMES.join(", "),
+                path: bundle.manifest_path().display().to_string(),
+            });
+        }
+        if let Some((name, value)) = bundle.thresholds().iter().find(|(k, v)| {
+            PROBABILITY_THRESHOLDS.contains(&k.as_str()) && !(0.0..=1.0).contains(*v)
+        }) {
+            return Err(ModelsError::BadThreshold {
+                name: name.clone(),
+                value: *value,
                 path: bundle.manifest_path().display().to_string(),
             });
         }

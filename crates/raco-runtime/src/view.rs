@@ -218,8 +218,9 @@ pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>
 
 /// Reads the appearance file when the dataset has one (`Ok(None)` otherwise). Only the vectors
 /// are kept: the attribute names next to them are the generator's labels, not observations.
-/// Every vector must be finite and as long as the manifest's `appearance_dim` (or, without a
+/// Every vector must be as long as the manifest's `appearance_dim` (or, without a
 /// manifest, as the first one): a short vector would silently shift the selector's features.
+/// (A value beyond f32's range is refused by the parser, and JSON has no NaN.)
 pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, String> {
     let file = src.display(paths::APPEARANCE);
     let Some(bytes) = src
@@ -238,6 +239,11 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
         serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let field = e.path().to_string();
             let inner = e.into_inner().to_string();
+            let inner = inner
+                .split(" at line ")
+                .next()
+                .unwrap_or_default()
+                .to_string();
             format!("bad appearance file, field `{field}`: {inner}: {file}")
         })?;
     let mut want = manifest.map(|m| (m.appearance_dim, "the manifest's appearance_dim"));
@@ -257,11 +263,6 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
                 }
                 None => want = Some((n, "the first vector's length")),
                 _ => {}
-            }
-            if let Some(k) = e.appearance.iter().position(|x| !x.is_finite()) {
-                return Err(format!(
-                    "appearance file: record `{map}/{id}`, field `appearance[{k}]`: not a finite number: {file}"
-                ));
             }
             m.insert(id_num, e.appearance);
         }
