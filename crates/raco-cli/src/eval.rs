@@ -100,6 +100,10 @@ pub struct EvalArgs {
     pub bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     pub bootstrap_seed: u64,
+    /// Journal finished chunks of episodes to FILE; rerun with the same inputs to resume after
+    /// an interruption (same output bytes). Removed when eval finishes.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
 }
 
 /// The prepared runtime: dataset, world and runtime maps, backbone, models.
@@ -462,16 +466,25 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     }
     let t0 = std::time::Instant::now();
     let backbone = s.backbone();
-    let base = run_variant(&s, split, Variant::Base, false, backbone)?;
-    let rec = Recorder::new(backbone);
-    let runs = if a.record_backbone.is_some() {
-        run_variant(&s, split, variant, false, &rec)?
-    } else {
-        run_variant(&s, split, variant, false, backbone)?
+    let (base, runs, records) = match &a.checkpoint {
+        Some(cp) => {
+            let p = crate::checkpoint::run_resumable(&s, a, split, variant, cp)?;
+            (p.base, p.variant, p.backbone)
+        }
+        None => {
+            let base = run_variant(&s, split, Variant::Base, false, backbone)?;
+            let rec = Recorder::new(backbone);
+            let runs = if a.record_backbone.is_some() {
+                run_variant(&s, split, variant, false, &rec)?
+            } else {
+                run_variant(&s, split, variant, false, backbone)?
+            };
+            (base, runs, rec.into_records())
+        }
     };
     let elapsed = t0.elapsed().as_secs_f64();
     if let Some(p) = &a.record_backbone {
-        let bytes = ReplayBackbone::to_jsonl(&rec.into_records())?;
+        let bytes = ReplayBackbone::to_jsonl(&records)?;
         write_atomic(p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let random_seed = 0;
@@ -600,6 +613,9 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             paired_vs_base: deltas,
         };
         crate::commands::write_json(p, &out)?;
+    }
+    if let Some(cp) = &a.checkpoint {
+        crate::checkpoint::finish(cp)?;
     }
     Ok(())
 }

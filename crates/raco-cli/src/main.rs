@@ -3,6 +3,7 @@
 //! Results go to stdout (plain tables; `--json FILE` for machines), logs to stderr. Exit codes:
 //! 0 success, 1 bad input (one line naming file, record and field), 2 internal error.
 
+mod checkpoint;
 mod commands;
 mod data;
 mod eval;

@@ -158,7 +158,21 @@ pub fn run_split(
     let Some(eps) = dataset.splits.get(&split) else {
         return Ok(Vec::new());
     };
-    eps.episodes
+    run_episodes(&eps.episodes, world, maps, backbone, models, opts, tick)
+}
+
+/// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order.
+/// Each episode's run depends only on that episode, so chunks give the same runs as the whole.
+pub fn run_episodes(
+    episodes: &[lguvi_core::model::Episode],
+    world: &BTreeMap<String, SceneView>,
+    maps: &BTreeMap<String, RuntimeScene>,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
+    episodes
         .par_iter()
         .map(|e| {
             let w = world

@@ -25,7 +25,7 @@ use std::collections::HashMap;
 
 use lguvi_core::model::ObjectType;
 use lguvi_core::rng::Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::anchors::{Anchor, AnchorIndex};
 use crate::backbone::{Backbone, BackboneError, Stage2Action, Stage2Context};
@@ -345,7 +345,7 @@ impl Models<'_> {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct PreDecision {
     /// Index into the anchors of a* (argmax u, or the nearest type match for the heuristic).
     pub anchor: Option<usize>,
@@ -357,7 +357,7 @@ pub struct PreDecision {
     pub triggered: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct BoundaryDecision {
     pub prob: f64,
     pub fired: bool,
@@ -367,7 +367,7 @@ pub struct BoundaryDecision {
     pub reached: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct TerminalDecision {
     pub d_t_m: f64,
     pub eligible: bool,
@@ -378,7 +378,8 @@ pub struct TerminalDecision {
 }
 
 /// What happened in one episode: the trajectory and every decision, all runtime-observable.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Deserialize reads back what Serialize wrote (the eval checkpoint journal), without `features`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRun {
     pub key: String,
     pub cue: Option<ObjectType>,
