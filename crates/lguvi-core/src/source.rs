@@ -140,6 +140,13 @@ pub fn write_atomic_with<W: DurableWrite>(
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
+    // create_dir_all on a path through a plain file fails with a bare "File exists": name it.
+    if let Some(file) = dir.ancestors().find(|a| a.is_file()) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotADirectory,
+            format!("{} is a file, not a folder", file.display()),
+        ));
+    }
     std::fs::create_dir_all(dir)?;
     let name = path
         .file_name()

@@ -255,6 +255,16 @@ fn refused(cmd: (Vec<String>, PathBuf), want: &[&str]) -> String {
     for w in want {
         assert!(line.contains(w), "missing `{w}` in\n{line}");
     }
+    // `RACO_BAD_INPUT_LOG=FILE` collects each test's error line (docs/bad-input.md quotes them).
+    if let Ok(log) = std::env::var("RACO_BAD_INPUT_LOG") {
+        let test = std::thread::current().name().unwrap_or("?").to_string();
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .unwrap();
+        std::io::Write::write_all(&mut f, format!("{test}\t{line}\n").as_bytes()).unwrap();
+    }
     assert!(!output.exists(), "{} was written", output.display());
     if let Some(dir) = output.parent().filter(|d| d.is_dir()) {
         for e in std::fs::read_dir(dir).unwrap() {
@@ -1128,7 +1138,14 @@ fn output_folder_is_a_file() {
     let (mut args, _) = c.score(&[]);
     let i = args.iter().position(|a| a == "--json").unwrap();
     args[i + 1] = s(&out).into();
-    refused((args, out.clone()), &["cannot write", "blocker/score.json"]);
+    refused(
+        (args, out.clone()),
+        &[
+            "cannot write",
+            "blocker/score.json: ",
+            "blocker is a file, not a folder",
+        ],
+    );
     assert_eq!(std::fs::read(&blocker).unwrap(), b"x");
 }
 

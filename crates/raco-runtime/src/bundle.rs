@@ -92,9 +92,11 @@ pub struct ModelSpec {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BundleError {
-    #[error("cannot read the bundle manifest ({source}): {path}")]
+    // `error`, not `source`: the cause is in the message already, and anyhow's `{:#}` would
+    // print a source a second time after the path.
+    #[error("cannot read the bundle manifest ({error}): {path}")]
     Read {
-        source: std::io::Error,
+        error: std::io::Error,
         path: PathBuf,
     },
     #[error("bundle manifest is not valid JSON ({message}): {path}")]
@@ -142,10 +144,10 @@ pub enum BundleError {
     },
     #[error("bundle model {name}: model file is missing: {path}")]
     MissingFile { name: String, path: PathBuf },
-    #[error("bundle model {name}: cannot read the model file ({source}): {path}")]
+    #[error("bundle model {name}: cannot read the model file ({error}): {path}")]
     ReadFile {
         name: String,
-        source: std::io::Error,
+        error: std::io::Error,
         path: PathBuf,
     },
     #[error(
@@ -402,8 +404,8 @@ impl Bundle {
     /// of each `.onnx` file.
     pub fn load(dir: &Path, expected: &[ExpectedModel]) -> Result<Bundle, BundleError> {
         let manifest_path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&manifest_path).map_err(|source| BundleError::Read {
-            source,
+        let text = std::fs::read_to_string(&manifest_path).map_err(|error| BundleError::Read {
+            error,
             path: manifest_path.clone(),
         })?;
         let root: Value = serde_json::from_str(&text).map_err(|e| BundleError::Json {
@@ -566,10 +568,10 @@ fn verify_file(spec: &ModelSpec) -> Result<(), BundleError> {
                 path: spec.path.clone(),
             });
         }
-        Err(source) => {
+        Err(error) => {
             return Err(BundleError::ReadFile {
                 name: spec.name.clone(),
-                source,
+                error,
                 path: spec.path.clone(),
             });
         }
