@@ -478,10 +478,14 @@ fn object_id_differs_from_its_key() {
 #[test]
 fn empty_split_file() {
     let c = Case::new();
+    // An empty list is a valid split file (a partial download); there is nothing to score.
     std::fs::write(c.file(VAL), "[]").unwrap();
     refused(
-        c.build(),
-        &["split file has no records (an empty list)", VAL],
+        c.score(&[]),
+        &[
+            "split val_seen has no episodes to evaluate (0 records read, 0 marker-filtered, 0 bad records skipped)",
+            VAL,
+        ],
     );
 }
 

@@ -282,11 +282,6 @@ pub(super) fn load_split(
         file: file.display.clone(),
         error,
     })?;
-    if ranges.is_empty() {
-        return Err(LoadError::EmptySplit {
-            file: file.display.clone(),
-        });
-    }
     let ctx = Ctx {
         file,
         split,

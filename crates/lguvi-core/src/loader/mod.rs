@@ -73,9 +73,6 @@ pub enum LoadError {
         file: String,
         error: crate::jsonscan::ScanError,
     },
-    /// A split file that holds an empty list: nothing to evaluate, most likely a bad export.
-    #[error("split file has no records (an empty list): {file}")]
-    EmptySplit { file: String },
     /// The first bad record under [`BadRecordPolicy::Refuse`].
     #[error("{0}")]
     BadRecord(Box<RecordIssue>),
