@@ -35,7 +35,12 @@ fn main() {
     println!("cargo:rustc-env=RACO_GIT_DIRTY={dirty}");
     println!("cargo:rerun-if-changed=build.rs");
     // Directories: cargo reruns when any file under them changes.
-    for d in ["src", "../lguvi-core/src", "../lguvi-core/data", "../raco-runtime/src"] {
+    for d in [
+        "src",
+        "../lguvi-core/src",
+        "../lguvi-core/data",
+        "../raco-runtime/src",
+    ] {
         watch(Path::new(d));
     }
     // In a worktree `.git` is a file; ask git where HEAD and the refs live.

@@ -100,6 +100,10 @@ pub struct EvalArgs {
     pub bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     pub bootstrap_seed: u64,
+    /// Journal finished chunks of episodes to FILE; rerun with the same inputs to resume after
+    /// an interruption (same output bytes). Removed when eval finishes.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
 }
 
 /// The prepared runtime: dataset, world and runtime maps, backbone, models.
@@ -438,9 +442,7 @@ pub fn write_runs(
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let s = setup(&a.rt)?;
     let split = a.split;
-    if !s.ds.splits.contains_key(&split) {
-        bail!("split {split} is not in the dataset");
-    }
+    data::split_episodes(&s.ds, split, &a.rt.data)?;
     let mut variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
         if variant == Variant::Full && a.rt.bundle.is_none() {
@@ -457,16 +459,25 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     }
     let t0 = std::time::Instant::now();
     let backbone = s.backbone();
-    let base = run_variant(&s, split, Variant::Base, false, backbone)?;
-    let rec = Recorder::new(backbone);
-    let runs = if a.record_backbone.is_some() {
-        run_variant(&s, split, variant, false, &rec)?
-    } else {
-        run_variant(&s, split, variant, false, backbone)?
+    let (base, runs, records) = match &a.checkpoint {
+        Some(cp) => {
+            let p = crate::checkpoint::run_resumable(&s, a, split, variant, cp)?;
+            (p.base, p.variant, p.backbone)
+        }
+        None => {
+            let base = run_variant(&s, split, Variant::Base, false, backbone)?;
+            let rec = Recorder::new(backbone);
+            let runs = if a.record_backbone.is_some() {
+                run_variant(&s, split, variant, false, &rec)?
+            } else {
+                run_variant(&s, split, variant, false, backbone)?
+            };
+            (base, runs, rec.into_records())
+        }
     };
     let elapsed = t0.elapsed().as_secs_f64();
     if let Some(p) = &a.record_backbone {
-        let bytes = ReplayBackbone::to_jsonl(&rec.into_records())?;
+        let bytes = ReplayBackbone::to_jsonl(&records)?;
         write_atomic(p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
         log::debug!("wrote {}", p.display());
     }
@@ -602,6 +613,9 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     print!("{}", diagnosis_text("RACO-Base", &d_base));
     print!("{}", diagnosis_text(&vname, &d_var));
     log::debug!("ran base and {} in {elapsed:.2} s", variant.as_str());
+    if let Some(cp) = &a.checkpoint {
+        crate::checkpoint::finish(cp)?;
+    }
     Ok(())
 }
 
@@ -628,9 +642,7 @@ pub struct FeaturesArgs {
 pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
     let s = setup_with(&a.rt, false)?;
     let split = a.split;
-    let Some(eps) = s.ds.splits.get(&split) else {
-        bail!("split {split} is not in the dataset");
-    };
+    let eps = data::split_episodes(&s.ds, split, &a.rt.data)?;
     let runs = run_variant(&s, split, a.variant, true, s.backbone())?;
     let truth: BTreeMap<EpisodeId, &lguvi_core::model::Episode> =
         eps.episodes.iter().map(|e| (e.id.clone(), e)).collect();

@@ -6,6 +6,7 @@
 //! internal error (a bug). Options may come from a TOML file (`--config`), see `config.rs` and
 //! docs/cli.md.
 
+mod checkpoint;
 mod commands;
 mod config;
 mod data;

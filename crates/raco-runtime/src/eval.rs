@@ -131,7 +131,13 @@ pub fn runtime_scenes(
 ) -> BTreeMap<String, RuntimeScene> {
     views
         .par_iter()
-        .map(|(k, v)| (k.clone(), RuntimeScene::new(perturbation.apply(v))))
+        .map(|(k, v)| {
+            let mut scene = RuntimeScene::new(perturbation.apply(v));
+            // The image-feature width is the sensor's, not the perturbed map's: a map whose
+            // objects were all deleted still feeds the models vectors of that width.
+            scene.image_dim = crate::runner::appearance_dim(v);
+            (k.clone(), scene)
+        })
         .collect::<Vec<_>>()
         .into_iter()
         .collect()
@@ -152,7 +158,21 @@ pub fn run_split(
     let Some(eps) = dataset.splits.get(&split) else {
         return Ok(Vec::new());
     };
-    eps.episodes
+    run_episodes(&eps.episodes, world, maps, backbone, models, opts, tick)
+}
+
+/// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order.
+/// Each episode's run depends only on that episode, so chunks give the same runs as the whole.
+pub fn run_episodes(
+    episodes: &[lguvi_core::model::Episode],
+    world: &BTreeMap<String, SceneView>,
+    maps: &BTreeMap<String, RuntimeScene>,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
+    episodes
         .par_iter()
         .map(|e| {
             let w = world

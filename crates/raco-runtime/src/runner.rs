@@ -25,7 +25,7 @@ use std::collections::HashMap;
 
 use lguvi_core::model::ObjectType;
 use lguvi_core::rng::Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::anchors::{Anchor, AnchorIndex};
 use crate::backbone::{Backbone, BackboneError, Stage2Action, Stage2Context};
@@ -211,7 +211,24 @@ pub enum ModelsError {
         known: String,
         path: String,
     },
+    #[error(
+        "bundle manifest field `thresholds.{name}`: {value} is outside [0, 1] (it gates a probability): {path}"
+    )]
+    BadThreshold {
+        name: String,
+        value: f64,
+        path: String,
+    },
 }
+
+/// The thresholds compared with a model's probability (the others, `terminal_score`, with a score).
+const PROBABILITY_THRESHOLDS: [&str; 5] = [
+    "pre_gate",
+    "pre_rank",
+    "pre_margin",
+    "boundary_gate",
+    "terminal_prob",
+];
 
 /// A loaded, validated bundle with its sessions.
 pub struct LoadedModels {
@@ -278,6 +295,15 @@ impl LoadedModels {
                 path: bundle.manifest_path().display().to_string(),
             });
         }
+        if let Some((name, value)) = bundle.thresholds().iter().find(|(k, v)| {
+            PROBABILITY_THRESHOLDS.contains(&k.as_str()) && !(0.0..=1.0).contains(*v)
+        }) {
+            return Err(ModelsError::BadThreshold {
+                name: name.clone(),
+                value: *value,
+                path: bundle.manifest_path().display().to_string(),
+            });
+        }
         let pool = bundle.open_pool()?;
         let thresholds = Thresholds::from_bundle(&bundle);
         Ok(LoadedModels {
@@ -319,7 +345,7 @@ impl Models<'_> {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct PreDecision {
     /// Index into the anchors of a* (argmax u, or the nearest type match for the heuristic).
     pub anchor: Option<usize>,
@@ -331,7 +357,7 @@ pub struct PreDecision {
     pub triggered: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct BoundaryDecision {
     pub prob: f64,
     pub fired: bool,
@@ -341,7 +367,7 @@ pub struct BoundaryDecision {
     pub reached: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct TerminalDecision {
     pub d_t_m: f64,
     pub eligible: bool,
@@ -352,7 +378,8 @@ pub struct TerminalDecision {
 }
 
 /// What happened in one episode: the trajectory and every decision, all runtime-observable.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Deserialize reads back what Serialize wrote (the eval checkpoint journal), without `features`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRun {
     pub key: String,
     pub cue: Option<ObjectType>,
@@ -416,17 +443,21 @@ pub struct RuntimeScene {
 impl RuntimeScene {
     pub fn new(view: SceneView) -> RuntimeScene {
         let index = AnchorIndex::new(&view);
-        let image_dim = view
-            .objects
-            .iter()
-            .find_map(|o| o.appearance.as_ref().map(Vec::len))
-            .unwrap_or(0);
+        let image_dim = appearance_dim(&view);
         RuntimeScene {
             view,
             index,
             image_dim,
         }
     }
+}
+
+/// The length of the scene's image features (0 when no object has an appearance vector).
+pub fn appearance_dim(view: &SceneView) -> usize {
+    view.objects
+        .iter()
+        .find_map(|o| o.appearance.as_ref().map(Vec::len))
+        .unwrap_or(0)
 }
 
 /// Whether the pre-stage correction is accepted (Γ_pre of S1.2).
