@@ -21,6 +21,7 @@ pub mod loader;
 pub mod maps;
 pub mod metrics;
 pub mod model;
+pub mod recording;
 pub mod rng;
 pub mod score;
 pub mod source;

@@ -7,6 +7,9 @@
 //!   "stage_boundaries": [i, ...] (optional), "method": "name" (optional), "extra": any JSON
 //!   (optional, ignored: a tool's own per-episode data)}`. Points carry at least x, y, z; extra numbers
 //! (yaw, pitch) are ignored by the metrics.
+//!
+//! MCAP recordings (`raco-cli eval --record`, detected by the magic bytes or a `.mcap` name)
+//! are read by [`crate::recording::parse_mcap_trajectories`].
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -62,6 +65,8 @@ pub enum TrajectoryError {
         "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {reason}: {path}"
     )]
     Format { path: String, reason: String },
+    #[error("bad MCAP recording: {reason}: {path}")]
+    Mcap { path: String, reason: String },
 }
 
 #[derive(Deserialize)]
@@ -140,11 +145,32 @@ fn points_from(raw: &[Vec<Option<f64>>], field: &str) -> Result<Vec<[f64; 3]>, (
 
 /// Reads a trajectory file, detecting its format.
 pub fn load_trajectories(path: &Path) -> Result<TrajectorySet, TrajectoryError> {
+    load_trajectories_from(path, None)
+}
+
+/// Like [`load_trajectories`]; `mcap_topic` picks the trajectory channel of an MCAP recording
+/// (default: the RACO variant's), and is refused for other formats.
+pub fn load_trajectories_from(
+    path: &Path,
+    mcap_topic: Option<&str>,
+) -> Result<TrajectorySet, TrajectoryError> {
     let p = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| TrajectoryError::Io {
         path: p.clone(),
         source,
     })?;
+    let mcap_ext = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if crate::recording::is_mcap(&bytes) || mcap_ext {
+        return crate::recording::parse_mcap_trajectories(&bytes, mcap_topic, &p);
+    }
+    if let Some(t) = mcap_topic {
+        return Err(TrajectoryError::Format {
+            path: p,
+            reason: format!("an MCAP topic (`{t}`) was given but the file is not MCAP"),
+        });
+    }
     if let Ok(entries) = jsonscan::split_object(&bytes)
         && let Some((_, range)) = entries.iter().find(|(k, _)| k == "trajectory_logs")
     {

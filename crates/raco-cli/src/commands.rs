@@ -15,7 +15,7 @@ use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, paired};
 use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
-use lguvi_core::trajectories::{load_trajectories, teacher};
+use lguvi_core::trajectories::{load_trajectories_from, teacher};
 
 use crate::{BuildArgs, DataArgs, data, table};
 
@@ -182,9 +182,14 @@ pub struct ScoreArgs {
     /// train_seen, val_seen, val_unseen or test_unseen.
     #[arg(long, value_parser = parse_split)]
     split: Split,
-    /// Native JSONL or CityNav/HETT result JSON (`trajectory_logs`).
+    /// Native JSONL, CityNav/HETT result JSON (`trajectory_logs`) or an MCAP recording of
+    /// `raco-cli eval --record`.
     #[arg(long, value_name = "FILE")]
     trajectories: Option<PathBuf>,
+    /// Trajectory channel of an MCAP recording (default: the RACO variant's;
+    /// `/trajectory/base` for the base run).
+    #[arg(long, value_name = "TOPIC", requires = "trajectories")]
+    mcap_topic: Option<String>,
     /// Name of the method in the result file; `teacher` without --trajectories scores the
     /// dataset's human flights.
     #[arg(long)]
@@ -217,7 +222,7 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "method".into())
             });
-            (load_trajectories(p)?, name)
+            (load_trajectories_from(p, a.mcap_topic.as_deref())?, name)
         }
         (None, Some("teacher")) => (teacher(&sd.episodes), "teacher".to_string()),
         (None, _) => {

@@ -93,6 +93,10 @@ pub struct EvalArgs {
     /// --trajectories` reads it.
     #[arg(long, value_name = "FILE")]
     pub runs: Option<PathBuf>,
+    /// Write base and the variant as one MCAP recording that Foxglove opens (scene, anchors,
+    /// trajectories, decisions; docs/formats.md); `raco-cli score --trajectories` reads it.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Record the backbone's outputs for the variant's run (replay format).
     #[arg(long, value_name = "FILE")]
     pub record_backbone: Option<PathBuf>,
@@ -569,6 +573,23 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
 
     if let Some(p) = &a.runs {
         write_runs(p, &runs)?;
+    }
+    if let Some(p) = &a.record {
+        let t = std::time::Instant::now();
+        let r = crate::record::Runs {
+            split,
+            variant,
+            base: &base,
+            f_base: &f_base,
+            runs: &runs,
+            f_var: &f_var,
+        };
+        crate::record::write_recording(p, &s, a, &r)?;
+        eprintln!(
+            "wrote the recording {} in {:.2} s",
+            p.display(),
+            t.elapsed().as_secs_f64()
+        );
     }
     if let Some(p) = &a.json {
         let mut scores = BTreeMap::new();

@@ -6,6 +6,7 @@
 mod commands;
 mod data;
 mod eval;
+mod record;
 mod report;
 mod reproduce;
 mod table;

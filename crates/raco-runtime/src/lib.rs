@@ -26,6 +26,7 @@ pub mod features;
 pub mod offline;
 pub mod onnx;
 pub mod parser;
+pub mod record;
 pub mod runner;
 pub mod view;
 pub mod world;

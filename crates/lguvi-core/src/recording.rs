@@ -1,0 +1,273 @@
+//! MCAP recordings of evaluation runs, the contract shared by their writer
+//! (`raco_runtime::record`) and the trajectory reader here.
+//!
+//! A recording has one time window per episode on the log timeline (no wall clock, so the
+//! bytes depend on the inputs only). Channels, all `json`-encoded with `jsonschema` schemas:
+//! - [`TOPIC_SCENE`] `foxglove.SceneUpdate`: map footprints, target, hard distractors, zone;
+//! - [`TOPIC_ANCHORS`] `foxglove.SceneUpdate`: RACO's runtime anchors, g0 and the goals;
+//! - `/trajectory/<run>` `foxglove.PosesInFrame`: one message per episode with the whole flight;
+//! - [`TOPIC_EPISODE`] `raco.EpisodeInfo`: episode id, window, runs and their metrics;
+//! - [`TOPIC_EVENTS`] `raco.Event`: stage boundaries and correction decisions.
+//!
+//! The trajectory messages do not carry the episode id (Foxglove's schema has no field for
+//! it): the reader pairs each with the `raco.EpisodeInfo` logged at the same time.
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+
+use crate::model::EpisodeId;
+use crate::trajectories::{MethodTrajectory, TrajectoryError, TrajectorySet};
+
+/// Foxglove's JSON Schemas (copied from the Foxglove SDK) and the project's own.
+pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
+pub const POSES_IN_FRAME_SCHEMA: &str = include_str!("../schemas/foxglove/PosesInFrame.json");
+pub const EPISODE_INFO_SCHEMA: &str = include_str!("../schemas/raco/EpisodeInfo.json");
+pub const EVENT_SCHEMA: &str = include_str!("../schemas/raco/Event.json");
+
+pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
+pub const POSES_IN_FRAME: &str = "foxglove.PosesInFrame";
+pub const EPISODE_INFO: &str = "raco.EpisodeInfo";
+pub const EVENT: &str = "raco.Event";
+
+pub const TOPIC_SCENE: &str = "/lguvi/scene";
+pub const TOPIC_ANCHORS: &str = "/raco/anchors";
+pub const TOPIC_EPISODE: &str = "/episode";
+pub const TOPIC_EVENTS: &str = "/events";
+/// The frame of every position: map-local metres, as in the dataset.
+pub const FRAME_ID: &str = "map";
+/// Name of the MCAP metadata record with the provenance of the run.
+pub const PROVENANCE: &str = "raco.provenance";
+/// Channel metadata key saying which run a trajectory channel holds (`base` or `variant`).
+pub const ROLE_KEY: &str = "role";
+
+/// The MCAP magic: the first 8 bytes of every MCAP file.
+pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+pub fn trajectory_topic(run_label: &str) -> String {
+    format!("/trajectory/{run_label}")
+}
+
+pub fn is_mcap(bytes: &[u8]) -> bool {
+    bytes.starts_with(MAGIC)
+}
+
+/// What the reader needs from a `raco.EpisodeInfo` message.
+#[derive(Deserialize)]
+struct InfoView {
+    episode_id: String,
+    runs: Vec<RunView>,
+}
+
+#[derive(Deserialize)]
+struct RunView {
+    trajectory_topic: String,
+    stage_boundaries: Vec<usize>,
+}
+
+#[derive(Deserialize)]
+struct PosesView {
+    poses: Vec<PoseView>,
+}
+
+#[derive(Deserialize)]
+struct PoseView {
+    position: Xyz,
+}
+
+#[derive(Deserialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+fn decode<'a, T: Deserialize<'a>>(data: &'a [u8]) -> Result<T, (String, String)> {
+    let de = &mut serde_json::Deserializer::from_slice(data);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let field = e.path().to_string();
+        let field = if field == "." {
+            "(message)".to_string()
+        } else {
+            field
+        };
+        (field, e.into_inner().to_string())
+    })
+}
+
+/// Reads the trajectories of one run from an MCAP recording. `topic` picks the channel;
+/// without it, the channel whose metadata says `role: variant` (the RACO variant's run).
+/// `file` names the input in errors. Every failure is one [`TrajectoryError`] naming the
+/// channel, the message (index on its channel, and episode when known) and the field.
+pub fn parse_mcap_trajectories(
+    bytes: &[u8],
+    topic: Option<&str>,
+    file: &str,
+) -> Result<TrajectorySet, TrajectoryError> {
+    let format_err = |reason: String| TrajectoryError::Mcap {
+        path: file.to_string(),
+        reason,
+    };
+    let stream = mcap::MessageStream::new(bytes)
+        .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
+    // Channels seen (topic → role, schema) and the messages of interest, in file order.
+    let mut channels: BTreeMap<String, (Option<String>, Option<String>)> = BTreeMap::new();
+    let mut infos: Vec<(u64, usize, Vec<u8>)> = Vec::new();
+    let mut poses: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    let mut read = 0usize;
+    for m in stream {
+        let m = m.map_err(|e| {
+            format_err(format!(
+                "MCAP data is corrupt or truncated after {read} messages ({e})"
+            ))
+        })?;
+        read += 1;
+        let ch = &m.channel;
+        channels.entry(ch.topic.clone()).or_insert_with(|| {
+            (
+                ch.metadata.get(ROLE_KEY).cloned(),
+                ch.schema.as_ref().map(|s| s.name.clone()),
+            )
+        });
+        if ch.topic == TOPIC_EPISODE {
+            infos.push((m.log_time, infos.len(), m.data.into_owned()));
+        } else if ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME) {
+            poses
+                .entry(ch.topic.clone())
+                .or_default()
+                .push((m.log_time, m.data.into_owned()));
+        }
+    }
+    let listing = || {
+        channels
+            .iter()
+            .filter(|(_, (_, s))| s.as_deref() == Some(POSES_IN_FRAME))
+            .map(|(t, _)| t.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let topic = match topic {
+        Some(t) => t.to_string(),
+        None => channels
+            .iter()
+            .find(|(_, (role, _))| role.as_deref() == Some("variant"))
+            .map(|(t, _)| t.clone())
+            .ok_or_else(|| {
+                format_err(format!(
+                    "no trajectory channel with role `variant`; pick one of [{}] with --mcap-topic",
+                    listing()
+                ))
+            })?,
+    };
+    match channels.get(&topic) {
+        None => {
+            return Err(format_err(format!(
+                "no channel `{topic}` (trajectory channels: [{}])",
+                listing()
+            )));
+        }
+        Some((_, schema)) if schema.as_deref() != Some(POSES_IN_FRAME) => {
+            return Err(format_err(format!(
+                "channel `{topic}` has schema {}, not {POSES_IN_FRAME}",
+                schema.as_deref().unwrap_or("(none)")
+            )));
+        }
+        Some(_) => {}
+    }
+    // Episodes by log time; each brings the stage boundaries of the chosen run.
+    let mut by_time: BTreeMap<u64, (EpisodeId, Vec<usize>, usize)> = BTreeMap::new();
+    for (t, k, data) in &infos {
+        let rec_err = |field: String, reason: String| TrajectoryError::Record {
+            path: file.to_string(),
+            what: format!("channel `{TOPIC_EPISODE}` message {k}"),
+            field,
+            reason,
+        };
+        let info: InfoView = decode(data).map_err(|(f, r)| rec_err(f, r))?;
+        let id = EpisodeId::parse_tuple_repr(&info.episode_id).ok_or_else(|| {
+            rec_err(
+                "episode_id".into(),
+                format!("not an episode tuple repr: {:?}", info.episode_id),
+            )
+        })?;
+        let bounds = info
+            .runs
+            .into_iter()
+            .find(|r| r.trajectory_topic == topic)
+            .map(|r| r.stage_boundaries)
+            .unwrap_or_default();
+        if let Some((prev, _, pk)) = by_time.insert(*t, (id.clone(), bounds, *k)) {
+            return Err(TrajectoryError::Duplicate {
+                path: file.to_string(),
+                what: format!(
+                    "channel `{TOPIC_EPISODE}` messages {pk} and {k} share log time {t} ns ({prev})"
+                ),
+                episode: id.to_string(),
+            });
+        }
+    }
+    let mut set = TrajectorySet {
+        format: "mcap",
+        source: file.to_string(),
+        ..Default::default()
+    };
+    for (k, (t, data)) in poses.get(&topic).into_iter().flatten().enumerate() {
+        let episode = by_time.get(t);
+        let what = match episode {
+            Some((id, _, _)) => format!("channel `{topic}` message {k} (episode {id})"),
+            None => format!("channel `{topic}` message {k}"),
+        };
+        let rec_err = |field: String, reason: String| TrajectoryError::Record {
+            path: file.to_string(),
+            what: what.clone(),
+            field,
+            reason,
+        };
+        let Some((id, bounds, _)) = episode else {
+            return Err(rec_err(
+                "(log time)".into(),
+                format!("no `{TOPIC_EPISODE}` message at log time {t} ns names its episode"),
+            ));
+        };
+        let msg: PosesView = decode(data).map_err(|(f, r)| rec_err(f, r))?;
+        if msg.poses.is_empty() {
+            return Err(rec_err("poses".into(), "empty trajectory".into()));
+        }
+        let mut points = Vec::with_capacity(msg.poses.len());
+        for (i, p) in msg.poses.iter().enumerate() {
+            let xyz = [p.position.x, p.position.y, p.position.z];
+            if let Some(a) = xyz.iter().position(|v| !v.is_finite()) {
+                return Err(rec_err(
+                    format!("poses[{i}].position.{}", ["x", "y", "z"][a]),
+                    "coordinate is not a finite number".into(),
+                ));
+            }
+            points.push(xyz);
+        }
+        if let Some(&b) = bounds.iter().find(|&&b| b > points.len()) {
+            return Err(rec_err(
+                "stage_boundaries".into(),
+                format!(
+                    "boundary {b} is past the end of the {} poses (raco.EpisodeInfo)",
+                    points.len()
+                ),
+            ));
+        }
+        let traj = MethodTrajectory {
+            points,
+            predicted_object_id: None,
+            stage_boundaries: bounds.clone(),
+        };
+        if set.by_episode.insert(id.clone(), traj).is_some() {
+            return Err(TrajectoryError::Duplicate {
+                path: file.to_string(),
+                what,
+                episode: id.to_string(),
+            });
+        }
+    }
+    if set.by_episode.is_empty() {
+        return Err(format_err(format!("channel `{topic}` has no messages")));
+    }
+    Ok(set)
+}

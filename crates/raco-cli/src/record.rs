@@ -1,0 +1,100 @@
+//! `raco-cli eval --record FILE.mcap`: the eval's runs as one MCAP recording for Foxglove
+//! (layout in `raco_runtime::record` and docs/formats.md).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::Context;
+use sha2::{Digest, Sha256};
+
+use lguvi_core::model::{EpisodeId, Split};
+use lguvi_core::score::ScoreFile;
+use lguvi_core::source::write_atomic;
+use raco_runtime::record::{Recording, RunRecording, record_mcap};
+use raco_runtime::runner::{EpisodeRun, Variant};
+
+use crate::eval::{EvalArgs, Setup};
+
+/// What the eval hands over: both runs with their score files.
+pub struct Runs<'a> {
+    pub split: Split,
+    pub variant: Variant,
+    pub base: &'a [(EpisodeId, EpisodeRun)],
+    pub f_base: &'a ScoreFile,
+    pub runs: &'a [(EpisodeId, EpisodeRun)],
+    pub f_var: &'a ScoreFile,
+}
+
+/// Seeds, hashes and versions of the run, for the `raco.provenance` metadata record.
+pub fn provenance(s: &Setup, a: &EvalArgs, variant: Variant) -> BTreeMap<String, String> {
+    let mut p = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        p.insert(k.to_string(), v);
+    };
+    put("tool", format!("raco-cli {}", env!("CARGO_PKG_VERSION")));
+    put("split", a.split.as_str().to_string());
+    put("variant", variant.as_str().to_string());
+    put("data", s.ds.source.clone());
+    put("data_hash", s.ds.data_hash.clone());
+    put("backbone", s.backbone_label.clone());
+    put("sim_seed", a.rt.sim_seed.to_string());
+    put("perturb", a.rt.perturb.clone());
+    put("perturb_seed", a.rt.perturb_seed.to_string());
+    put("bootstrap", a.bootstrap.max(1).to_string());
+    put("bootstrap_seed", a.bootstrap_seed.to_string());
+    put("bundle", s.bundle_note.clone());
+    if let Some(m) = &s.models {
+        // The manifest names every model file by its sha256, so its hash identifies the bundle.
+        if let Ok(bytes) = std::fs::read(m.bundle.manifest_path()) {
+            let h = Sha256::digest(&bytes);
+            put(
+                "bundle_manifest_sha256",
+                h.iter().map(|b| format!("{b:02x}")).collect(),
+            );
+        }
+        put("bundle_provenance", m.bundle.provenance().to_string());
+    }
+    p
+}
+
+pub fn write_recording(path: &Path, s: &Setup, a: &EvalArgs, r: &Runs<'_>) -> anyhow::Result<()> {
+    let eps =
+        s.ds.splits
+            .get(&r.split)
+            .map(|e| e.episodes.as_slice())
+            .unwrap_or(&[]);
+    let vname = format!("raco-{}", r.variant.as_str());
+    let base = RunRecording {
+        label: "base",
+        method: "raco-base",
+        variant: Variant::Base,
+        role: "base",
+        runs: r.base,
+        scores: Some(r.f_base),
+    };
+    let variant = RunRecording {
+        label: r.variant.as_str(),
+        method: &vname,
+        variant: r.variant,
+        role: "variant",
+        runs: r.runs,
+        scores: Some(r.f_var),
+    };
+    // With --variant base the two runs are one: record it once, as the variant.
+    let runs = if r.variant == Variant::Base {
+        vec![variant]
+    } else {
+        vec![base, variant]
+    };
+    let bytes = record_mcap(&Recording {
+        split: r.split,
+        episodes: eps,
+        scenes: &s.scenes,
+        build: crate::commands::build_config(&a.rt.build),
+        world: &s.world,
+        maps: &s.maps,
+        runs,
+        provenance: provenance(s, a, r.variant),
+    })?;
+    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))
+}
