@@ -108,8 +108,10 @@ pub fn parse_mcap_trajectories(
         path: file.to_string(),
         reason,
     };
-    let stream = mcap::MessageStream::new(bytes)
-        .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
+    // Chunk CRCs are checked: a damaged chunk is reported as such, not as bad JSON inside it.
+    let stream =
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
+            .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
     // Channels seen (topic → role, schema) and the messages of interest, in file order.
     let mut channels: BTreeMap<String, (Option<String>, Option<String>)> = BTreeMap::new();
     let mut infos: Vec<(u64, usize, Vec<u8>)> = Vec::new();
@@ -270,4 +272,180 @@ pub fn parse_mcap_trajectories(
         return Err(format_err(format!("channel `{topic}` has no messages")));
     }
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ID: &str = "('m', 1, 0)";
+
+    /// A minimal recording: one episode, a trajectory channel per (topic, role, payload).
+    fn mcap_with(info: &str, trajs: &[(&str, &str, &str)]) -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .create(std::io::Cursor::new(Vec::new()))
+            .expect("writer");
+        let none = BTreeMap::new();
+        let si = w
+            .add_schema(EPISODE_INFO, "jsonschema", EPISODE_INFO_SCHEMA.as_bytes())
+            .expect("schema");
+        let sp = w
+            .add_schema(
+                POSES_IN_FRAME,
+                "jsonschema",
+                POSES_IN_FRAME_SCHEMA.as_bytes(),
+            )
+            .expect("schema");
+        let ci = w
+            .add_channel(si, TOPIC_EPISODE, "json", &none)
+            .expect("channel");
+        let header = |channel_id| mcap::records::MessageHeader {
+            channel_id,
+            sequence: 0,
+            log_time: 5,
+            publish_time: 5,
+        };
+        w.write_to_known_channel(&header(ci), info.as_bytes())
+            .expect("write");
+        for (topic, role, data) in trajs {
+            let md = BTreeMap::from([(ROLE_KEY.to_string(), role.to_string())]);
+            let c = w.add_channel(sp, topic, "json", &md).expect("channel");
+            w.write_to_known_channel(&header(c), data.as_bytes())
+                .expect("write");
+        }
+        w.finish().expect("finish");
+        w.into_inner().into_inner()
+    }
+
+    fn info(bounds: &str) -> String {
+        format!(
+            r#"{{"episode_id": "{ID}", "runs": [{{"trajectory_topic": "/trajectory/full", "stage_boundaries": {bounds}}}]}}"#
+        )
+    }
+
+    fn poses(xs: &[&str]) -> String {
+        let p: Vec<String> = xs
+            .iter()
+            .map(|x| {
+                format!(
+                    r#"{{"position": {{"x": {x}, "y": 2.5, "z": 50}}, "orientation": {{"x": 0, "y": 0, "z": 0, "w": 1}}}}"#
+                )
+            })
+            .collect();
+        format!(
+            r#"{{"timestamp": {{"sec": 0, "nsec": 5}}, "frame_id": "map", "poses": [{}]}}"#,
+            p.join(",")
+        )
+    }
+
+    #[test]
+    fn reads_the_variant_by_default_and_a_named_topic() {
+        let good = poses(&["1", "2.25"]);
+        let other = poses(&["7"]);
+        let bytes = mcap_with(
+            &info("[0, 1]"),
+            &[
+                ("/trajectory/base", "base", other.as_str()),
+                ("/trajectory/full", "variant", good.as_str()),
+            ],
+        );
+        let set = parse_mcap_trajectories(&bytes, None, "r.mcap").expect("parses");
+        assert_eq!(set.format, "mcap");
+        let id = EpisodeId::parse_tuple_repr(ID).expect("id");
+        let t = &set.by_episode[&id];
+        assert_eq!(t.points, vec![[1.0, 2.5, 50.0], [2.25, 2.5, 50.0]]);
+        assert_eq!(t.stage_boundaries, vec![0, 1]);
+        let base = parse_mcap_trajectories(&bytes, Some("/trajectory/base"), "r.mcap")
+            .expect("base parses");
+        assert_eq!(base.by_episode[&id].points, vec![[7.0, 2.5, 50.0]]);
+        // The base run has no entry in `runs`: no stage boundaries, not an error.
+        assert!(base.by_episode[&id].stage_boundaries.is_empty());
+    }
+
+    #[test]
+    fn errors_name_file_channel_message_episode_and_field() {
+        let bad_x = poses(&["1", "\"a\""]);
+        let one = poses(&["1"]);
+        let empty = poses(&[]);
+        let cases: Vec<(Vec<u8>, Option<&str>, &str)> = vec![
+            (
+                mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &bad_x)]),
+                None,
+                "channel `/trajectory/full` message 0 (episode ('m', 1, 0)), field `poses[1].position.x`: invalid type: string \"a\", expected f64",
+            ),
+            (
+                mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &empty)]),
+                None,
+                "message 0 (episode ('m', 1, 0)), field `poses`: empty trajectory",
+            ),
+            (
+                mcap_with(&info("[0, 3]"), &[("/trajectory/full", "variant", &one)]),
+                None,
+                "field `stage_boundaries`: boundary 3 is past the end of the 1 poses",
+            ),
+            (
+                mcap_with(
+                    r#"{"episode_id": "m-1-0", "runs": []}"#,
+                    &[("/trajectory/full", "variant", &one)],
+                ),
+                None,
+                "channel `/episode` message 0, field `episode_id`: not an episode tuple repr",
+            ),
+            (
+                mcap_with(
+                    r#"{"episode_id": "('m', 1, 0)", "runs": [{"trajectory_topic": 3}]}"#,
+                    &[("/trajectory/full", "variant", &one)],
+                ),
+                None,
+                "channel `/episode` message 0, field `runs[0].trajectory_topic`",
+            ),
+            (
+                mcap_with(&info("[0]"), &[("/trajectory/full", "base", &one)]),
+                None,
+                "no trajectory channel with role `variant`; pick one of [/trajectory/full]",
+            ),
+            (
+                mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &one)]),
+                Some("/trajectory/x"),
+                "no channel `/trajectory/x` (trajectory channels: [/trajectory/full])",
+            ),
+            (
+                mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &one)]),
+                Some(TOPIC_EPISODE),
+                "channel `/episode` has schema raco.EpisodeInfo, not foxglove.PosesInFrame",
+            ),
+            (
+                b"\x89MCAP0\r\nnot really".to_vec(),
+                None,
+                "bad MCAP recording: MCAP data is corrupt or truncated after 0 messages",
+            ),
+        ];
+        for (bytes, topic, want) in cases {
+            let err = parse_mcap_trajectories(&bytes, topic, "dir/r.mcap")
+                .expect_err("must fail")
+                .to_string();
+            assert!(err.contains(want), "{err:?} should contain {want:?}");
+            assert!(err.ends_with(": dir/r.mcap"), "{err}");
+        }
+    }
+
+    #[test]
+    fn every_truncation_and_byte_flip_is_an_error_or_a_subset_never_a_panic() {
+        let traj = poses(&["1", "2"]);
+        let bytes = mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &traj)]);
+        for n in 0..bytes.len() {
+            let r = parse_mcap_trajectories(&bytes[..n], None, "t.mcap");
+            let err = r.expect_err("a truncated file is refused").to_string();
+            assert!(err.starts_with("bad MCAP recording: "), "{err}");
+        }
+        for i in 0..bytes.len() {
+            let mut b = bytes.clone();
+            b[i] ^= 0x5a;
+            // Either refused with a message, or (a flip in padding, a name, a number) read.
+            if let Err(e) = parse_mcap_trajectories(&b, None, "t.mcap") {
+                assert!(e.to_string().ends_with(": t.mcap"), "{e}");
+            }
+        }
+    }
 }
