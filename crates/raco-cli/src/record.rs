@@ -5,7 +5,6 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Context;
-use sha2::{Digest, Sha256};
 
 use lguvi_core::model::{EpisodeId, Split};
 use lguvi_core::score::ScoreFile;
@@ -44,15 +43,7 @@ pub fn provenance(s: &Setup, a: &EvalArgs, variant: Variant) -> BTreeMap<String,
     put("bootstrap_seed", a.bootstrap_seed.to_string());
     put("bundle", s.bundle_note.clone());
     if let Some(m) = &s.models {
-        // The manifest names every model file by its sha256, so its hash identifies the bundle.
-        if let Ok(bytes) = std::fs::read(m.bundle.manifest_path()) {
-            let h = Sha256::digest(&bytes);
-            put(
-                "bundle_manifest_sha256",
-                h.iter().map(|b| format!("{b:02x}")).collect(),
-            );
-        }
-        put("bundle_provenance", m.bundle.provenance().to_string());
+        p.extend(raco_runtime::record::bundle_provenance(&m.bundle));
     }
     p
 }

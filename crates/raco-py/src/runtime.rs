@@ -9,9 +9,11 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use lguvi_core::lguvi::BuildConfig;
 use lguvi_core::metrics::Profile;
 use lguvi_core::model::{Episode, EpisodeId, Split};
-use lguvi_core::score::ScoreOptions;
+use lguvi_core::score::{ScoreFile, ScoreOptions};
+use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, paired};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -21,6 +23,7 @@ use raco_runtime::eval::{
 };
 use raco_runtime::features;
 use raco_runtime::offline::build_tables;
+use raco_runtime::record::{Recording, RunRecording, bundle_provenance, record_mcap};
 use raco_runtime::runner::{EpisodeRun, LoadedModels, RunOptions, RuntimeScene, Variant};
 use raco_runtime::view::{SceneView, scene_views};
 use raco_runtime::world::SimulatedBackbone;
@@ -182,6 +185,73 @@ impl PyRuntime {
             "thresholds": self.models.as_ref().map(|m| m.thresholds),
             "perturbation": self.perturbation,
         })
+    }
+
+    /// `evaluate(..., record=PATH)`: base and the variant as one MCAP recording.
+    fn write_recording(
+        &self,
+        path: &std::path::Path,
+        split: Split,
+        variant: Variant,
+        base: (&[(EpisodeId, EpisodeRun)], &ScoreFile),
+        var: (&[(EpisodeId, EpisodeRun)], &ScoreFile),
+        boot: Bootstrap,
+    ) -> Result<()> {
+        let ds = self.ds();
+        let (_, eps) = ds.split_episodes(split.as_str())?;
+        let vname = format!("raco-{}", variant.as_str());
+        // With variant "base" the two runs are one: recorded once, as the variant.
+        let mut runs = Vec::new();
+        if variant != Variant::Base {
+            runs.push(RunRecording {
+                label: "base",
+                method: "raco-base",
+                variant: Variant::Base,
+                role: "base",
+                runs: base.0,
+                scores: Some(base.1),
+            });
+        }
+        runs.push(RunRecording {
+            label: variant.as_str(),
+            method: &vname,
+            variant,
+            role: "variant",
+            runs: var.0,
+            scores: Some(var.1),
+        });
+        let mut provenance: BTreeMap<String, String> = BTreeMap::from([
+            (
+                "tool".into(),
+                format!("raco_py {}", env!("CARGO_PKG_VERSION")),
+            ),
+            ("variant".into(), variant.as_str().into()),
+            ("data".into(), ds.ds.source.clone()),
+            ("data_hash".into(), ds.ds.data_hash.clone()),
+            ("backbone".into(), self.backbone_label.clone()),
+            ("sim_seed".into(), self.sim_seed.to_string()),
+            ("perturb".into(), self.perturb_spec.clone()),
+            ("perturbation".into(), json!(self.perturbation).to_string()),
+            ("bootstrap".into(), boot.samples.to_string()),
+            ("bootstrap_seed".into(), boot.seed.to_string()),
+            ("bundle".into(), self.bundle_note()),
+        ]);
+        if let Some(m) = &self.models {
+            provenance.extend(bundle_provenance(&m.bundle));
+        }
+        let bytes = record_mcap(&Recording {
+            split,
+            episodes: eps,
+            scenes: &ds.scenes,
+            build: BuildConfig::default(),
+            world: &self.world,
+            maps: &self.maps,
+            runs,
+            provenance,
+        })
+        .map_err(|e| Error::runtime(e.to_string()))?;
+        write_atomic(path, &bytes)
+            .map_err(|e| Error::input(format!("cannot write {}: {e}", path.display())))
     }
 
     fn bundle_note(&self) -> String {
@@ -402,7 +472,10 @@ impl PyRuntime {
     /// variant} (result files), `paired_vs_base` (deltas with 95% paired bootstrap CI and
     /// McNemar p), `trigger_rates`, `path_change_vs_base`, `diagnosis_base` /
     /// `diagnosis_variant` (paper Fig. 1) and `meta`.
-    #[pyo3(signature = (split, variant = "full", profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0))]
+    /// With `record`, both runs are also written to that path as an MCAP recording (the file
+    /// of `raco-cli eval --record`; docs/formats.md).
+    #[pyo3(signature = (split, variant = "full", profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, record = None))]
+    #[allow(clippy::too_many_arguments)]
     fn evaluate<'py>(
         &self,
         py: Python<'py>,
@@ -411,6 +484,7 @@ impl PyRuntime {
         profile: &str,
         bootstrap: usize,
         bootstrap_seed: u64,
+        record: Option<PathBuf>,
     ) -> Result<Bound<'py, PyAny>> {
         let profile = Profile::parse(profile).ok_or_else(|| {
             Error::input(format!(
@@ -434,6 +508,9 @@ impl PyRuntime {
             let f_base = self.score_runs(s, &base, "raco-base", &opts)?;
             let f_var = self.score_runs(s, &runs, &vname, &opts)?;
             let deltas = paired(&f_base.episodes, &f_var.episodes, boot);
+            if let Some(path) = &record {
+                self.write_recording(path, s, v, (&base, &f_base), (&runs, &f_var), boot)?;
+            }
             let mut meta = self.meta(s, v.as_str());
             if let Some(m) = meta.as_object_mut() {
                 m.insert("bootstrap".into(), json!(boot));

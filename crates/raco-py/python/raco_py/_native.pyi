@@ -218,10 +218,12 @@ class Runtime:
         profile: ProfileName = "hett_2d",
         bootstrap: int = 1000,
         bootstrap_seed: int = 0,
+        record: str | os.PathLike[str] | None = None,
     ) -> dict[str, Any]:
         """Base and ``variant`` scored: ``scores`` {base, variant}, ``paired_vs_base``,
         ``trigger_rates``, ``path_change_vs_base``, ``diagnosis_base``,
-        ``diagnosis_variant``, ``meta``."""
+        ``diagnosis_variant``, ``meta``. With ``record``, both runs are also written there as
+        an MCAP recording for Foxglove (the file of ``raco-cli eval --record``)."""
     def feature_tables(self, split: SplitName = "train_seen", variant: str = "base") -> dict[str, Any]:
         """Training tables from runs of ``variant`` (``raco-cli features --variant``; models of the
         bundle the variant does not act on run in shadow mode): float32 ``pre_gate``,
