@@ -41,6 +41,9 @@ pub const PROVENANCE: &str = "raco.provenance";
 /// Channel metadata key saying which run a trajectory channel holds (`base` or `variant`).
 pub const ROLE_KEY: &str = "role";
 
+/// The largest uncompressed chunk the reader accepts (the writer's chunks are ~1 MiB).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
 /// The MCAP magic: the first 8 bytes of every MCAP file.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
@@ -108,6 +111,28 @@ pub fn parse_mcap_trajectories(
         path: file.to_string(),
         reason,
     };
+    // The streaming reader allocates what a chunk header declares: refuse absurd sizes first
+    // (a record scan without decompression), so a crafted file is an error, not an abort.
+    let records = mcap::read::LinearReader::new(bytes)
+        .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
+    for (k, r) in records.enumerate() {
+        match r {
+            Err(e) => {
+                return Err(format_err(format!(
+                    "MCAP data is corrupt or truncated at record {k} ({e})"
+                )));
+            }
+            Ok(mcap::records::Record::Chunk { header, .. })
+                if header.uncompressed_size > MAX_CHUNK_BYTES =>
+            {
+                return Err(format_err(format!(
+                    "record {k}: a chunk declares {} bytes uncompressed (at most {MAX_CHUNK_BYTES} are read)",
+                    header.uncompressed_size
+                )));
+            }
+            Ok(_) => {}
+        }
+    }
     // Chunk CRCs are checked: a damaged chunk is reported as such, not as bad JSON inside it.
     let stream =
         mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
@@ -418,7 +443,7 @@ mod tests {
             (
                 b"\x89MCAP0\r\nnot really".to_vec(),
                 None,
-                "bad MCAP recording: MCAP data is corrupt or truncated after 0 messages",
+                "bad MCAP recording: MCAP data is corrupt or truncated at record 0",
             ),
         ];
         for (bytes, topic, want) in cases {
@@ -428,6 +453,32 @@ mod tests {
             assert!(err.contains(want), "{err:?} should contain {want:?}");
             assert!(err.ends_with(": dir/r.mcap"), "{err}");
         }
+    }
+
+    /// Offset of the first record with `opcode` (records: opcode u8, length u64 LE, body).
+    fn record_offset(bytes: &[u8], opcode: u8) -> usize {
+        let mut at = MAGIC.len();
+        while bytes[at] != opcode {
+            let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+            at += 9 + len as usize;
+        }
+        at
+    }
+
+    #[test]
+    fn a_chunk_declaring_a_huge_size_is_refused_before_any_allocation() {
+        let traj = poses(&["1"]);
+        let mut bytes = mcap_with(&info("[0]"), &[("/trajectory/full", "variant", &traj)]);
+        // Chunk body: message_start_time u64, message_end_time u64, uncompressed_size u64, ...
+        let at = record_offset(&bytes, 0x06) + 9 + 16;
+        bytes[at..at + 8].copy_from_slice(&(1u64 << 60).to_le_bytes());
+        let err = parse_mcap_trajectories(&bytes, None, "big.mcap")
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.contains("a chunk declares 1152921504606846976 bytes uncompressed"),
+            "{err}"
+        );
     }
 
     #[test]
