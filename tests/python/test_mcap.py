@@ -163,5 +163,8 @@ def test_raco_py_records_the_same_messages(recorded, tmp_path):
     _, cli_msgs, _ = read_all(recorded / "runs.mcap")
     assert py_msgs == cli_msgs
     assert py_meta["raco.provenance"]["tool"].startswith("raco_py ")
-    with pytest.raises(raco_py.InputError, match="cannot write"):
-        rt.evaluate(SPLIT, "full", bootstrap=10, record=tmp_path / "missing" / "x.mcap")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    with pytest.raises(raco_py.InputError, match="cannot write .*a_file/x.mcap"):
+        rt.evaluate(SPLIT, "full", bootstrap=10, record=blocker / "x.mcap")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "py.mcap"]

@@ -539,20 +539,23 @@ fn anchor_entity(
         id.and_then(|id| map.view.index_of(id))
             .map(|i| map.view.objects[i].reference)
     };
-    if let Some(p) = find(run.pre_anchor_id) {
+    // Only the decisions the run's variant takes (shadow outputs of the others are not drawn).
+    let (pre_on, boundary_on, _, _, heuristic) = variant.plan();
+    let taken = |t: bool| if t { "" } else { " (not taken)" };
+    if let Some(p) = find(run.pre_anchor_id).filter(|_| pre_on || heuristic) {
         mark(
             p,
             7.0,
             [0.2, 1.0, 0.4, 0.8],
-            format!("{label}: a* (pre-stage)"),
+            format!("{label}: a* (pre-stage){}", taken(run.pre.triggered)),
         );
     }
-    if let Some(p) = find(run.boundary_anchor_id) {
+    if let Some(p) = find(run.boundary_anchor_id).filter(|_| boundary_on) {
         mark(
             p,
             7.0,
             [0.7, 0.4, 1.0, 0.8],
-            format!("{label}: boundary anchor"),
+            format!("{label}: boundary anchor{}", taken(run.boundary.triggered)),
         );
     }
     mark(
