@@ -141,14 +141,12 @@ pub fn parse_mcap_trajectories(
     let mut channels: BTreeMap<String, (Option<String>, Option<String>)> = BTreeMap::new();
     let mut infos: Vec<(u64, usize, Vec<u8>)> = Vec::new();
     let mut poses: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
-    let mut read = 0usize;
-    for m in stream {
+    for (read, m) in stream.enumerate() {
         let m = m.map_err(|e| {
             format_err(format!(
                 "MCAP data is corrupt or truncated after {read} messages ({e})"
             ))
         })?;
-        read += 1;
         let ch = &m.channel;
         channels.entry(ch.topic.clone()).or_insert_with(|| {
             (

@@ -58,14 +58,10 @@ fn run(w: &World, variant: Variant) -> Vec<(EpisodeId, EpisodeRun)> {
     run_split(&w.ds, SPLIT, &w.views, &w.maps, &w.sim, None, &opts, &|| {}).unwrap()
 }
 
+type Runs = Vec<(EpisodeId, EpisodeRun)>;
+
 /// Runs base and the variant, scores both and records them.
-fn record(
-    w: &World,
-) -> (
-    Vec<u8>,
-    Vec<(EpisodeId, EpisodeRun)>,
-    Vec<(EpisodeId, EpisodeRun)>,
-) {
+fn record(w: &World) -> (Vec<u8>, Runs, Runs) {
     let base = run(w, Variant::Base);
     let var = run(w, VARIANT);
     let opts = ScoreOptions::default();
