@@ -9,7 +9,8 @@
 //! [`view::SceneView`] and what the [`backbone::Backbone`] says. None of these types can carry a
 //! target id, target position, candidate pool, distractor or label. The simulated backbone in
 //! [`world`] stands for the world's perception and may read ground truth; RACO sees only its
-//! outputs. [`offline`] builds training labels from runs and ground truth, after the fact.
+//! outputs. [`offline`] builds training labels from runs and ground truth, after the fact, and
+//! [`record`] draws targets and zones into MCAP recordings for Foxglove after the runs.
 //!
 //! - [`executor`]: HETT's protocol (50 m AGL, forward 5 m / turn ±30°, move_iteration 10,
 //!   max action length 20).
