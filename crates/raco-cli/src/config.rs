@@ -26,9 +26,10 @@ use sha2::{Digest, Sha256};
 
 /// Options that never change a result: where it is written, in which format, whether the
 /// cache is reused. They appear in `--show-config` but not in the config hash.
-pub const NOT_HASHED: [&str; 7] = [
+pub const NOT_HASHED: [&str; 8] = [
     "json",
     "runs",
+    "record",
     "record-backbone",
     "checkpoint",
     "out",

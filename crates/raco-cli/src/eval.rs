@@ -93,6 +93,10 @@ pub struct EvalArgs {
     /// --trajectories` reads it.
     #[arg(long, value_name = "FILE")]
     pub runs: Option<PathBuf>,
+    /// Write base and the variant as one MCAP recording that Foxglove opens (scene, anchors,
+    /// trajectories, decisions; docs/formats.md); `raco-cli score --trajectories` reads it.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Record the backbone's outputs for the variant's run (replay format).
     #[arg(long, value_name = "FILE")]
     pub record_backbone: Option<PathBuf>,
@@ -540,9 +544,30 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         scores,
         paired_vs_base: deltas.clone(),
     };
+    if let Some(p) = &a.record {
+        let t = std::time::Instant::now();
+        let r = crate::record::Runs {
+            split,
+            variant,
+            base: &base,
+            f_base: &f_base,
+            runs: &runs,
+            f_var: &f_var,
+        };
+        crate::record::write_recording(p, &s, a, &prov, &r)?;
+        log::debug!(
+            "wrote the recording {} in {:.2} s",
+            p.display(),
+            t.elapsed().as_secs_f64()
+        );
+    }
     let stamped = crate::provenance::stamp(prov, &out);
     if let Some(p) = &a.json {
         crate::commands::write_json(p, &stamped)?;
+    }
+    // Every result file is written: the journal has done its work.
+    if let Some(cp) = &a.checkpoint {
+        crate::checkpoint::finish(cp)?;
     }
     if a.format == crate::Format::Json {
         return crate::commands::print_json(&stamped);
@@ -613,9 +638,6 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     print!("{}", diagnosis_text("RACO-Base", &d_base));
     print!("{}", diagnosis_text(&vname, &d_var));
     log::debug!("ran base and {} in {elapsed:.2} s", variant.as_str());
-    if let Some(cp) = &a.checkpoint {
-        crate::checkpoint::finish(cp)?;
-    }
     Ok(())
 }
 

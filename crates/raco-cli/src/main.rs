@@ -13,6 +13,7 @@ mod data;
 mod eval;
 mod logging;
 mod provenance;
+mod record;
 mod report;
 mod reproduce;
 mod table;
