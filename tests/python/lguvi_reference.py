@@ -481,6 +481,8 @@ def read_trajectories(path: Path) -> dict[str, tuple[list, Optional[int]]]:
             if not line:
                 continue
             rec = json.loads(line)
+            if line_no == 1 and "provenance" in rec and "episode_id" not in rec:
+                continue  # the header line `raco-cli eval --runs` writes
             eid = normalise_episode_id(rec["episode_id"])
             pred = rec.get("predicted_object_id")
             out[eid] = (rec["trajectory"], None if pred is None else int(pred))

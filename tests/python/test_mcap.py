@@ -96,6 +96,8 @@ def test_a_schema_violation_is_caught():
 def test_timeline_windows_trajectories_and_decisions(recorded):
     _, messages, metadata = read_all(recorded / "runs.mcap")
     runs = [json.loads(l) for l in (recorded / "runs.jsonl").read_text().splitlines()]
+    assert "provenance" in runs[0]  # the header line of `eval --runs`
+    runs = runs[1:]
     ev = json.loads((recorded / "eval.json").read_text())
     infos = [m for topic, _, _, m in messages if topic == "/episode"]
     assert [i["episode_id"] for i in infos] == [r["episode_id"] for r in runs]

@@ -403,7 +403,9 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
     probe = _fresh(work / "probe")
     for name in ("selector", "pre_gate", "pre_ranker"):
         shutil.copyfile(partial / MODEL_FILES[name], probe / MODEL_FILES[name])
-    write_manifest(probe, models, {"pre_gate": 0.0, "pre_rank": 0.0, "pre_margin": -1.0}, provenance)
+    # All three at 0 accept everything: ρ and u are probabilities, and the margin u1 − u2 of the
+    # ranker's two best anchors is never negative (the runtime refuses thresholds outside [0, 1]).
+    write_manifest(probe, models, {"pre_gate": 0.0, "pre_rank": 0.0, "pre_margin": 0.0}, provenance)
     pr = compute_tables(data, probe, "pre-only")
     rho, summary, s0_cal = pre["sweep_inputs"]
     measured = dict(summary, ok_top=pr["s0"][cal].astype(bool))
