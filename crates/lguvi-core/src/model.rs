@@ -318,14 +318,34 @@ impl fmt::Display for RecordIssue {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "record {}", self.index)?;
         if let Some(k) = &self.key {
-            write!(f, " (`{k}`)")?;
+            write!(f, " (`{}`)", one_line(k))?;
         }
         write!(
             f,
             ", field `{}`: {}: {}",
-            self.field, self.reason, self.file
+            one_line(&self.field),
+            one_line(&self.reason),
+            self.file
         )
     }
+}
+
+/// `s` with its control characters (newlines included) escaped as Rust writes them (`\n`,
+/// `\u{0}`), so that text taken from an input file — a key, a field name, a parser message
+/// quoting either — cannot break a one-line error message. Other text is returned as is.
+pub fn one_line(s: &str) -> std::borrow::Cow<'_, str> {
+    if !s.chars().any(char::is_control) {
+        return std::borrow::Cow::Borrowed(s);
+    }
+    let mut out = String::with_capacity(s.len() + 8);
+    for c in s.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
 }
 
 /// One entry of `processed_descriptions.json`.
@@ -356,6 +376,27 @@ pub fn xyz_distance_m(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found by fuzzing (fuzz/regressions/objects_json/control_chars_*): a key or field name
+    /// with an escaped newline (`"a\\nb"`) put a raw newline into the one-line message.
+    #[test]
+    fn issue_lines_escape_control_characters() {
+        let i = RecordIssue {
+            file: "f.json".into(),
+            index: 3,
+            key: Some("m\n/1".into()),
+            field: "na\u{0}me".into(),
+            reason: "unknown field `a\tb`".into(),
+        };
+        assert_eq!(
+            i.to_string(),
+            "record 3 (`m\\n/1`), field `na\\u{0}me`: unknown field `a\\tb`: f.json"
+        );
+        assert!(matches!(
+            one_line("('m', 1, 0)"),
+            std::borrow::Cow::Borrowed(_)
+        ));
+    }
 
     #[test]
     fn tuple_repr_round_trips() {

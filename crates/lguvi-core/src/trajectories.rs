@@ -15,7 +15,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use crate::jsonscan;
-use crate::model::{Episode, EpisodeId};
+use crate::model::{Episode, EpisodeId, one_line};
 
 /// A method's flight for one episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,7 +44,7 @@ pub enum TrajectoryError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{what}, field `{field}`: {reason}: {path}")]
+    #[error("{}, field `{}`: {}: {path}", one_line(.what), one_line(.field), one_line(.reason))]
     Record {
         path: String,
         /// "line 12" or "record `('m', 1, 0)`"
@@ -52,14 +52,15 @@ pub enum TrajectoryError {
         field: String,
         reason: String,
     },
-    #[error("{what}: duplicate trajectory for episode {episode}: {path}")]
+    #[error("{}: duplicate trajectory for episode {}: {path}", one_line(.what), one_line(.episode))]
     Duplicate {
         path: String,
         what: String,
         episode: String,
     },
     #[error(
-        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {reason}: {path}"
+        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {}: {path}",
+        one_line(.reason)
     )]
     Format { path: String, reason: String },
 }
@@ -145,12 +146,18 @@ pub fn load_trajectories(path: &Path) -> Result<TrajectorySet, TrajectoryError> 
         path: p.clone(),
         source,
     })?;
-    if let Ok(entries) = jsonscan::split_object(&bytes)
+    parse_trajectories(&bytes, &p)
+}
+
+/// Parses the bytes of a trajectory file, detecting its format; `path` names the file in
+/// messages. [`load_trajectories`] is this after reading the file.
+pub fn parse_trajectories(bytes: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {
+    if let Ok(entries) = jsonscan::split_object(bytes)
         && let Some((_, range)) = entries.iter().find(|(k, _)| k == "trajectory_logs")
     {
-        return parse_citynav_result(&bytes[range.clone()], &p);
+        return parse_citynav_result(bytes.get(range.clone()).unwrap_or_default(), path);
     }
-    parse_native_jsonl(&bytes, &p)
+    parse_native_jsonl(bytes, path)
 }
 
 fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {

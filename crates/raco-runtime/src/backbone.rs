@@ -202,21 +202,29 @@ impl ReplayBackbone {
     pub fn from_jsonl(path: &std::path::Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("cannot read backbone records: {e}: {}", path.display()))?;
+        Self::from_jsonl_text(&text, &path.display().to_string())
+    }
+
+    /// [`ReplayBackbone::from_jsonl`] after reading the file; `file` names it in messages.
+    pub fn from_jsonl_text(text: &str, file: &str) -> Result<Self, String> {
         let mut out = Vec::new();
         for (i, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
                 continue;
             }
             let r: BackboneRecord = serde_json::from_str(line).map_err(|e| {
-                format!(
-                    "line {}: bad backbone record: {e}: {}",
-                    i + 1,
-                    path.display()
-                )
+                // serde quotes unknown keys raw: keep the message on one line.
+                let e = lguvi_core::model::one_line(&e.to_string()).into_owned();
+                format!("line {}: bad backbone record: {e}: {file}", i + 1)
             })?;
             out.push(r);
         }
         Ok(Self::new(out))
+    }
+
+    /// The records by episode key.
+    pub fn records(&self) -> &BTreeMap<String, BackboneRecord> {
+        &self.records
     }
 
     pub fn to_jsonl(records: &[BackboneRecord]) -> Result<Vec<u8>, serde_json::Error> {

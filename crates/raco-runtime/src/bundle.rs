@@ -36,6 +36,7 @@
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
+use lguvi_core::model::one_line;
 use serde_json::{Map, Value};
 use sha2::{Digest, Sha256};
 
@@ -187,10 +188,12 @@ struct Fields<'p> {
 }
 
 impl Fields<'_> {
+    /// Field names and messages may quote the manifest's keys: their control characters are
+    /// escaped so that the error stays on one line.
     fn error(&self, field: &str, message: impl Into<String>) -> BundleError {
         BundleError::Field {
-            field: field.to_string(),
-            message: message.into(),
+            field: one_line(field).into_owned(),
+            message: one_line(&message.into()).into_owned(),
             path: self.manifest.to_path_buf(),
         }
     }
@@ -261,7 +264,8 @@ impl Fields<'_> {
         if !matches!(
             (components.next(), components.next()),
             (Some(Component::Normal(_)), None)
-        ) {
+        ) || file.chars().any(char::is_control)
+        {
             return Err(self.error(
                 &file_field,
                 format!("expected a file name inside the bundle folder, found {file:?}"),
@@ -406,7 +410,18 @@ impl Bundle {
             source,
             path: manifest_path.clone(),
         })?;
-        let root: Value = serde_json::from_str(&text).map_err(|e| BundleError::Json {
+        Self::from_manifest(dir, manifest_path, &text, expected)
+    }
+
+    /// [`Bundle::load`] after reading the manifest: `text` is the content of `manifest_path`
+    /// (messages name it); model files are still read from `dir`.
+    pub fn from_manifest(
+        dir: &Path,
+        manifest_path: PathBuf,
+        text: &str,
+        expected: &[ExpectedModel],
+    ) -> Result<Bundle, BundleError> {
+        let root: Value = serde_json::from_str(text).map_err(|e| BundleError::Json {
             message: e.to_string(),
             path: manifest_path.clone(),
         })?;
@@ -425,6 +440,13 @@ impl Bundle {
 
         let mut models = BTreeMap::new();
         for (name, value) in fields.object(fields.get(top, "models", "")?, "models")? {
+            // Names appear in every later message (and must match the runtime's to be used).
+            if name.is_empty() || name.chars().any(char::is_control) {
+                return Err(fields.error(
+                    &format!("models.{name}"),
+                    format!("expected a model name without control characters, found {name:?}"),
+                ));
+            }
             models.insert(name.clone(), fields.model(dir, name, value)?);
         }
 

@@ -17,6 +17,10 @@ use crate::backbone::Backbone;
 use crate::runner::{EpisodeRun, Models, RunError, RunOptions, RuntimeScene, run_episode};
 use crate::view::{RuntimeEpisode, SceneView};
 
+/// The largest `position=` σ accepted (metres): 10 km is far beyond any map, and a bound keeps
+/// perturbed coordinates finite (σ = 1e308 overflowed them to infinity).
+pub const MAX_POSITION_SIGMA_M: f64 = 10_000.0;
+
 /// Synthetic object-map perturbations (paper S3), seeded.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct Perturbation {
@@ -34,7 +38,8 @@ impl Perturbation {
         self.delete == 0.0 && self.position_sigma_m == 0.0 && self.category == 0.0
     }
 
-    /// `delete=0.1`, `position=5`, `category=0.2` (comma-separated), or `none`.
+    /// `delete=0.1`, `position=5`, `category=0.2` (comma-separated), or `none`. Fractions are in
+    /// [0, 1], the position σ in [0, [`MAX_POSITION_SIGMA_M`]] metres.
     pub fn parse(s: &str, seed: u64) -> Result<Perturbation, String> {
         let mut p = Perturbation {
             seed,
@@ -44,28 +49,39 @@ impl Perturbation {
             return Ok(p);
         }
         for part in s.split(',') {
+            // Messages quote the spec's text escaped, so that a control character or a newline
+            // in it cannot break the one-line error.
+            let shown = part.escape_debug();
             let (k, v) = part
                 .split_once('=')
-                .ok_or_else(|| format!("perturbation `{part}`: expected key=value"))?;
-            let v: f64 = v
-                .trim()
-                .parse()
-                .map_err(|_| format!("perturbation `{part}`: `{v}` is not a number"))?;
+                .ok_or_else(|| format!("perturbation `{shown}`: expected key=value"))?;
+            let v: f64 = v.trim().parse().map_err(|_| {
+                format!(
+                    "perturbation `{shown}`: `{}` is not a number",
+                    v.escape_debug()
+                )
+            })?;
             if !v.is_finite() || v < 0.0 {
                 return Err(format!(
-                    "perturbation `{part}`: must be a finite number ≥ 0"
+                    "perturbation `{shown}`: must be a finite number ≥ 0"
                 ));
             }
             match k.trim() {
                 "delete" if v <= 1.0 => p.delete = v,
                 "category" if v <= 1.0 => p.category = v,
-                "position" => p.position_sigma_m = v,
+                "position" if v <= MAX_POSITION_SIGMA_M => p.position_sigma_m = v,
+                "position" => {
+                    return Err(format!(
+                        "perturbation `{shown}`: σ must be ≤ {MAX_POSITION_SIGMA_M} m"
+                    ));
+                }
                 "delete" | "category" => {
-                    return Err(format!("perturbation `{part}`: a fraction must be ≤ 1"));
+                    return Err(format!("perturbation `{shown}`: a fraction must be ≤ 1"));
                 }
                 other => {
                     return Err(format!(
-                        "perturbation key `{other}`: expected delete, position or category"
+                        "perturbation key `{}`: expected delete, position or category",
+                        other.escape_debug()
                     ));
                 }
             }
@@ -293,5 +309,36 @@ pub fn diagnose(eps: &[EpisodeMetrics]) -> Diagnosis {
         distractor: fails.iter().filter(|e| e.fvr).count(),
         far_off: fails.iter().filter(|e| e.ne_m > 80.0).count(),
         residual_hist: hist,
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+mod tests {
+    use super::*;
+
+    /// Found by fuzzing (fuzz/regressions/perturb_spec/newline_in_spec): the spec's text was
+    /// echoed raw, so a newline in it broke the one-line error.
+    #[test]
+    fn spec_errors_stay_on_one_line() {
+        for spec in ["a\nb", "delete=\n1x", "x\r=1", "\u{0}"] {
+            let e = Perturbation::parse(spec, 0).unwrap_err();
+            assert!(!e.contains('\n') && !e.contains('\r'), "{e:?}");
+        }
+        let e = Perturbation::parse("shift=1", 0).unwrap_err();
+        assert_eq!(
+            e,
+            "perturbation key `shift`: expected delete, position or category"
+        );
+    }
+
+    /// Found by fuzzing (fuzz/regressions/perturb_spec/huge_position_sigma): `position=1e308`
+    /// was accepted and moved objects to infinity.
+    #[test]
+    fn position_sigma_is_bounded() {
+        let p = Perturbation::parse("position=10000", 0).unwrap();
+        assert_eq!(p.position_sigma_m, MAX_POSITION_SIGMA_M);
+        let e = Perturbation::parse("position=001e308", 0).unwrap_err();
+        assert!(e.contains("σ must be ≤ 10000 m"), "{e}");
     }
 }

@@ -221,6 +221,48 @@ pub struct LoadedModels {
     pub selector_features: Vec<String>,
 }
 
+/// What [`LoadedModels::open`] asks of a bundle: the five models with the runtime's feature
+/// lists (`selector` takes the selector features of the image dimension in use).
+pub fn expected_models<'a>(
+    selector: &'a [&'a str],
+    require_all: bool,
+) -> [crate::bundle::ExpectedModel<'a>; 5] {
+    use crate::bundle::ExpectedModel;
+    use crate::onnx::ModelKind;
+    [
+        ExpectedModel {
+            name: "pre_gate",
+            kind: ModelKind::Classifier,
+            features: features::PRE_GATE,
+            required: require_all,
+        },
+        ExpectedModel {
+            name: "pre_ranker",
+            kind: ModelKind::Classifier,
+            features: features::PRE_RANKER,
+            required: require_all,
+        },
+        ExpectedModel {
+            name: "boundary_gate",
+            kind: ModelKind::Classifier,
+            features: features::BOUNDARY_GATE,
+            required: require_all,
+        },
+        ExpectedModel {
+            name: "terminal",
+            kind: ModelKind::Classifier,
+            features: features::TERMINAL,
+            required: require_all,
+        },
+        ExpectedModel {
+            name: "selector",
+            kind: ModelKind::TokenScorer,
+            features: selector,
+            required: require_all,
+        },
+    ]
+}
+
 impl LoadedModels {
     /// Loads `dir` against the runtime's feature lists (image features of `image_dim` values).
     /// With `require_all` every model of [`MODEL_NAMES`] must be present; otherwise a partial
@@ -230,42 +272,9 @@ impl LoadedModels {
         image_dim: usize,
         require_all: bool,
     ) -> Result<LoadedModels, ModelsError> {
-        use crate::bundle::ExpectedModel;
-        use crate::onnx::ModelKind;
         let sel = features::selector_features(image_dim);
         let sel_refs: Vec<&str> = sel.iter().map(String::as_str).collect();
-        let expected = [
-            ExpectedModel {
-                name: "pre_gate",
-                kind: ModelKind::Classifier,
-                features: features::PRE_GATE,
-                required: require_all,
-            },
-            ExpectedModel {
-                name: "pre_ranker",
-                kind: ModelKind::Classifier,
-                features: features::PRE_RANKER,
-                required: require_all,
-            },
-            ExpectedModel {
-                name: "boundary_gate",
-                kind: ModelKind::Classifier,
-                features: features::BOUNDARY_GATE,
-                required: require_all,
-            },
-            ExpectedModel {
-                name: "terminal",
-                kind: ModelKind::Classifier,
-                features: features::TERMINAL,
-                required: require_all,
-            },
-            ExpectedModel {
-                name: "selector",
-                kind: ModelKind::TokenScorer,
-                features: &sel_refs,
-                required: require_all,
-            },
-        ];
+        let expected = expected_models(&sel_refs, require_all);
         let bundle = Bundle::load(dir, &expected)?;
         if let Some(name) = bundle
             .thresholds()

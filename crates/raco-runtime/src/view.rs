@@ -206,7 +206,9 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
         for (id, e) in objs {
             let id: i64 = id.parse().map_err(|_| {
                 format!(
-                    "bad appearance file: map `{map}`, key `{id}` is not an object id: {}",
+                    "bad appearance file: map `{}`, key `{}` is not an object id: {}",
+                    lguvi_core::model::one_line(&map),
+                    lguvi_core::model::one_line(&id),
                     src.display(paths::APPEARANCE)
                 )
             })?;
