@@ -14,6 +14,8 @@
 //! Parallel work uses rayon; every result is byte-identical at any thread count because
 //! per-episode results are collected in episode order before any reduction.
 
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod geometry;
 pub mod jsonscan;
 pub mod lguvi;

@@ -23,6 +23,8 @@ pub mod bundle;
 pub mod eval;
 pub mod executor;
 pub mod features;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod offline;
 pub mod onnx;
 pub mod parser;

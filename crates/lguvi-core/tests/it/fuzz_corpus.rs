@@ -1,0 +1,78 @@
+//! Replays the committed fuzz corpus and every crash regression (`fuzz/corpus/<target>/`,
+//! `fuzz/regressions/<target>/`) through the fuzz-target bodies, so the corpus is a stable
+//! regression suite without nightly (see docs/fuzzing.md).
+
+use std::path::{Path, PathBuf};
+
+use lguvi_core::fuzzing;
+
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = match std::fs::read_dir(dir) {
+        Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => Vec::new(),
+    };
+    out.retain(|p| p.is_file());
+    out.sort();
+    out
+}
+
+/// Runs `body` on every corpus and regression file of `target`; names each file that panics.
+fn replay(target: &str, body: fn(&[u8])) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
+    let corpus = files(&root.join("corpus").join(target));
+    assert!(
+        corpus.len() >= 3,
+        "fuzz/corpus/{target} is missing or nearly empty ({} files)",
+        corpus.len()
+    );
+    let mut all = corpus;
+    all.extend(files(&root.join("regressions").join(target)));
+    let failed: Vec<String> = all
+        .iter()
+        .filter(|p| {
+            let data = std::fs::read(p).unwrap();
+            std::panic::catch_unwind(|| body(&data)).is_err()
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    assert!(
+        failed.is_empty(),
+        "{target}: {} inputs panic: {failed:#?}",
+        failed.len()
+    );
+}
+
+#[test]
+fn objects_json_corpus() {
+    replay("objects_json", fuzzing::objects_json);
+}
+
+#[test]
+fn processed_descriptions_corpus() {
+    replay("processed_descriptions", fuzzing::processed_descriptions);
+}
+
+#[test]
+fn split_file_corpus() {
+    replay("split_file", fuzzing::split_file);
+}
+
+#[test]
+fn trajectory_jsonl_corpus() {
+    replay("trajectory_jsonl", fuzzing::trajectory_jsonl);
+}
+
+#[test]
+fn citynav_result_json_corpus() {
+    replay("citynav_result_json", fuzzing::citynav_result_json);
+}
+
+/// The fixture the split and trajectory targets load against passes its own checks (it is
+/// loaded, built and scored), and so do clean errors.
+#[test]
+fn fixture_passes_the_contract() {
+    fuzzing::split_file(fuzzing::FIXTURE_TEST_UNSEEN.as_bytes());
+    fuzzing::objects_json(fuzzing::FIXTURE_OBJECTS.as_bytes());
+    fuzzing::split_file(b"[{\"area\": 1}]");
+    fuzzing::trajectory_jsonl(b"{\"episode_id\": 3}\n");
+}
