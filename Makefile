@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run demo train results reproduce test test-rust test-python bench fmt lint clean
+.PHONY: help setup run demo train results reproduce test test-rust test-python bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -46,6 +46,14 @@ test-python:
 bench: setup ## LG-UVI build + score at --scale 1 vs the Python reference; RACO online eval of test_unseen at --scale 1
 	cargo bench --locked -p lguvi-core --bench build_score
 	cargo bench --locked -p raco-runtime --bench online_eval
+
+FUZZ_SECONDS ?= 60
+fuzz: ## Fuzz every input parser for FUZZ_SECONDS each, one core (nightly + cargo-fuzz; docs/fuzzing.md)
+	fuzz/run.sh $(FUZZ_SECONDS)
+
+SCALES ?= 0.1 0.3 1 3 10
+scale: setup ## Peak RSS and wall time of synth/build/score/eval at SCALES (docs/scale.md)
+	$(PYTHON) python/tools/scale_report.py --scales $(SCALES) --work $(OUT)/scale --json $(OUT)/scale.json
 
 fmt: ## Format the Rust code
 	cargo fmt --all
