@@ -63,6 +63,53 @@ fn main() {
     }
 }
 
+/// The binary's sources: this crate's and the two library crates' code and embedded data.
+const SOURCES: [&str; 5] = [
+    "src",
+    "../lguvi-core/src",
+    "../lguvi-core/data",
+    "../lguvi-core/schemas",
+    "../raco-runtime/src",
+];
+
+/// FNV-1a (64 bit) over the sources' relative paths and bytes, in sorted order: the reproduce
+/// cache keys on it, so a code change recomputes the runs while a commit that touches only docs
+/// keeps them (the git revision would invalidate the cache at every commit).
+fn source_hash() -> String {
+    fn files(dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(rd) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                files(&p, out);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    let mut all = Vec::new();
+    for d in SOURCES {
+        files(Path::new(d), &mut all);
+    }
+    all.sort();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= u64::from(*b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for p in &all {
+        eat(p.to_string_lossy().as_bytes());
+        eat(&[0]);
+        eat(&std::fs::read(p).unwrap_or_default());
+        eat(&[0]);
+    }
+    format!("{h:016x}")
+}
+
 fn watch(p: &Path) {
     if p.exists() {
         println!("cargo:rerun-if-changed={}", p.display());

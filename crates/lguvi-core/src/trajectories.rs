@@ -18,7 +18,7 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use crate::jsonscan;
-use crate::model::{Episode, EpisodeId};
+use crate::model::{Episode, EpisodeId, one_line};
 
 /// A method's flight for one episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,7 +47,7 @@ pub enum TrajectoryError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{what}, field `{field}`: {reason}: {path}")]
+    #[error("{}, field `{}`: {}: {path}", one_line(.what), one_line(.field), one_line(.reason))]
     Record {
         path: String,
         /// "line 12" or "record `('m', 1, 0)`"
@@ -55,14 +55,15 @@ pub enum TrajectoryError {
         field: String,
         reason: String,
     },
-    #[error("{what}: duplicate trajectory for episode {episode}: {path}")]
+    #[error("{}: duplicate trajectory for episode {}: {path}", one_line(.what), one_line(.episode))]
     Duplicate {
         path: String,
         what: String,
         episode: String,
     },
     #[error(
-        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {reason}: {path}"
+        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {}: {path}",
+        one_line(.reason)
     )]
     Format { path: String, reason: String },
     #[error("bad MCAP recording: {reason}: {path}")]
@@ -162,21 +163,39 @@ pub fn load_trajectories_from(
     let mcap_ext = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    if crate::recording::is_mcap(&bytes) || mcap_ext {
+    if mcap_ext {
         return crate::recording::parse_mcap_trajectories(&bytes, mcap_topic, &p);
+    }
+    parse_trajectories_from(&bytes, &p, mcap_topic)
+}
+
+/// Parses the bytes of a trajectory file, detecting its format (an MCAP recording by its magic
+/// bytes); `path` names the file in messages. [`load_trajectories`] is this after reading the file.
+pub fn parse_trajectories(bytes: &[u8], path: &str) -> Result<TrajectorySet, TrajectoryError> {
+    parse_trajectories_from(bytes, path, None)
+}
+
+/// [`parse_trajectories`] with the MCAP channel to read (refused for other formats).
+pub fn parse_trajectories_from(
+    bytes: &[u8],
+    path: &str,
+    mcap_topic: Option<&str>,
+) -> Result<TrajectorySet, TrajectoryError> {
+    if crate::recording::is_mcap(bytes) {
+        return crate::recording::parse_mcap_trajectories(bytes, mcap_topic, path);
     }
     if let Some(t) = mcap_topic {
         return Err(TrajectoryError::Format {
-            path: p,
+            path: path.to_string(),
             reason: format!("an MCAP topic (`{t}`) was given but the file is not MCAP"),
         });
     }
-    if let Ok(entries) = jsonscan::split_object(&bytes)
+    if let Ok(entries) = jsonscan::split_object(bytes)
         && let Some((_, range)) = entries.iter().find(|(k, _)| k == "trajectory_logs")
     {
-        return parse_citynav_result(&bytes[range.clone()], &p);
+        return parse_citynav_result(bytes.get(range.clone()).unwrap_or_default(), path);
     }
-    parse_native_jsonl(&bytes, &p)
+    parse_native_jsonl(bytes, path)
 }
 
 /// The first line of a `raco-cli eval --runs` file: `{"provenance": {...}}`, no episode.

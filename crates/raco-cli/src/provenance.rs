@@ -10,7 +10,8 @@
 //! The thread count is in none of them: results are byte-identical at any `--threads`, so a
 //! result file does not say how many threads made it. The reproduce cache key does not use the
 //! git revision either (every commit would invalidate the cache); it hashes the crate version,
-//! the data, the bundle manifest and every setting a run depends on.
+//! the binary's sources (`build.rs`), the data, the bundle manifest and every setting a run
+//! depends on.
 
 use std::collections::BTreeMap;
 use std::sync::OnceLock;

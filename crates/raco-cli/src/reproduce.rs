@@ -358,11 +358,13 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot create {}", cache.display()))?;
     std::fs::create_dir_all(a.out.join("figures"))
         .with_context(|| format!("cannot create {}", a.out.join("figures").display()))?;
-    // Everything a run's numbers depend on, and deliberately not the git revision: with it,
-    // every commit would recompute every run (docs/cli.md, "Provenance").
+    // Everything a run's numbers depend on, the code included (a hash of the binary's sources
+    // from build.rs), and deliberately not the git revision: with it, every commit, docs-only
+    // ones too, would recompute every run (docs/cli.md, "Provenance").
     let key_base = format!(
-        "raco-cli {}\ndata={}\nbundle={bundle_sha}\nbackbone={}\nsim_seed={}\nperturb_seed={}\nbootstrap={}/{}\nbuild={:?}",
+        "raco-cli {} source {}\ndata={}\nbundle={bundle_sha}\nbackbone={}\nsim_seed={}\nperturb_seed={}\nbootstrap={}/{}\nbuild={:?}",
         env!("CARGO_PKG_VERSION"),
+        env!("RACO_SOURCE_HASH"),
         s.ds.data_hash,
         s.backbone_label,
         a.rt.sim_seed,

@@ -219,6 +219,11 @@ impl ReplayBackbone {
                 path.display()
             )
         })?;
+        Self::from_jsonl_text(text, &path.display().to_string())
+    }
+
+    /// [`ReplayBackbone::from_jsonl`] after reading the file; `file` names it in messages.
+    pub fn from_jsonl_text(text: &str, file: &str) -> Result<Self, String> {
         let mut out: Vec<BackboneRecord> = Vec::new();
         let mut first: BTreeMap<String, usize> = BTreeMap::new();
         for (i, line) in text.lines().enumerate() {
@@ -226,10 +231,12 @@ impl ReplayBackbone {
                 continue;
             }
             let bad = |field: &str, msg: &str| {
+                // serde quotes unknown keys raw: keep the message on one line.
                 format!(
-                    "line {}, field `{field}`: bad backbone record: {msg}: {}",
+                    "line {}, field `{}`: bad backbone record: {}: {file}",
                     i + 1,
-                    path.display()
+                    lguvi_core::model::one_line(field),
+                    lguvi_core::model::one_line(msg)
                 )
             };
             let mut de = serde_json::Deserializer::from_str(line);
@@ -275,8 +282,13 @@ impl ReplayBackbone {
             out.push(r);
         }
         let mut replay = Self::new(out);
-        replay.label = format!("replay ({})", path.display());
+        replay.label = format!("replay ({file})");
         Ok(replay)
+    }
+
+    /// The records by episode key.
+    pub fn records(&self) -> &BTreeMap<String, BackboneRecord> {
+        &self.records
     }
 
     pub fn to_jsonl(records: &[BackboneRecord]) -> Result<Vec<u8>, serde_json::Error> {

@@ -252,13 +252,19 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
         let mut m = BTreeMap::new();
         for (id, e) in objs {
             let id_num: i64 = id.parse().map_err(|_| {
-                format!("bad appearance file: map `{map}`, key `{id}` is not an object id: {file}")
+                format!(
+                    "bad appearance file: map `{}`, key `{}` is not an object id: {file}",
+                    lguvi_core::model::one_line(&map),
+                    lguvi_core::model::one_line(&id),
+                )
             })?;
             let n = e.appearance.len();
             match want {
                 Some((dim, from)) if dim != n => {
                     return Err(format!(
-                        "appearance file: record `{map}/{id}`, field `appearance`: {n} values, expected {dim} ({from}): {file}"
+                        "appearance file: record `{}/{}`, field `appearance`: {n} values, expected {dim} ({from}): {file}",
+                        lguvi_core::model::one_line(&map),
+                        lguvi_core::model::one_line(&id),
                     ));
                 }
                 None => want = Some((n, "the first vector's length")),
