@@ -35,14 +35,10 @@ fn main() {
     println!("cargo:rustc-env=RACO_GIT_DIRTY={dirty}");
     println!("cargo:rerun-if-changed=build.rs");
     // Directories: cargo reruns when any file under them changes.
-    for d in [
-        "src",
-        "../lguvi-core/src",
-        "../lguvi-core/data",
-        "../raco-runtime/src",
-    ] {
+    for d in SOURCES {
         watch(Path::new(d));
     }
+    println!("cargo:rustc-env=RACO_SOURCE_HASH={}", source_hash());
     // In a worktree `.git` is a file; ask git where HEAD and the refs live.
     let git_dir = git(&["rev-parse", "--absolute-git-dir"]).map(PathBuf::from);
     let common = git(&["rev-parse", "--git-common-dir"]).map(PathBuf::from);

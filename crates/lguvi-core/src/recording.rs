@@ -44,6 +44,11 @@ pub const ROLE_KEY: &str = "role";
 /// The largest uncompressed chunk the reader accepts (the writer's chunks are ~1 MiB).
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
+/// The most bytes of `/episode` and trajectory messages the reader holds: a few well-compressed
+/// chunks could otherwise unpack to more memory than the machine has. A recording of the whole
+/// stress dataset (52,810 test episodes) holds about 0.7 GB of them (6.7 MB per 528 episodes).
+pub const MAX_RETAINED_BYTES: u64 = 8 << 30;
+
 /// The MCAP magic: the first 8 bytes of every MCAP file.
 pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
@@ -141,6 +146,7 @@ pub fn parse_mcap_trajectories(
     let mut channels: BTreeMap<String, (Option<String>, Option<String>)> = BTreeMap::new();
     let mut infos: Vec<(u64, usize, Vec<u8>)> = Vec::new();
     let mut poses: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+    let mut retained: u64 = 0;
     for (read, m) in stream.enumerate() {
         let m = m.map_err(|e| {
             format_err(format!(
@@ -154,6 +160,16 @@ pub fn parse_mcap_trajectories(
                 ch.schema.as_ref().map(|s| s.name.clone()),
             )
         });
+        let kept = ch.topic == TOPIC_EPISODE
+            || ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME);
+        if kept {
+            retained += m.data.len() as u64;
+            if retained > MAX_RETAINED_BYTES {
+                return Err(format_err(format!(
+                    "more than {MAX_RETAINED_BYTES} bytes of episode and trajectory messages (message {read}): not read"
+                )));
+            }
+        }
         if ch.topic == TOPIC_EPISODE {
             infos.push((m.log_time, infos.len(), m.data.into_owned()));
         } else if ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME) {

@@ -66,7 +66,8 @@ pub enum TrajectoryError {
         one_line(.reason)
     )]
     Format { path: String, reason: String },
-    #[error("bad MCAP recording: {reason}: {path}")]
+    /// `reason` may quote the file's own strings (topics, episode ids): kept on one line.
+    #[error("bad MCAP recording: {}: {path}", one_line(.reason))]
     Mcap { path: String, reason: String },
 }
 

@@ -89,6 +89,8 @@ fn settings(
     let d = &a.rt.data;
     let pairs = [
         ("tool", format!("raco-cli {}", env!("CARGO_PKG_VERSION"))),
+        // The code: a resume after a rebuild must not mix chunks of two versions.
+        ("source", env!("RACO_SOURCE_HASH").to_string()),
         ("data_hash", s.ds.data_hash.clone()),
         (
             "data_flags",
@@ -132,7 +134,17 @@ fn read_journal(path: &Path, header: &Header) -> anyhow::Result<Option<(Vec<Chun
     while start < bytes.len() {
         line_no += 1;
         let Some(len) = bytes[start..].iter().position(|b| *b == b'\n') else {
-            // No newline: the last write was cut short. That chunk runs again.
+            // No newline: the last write was cut short. That chunk runs again. A first line
+            // cut short must be the start of this run's header, or the file is something else
+            // (a result file named by mistake), which is not overwritten.
+            if line_no == 1 {
+                let expected = serde_json::to_vec(header).context("serialising the header")?;
+                if !expected.starts_with(&bytes[start..]) {
+                    bail!(
+                        "checkpoint line 1: not a checkpoint journal (refusing to overwrite it): {p}"
+                    );
+                }
+            }
             break;
         };
         let line = &bytes[start..start + len];

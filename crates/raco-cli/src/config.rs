@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{ArgAction, ArgMatches, Command};
+use lguvi_core::model::one_line;
 use sha2::{Digest, Sha256};
 
 /// Options that never change a result: where it is written, in which format, whether the
@@ -132,7 +133,10 @@ fn find_arg<'a>(cmd: &'a Command, key: &str) -> Option<&'a clap::Arg> {
         .find(|a| a.get_long() == Some(key) && !GLOBALS.contains(&key))
 }
 
+/// Where a key sits, for messages; the file's own names are kept on one line (a quoted TOML key
+/// may hold a newline).
 fn place(table: &str, key: &str) -> String {
+    let (table, key) = (one_line(table), one_line(key));
     if table.is_empty() {
         format!("top-level key `{key}`")
     } else {
@@ -237,7 +241,8 @@ pub fn expand(cmd: &mut Command, raw: Vec<OsString>) -> anyhow::Result<Vec<OsStr
         if let toml::Value::Table(t) = v {
             let Some(sc) = cmd.find_subcommand(k) else {
                 bail!(
-                    "config table [{k}]: not a subcommand (tables: {}): {}",
+                    "config table [{}]: not a subcommand (tables: {}): {}",
+                    one_line(k),
                     names.join(", "),
                     file.display()
                 );
@@ -252,7 +257,8 @@ pub fn expand(cmd: &mut Command, raw: Vec<OsString>) -> anyhow::Result<Vec<OsStr
                 .collect();
             if users.is_empty() && !FILE_GLOBALS.contains(&k.as_str()) {
                 bail!(
-                    "config top-level key `{k}`: not an option of any subcommand: {}",
+                    "config top-level key `{}`: not an option of any subcommand: {}",
+                    one_line(k),
                     file.display()
                 );
             }
@@ -477,6 +483,19 @@ mod tests {
             .unwrap();
         let sub = m.subcommand_matches("run").unwrap();
         assert_eq!(sub.get_one::<u64>("seed"), Some(&9));
+    }
+
+    #[test]
+    fn a_quoted_key_with_a_newline_keeps_the_error_on_one_line() {
+        for text in [
+            "[run]\n\"se\\nde\" = 1\n",
+            "\"a\\nb\" = 1\n",
+            "[\"r\\nun\"]\nseed = 1\n",
+        ] {
+            let e = with_file(text, &["t", "run"]).unwrap_err().to_string();
+            assert!(!e.contains('\n'), "{e:?}");
+            assert!(e.contains("\\n"), "{e:?}");
+        }
     }
 
     #[test]

@@ -292,6 +292,29 @@ fn eval_checkpoint_of_another_configuration_is_refused() {
     );
 }
 
+/// `--checkpoint` naming a file that is not a journal (a result file given by mistake, with no
+/// newline) is refused and left as it was, not taken for a torn header and overwritten.
+#[test]
+fn eval_checkpoint_that_is_not_a_journal_is_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cp = tmp.path().join("score.json");
+    std::fs::write(&cp, b"{\"aggregate\":{}}").unwrap();
+    let cp_s = cp.display().to_string();
+    let (args, files) = eval_args(tmp.path(), "d", &["--checkpoint", &cp_s]);
+    let o = cli().args(&args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("checkpoint line 1: not a checkpoint journal (refusing to overwrite it)")
+            && err.trim_end().ends_with(&cp_s),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&cp).unwrap(), b"{\"aggregate\":{}}");
+    for f in &files {
+        assert!(!f.exists());
+    }
+}
+
 #[test]
 fn features_are_the_same_at_any_thread_count_and_across_runs() {
     let tmp = tempfile::tempdir().unwrap();
