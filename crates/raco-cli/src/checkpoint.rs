@@ -80,10 +80,7 @@ fn settings(
         None => "none".to_string(),
     };
     let bundle = match &s.models {
-        Some(m) => {
-            let p = m.bundle.manifest_path();
-            sha256_hex(&std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?)
-        }
+        Some(m) => m.bundle.manifest_sha256().to_string(),
         None => "none".to_string(),
     };
     let d = &a.rt.data;

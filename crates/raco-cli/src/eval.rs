@@ -392,6 +392,8 @@ struct EvalMeta<'a> {
     data_hash: &'a str,
     bundle: &'a str,
     bundle_provenance: Option<&'a serde_json::Value>,
+    /// sha256 of the bundle's manifest (which holds every model file's sha256).
+    bundle_manifest_sha256: Option<&'a str>,
     thresholds: Option<raco_runtime::runner::Thresholds>,
     perturbation: Perturbation,
     random_seed: u64,
@@ -531,6 +533,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             data_hash: &s.ds.data_hash,
             bundle: &s.bundle_note,
             bundle_provenance: s.models.as_ref().map(|m| m.bundle.provenance()),
+            bundle_manifest_sha256: s.models.as_ref().map(|m| m.bundle.manifest_sha256()),
             thresholds: s.models.as_ref().map(|m| m.thresholds),
             perturbation: s.perturbation,
             random_seed,

@@ -347,10 +347,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         crate::data::split_episodes(&s.ds, sp, &a.rt.data)?;
     }
     let bundle_sha = match &s.models {
-        Some(m) => {
-            let p = m.bundle.manifest_path();
-            sha256_hex(&std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?)
-        }
+        Some(m) => m.bundle.manifest_sha256().to_string(),
         None => "none".into(),
     };
     let cache = a.out.join("cache");

@@ -172,6 +172,7 @@ pub struct Bundle {
     unused: Vec<String>,
     thresholds: BTreeMap<String, f64>,
     provenance: Value,
+    manifest_sha256: String,
 }
 
 const TOP_KEYS: [&str; 4] = ["format", "models", "thresholds", "provenance"];
@@ -525,7 +526,14 @@ impl Bundle {
             unused,
             thresholds,
             provenance: provenance.clone(),
+            manifest_sha256: sha256_hex(text.as_bytes()),
         })
+    }
+
+    /// sha256 (hex) of the manifest as read: identifies the bundle in result files, caches and
+    /// checkpoints (the manifest holds every model file's sha256).
+    pub fn manifest_sha256(&self) -> &str {
+        &self.manifest_sha256
     }
 
     pub fn dir(&self) -> &Path {

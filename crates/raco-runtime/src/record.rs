@@ -712,15 +712,11 @@ fn enc<T: Serialize>(v: &T) -> Result<Vec<u8>, RecordError> {
 /// Provenance entries of a model bundle: the sha256 of its manifest (which names every model
 /// file by its own sha256, so it identifies the bundle) and the manifest's `provenance`.
 pub fn bundle_provenance(b: &crate::bundle::Bundle) -> BTreeMap<String, String> {
-    use sha2::{Digest, Sha256};
     let mut out = BTreeMap::new();
-    if let Ok(bytes) = std::fs::read(b.manifest_path()) {
-        let h = Sha256::digest(&bytes);
-        out.insert(
-            "bundle_manifest_sha256".to_string(),
-            h.iter().map(|x| format!("{x:02x}")).collect(),
-        );
-    }
+    out.insert(
+        "bundle_manifest_sha256".to_string(),
+        b.manifest_sha256().to_string(),
+    );
     out.insert("bundle_provenance".to_string(), b.provenance().to_string());
     out
 }
