@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use serde::Deserialize;
 
-use crate::model::EpisodeId;
+use crate::model::{EpisodeId, one_line};
 use crate::trajectories::{MethodTrajectory, TrajectoryError, TrajectorySet};
 
 /// Foxglove's JSON Schemas (copied from the Foxglove SDK) and the project's own.
@@ -58,6 +58,49 @@ pub fn trajectory_topic(run_label: &str) -> String {
 
 pub fn is_mcap(bytes: &[u8]) -> bool {
     bytes.starts_with(MAGIC)
+}
+
+/// Decompresses a chunk into at most the size its header declares, checks its CRC and walks
+/// the records inside with lengths bounded by the chunk. The mcap crate's streaming reader sizes
+/// its buffer from a record length read out of the decompressed bytes before the chunk's CRC can
+/// be checked, so a damaged chunk could ask for exabytes (found by fuzzing); after this check
+/// every length it reads is inside a whole, checksummed chunk.
+fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), String> {
+    use std::io::Read;
+    let declared = header.uncompressed_size;
+    let cap = usize::try_from(declared).map_err(|_| "chunk too large".to_string())?;
+    let bytes: Vec<u8> = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, cap).map_err(|e| {
+            format!("zstd chunk does not decompress within its declared {declared} bytes ({e})")
+        })?,
+        "lz4" => {
+            let mut out = Vec::new();
+            lz4::Decoder::new(data)
+                .and_then(|d| d.take(declared.saturating_add(1)).read_to_end(&mut out))
+                .map_err(|e| format!("lz4 chunk does not decompress ({e})"))?;
+            out
+        }
+        other => {
+            return Err(format!(
+                "unsupported chunk compression {:?}",
+                one_line(other)
+            ));
+        }
+    };
+    if bytes.len() as u64 != declared {
+        return Err(format!(
+            "chunk decompresses to {} bytes, its header says {declared}",
+            bytes.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&bytes) != header.uncompressed_crc {
+        return Err("chunk CRC mismatch (the chunk is damaged)".to_string());
+    }
+    for (i, r) in mcap::read::LinearReader::sans_magic(&bytes).enumerate() {
+        r.map_err(|e| format!("record {i} inside the chunk is damaged ({e})"))?;
+    }
+    Ok(())
 }
 
 /// What the reader needs from a `raco.EpisodeInfo` message.
@@ -134,6 +177,9 @@ pub fn parse_mcap_trajectories(
                     "record {k}: a chunk declares {} bytes uncompressed (at most {MAX_CHUNK_BYTES} are read)",
                     header.uncompressed_size
                 )));
+            }
+            Ok(mcap::records::Record::Chunk { header, data }) => {
+                check_chunk(&header, &data).map_err(|e| format_err(format!("record {k}: {e}")))?;
             }
             Ok(_) => {}
         }

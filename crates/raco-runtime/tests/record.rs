@@ -205,5 +205,9 @@ fn a_damaged_recording_is_one_clear_error() {
     let err = parse_mcap_trajectories(&b, None, "flip.mcap")
         .expect_err("corrupt")
         .to_string();
-    assert!(err.contains("corrupt or truncated"), "{err}");
+    assert!(
+        err.contains("chunk CRC mismatch") || err.contains("does not decompress"),
+        "{err}"
+    );
+    assert!(err.ends_with(": flip.mcap"), "{err}");
 }
