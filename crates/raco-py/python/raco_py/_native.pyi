@@ -191,7 +191,7 @@ class Runtime:
         profile: ProfileName = "hett_2d",
         bootstrap: int = 1000,
         bootstrap_seed: int = 0,
-        record: str | os.PathLike[str] | None = None,
+        record: Optional[PathLike] = None,
     ) -> dict[str, Any]:
         """Base and ``variant`` scored: ``scores`` {base, variant}, ``paired_vs_base``,
         ``trigger_rates``, ``path_change_vs_base``, ``diagnosis_base``,
