@@ -20,7 +20,7 @@ use crate::model::{Dataset, Split};
 use crate::score::{ScoreError, ScoreOptions, score_split};
 use crate::source::{MemSource, paths};
 use crate::stats::Bootstrap;
-use crate::trajectories::{TrajectorySet, parse_trajectories, teacher};
+use crate::trajectories::{TrajectoryError, TrajectorySet, parse_trajectories, teacher};
 
 /// Objects of three maps of the embedded dataset (written by `fuzz/make_seeds.py`): the split
 /// and trajectory targets load their episodes against them.
@@ -234,10 +234,20 @@ fn fixture() -> &'static (Dataset, PreparedScenes) {
 /// A trajectory file (format detection included, as `raco-cli score --trajectories` reads it),
 /// scored against the fixture's episodes when it parses.
 fn trajectories(data: &[u8]) {
-    match parse_trajectories(data, "fuzz.traj") {
+    let read = parse_trajectories(data, "fuzz.traj");
+    if let Ok(set) = &read {
+        // A JSONL file without records is an error; an empty `trajectory_logs` (or a recording
+        // without episodes) is not.
+        assert!(!set.by_episode.is_empty() || set.format != "native_jsonl");
+    }
+    check_trajectories(read, "fuzz.traj");
+}
+
+/// The contract of every trajectory reader: a set of finite, non-empty trajectories that scores
+/// against the fixture, or one error line that names the file.
+fn check_trajectories(read: Result<TrajectorySet, TrajectoryError>, file: &str) {
+    match read {
         Ok(set) => {
-            // A JSONL file without records is an error; an empty `trajectory_logs` is not.
-            assert!(!set.by_episode.is_empty() || set.format == "citynav_result_json");
             for t in set.by_episode.values() {
                 assert!(!t.points.is_empty());
                 assert!(t.points.iter().all(|p| finite(p)));
@@ -248,10 +258,7 @@ fn trajectories(data: &[u8]) {
         Err(e) => {
             let msg = e.to_string();
             assert!(!msg.contains('\n'), "multi-line error: {msg:?}");
-            assert!(
-                msg.ends_with("fuzz.traj"),
-                "error does not name the file: {msg}"
-            );
+            assert!(msg.ends_with(file), "error does not name the file: {msg}");
         }
     }
 }
@@ -274,23 +281,47 @@ pub fn citynav_result_json(data: &[u8]) {
 pub fn mcap(data: &[u8]) {
     let base = crate::recording::trajectory_topic("base");
     for topic in [None, Some(base.as_str())] {
-        match crate::trajectories::parse_trajectories_from(data, "fuzz.mcap", topic) {
-            Ok(set) => {
-                for t in set.by_episode.values() {
-                    assert!(!t.points.is_empty());
-                    assert!(t.points.iter().all(|p| finite(p)));
-                }
-                let (ds, scenes) = fixture();
-                score(ds, scenes, FUZZ_SPLIT, &set);
-            }
-            Err(e) => {
-                let msg = e.to_string();
-                assert!(!msg.contains('\n'), "multi-line error: {msg:?}");
-                assert!(
-                    msg.ends_with("fuzz.mcap"),
-                    "error does not name the file: {msg}"
-                );
-            }
-        }
+        check_trajectories(
+            crate::trajectories::parse_trajectories_from(data, "fuzz.mcap", topic),
+            "fuzz.mcap",
+        );
     }
+}
+
+fn corpus_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut out: Vec<std::path::PathBuf> = match std::fs::read_dir(dir) {
+        Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => Vec::new(),
+    };
+    out.retain(|p| p.is_file());
+    out.sort();
+    out
+}
+
+/// Runs `body` on every committed corpus and regression file of `target` (`fuzz/corpus/<target>/`,
+/// `fuzz/regressions/<target>/` of this repository) and names each file that panics: the stable
+/// `cargo test` replay of both crates' fuzz targets.
+pub fn replay_corpus(target: &str, body: fn(&[u8])) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
+    let corpus = corpus_files(&root.join("corpus").join(target));
+    assert!(
+        corpus.len() >= 3,
+        "fuzz/corpus/{target} is missing or nearly empty ({} files)",
+        corpus.len()
+    );
+    let mut all = corpus;
+    all.extend(corpus_files(&root.join("regressions").join(target)));
+    let failed: Vec<String> = all
+        .iter()
+        .filter(|p| match std::fs::read(p) {
+            Ok(data) => std::panic::catch_unwind(|| body(&data)).is_err(),
+            Err(_) => true,
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    assert!(
+        failed.is_empty(),
+        "{target}: {} inputs panic or cannot be read: {failed:#?}",
+        failed.len()
+    );
 }

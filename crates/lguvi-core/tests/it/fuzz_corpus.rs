@@ -2,44 +2,10 @@
 //! `fuzz/regressions/<target>/`) through the fuzz-target bodies, so the corpus is a stable
 //! regression suite without nightly (see docs/fuzzing.md).
 
-use std::path::{Path, PathBuf};
-
 use lguvi_core::fuzzing;
 
-fn files(dir: &Path) -> Vec<PathBuf> {
-    let mut out: Vec<PathBuf> = match std::fs::read_dir(dir) {
-        Ok(rd) => rd.filter_map(|e| e.ok().map(|e| e.path())).collect(),
-        Err(_) => Vec::new(),
-    };
-    out.retain(|p| p.is_file());
-    out.sort();
-    out
-}
-
-/// Runs `body` on every corpus and regression file of `target`; names each file that panics.
 fn replay(target: &str, body: fn(&[u8])) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
-    let corpus = files(&root.join("corpus").join(target));
-    assert!(
-        corpus.len() >= 3,
-        "fuzz/corpus/{target} is missing or nearly empty ({} files)",
-        corpus.len()
-    );
-    let mut all = corpus;
-    all.extend(files(&root.join("regressions").join(target)));
-    let failed: Vec<String> = all
-        .iter()
-        .filter(|p| {
-            let data = std::fs::read(p).unwrap();
-            std::panic::catch_unwind(|| body(&data)).is_err()
-        })
-        .map(|p| p.display().to_string())
-        .collect();
-    assert!(
-        failed.is_empty(),
-        "{target}: {} inputs panic: {failed:#?}",
-        failed.len()
-    );
+    lguvi_core::fuzzing::replay_corpus(target, body);
 }
 
 #[test]
