@@ -239,17 +239,8 @@ impl ReplayBackbone {
                     lguvi_core::model::one_line(msg)
                 )
             };
-            let mut de = serde_json::Deserializer::from_str(line);
-            let r: BackboneRecord = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-                let field = e.path().to_string();
-                let msg = e.into_inner().to_string();
-                let msg = msg
-                    .split(" at line ")
-                    .next()
-                    .unwrap_or_default()
-                    .to_string();
-                bad(&field, &msg)
-            })?;
+            let r: BackboneRecord = crate::view::from_json_at(line.as_bytes())
+                .map_err(|(field, msg)| bad(&field, &msg))?;
             let finite = |field: &str, xs: &[f64]| match xs.iter().position(|x| !x.is_finite()) {
                 Some(k) => Err(bad(&format!("{field}[{k}]"), "not a finite number")),
                 None => Ok(()),

@@ -185,6 +185,20 @@ pub struct SynthManifest {
     pub appearance_dim: usize,
 }
 
+/// Parses JSON keeping the path of the field that failed: `Err((field, reason))`, the reason
+/// without serde's "at line L column C" (the callers name the record themselves).
+pub(crate) fn from_json_at<T: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+) -> Result<T, (String, String)> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let field = e.path().to_string();
+        let reason = e.into_inner().to_string();
+        let reason = reason.split(" at line ").next().unwrap_or_default();
+        (field, reason.to_string())
+    })
+}
+
 /// Reads and checks the embedded generator's manifest when the dataset has one: a generator
 /// other than [`lguvi_core::synth::GENERATOR_VERSION`] wrote files this runtime may misread.
 pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>, String> {
@@ -195,15 +209,7 @@ pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>
     else {
         return Ok(None);
     };
-    let mut de = serde_json::Deserializer::from_slice(&bytes);
-    let m: SynthManifest = serde_path_to_error::deserialize(&mut de).map_err(|e| {
-        let field = e.path().to_string();
-        let inner = e.into_inner().to_string();
-        let inner = inner
-            .split(" at line ")
-            .next()
-            .unwrap_or_default()
-            .to_string();
+    let m: SynthManifest = from_json_at(&bytes).map_err(|(field, inner)| {
         format!("generator manifest, field `{field}`: {inner}: {file}")
     })?;
     let want = lguvi_core::synth::GENERATOR_VERSION;
@@ -234,16 +240,8 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
     struct Entry {
         appearance: Vec<f32>,
     }
-    let mut de = serde_json::Deserializer::from_slice(&bytes);
     let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
-        serde_path_to_error::deserialize(&mut de).map_err(|e| {
-            let field = e.path().to_string();
-            let inner = e.into_inner().to_string();
-            let inner = inner
-                .split(" at line ")
-                .next()
-                .unwrap_or_default()
-                .to_string();
+        from_json_at(&bytes).map_err(|(field, inner)| {
             format!("bad appearance file, field `{field}`: {inner}: {file}")
         })?;
     let mut want = manifest.map(|m| (m.appearance_dim, "the manifest's appearance_dim"));
