@@ -22,7 +22,14 @@ Definitions implemented here (the contract):
 * Region polygons (Building / Ground / Parking) are "repaired" (see ``repair_contour``).
 * Zone of the target: Car -> xy distance to the position <= 20 m; region -> polygon
   distance (0 inside) <= 20 m.
-* Metrics per profile, see ``score_episode``.
+* Metrics per profile, see ``score_episode``: the goal is the target object's ``position``
+  (objects.json); ``hett_2d`` scores a trajectory that carries ``action_ends`` at its first
+  point, the points ending the action steps and its last point, and takes SPL's l* from the
+  trajectory's first point; ``citynav_mgp`` / ``citynav_vlnce`` have no SPL and drop episodes
+  whose teacher trajectory has more than 500 steps (poses after the first);
+  ``diagnostic_3d`` takes the first point at the altitude of the second for L and l*.
+* Association: ``claim`` uses the method's ``predicted_object_id`` when given, ``rule``
+  ignores it; otherwise the nearest candidate-pool object (ties to the smaller id).
 """
 from __future__ import annotations
 
@@ -382,50 +389,66 @@ def path_length(traj: np.ndarray, three_d: bool) -> float:
     return total
 
 
+def sample_action_steps(T: np.ndarray, action_ends) -> np.ndarray:
+    """The first point, the point ending each action step (repeats dropped), the last point."""
+    if not action_ends:
+        return T
+    last = len(T) - 1
+    idx = [0]
+    for e in list(action_ends) + [last]:
+        e = min(int(e), last)
+        if idx[-1] != e:
+            idx.append(e)
+    return T[idx]
+
+
 def score_episode(ep: Episode, rec: LguviRecord, scene: SceneMap, traj, predicted_object_id=None,
-                  profile: str = "hett_2d") -> dict:
+                  profile: str = "hett_2d", action_ends=None, association: str = "claim") -> dict:
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}")
+    if association not in ("claim", "rule"):
+        raise ValueError(f"unknown association {association!r}")
     T = np.asarray(traj, dtype=float)
     if T.ndim != 2 or T.shape[0] < 1 or T.shape[1] < 3:
         raise ValueError(f"{ep.episode_id}: trajectory needs >= 1 point of [x, y, z(, yaw)]")
     T = T[:, :3]
+    if profile == "hett_2d":
+        T = sample_action_steps(T, action_ends or [])
     xT = T[-1]
-    g = ep.goal
+    target = scene.objects[ep.object_id]
+    g = target.position
     r = SUCCESS_RADIUS_M
 
     xy_to_goal = _hypot(T[:, 0] - g[0], T[:, 1] - g[1])
-    l_star = None
     ne_xy = float(_hypot(xT[0] - g[0], xT[1] - g[1]))
     ne_3d = xyz_dist(xT, g)
+    # 3-D profiles: the first point at the altitude of the second (the descent is not flown)
+    T3 = T.copy()
+    if len(T3) >= 2:
+        T3[0, 2] = T3[1, 2]
 
     if profile in ("hett_2d", "citynav_mgp"):
         ne, sr = ne_xy, ne_xy <= r
         osr = bool(np.any(xy_to_goal <= r))
         L = path_length(T, three_d=False)
-        if profile == "hett_2d":
-            l_star = xy_dist(ep.start, g)
-            spl = (l_star / max(L, l_star, 0.01)) if sr else 0.0
-        else:
-            l_star = xy_dist(ep.start, g)
-            spl = None
+        l_star = xy_dist(T[0], g)
+        spl = ((l_star / max(L, l_star, 0.01)) if sr else 0.0) if profile == "hett_2d" else None
     elif profile == "citynav_vlnce":
         ne, sr = ne_3d, ne_3d < r
         osr = bool(np.any(xy_to_goal <= r))
-        L = path_length(T, three_d=True)
-        l_star = xyz_dist(ep.start, g)
-        spl = (l_star / max(L, l_star, 0.01)) if sr else 0.0
+        L = path_length(T3, three_d=True)
+        l_star = xyz_dist(T3[0], g)
+        spl = None
     else:  # diagnostic_3d
         ne, sr = ne_3d, ne_3d <= r
         d3 = np.sqrt((T[:, 0] - g[0]) ** 2 + (T[:, 1] - g[1]) ** 2 + (T[:, 2] - g[2]) ** 2)
         osr = bool(np.any(d3 <= r))
-        L = path_length(T, three_d=True)
-        l_star = xyz_dist(ep.start, g)
+        L = path_length(T3, three_d=True)
+        l_star = xyz_dist(T3[0], g)
         spl = (l_star / max(L, l_star, 0.01)) if sr else 0.0
 
-    target = scene.objects[ep.object_id]
     zone = zone_contains(target, xT)
-    if predicted_object_id is not None:
+    if predicted_object_id is not None and association == "claim":
         assoc = int(predicted_object_id)
     else:
         assoc = associate([scene.objects[i] for i in rec.candidate_pool], xT)
@@ -473,7 +496,7 @@ def aggregate(episodes: list[dict]) -> dict:
 # --------------------------------------------------------------------------------------
 # Whole runs
 # --------------------------------------------------------------------------------------
-def read_trajectories(path: Path) -> dict[str, tuple[list, Optional[int]]]:
+def read_trajectories(path: Path) -> dict[str, tuple[list, Optional[int], list]]:
     out = {}
     with open(path, "r", encoding="utf-8") as f:
         for line_no, line in enumerate(f, 1):
@@ -485,7 +508,8 @@ def read_trajectories(path: Path) -> dict[str, tuple[list, Optional[int]]]:
                 continue  # the header line `raco-cli eval --runs` writes
             eid = normalise_episode_id(rec["episode_id"])
             pred = rec.get("predicted_object_id")
-            out[eid] = (rec["trajectory"], None if pred is None else int(pred))
+            out[eid] = (rec["trajectory"], None if pred is None else int(pred),
+                        list(rec.get("action_ends") or []))
     return out
 
 
@@ -497,9 +521,12 @@ def build_split(data_dir: Path, split: str, seed: int = 0, maps: Optional[dict] 
     return maps, read, episodes, records
 
 
+CITYNAV_MAX_TEACHER_STEPS = 500
+
+
 def score_split(data_dir: Path, split: str, profile: str = "hett_2d", trajectories: Optional[Path] = None,
                 method: Optional[str] = None, seed: int = 0, maps: Optional[dict] = None,
-                marker_filter: bool = True) -> dict:
+                marker_filter: bool = True, association: str = "claim") -> dict:
     if (trajectories is None) == (method is None):
         raise ValueError("give exactly one of trajectories / method")
     if method is not None and method != "teacher":
@@ -508,15 +535,21 @@ def score_split(data_dir: Path, split: str, profile: str = "hett_2d", trajectori
     given = read_trajectories(trajectories) if trajectories is not None else None
     per_episode = []
     missing = 0
+    filtered = 0
     for ep, rec in zip(episodes, records):
+        if profile in ("citynav_mgp", "citynav_vlnce") and \
+                len(ep.record["trajectory"]) - 1 > CITYNAV_MAX_TEACHER_STEPS:
+            filtered += 1
+            continue
         if given is None:
-            traj, pred = ep.teacher_trajectory(), None
+            traj, pred, ends = ep.teacher_trajectory(), None, []
         elif ep.episode_id in given:
-            traj, pred = given[ep.episode_id]
+            traj, pred, ends = given[ep.episode_id]
         else:
             missing += 1
             continue
-        per_episode.append(score_episode(ep, rec, maps[ep.map_name], traj, pred, profile))
+        per_episode.append(score_episode(ep, rec, maps[ep.map_name], traj, pred, profile,
+                                         action_ends=ends, association=association))
 
     per_type = {}
     for t in sorted({e["object_type"] for e in per_episode}):
@@ -531,6 +564,8 @@ def score_split(data_dir: Path, split: str, profile: str = "hett_2d", trajectori
             "records_read": read,
             "episodes_evaluated": len(per_episode),
             "episodes_missing_trajectory": missing,
+            "profile_filtered": filtered,
+            "association": association,
             "seed": seed,
         },
         "aggregate": aggregate(per_episode),

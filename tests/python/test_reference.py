@@ -223,7 +223,7 @@ def test_toy_car_19_99_and_20_01(toy_data, tmp_path):
     e = _toy_score(toy_data, tmp_path, [{"episode_id": eid, "trajectory": [[50 - 19.99, 50, 1]]}])[0][eid]
     assert e["ne_m"] == pytest.approx(19.99) and e["sr"] is True and e["zone"] is True
     assert e["assoc_object_id"] == 10 and e["osa"] is True and e["isr"] is True and e["fvr"] is False
-    # the single-point trajectory: L = 0, l = 100 -> SPL = 100 / max(0, 100, 0.01) = 1
+    # the single-point trajectory: L = 0, l* from that point = 19.99 -> SPL = 19.99 / 19.99 = 1
     assert e["spl"] == pytest.approx(1.0)
     e = _toy_score(toy_data, tmp_path, [{"episode_id": eid, "trajectory": [[50 - 20.01, 50, 1]]}])[0][eid]
     assert e["sr"] is False and e["zone"] is False and e["osr"] is False and e["osa"] is True
@@ -274,7 +274,7 @@ def test_toy_profiles_exact_20(toy_data, tmp_path):
     vln = _toy_score(toy_data, tmp_path, line, "citynav_vlnce")[0][eid]
     d3 = _toy_score(toy_data, tmp_path, line, "diagnostic_3d")[0][eid]
     assert hett["ne_m"] == 0.0 and hett["sr"] is True and mgp["sr"] is True and mgp["spl"] is None
-    assert vln["ne_m"] == 20.0 and vln["sr"] is False and vln["osr"] is True and vln["spl"] == 0.0
+    assert vln["ne_m"] == 20.0 and vln["sr"] is False and vln["osr"] is True and vln["spl"] is None
     assert d3["ne_m"] == 20.0 and d3["sr"] is True and d3["osr"] is True
     # xy exactly 20 (12, 16): <= passes, vlnce's strict < fails
     line = [{"episode_id": eid, "trajectory": [[50, -50, 51], [80, 0, 51], [62, 66, 1]]}]
@@ -420,6 +420,9 @@ def make_mixed_trajectories(episodes, records, maps, seed):
         if rng.random() < 0.25:  # some points carry a yaw
             traj = [p + [rng.uniform(-math.pi, math.pi)] for p in traj]
         line = {"episode_id": ep.episode_id, "trajectory": traj}
+        if len(traj) >= 3 and i % 3 == 0:
+            # logged finer than its action steps: hett_2d scores it sampled at these points
+            line["action_ends"] = sorted(rng.sample(range(1, len(traj)), rng.randrange(1, len(traj))))
         pred = PREDICTIONS[(i // len(SCENARIOS) + i) % len(PREDICTIONS)]
         if pred == "null":
             line["predicted_object_id"] = None
@@ -523,9 +526,11 @@ def _assert_no_mismatch(problems: list[str], what: str):
         pytest.fail(f"{what}: {len(problems)} disagreement(s) between reference and raco-cli\n{shown}")
 
 
-def _score_both(raco_cli, synth_data, ref_maps, split, profile, tmp_path, traj_lines=None):
+def _score_both(raco_cli, synth_data, ref_maps, split, profile, tmp_path, traj_lines=None,
+                association="claim"):
     cli_out = tmp_path / f"cli_{split}_{profile}.json"
-    args = ["score", "--data", synth_data, "--split", split, "--profile", profile, "--json", cli_out]
+    args = ["score", "--data", synth_data, "--split", split, "--profile", profile, "--json", cli_out,
+            "--association", association]
     if traj_lines is None:
         args += ["--method", "teacher"]
         ref_res = ref.score_split(synth_data, split, profile, method="teacher", maps=ref_maps)
@@ -533,7 +538,8 @@ def _score_both(raco_cli, synth_data, ref_maps, split, profile, tmp_path, traj_l
         tpath = tmp_path / f"traj_{split}.jsonl"
         tpath.write_text("".join(json.dumps(l) + "\n" for l in traj_lines))
         args += ["--trajectories", tpath]
-        ref_res = ref.score_split(synth_data, split, profile, trajectories=tpath, maps=ref_maps)
+        ref_res = ref.score_split(synth_data, split, profile, trajectories=tpath, maps=ref_maps,
+                                  association=association)
     run_cli(raco_cli, *args)
     return ref_res, json.loads(cli_out.read_text())
 
@@ -774,3 +780,29 @@ def test_cli_toy_matches_reference(profile, raco_cli, tmp_path):
     lines = make_mixed_trajectories(eps, recs, maps, seed=3000)
     ref_res, cli_res = _score_both(raco_cli, root, maps, "val_seen", profile, tmp_path, lines)
     _assert_no_mismatch(_mismatches(ref_res, cli_res), f"toy generated {profile}")
+
+
+@pytest.mark.cli
+@pytest.mark.parametrize("profile", ("hett_2d", "citynav_vlnce"))
+def test_cli_score_generated_rule(profile, raco_cli, synth_data, ref_maps, mixed_trajectories, tmp_path):
+    """The post-hoc rule ignores every predicted_object_id, in the reference and in raco-cli."""
+    split = "val_seen"
+    ref_res, cli_res = _score_both(raco_cli, synth_data, ref_maps, split, profile, tmp_path,
+                                   mixed_trajectories[split], association="rule")
+    assert cli_res["meta"]["association"] == "rule"
+    assert all(e["assoc_source"] != "predicted" for e in cli_res["episodes"])
+    _assert_no_mismatch(_mismatches(ref_res, cli_res), f"generated {split} {profile} rule")
+
+
+def test_toy_action_step_sampling_and_filter(toy_data, tmp_path):
+    eid = "('birmingham_block_1', 10, 0)"
+    # the 10 m pose lies inside the second action step: HETT never logs it
+    traj = [[50, -50, 51], [50, 0, 51], [50, 40, 51], [50, 100, 51]]
+    line = [{"episode_id": eid, "trajectory": traj, "action_ends": [1, 3]}]
+    hett = _toy_score(toy_data, tmp_path, line, "hett_2d")[0][eid]
+    mgp = _toy_score(toy_data, tmp_path, line, "citynav_mgp")[0][eid]
+    assert hett["osr"] is False and hett["path_length_m"] == pytest.approx(50.0 + 100.0)
+    assert mgp["osr"] is True and mgp["path_length_m"] == pytest.approx(150.0)
+    # a one-point trajectory at the goal: l* from that point is 0, SPL 0 (HETT's value)
+    one = _toy_score(toy_data, tmp_path, [{"episode_id": eid, "trajectory": [[50, 50, 51]]}])[0][eid]
+    assert one["sr"] is True and one["spl"] == 0.0 and one["shortest_path_m"] == 0.0

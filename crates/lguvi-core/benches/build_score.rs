@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split};
 use lguvi_core::loader::{LoadOptions, load_dataset};
-use lguvi_core::metrics::{Profile, score_episode};
+use lguvi_core::metrics::{Association, Profile, score_episode};
 use lguvi_core::model::{Dataset, Split};
 use lguvi_core::source::DirSource;
 use lguvi_core::synth::{SynthConfig, write_to_dir};
@@ -63,6 +63,7 @@ fn build_and_score(ds: &Dataset) -> (usize, Phases) {
             .map(|r| {
                 score_episode(
                     Profile::Hett2d,
+                    Association::Claim,
                     r,
                     &scenes.scenes[&r.map_name],
                     &trajs.by_episode[&r.episode_id],

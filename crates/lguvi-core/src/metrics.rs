@@ -1,15 +1,17 @@
 //! Navigation and inspection metrics (SPEC §4, paper Supplementary S5).
 //!
-//! Per episode, with goal g = the target's position, start = the episode's recorded start pose,
-//! terminal x_T = the last trajectory point:
-//! - navigation (by [`Profile`]): NE, SR, OSR, SPL = SR · ℓ* / max(L, ℓ*, 0.01);
+//! Per episode, with goal g = the target object's `position` (objects.json, as every public
+//! evaluator takes it) and x_T = the last scored trajectory point:
+//! - navigation (by [`Profile`], each following its peer evaluator's code): NE, SR, OSR, SPL =
+//!   SR · ℓ* / max(L, ℓ*, 0.01), with ℓ* from the trajectory's first point;
 //! - inspection (always 2-D): Zone-SR = 1[x_T ∈ Z(o*)], OSA = 1[ô = o*], ISR = Zone · OSA,
 //!   FVR = 1[ô ∈ D_h(o*)].
 //!
-//! **Association rule** for ô (ours; the paper leaves it to "the evaluation protocol"): the
-//! method's explicit `predicted_object_id` when it gives one; otherwise the candidate-pool object
-//! nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region
-//! types, 0 inside), ties to the smaller id; none when the pool is empty (OSA = ISR = FVR = 0).
+//! **Association** of ô, by [`Association`]: under the *claim* protocol (the paper's, the
+//! default) the method's explicit `predicted_object_id` when it gives one; under the *rule*, and
+//! for a method that names no object, the candidate-pool object nearest to x_T by 2-D distance
+//! to its geometry (centre for cars, footprint polygon for region types, 0 inside), ties to the
+//! smaller id; none when the pool is empty (OSA = ISR = FVR = 0).
 
 use serde::{Deserialize, Serialize};
 
@@ -20,21 +22,39 @@ use crate::trajectories::MethodTrajectory;
 /// Success radius of every profile, metres.
 pub const SUCCESS_RADIUS_M: f64 = 20.0;
 
+/// CityNav's evaluators drop episodes whose teacher rollout has more steps than this.
+pub const CITYNAV_MAX_TEACHER_STEPS: usize = 500;
+
 /// Public evaluators disagree on distances; the profile is recorded in every result file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Profile {
-    /// RACO's paper and HETT: all distances in xy, SR = NE ≤ 20, OSR over the path, SPL.
+    /// RACO's paper and HETT (`multiagent/env.py`, `CityNavBatch._eval_item` / `eval_metrics`):
+    /// all distances in xy, SR = NE ≤ 20, OSR over the path, SPL with ℓ* from the trajectory's
+    /// first point; one pose per action step.
     #[default]
     #[serde(rename = "hett_2d")]
     Hett2d,
-    /// CityNav's MGP evaluator: xy, ≤ 20, no SPL.
+    /// CityNav's MGP evaluator (`gsamllavanav/evaluate.py::eval_goal_predictor`): xy, ≤ 20, no
+    /// SPL; episodes with a teacher rollout over 500 steps dropped.
     CitynavMgp,
-    /// CityNav's VLN-CE evaluator: NE and SR in 3-D with < 20 m, OSR in xy ≤ 20, SPL in 3-D.
+    /// CityNav's VLN-CE evaluator (`vlnce/evaluate.py::eval_policy`): NE and SR in 3-D with
+    /// < 20 m, OSR in xy ≤ 20, no SPL; episodes with a teacher rollout over 500 steps dropped.
     CitynavVlnce,
-    /// Everything in 3-D with ≤ 20 m.
+    /// Ours, no peer: everything in 3-D with ≤ 20 m, SPL in 3-D.
     #[serde(rename = "diagnostic_3d")]
     Diagnostic3d,
+}
+
+/// How a profile turns a trajectory into numbers, written into every result file.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Conventions {
+    /// The evaluator the profile follows (file and function), or "ours".
+    pub peer: String,
+    pub goal: String,
+    pub sampling: String,
+    pub shortest_path: String,
+    pub episode_filter: String,
 }
 
 impl Profile {
@@ -58,8 +78,101 @@ impl Profile {
         Profile::ALL.into_iter().find(|p| p.as_str() == s)
     }
 
+    /// Whether the profile's evaluator computes SPL (neither of CityNav's does).
     pub fn has_spl(self) -> bool {
-        !matches!(self, Profile::CitynavMgp)
+        matches!(self, Profile::Hett2d | Profile::Diagnostic3d)
+    }
+
+    /// Whether the evaluator sees one pose per action step (HETT's agent logs one per step of
+    /// up to `move_iteration` moves): a trajectory with `action_ends` is sampled at them.
+    pub fn per_action_step(self) -> bool {
+        matches!(self, Profile::Hett2d)
+    }
+
+    /// The most teacher-rollout steps an episode may have to be scored (CityNav's filter).
+    pub fn teacher_step_limit(self) -> Option<usize> {
+        match self {
+            Profile::CitynavMgp | Profile::CitynavVlnce => Some(CITYNAV_MAX_TEACHER_STEPS),
+            Profile::Hett2d | Profile::Diagnostic3d => None,
+        }
+    }
+
+    fn three_d(self) -> bool {
+        matches!(self, Profile::CitynavVlnce | Profile::Diagnostic3d)
+    }
+
+    pub fn conventions(self) -> Conventions {
+        let peer = match self {
+            Profile::Hett2d => "HETT multiagent/env.py CityNavBatch._eval_item / eval_metrics",
+            Profile::CitynavMgp => "CityNav gsamllavanav/evaluate.py eval_goal_predictor",
+            Profile::CitynavVlnce => "CityNav vlnce/evaluate.py eval_policy",
+            Profile::Diagnostic3d => "ours (no peer)",
+        };
+        let sampling = if self.per_action_step() {
+            "one pose per action step: the first point, the point ending each action step (action_ends), the last point; every point when the trajectory has no action_ends"
+        } else {
+            "every logged point"
+        };
+        let shortest_path = match self {
+            Profile::Hett2d => "xy distance from the trajectory's first point to the goal",
+            Profile::Diagnostic3d => {
+                "3-D distance from the trajectory's first point, taken at the altitude of the second (the descent to flight altitude is set, not flown), to the goal"
+            }
+            Profile::CitynavMgp | Profile::CitynavVlnce => "none (no SPL)",
+        };
+        let episode_filter = match self.teacher_step_limit() {
+            Some(n) => format!(
+                "episodes whose teacher rollout (the recorded human poses after the first) has more than {n} steps are not scored"
+            ),
+            None => "none".into(),
+        };
+        Conventions {
+            peer: peer.into(),
+            goal: "the target object's position (objects.json), not the record's target_positions"
+                .into(),
+            sampling: sampling.into(),
+            shortest_path: shortest_path.into(),
+            episode_filter,
+        }
+    }
+}
+
+/// Which object an episode's ô is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Association {
+    /// The paper's protocol: the method's `predicted_object_id` when it gives one, else the rule.
+    #[default]
+    Claim,
+    /// The post-hoc same-type rule for every episode, whatever the method claims (to compare
+    /// with methods that name no object).
+    Rule,
+}
+
+impl Association {
+    pub const ALL: [Association; 2] = [Association::Claim, Association::Rule];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Association::Claim => "claim",
+            Association::Rule => "rule",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Association> {
+        Association::ALL.into_iter().find(|a| a.as_str() == s)
+    }
+
+    /// The rule in words, for result files.
+    pub fn description(self) -> &'static str {
+        match self {
+            Association::Claim => {
+                "method's claim: predicted_object_id when given; else the candidate-pool object nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region types, 0 inside), ties to the smaller id; none if the pool is empty"
+            }
+            Association::Rule => {
+                "post-hoc rule (any predicted_object_id ignored): the candidate-pool object nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region types, 0 inside), ties to the smaller id; none if the pool is empty"
+            }
+        }
     }
 }
 
@@ -90,14 +203,16 @@ pub struct EpisodeMetrics {
     pub assoc_source: AssocSource,
     /// 2-D distance from x_T to the target's geometry (the quantity the zone thresholds).
     pub zone_distance_m: f64,
-    /// L and ℓ* of SPL, in the profile's dimension (xy for the 2-D profiles, 3-D otherwise).
+    /// L and ℓ* of SPL, in the profile's dimension (xy for the 2-D profiles, 3-D otherwise),
+    /// over the scored points.
     pub path_length_m: f64,
     pub shortest_path_m: f64,
     pub final_xyz: [f64; 3],
 }
 
+/// Length of the polyline; 0 (never −0) for fewer than two points.
 fn path_length(points: &[[f64; 3]], three_d: bool) -> f64 {
-    points
+    let total: f64 = points
         .windows(2)
         .map(|w| {
             if three_d {
@@ -106,32 +221,59 @@ fn path_length(points: &[[f64; 3]], three_d: bool) -> f64 {
                 xy_distance_m([w[0][0], w[0][1]], [w[1][0], w[1][1]])
             }
         })
-        .sum()
+        .sum();
+    // An empty f64 sum is −0.0.
+    total + 0.0
 }
 
 fn xy(p: [f64; 3]) -> [f64; 2] {
     [p[0], p[1]]
 }
 
+/// The candidate-pool object nearest to `p` (ties to the smaller id), with its distance.
+fn nearest_in_pool(rec: &LguviRecord, scene: &PreparedScene, p: [f64; 2]) -> Option<(f64, i64)> {
+    let mut best: Option<(f64, i64)> = None;
+    for &id in &rec.candidate_pool {
+        if let Some(o) = scene.get(id) {
+            let d = o.geometry_distance_m(p);
+            if best.is_none_or(|(bd, bid)| d < bd || (d == bd && id < bid)) {
+                best = Some((d, id));
+            }
+        }
+    }
+    best
+}
+
 /// Scores one episode. `traj.points` is non-empty (the trajectory parsers guarantee it).
 pub fn score_episode(
     profile: Profile,
+    association: Association,
     rec: &LguviRecord,
     scene: &PreparedScene,
     traj: &MethodTrajectory,
 ) -> EpisodeMetrics {
-    let g = rec.target_xyz;
-    let start = rec.start_xyz;
-    let points = &traj.points;
-    let x_t = points.last().copied().unwrap_or(start);
+    let target = &scene.objects[rec.target_index];
+    let g = [target.xy[0], target.xy[1], target.z];
+    let sampled = traj.scored_points(profile.per_action_step());
+    let points: &[[f64; 3]] = &sampled;
+    let x_t = points.last().copied().unwrap_or(rec.start_xyz);
     let d2 = |p: [f64; 3]| xy_distance_m(xy(p), xy(g));
     let d3 = |p: [f64; 3]| xyz_distance_m(p, g);
     let r = SUCCESS_RADIUS_M;
-    let three_d = matches!(profile, Profile::CitynavVlnce | Profile::Diagnostic3d);
+    let three_d = profile.three_d();
+    // ℓ* and L from the trajectory's first point; in 3-D that point is taken at the altitude
+    // of the second (every peer sets the flight altitude at the start instead of flying to it).
+    let first = match points {
+        [p0, p1, ..] if three_d => [p0[0], p0[1], p1[2]],
+        [p0, ..] => *p0,
+        [] => rec.start_xyz,
+    };
     let (l_star, path_len) = if three_d {
-        (xyz_distance_m(start, g), path_length(points, true))
+        let rest = points.get(1..).unwrap_or(&[]);
+        let first_leg = rest.first().map_or(0.0, |&p1| xyz_distance_m(first, p1));
+        (xyz_distance_m(first, g), first_leg + path_length(rest, true))
     } else {
-        (xy_distance_m(xy(start), xy(g)), path_length(points, false))
+        (xy_distance_m(xy(first), xy(g)), path_length(points, false))
     };
     let (ne_m, sr, osr) = match profile {
         Profile::Hett2d | Profile::CitynavMgp => {
@@ -152,7 +294,6 @@ pub fn score_episode(
         .then(|| f64::from(u8::from(sr)) * l_star / path_len.max(l_star).max(0.01));
 
     let p = xy(x_t);
-    let target = &scene.objects[rec.target_index];
     let zone_distance_m = match &rec.zone {
         Zone::CenterRadius { center_xy, .. } => xy_distance_m(*center_xy, p),
         Zone::ContourBuffer { .. } => target.geometry_distance_m(p),
@@ -162,31 +303,20 @@ pub fn score_episode(
     };
     let zone = zone_distance_m <= zone_radius;
 
-    let (assoc_object_id, assoc_distance_m, assoc_source) = match traj.predicted_object_id {
+    let claim = match association {
+        Association::Claim => traj.predicted_object_id,
+        Association::Rule => None,
+    };
+    let (assoc_object_id, assoc_distance_m, assoc_source) = match claim {
         Some(id) => (
             Some(id),
             scene.get(id).map(|o| o.geometry_distance_m(p)),
             AssocSource::Predicted,
         ),
-        None => {
-            let mut best: Option<(f64, i64)> = None;
-            for &id in &rec.candidate_pool {
-                if let Some(o) = scene.get(id) {
-                    let d = o.geometry_distance_m(p);
-                    let better = match best {
-                        None => true,
-                        Some((bd, bid)) => d < bd || (d == bd && id < bid),
-                    };
-                    if better {
-                        best = Some((d, id));
-                    }
-                }
-            }
-            match best {
-                Some((d, id)) => (Some(id), Some(d), AssocSource::Rule),
-                None => (None, None, AssocSource::None),
-            }
-        }
+        None => match nearest_in_pool(rec, scene, p) {
+            Some((d, id)) => (Some(id), Some(d), AssocSource::Rule),
+            None => (None, None, AssocSource::None),
+        },
     };
     let osa = assoc_object_id == Some(rec.object_id);
     let fvr = assoc_object_id.is_some_and(|id| rec.hard_distractors.contains(&id));
@@ -288,6 +418,7 @@ mod tests {
             points,
             predicted_object_id: pred,
             stage_boundaries: vec![],
+            action_ends: vec![],
         }
     }
 
@@ -296,8 +427,7 @@ mod tests {
         let s = scene();
         let rec = record(&s);
         // Straight flight from the start to 8 m past the neighbour: 80 m of path.
-        let m = score_episode(
-            Profile::Hett2d,
+        let m = score_episode(Profile::Hett2d, Association::Claim,
             &rec,
             &s,
             &traj(vec![[100.0, 0.0, 60.0], [20.0, 0.0, 50.0]], None),
@@ -309,8 +439,7 @@ mod tests {
             (m.assoc_object_id, m.osa, m.fvr, m.zone, m.isr),
             (Some(2), false, true, true, false)
         );
-        let m = score_episode(
-            Profile::Hett2d,
+        let m = score_episode(Profile::Hett2d, Association::Claim,
             &rec,
             &s,
             &traj(vec![[20.01, 0.0, 50.0]], Some(1)),
@@ -322,8 +451,7 @@ mod tests {
         assert_eq!(m.assoc_source, AssocSource::Predicted);
         assert_eq!(m.spl, Some(0.0));
         // Tie at 6 m between cars 1 and 2: the smaller id wins.
-        let m = score_episode(
-            Profile::Hett2d,
+        let m = score_episode(Profile::Hett2d, Association::Claim,
             &rec,
             &s,
             &traj(vec![[6.0, 0.0, 50.0]], None),
@@ -345,10 +473,10 @@ mod tests {
         let s = scene();
         let rec = record(&s);
         let t = traj(vec![[0.0, 0.0, 22.0]], None);
-        let vl = score_episode(Profile::CitynavVlnce, &rec, &s, &t);
+        let vl = score_episode(Profile::CitynavVlnce, Association::Claim, &rec, &s, &t);
         assert_eq!((vl.ne_m, vl.sr, vl.osr), (20.0, false, true));
-        let d3 = score_episode(Profile::Diagnostic3d, &rec, &s, &t);
+        let d3 = score_episode(Profile::Diagnostic3d, Association::Claim, &rec, &s, &t);
         assert_eq!((d3.sr, d3.osr), (true, true));
-        assert_eq!(score_episode(Profile::CitynavMgp, &rec, &s, &t).spl, None);
+        assert_eq!(score_episode(Profile::CitynavMgp, Association::Claim, &rec, &s, &t).spl, None);
     }
 }

@@ -103,6 +103,9 @@ fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), S
     Ok(())
 }
 
+/// Stage boundaries, action ends and the claimed object of the chosen run of one episode.
+type RunInfo = (Vec<usize>, Vec<usize>, Option<i64>);
+
 /// What the reader needs from a `raco.EpisodeInfo` message.
 #[derive(Deserialize)]
 struct InfoView {
@@ -114,6 +117,11 @@ struct InfoView {
 struct RunView {
     trajectory_topic: String,
     stage_boundaries: Vec<usize>,
+    /// Absent in recordings made before per-action-step scoring: every pose is scored then.
+    #[serde(default)]
+    action_ends: Vec<usize>,
+    #[serde(default)]
+    predicted_object_id: Option<i64>,
 }
 
 #[derive(Deserialize)]
@@ -262,7 +270,7 @@ pub fn parse_mcap_trajectories(
         Some(_) => {}
     }
     // Episodes by log time; each brings the stage boundaries of the chosen run.
-    let mut by_time: BTreeMap<u64, (EpisodeId, Vec<usize>, usize)> = BTreeMap::new();
+    let mut by_time: BTreeMap<u64, (EpisodeId, RunInfo, usize)> = BTreeMap::new();
     for (t, k, data) in &infos {
         let rec_err = |field: String, reason: String| TrajectoryError::Record {
             path: file.to_string(),
@@ -281,7 +289,7 @@ pub fn parse_mcap_trajectories(
             .runs
             .into_iter()
             .find(|r| r.trajectory_topic == topic)
-            .map(|r| r.stage_boundaries)
+            .map(|r| (r.stage_boundaries, r.action_ends, r.predicted_object_id))
             .unwrap_or_default();
         if let Some((prev, _, pk)) = by_time.insert(*t, (id.clone(), bounds, *k)) {
             return Err(TrajectoryError::Duplicate {
@@ -331,6 +339,7 @@ pub fn parse_mcap_trajectories(
             }
             points.push(xyz);
         }
+        let (bounds, action_ends, predicted_object_id) = bounds;
         if let Some(&b) = bounds.iter().find(|&&b| b > points.len()) {
             return Err(rec_err(
                 "stage_boundaries".into(),
@@ -340,10 +349,13 @@ pub fn parse_mcap_trajectories(
                 ),
             ));
         }
+        crate::trajectories::check_action_ends(action_ends, points.len())
+            .map_err(|(f, r)| rec_err(f, format!("{r} (raco.EpisodeInfo)")))?;
         let traj = MethodTrajectory {
             points,
-            predicted_object_id: None,
+            predicted_object_id: *predicted_object_id,
             stage_boundaries: bounds.clone(),
+            action_ends: action_ends.clone(),
         };
         if set.by_episode.insert(id.clone(), traj).is_some() {
             return Err(TrajectoryError::Duplicate {

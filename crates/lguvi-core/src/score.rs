@@ -8,13 +8,14 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::lguvi::{BuildConfig, BuildError, PreparedScenes, build_split};
-use crate::metrics::{EpisodeMetrics, Profile, score_episode};
+use crate::metrics::{Association, Conventions, EpisodeMetrics, Profile, score_episode};
 use crate::model::{Dataset, Split};
 use crate::stats::{Bootstrap, Summary, TypeBreakdown, aggregate, per_type};
 use crate::trajectories::TrajectorySet;
 
-/// The association rule, written into every result file so a reader need not look it up.
-pub const ASSOCIATION_RULE: &str = "predicted_object_id when given; else the candidate-pool object nearest to x_T by 2-D distance to its geometry (centre for cars, footprint polygon for region types, 0 inside), ties to the smaller id; none if the pool is empty";
+/// A record's `target_positions` and the object's `position` farther apart than this (3-D,
+/// metres) are counted in [`ScoreMeta::goal_position_mismatches`] and warned about.
+pub const GOAL_MISMATCH_WARN_M: f64 = 1.0;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreOptions {
@@ -23,6 +24,8 @@ pub struct ScoreOptions {
     pub bootstrap: Bootstrap,
     /// Score only the episodes that have a trajectory instead of refusing.
     pub allow_missing: bool,
+    /// The method's claim (default) or the post-hoc rule for ô.
+    pub association: Association,
 }
 
 impl Default for ScoreOptions {
@@ -32,6 +35,7 @@ impl Default for ScoreOptions {
             build: BuildConfig::default(),
             bootstrap: Bootstrap::default(),
             allow_missing: false,
+            association: Association::Claim,
         }
     }
 }
@@ -50,13 +54,23 @@ pub struct ScoreMeta {
     pub trajectory_format: String,
     pub build: BuildConfig,
     pub bootstrap: Bootstrap,
+    /// `claim` (the method's predicted_object_id where it gives one) or `rule`.
+    pub association: Association,
     pub association_rule: String,
+    /// How the profile turns trajectories into numbers (goal, sampling, ℓ*, episode filter).
+    pub conventions: Conventions,
     pub records_read: usize,
     pub marker_filtered: usize,
     pub bad_records_skipped: usize,
     pub episodes_evaluated: usize,
     pub missing_trajectories: usize,
     pub extra_trajectories: usize,
+    /// Episodes not scored because the profile's evaluator drops them (CityNav's 500-step
+    /// teacher filter).
+    pub profile_filtered: usize,
+    /// Scored episodes whose record's target position is more than 1 m from the object's
+    /// position (the goal the metrics use).
+    pub goal_position_mismatches: usize,
 }
 
 /// A result file (`raco-cli score --json`).
@@ -101,7 +115,20 @@ pub fn score_split(
         .splits
         .get(&split)
         .ok_or(ScoreError::SplitNotLoaded { split })?;
-    let all = &data.episodes;
+    // The profile's evaluator drops some episodes outright; they need no trajectory.
+    let kept: std::borrow::Cow<'_, [crate::model::Episode]> =
+        match opts.profile.teacher_step_limit() {
+            Some(limit) if data.episodes.iter().any(|e| teacher_steps(e) > limit) => data
+                .episodes
+                .iter()
+                .filter(|e| teacher_steps(e) <= limit)
+                .cloned()
+                .collect::<Vec<_>>()
+                .into(),
+            _ => std::borrow::Cow::Borrowed(data.episodes.as_slice()),
+        };
+    let profile_filtered = data.episodes.len() - kept.len();
+    let all: &[crate::model::Episode] = &kept;
     let missing: Vec<&crate::model::Episode> = all
         .iter()
         .filter(|e| !trajs.by_episode.contains_key(&e.id))
@@ -119,7 +146,7 @@ pub fn score_split(
     }
     // Usually every episode has a trajectory: borrow the split instead of copying it.
     let scored: std::borrow::Cow<'_, [crate::model::Episode]> = if missing.is_empty() {
-        std::borrow::Cow::Borrowed(all.as_slice())
+        std::borrow::Cow::Borrowed(all)
     } else {
         all.iter()
             .filter(|e| trajs.by_episode.contains_key(&e.id))
@@ -134,7 +161,7 @@ pub fn score_split(
         });
     }
     let ids: std::collections::BTreeSet<&crate::model::EpisodeId> =
-        all.iter().map(|e| &e.id).collect();
+        data.episodes.iter().map(|e| &e.id).collect();
     let extra = trajs.by_episode.keys().filter(|k| !ids.contains(k)).count();
     let records = build_split(scenes, &scored, &opts.build, false)?;
     let episodes: Vec<EpisodeMetrics> = records
@@ -144,9 +171,17 @@ pub fn score_split(
             // and `build_split` found each record's scene.
             let scene = &scenes.scenes[&rec.map_name];
             let traj = &trajs.by_episode[&rec.episode_id];
-            score_episode(opts.profile, rec, scene, traj)
+            score_episode(opts.profile, opts.association, rec, scene, traj)
         })
         .collect();
+    let goal_position_mismatches = records
+        .iter()
+        .filter(|rec| {
+            let o = &scenes.scenes[&rec.map_name].objects[rec.target_index];
+            crate::model::xyz_distance_m(rec.target_xyz, [o.xy[0], o.xy[1], o.z])
+                > GOAL_MISMATCH_WARN_M
+        })
+        .count();
     Ok(ScoreFile {
         meta: ScoreMeta {
             tool: "raco-cli".into(),
@@ -160,16 +195,25 @@ pub fn score_split(
             trajectory_format: trajs.format.to_string(),
             build: opts.build,
             bootstrap: opts.bootstrap,
-            association_rule: ASSOCIATION_RULE.into(),
+            association: opts.association,
+            association_rule: opts.association.description().into(),
+            conventions: opts.profile.conventions(),
             records_read: data.records_read,
             marker_filtered: data.marker_filtered,
             bad_records_skipped: data.issues.len(),
             episodes_evaluated: episodes.len(),
             missing_trajectories: missing.len(),
             extra_trajectories: extra,
+            profile_filtered,
+            goal_position_mismatches,
         },
         aggregate: aggregate(&episodes, opts.bootstrap),
         per_type: per_type(&episodes),
         episodes,
     })
+}
+
+/// Steps of an episode's teacher rollout: its recorded human poses after the first.
+pub fn teacher_steps(e: &crate::model::Episode) -> usize {
+    e.trajectory.len().saturating_sub(1)
 }

@@ -28,6 +28,59 @@ pub struct MethodTrajectory {
     /// The method's explicit object choice, when it makes one.
     pub predicted_object_id: Option<i64>,
     pub stage_boundaries: Vec<usize>,
+    /// Index of the point where each action step ended, non-decreasing and `< points.len()`;
+    /// empty when the trajectory is logged once per action step already (or has no steps).
+    pub action_ends: Vec<usize>,
+}
+
+impl MethodTrajectory {
+    /// A trajectory logged as it is scored (no finer poses to sample).
+    pub fn new(points: Vec<[f64; 3]>, predicted_object_id: Option<i64>) -> MethodTrajectory {
+        MethodTrajectory {
+            points,
+            predicted_object_id,
+            stage_boundaries: Vec::new(),
+            action_ends: Vec::new(),
+        }
+    }
+
+    /// The points an evaluator that logs one pose per action step sees: the first point, the
+    /// point at the end of each action step (repeats dropped), and the last point. Without
+    /// `action_ends` (or with `per_action_step` false) every point as logged.
+    pub fn scored_points(&self, per_action_step: bool) -> std::borrow::Cow<'_, [[f64; 3]]> {
+        if !per_action_step || self.action_ends.is_empty() {
+            return std::borrow::Cow::Borrowed(&self.points);
+        }
+        let last = self.points.len() - 1;
+        let mut idx: Vec<usize> = Vec::with_capacity(self.action_ends.len() + 2);
+        idx.push(0);
+        for &e in self.action_ends.iter().chain(std::iter::once(&last)) {
+            let e = e.min(last);
+            if idx.last() != Some(&e) {
+                idx.push(e);
+            }
+        }
+        std::borrow::Cow::Owned(idx.into_iter().map(|i| self.points[i]).collect())
+    }
+}
+
+/// Checks `action_ends` against a trajectory of `n` points: (field, reason) on error.
+pub fn check_action_ends(ends: &[usize], n: usize) -> Result<(), (String, String)> {
+    for (i, &e) in ends.iter().enumerate() {
+        if e >= n {
+            return Err((
+                format!("action_ends[{i}]"),
+                format!("index {e} is past the last of the {n} points"),
+            ));
+        }
+        if i > 0 && e < ends[i - 1] {
+            return Err((
+                format!("action_ends[{i}]"),
+                format!("index {e} is before the previous one ({})", ends[i - 1]),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Trajectories keyed by episode.
@@ -80,6 +133,8 @@ struct RawNative {
     predicted_object_id: Option<i64>,
     #[serde(default)]
     stage_boundaries: Vec<usize>,
+    #[serde(default)]
+    action_ends: Vec<usize>,
     #[serde(default)]
     #[allow(dead_code)]
     method: Option<String>,
@@ -246,6 +301,7 @@ fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, Traject
         })?;
         let id = parse_episode_id(&raw.episode_id).map_err(|r| rec_err("episode_id".into(), r))?;
         let points = points_from(&raw.trajectory, "trajectory").map_err(|(f, r)| rec_err(f, r))?;
+        check_action_ends(&raw.action_ends, points.len()).map_err(|(f, r)| rec_err(f, r))?;
         if let Some(prev) = first_line.insert(id.clone(), lineno) {
             return Err(TrajectoryError::Duplicate {
                 path: path.to_string(),
@@ -259,6 +315,7 @@ fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, Traject
                 points,
                 predicted_object_id: raw.predicted_object_id,
                 stage_boundaries: raw.stage_boundaries,
+                action_ends: raw.action_ends,
             },
         );
     }
@@ -333,14 +390,7 @@ fn parse_citynav_result(logs: &[u8], path: &str) -> Result<TrajectorySet, Trajec
                 episode: id.to_string(),
             });
         }
-        set.by_episode.insert(
-            id,
-            MethodTrajectory {
-                points,
-                predicted_object_id: None,
-                stage_boundaries: vec![],
-            },
-        );
+        set.by_episode.insert(id, MethodTrajectory::new(points, None));
     }
     Ok(set)
 }
@@ -358,14 +408,8 @@ pub fn teacher(episodes: &[Episode]) -> TrajectorySet {
         if let Some(m) = ep.marker_positions.last() {
             points.push(*m);
         }
-        set.by_episode.insert(
-            ep.id.clone(),
-            MethodTrajectory {
-                points,
-                predicted_object_id: None,
-                stage_boundaries: vec![],
-            },
-        );
+        set.by_episode
+            .insert(ep.id.clone(), MethodTrajectory::new(points, None));
     }
     set
 }

@@ -3,7 +3,7 @@
 //! thread count.
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScene, PreparedScenes, build_record};
-use lguvi_core::metrics::{Profile, score_episode};
+use lguvi_core::metrics::{Association, Profile, score_episode};
 use lguvi_core::model::{Episode, EpisodeId, ObjectType, Pose, Scene, SceneObject, Split};
 use lguvi_core::stats::{Bootstrap, aggregate};
 use lguvi_core::trajectories::MethodTrajectory;
@@ -107,8 +107,9 @@ fn run(case: &Case, profile: Profile) -> Vec<lguvi_core::metrics::EpisodeMetrics
                 points,
                 predicted_object_id: pred.map(|i| scene.objects[i].id),
                 stage_boundaries: vec![],
+                action_ends: vec![],
             };
-            score_episode(profile, &rec, &prepared, &traj)
+            score_episode(profile, Association::Claim, &rec, &prepared, &traj)
         })
         .collect()
 }
@@ -212,11 +213,7 @@ fn results_are_identical_at_any_thread_count() {
         ];
         set.by_episode.insert(
             ep.id.clone(),
-            MethodTrajectory {
-                points: vec![ep.start_pose().xyz, p],
-                predicted_object_id: None,
-                stage_boundaries: vec![],
-            },
+            MethodTrajectory::new(vec![ep.start_pose().xyz, p], None),
         );
     }
     let score = |threads: usize| {
