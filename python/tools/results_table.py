@@ -43,6 +43,8 @@ def render(report: dict) -> str:
     for key in TABLES:
         t = report["tables"][key]
         out += ["", f"**{t['title']}**", "", markdown(t)]
+        if t.get("note"):
+            out += ["", f"*{t['note']}*"]
     return "\n".join(out)
 
 

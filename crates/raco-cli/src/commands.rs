@@ -8,7 +8,7 @@ use clap::Args;
 use serde::Serialize;
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split, contour_report};
-use lguvi_core::metrics::Profile;
+use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Dataset, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
 use lguvi_core::source::write_atomic;
@@ -34,10 +34,37 @@ fn parse_split(s: &str) -> Result<Split, String> {
     })
 }
 
+pub fn parse_association(s: &str) -> Result<Association, String> {
+    Association::parse(s).ok_or_else(|| format!("unknown association `{s}` (claim, rule)"))
+}
+
 fn parse_profile(s: &str) -> Result<Profile, String> {
     Profile::parse(s).ok_or_else(|| {
         format!("unknown profile `{s}` (hett_2d, citynav_mgp, citynav_vlnce, diagnostic_3d)")
     })
+}
+
+/// Warns about the episodes a profile dropped and the goals whose two sources disagree.
+pub fn warn_profile_counts(f: &ScoreFile) {
+    let m = &f.meta;
+    if m.profile_filtered > 0 {
+        log::warn!(
+            "{} episodes of {} not scored: profile {} drops episodes whose teacher rollout has more than {} steps",
+            m.profile_filtered,
+            m.split,
+            m.profile.as_str(),
+            m.profile.teacher_step_limit().unwrap_or(0)
+        );
+    }
+    if m.goal_position_mismatches > 0 {
+        log::warn!(
+            "{} of {} episodes of {}: the record's target position is more than {} m from the object's position; the metrics use the object's position",
+            m.goal_position_mismatches,
+            m.episodes_evaluated,
+            m.split,
+            lguvi_core::score::GOAL_MISMATCH_WARN_M
+        );
+    }
 }
 
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
@@ -218,6 +245,10 @@ pub struct ScoreArgs {
     method: Option<String>,
     #[arg(long, default_value = "hett_2d", value_parser = parse_profile)]
     profile: Profile,
+    /// How ô is found: `claim` (the method's predicted_object_id where it gives one, else the
+    /// rule; the paper's protocol) or `rule` (the post-hoc same-type rule for every episode).
+    #[arg(long, default_value = "claim", value_parser = parse_association)]
+    association: Association,
     /// Write the result file (provenance, meta, aggregates, per-type, per-episode records).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -259,9 +290,11 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
             seed: a.bootstrap_seed,
         },
         allow_missing: a.allow_missing,
+        association: a.association,
     };
     let scenes = PreparedScenes::new(&ds);
     let result = score_split(&ds, &scenes, a.split, &trajs, &method, &opts)?;
+    warn_profile_counts(&result);
     if result.meta.extra_trajectories > 0 {
         log::warn!(
             "{} trajectories are for episodes not in {} (ignored)",

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use lguvi_core::lguvi::PreparedScenes;
-use lguvi_core::metrics::{METRICS, Profile};
+use lguvi_core::metrics::{Association, METRICS, Profile};
 use lguvi_core::model::{Dataset, EpisodeId, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
 use lguvi_core::source::{FileSource, write_atomic};
@@ -29,8 +29,50 @@ use raco_runtime::world::{CoarseMode, SimulatedBackbone, load_world_files};
 
 use crate::{BuildArgs, DataArgs, data, table};
 
-/// The bundle `eval` uses when none is named: the committed one, from the repository root.
-pub const DEFAULT_BUNDLE: &str = "models/embedded";
+/// The environment variable naming the bundle to use when `--bundle` is not given.
+pub const BUNDLE_ENV: &str = "RACO_BUNDLE";
+
+/// The committed bundle of the repository this binary was built from.
+pub const REPO_BUNDLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/embedded");
+
+/// Where the bundle comes from when none is named, with the name results show for it:
+/// `$RACO_BUNDLE`, then the committed bundle of the repository the binary was built from (shown
+/// as `models/embedded`, so that result files do not depend on where the checkout lies); never
+/// the current directory. `Ok(None)` when neither exists; an error when `$RACO_BUNDLE` names a
+/// folder without a manifest.
+pub fn default_bundle() -> anyhow::Result<Option<(PathBuf, String)>> {
+    if let Some(v) = std::env::var_os(BUNDLE_ENV).filter(|v| !v.is_empty()) {
+        let d = PathBuf::from(v);
+        if !d.join("manifest.json").is_file() {
+            bail!(
+                "{BUNDLE_ENV}={} is not a model bundle (no manifest.json there)",
+                d.display()
+            );
+        }
+        let label = d.display().to_string();
+        return Ok(Some((d, label)));
+    }
+    let repo = Path::new(REPO_BUNDLE);
+    Ok(repo
+        .join("manifest.json")
+        .is_file()
+        .then(|| (repo.to_path_buf(), "models/embedded".to_string())))
+}
+
+/// The refusal for a variant that needs models when no bundle is loaded.
+pub fn needs_bundle_error(variant: Variant, no_bundle: bool) -> anyhow::Error {
+    let why = if no_bundle {
+        "--no-bundle was given".to_string()
+    } else {
+        format!(
+            "none was found (no --bundle, {BUNDLE_ENV} unset, no models/embedded in the repository this binary was built from)"
+        )
+    };
+    anyhow::anyhow!(
+        "variant {} needs a model bundle and {why}: pass --bundle DIR or set {BUNDLE_ENV}=DIR (train one with `python -m raco_training fit`); without a bundle only base, nearest-type and nearest-type+geometry-terminal run",
+        variant.as_str()
+    )
+}
 
 fn parse_split(s: &str) -> Result<Split, String> {
     Split::parse(s).ok_or_else(|| {
@@ -52,8 +94,8 @@ pub struct RuntimeArgs {
     pub data: DataArgs,
     #[command(flatten)]
     pub build: BuildArgs,
-    /// Model bundle folder (manifest.json + ONNX files). Default: models/embedded when it
-    /// exists in the current directory.
+    /// Model bundle folder (manifest.json + ONNX files). Default: $RACO_BUNDLE, else the
+    /// committed models/embedded of the repository this binary was built from.
     #[arg(long, value_name = "DIR")]
     pub bundle: Option<PathBuf>,
     /// Run without any bundle (only the model-free variants).
@@ -139,6 +181,9 @@ fn unreachable_backbone() -> &'static dyn Backbone {
     EMPTY.get_or_init(ReplayBackbone::default)
 }
 
+/// The bundle note of a run with `--no-bundle`.
+pub const NO_BUNDLE: &str = "no model bundle (--no-bundle)";
+
 pub fn setup(a: &RuntimeArgs) -> anyhow::Result<Setup> {
     setup_with(a, true)
 }
@@ -175,19 +220,16 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     };
     let bundle_dir = match (&a.bundle, a.no_bundle) {
         (_, true) => None,
-        (Some(d), _) => Some(d.clone()),
-        (None, false) => {
-            let d = PathBuf::from(DEFAULT_BUNDLE);
-            d.join("manifest.json").is_file().then_some(d)
-        }
+        (Some(d), _) => Some((d.clone(), d.display().to_string())),
+        (None, false) => default_bundle()?,
     };
     let (models, bundle_note) = match bundle_dir {
-        Some(d) => {
+        Some((d, label)) => {
             let m = LoadedModels::open(&d, image_dim, require_all_models)?;
-            let note = format!("bundle {}", d.display());
-            (Some(m), note)
+            (Some(m), format!("bundle {label}"))
         }
-        None => (None, "no model bundle".to_string()),
+        None if a.no_bundle => (None, NO_BUNDLE.to_string()),
+        None => (None, "no model bundle found".to_string()),
     };
     let scenes = PreparedScenes::new(&ds);
     Ok(Setup {
@@ -223,10 +265,7 @@ pub fn run_variant(
 ) -> anyhow::Result<Vec<(EpisodeId, EpisodeRun)>> {
     let models = s.models.as_ref().map(LoadedModels::models);
     if variant.needs_models() && models.is_none() {
-        bail!(
-            "variant {} needs a model bundle (--bundle DIR; train one with `python -m raco_training fit`); without one only base, nearest-type and nearest-type+geometry-terminal run",
-            variant.as_str()
-        );
+        return Err(needs_bundle_error(variant, s.bundle_note == NO_BUNDLE));
     }
     let n = s.ds.splits.get(&split).map_or(0, |e| e.episodes.len());
     let pb = progress(n, variant.as_str());
@@ -260,6 +299,7 @@ fn score(
     trajs: &TrajectorySet,
     method: &str,
     a: &EvalArgs,
+    association: Association,
 ) -> anyhow::Result<ScoreFile> {
     let opts = ScoreOptions {
         profile: Profile::Hett2d,
@@ -269,6 +309,7 @@ fn score(
             seed: a.bootstrap_seed,
         },
         allow_missing: false,
+        association,
     };
     Ok(score_split(&s.ds, &s.scenes, split, trajs, method, &opts)?)
 }
@@ -284,12 +325,13 @@ pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet 
             .iter()
             .filter_map(|e| {
                 let v = s.world.get(&e.id.map_name)?;
+                let (points, action_ends) =
+                    random_flight(&RuntimeEpisode::from_episode(e), v, seed);
                 Some((
                     e.id.clone(),
                     MethodTrajectory {
-                        points: random_flight(&RuntimeEpisode::from_episode(e), v, seed),
-                        predicted_object_id: None,
-                        stage_boundaries: Vec::new(),
+                        action_ends,
+                        ..MethodTrajectory::new(points, None)
                     },
                 ))
             })
@@ -404,19 +446,28 @@ struct EvalMeta<'a> {
 struct EvalOut<'a> {
     meta: EvalMeta<'a>,
     coarse_modes: Option<CoarseModes>,
+    claims: raco_runtime::eval::ClaimCounts,
     trigger_rates: TriggerRates,
     path_change_vs_base: PathChange,
     diagnosis_base: Diagnosis,
     diagnosis_variant: Diagnosis,
+    /// `variant` is scored under the claim protocol (RACO's predicted_object_id where it names
+    /// one), `variant_rule` under the post-hoc rule; each file's meta says which.
     scores: BTreeMap<&'a str, &'a ScoreFile>,
+    /// variant (claim) − base.
     paired_vs_base: BTreeMap<String, lguvi_core::stats::PairedDelta>,
+    /// variant (rule) − base.
+    paired_vs_base_rule: BTreeMap<String, lguvi_core::stats::PairedDelta>,
 }
 
 #[derive(Serialize)]
 struct RunLine<'a> {
     episode_id: String,
     trajectory: &'a [[f64; 3]],
+    /// RACO's claimed object (null where no correction acted): `score` uses it by default.
+    predicted_object_id: Option<i64>,
     stage_boundaries: &'a [usize],
+    action_ends: &'a [usize],
     /// The decisions, carried in the native format's free `extra` field.
     extra: &'a EpisodeRun,
 }
@@ -434,7 +485,9 @@ pub fn write_runs(
             &RunLine {
                 episode_id: id.to_string(),
                 trajectory: &r.trajectory,
+                predicted_object_id: r.predicted_object_id,
                 stage_boundaries: &r.stage_boundaries,
+                action_ends: &r.action_ends,
                 extra: r,
             },
         )?;
@@ -449,19 +502,10 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let s = setup(&a.rt)?;
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
-    let mut variant = a.variant;
+    // A variant that cannot run is refused, never replaced by another.
+    let variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
-        if variant == Variant::Full && a.rt.bundle.is_none() {
-            log::warn!(
-                "no model bundle ({DEFAULT_BUNDLE} not found, no --bundle): running the model-free variants only (base, nearest-type+geometry-terminal)"
-            );
-            variant = Variant::NearestTypeGeometryTerminal;
-        } else {
-            bail!(
-                "variant {} needs a model bundle (--bundle DIR); without one only base, nearest-type and nearest-type+geometry-terminal run",
-                variant.as_str()
-            );
-        }
+        return Err(needs_bundle_error(variant, a.rt.no_bundle));
     }
     let t0 = std::time::Instant::now();
     let backbone = s.backbone();
@@ -489,23 +533,31 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     }
     let random_seed = 0;
     let eps = &s.ds.splits[&split].episodes;
+    let claim = Association::Claim;
     let f_random = score(
         &s,
         split,
         &random_trajectories(&s, split, random_seed),
         "random",
         a,
+        claim,
     )?;
-    let f_teacher = score(&s, split, &teacher(eps), "teacher", a)?;
-    let f_base = score(&s, split, &trajectories(&base, "base"), "raco-base", a)?;
+    let f_teacher = score(&s, split, &teacher(eps), "teacher", a, claim)?;
+    // The base names no object: its ô follows the rule under either protocol.
+    let f_base = score(&s, split, &trajectories(&base, "base"), "raco-base", a, claim)?;
     let vname = format!("raco-{}", variant.as_str());
-    let f_var = score(&s, split, &trajectories(&runs, &vname), &vname, a)?;
+    let var_trajs = trajectories(&runs, &vname);
+    let f_var = score(&s, split, &var_trajs, &vname, a, claim)?;
+    let f_var_rule = score(&s, split, &var_trajs, &vname, a, Association::Rule)?;
+    crate::commands::warn_profile_counts(&f_var);
     let boot = Bootstrap {
         samples: a.bootstrap.max(1),
         seed: a.bootstrap_seed,
     };
     let deltas = paired(&f_base.episodes, &f_var.episodes, boot);
+    let deltas_rule = paired(&f_base.episodes, &f_var_rule.episodes, boot);
     let rates = trigger_rates(&runs);
+    let claims = raco_runtime::eval::claim_counts(&runs);
     let pc = path_change(&f_base.episodes, &f_var.episodes);
     let d_base = diagnose(&f_base.episodes);
     let d_var = diagnose(&f_var.episodes);
@@ -521,6 +573,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     scores.insert("teacher", &f_teacher);
     scores.insert("base", &f_base);
     scores.insert("variant", &f_var);
+    scores.insert("variant_rule", &f_var_rule);
     let out = EvalOut {
         meta: EvalMeta {
             tool: "raco-cli",
@@ -540,12 +593,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             bootstrap: boot,
         },
         coarse_modes: modes.clone(),
+        claims,
         trigger_rates: rates,
         path_change_vs_base: pc,
         diagnosis_base: d_base.clone(),
         diagnosis_variant: d_var.clone(),
         scores,
         paired_vs_base: deltas.clone(),
+        paired_vs_base_rule: deltas_rule.clone(),
     };
     if let Some(p) = &a.record {
         let t = std::time::Instant::now();
@@ -592,13 +647,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         ("Human (teacher)".to_string(), &f_teacher),
         ("RACO-Base".to_string(), &f_base),
         (format!("RACO ({})", variant.as_str()), &f_var),
+        (format!("RACO ({}) [rule]", variant.as_str()), &f_var_rule),
     ];
     println!();
     print!(
         "{}",
         main_table(
             "Main results (paper Table 2, hett_2d)",
-            &rows,
+            &rows[..4],
             &METRICS[..4]
         )
     );
@@ -606,15 +662,33 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     print!(
         "{}",
         main_table(
-            "Inspection diagnostics (paper Table 3)",
+            "Inspection diagnostics (paper Table 3; ô by RACO's claim, [rule]: by the post-hoc rule)",
             &rows[2..],
             &METRICS[4..]
         )
+    );
+    println!(
+        "RACO names an object in {} of {} episodes (terminal {}, boundary {}, pre-stage {}); elsewhere ô follows the rule",
+        claims.named,
+        claims.episodes,
+        claims.terminal,
+        claims.boundary,
+        claims.pre
     );
     println!();
     print!(
         "{}",
         table::compare_table("raco-base", &vname, f_var.episodes.len(), &deltas)
+    );
+    println!();
+    print!(
+        "{}",
+        table::compare_table(
+            "raco-base",
+            &format!("{vname} [rule]"),
+            f_var_rule.episodes.len(),
+            &deltas_rule
+        )
     );
     println!();
     println!(

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use lguvi_core::lguvi::{Zone, build_record, build_split};
-use lguvi_core::metrics::{EpisodeMetrics, METRICS, Profile};
+use lguvi_core::metrics::{Association, EpisodeMetrics, METRICS, Profile};
 use lguvi_core::model::{ObjectType, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
 use lguvi_core::source::write_atomic;
@@ -95,7 +95,10 @@ struct CachedRun {
     seconds: f64,
     triggers: Triggers,
     decisions: Vec<Decision>,
+    /// Under the claim protocol (RACO's predicted_object_id where it names one).
     score: ScoreFile,
+    /// Under the post-hoc association rule.
+    score_rule: ScoreFile,
 }
 
 struct Ctx<'a> {
@@ -120,12 +123,14 @@ fn score(
     split: Split,
     t: &TrajectorySet,
     method: &str,
+    association: Association,
 ) -> anyhow::Result<ScoreFile> {
     let opts = ScoreOptions {
         profile: Profile::Hett2d,
         build: crate::commands::build_config(&ctx.a.rt.build),
         bootstrap: boot(ctx.a),
         allow_missing: false,
+        association,
     };
     Ok(score_split(
         &ctx.s.ds,
@@ -241,7 +246,9 @@ impl Ctx<'_> {
         )?;
         pb.finish_and_clear();
         let method = format!("raco-{}", variant.as_str());
-        let sc = score(self, split, &trajectories(&runs, &method), &method)?;
+        let trajs = trajectories(&runs, &method);
+        let sc = score(self, split, &trajs, &method, Association::Claim)?;
+        let sc_rule = score(self, split, &trajs, &method, Association::Rule)?;
         let tr = trigger_rates(&runs);
         // Trajectories only where Fig. 3 draws them.
         let keep = split == Split::ValUnseen
@@ -280,6 +287,7 @@ impl Ctx<'_> {
             },
             decisions,
             score: sc,
+            score_rule: sc_rule,
         };
         let bytes = serde_json::to_vec(&run).context("serialising a cache entry")?;
         write_atomic(&path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
@@ -292,6 +300,13 @@ impl Ctx<'_> {
         self.runs
             .get(&(split, v.as_str(), p))
             .map_or(&[], |r| r.score.episodes.as_slice())
+    }
+
+    /// [`Ctx::eps`] under the post-hoc association rule.
+    fn eps_rule(&self, split: Split, v: Variant, p: &'static str) -> &[EpisodeMetrics] {
+        self.runs
+            .get(&(split, v.as_str(), p))
+            .map_or(&[], |r| r.score_rule.episodes.as_slice())
     }
 }
 
@@ -410,8 +425,8 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     let mut reference = BTreeMap::new();
     for sp in MAIN_SPLITS {
         let eps = &ctx.s.ds.splits[&sp].episodes;
-        let r = score(&ctx, sp, &random_trajectories(&ctx.s, sp, 0), "random")?;
-        let t = score(&ctx, sp, &teacher(eps), "teacher")?;
+        let r = score(&ctx, sp, &random_trajectories(&ctx.s, sp, 0), "random", Association::Claim)?;
+        let t = score(&ctx, sp, &teacher(eps), "teacher", Association::Claim)?;
         reference.insert(sp, (r, t));
     }
     let sections = build_sections(&ctx, &reference)?;
@@ -529,6 +544,13 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
             b,
         )
     };
+    let pair_rule = |sp: Split, v: Variant| {
+        paired(
+            ctx.eps(sp, Variant::Base, "none"),
+            ctx.eps_rule(sp, v, "none"),
+            b,
+        )
+    };
     let mut out = Vec::new();
 
     // Table 1.
@@ -598,7 +620,7 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
         "main_deltas",
         "Paired differences RACO (full) − RACO-Base [95% CI]",
         &dh_ref,
-        "Paired bootstrap over episodes; NE in metres, the rest in points.",
+        "Paired bootstrap over episodes; NE in metres, the rest in points. OSA, ISR and FVR by RACO's claim (Table 3 gives them by the rule too).",
     );
     for sp in MAIN_SPLITS {
         let d = pair(sp, Variant::Full);
@@ -629,21 +651,26 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
             "ΔISR vs base",
             "ΔFVR vs base",
         ],
-        "In %; Δ paired against RACO-Base with the 95% interval.",
+        "In %; Δ paired against RACO-Base with the 95% interval. ô: [claim] RACO's predicted_object_id where it names one (the paper's protocol; elsewhere the rule), [rule] the post-hoc same-type rule for every episode. RACO-Base names no object, so its ô is the rule's under both.",
     );
     for sp in MAIN_SPLITS {
         let d = pair(sp, Variant::Full);
-        for (name, v) in [("RACO-Base", Variant::Base), ("RACO (full)", Variant::Full)] {
-            let f = &run(sp, v, "none")?.score;
+        let d_rule = pair_rule(sp, Variant::Full);
+        let rows: [(&str, Option<&BTreeMap<String, PairedDelta>>); 3] = [
+            ("RACO-Base", None),
+            ("RACO (full) [claim]", Some(&d)),
+            ("RACO (full) [rule]", Some(&d_rule)),
+        ];
+        for (k, (name, deltas)) in rows.into_iter().enumerate() {
+            let r = run(sp, if k == 0 { Variant::Base } else { Variant::Full }, "none")?;
+            let f = if k == 2 { &r.score_rule } else { &r.score };
             let mut row = vec![sp.to_string(), name.to_string()];
             row.extend(METRICS[4..].iter().map(|m| val(f, m)));
-            row.extend(METRICS[4..].iter().map(|m| {
-                if v == Variant::Base {
-                    String::new()
-                } else {
-                    delta(&d, m)
-                }
-            }));
+            row.extend(
+                METRICS[4..]
+                    .iter()
+                    .map(|m| deltas.map_or_else(String::new, |d| delta(d, m))),
+            );
             t3.push(row);
         }
     }
@@ -675,7 +702,7 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
         "ablation",
         "Table 5: module ablation",
         &h5r,
-        "NE in metres, the rest in %.",
+        "NE in metres, the rest in %; FVR by RACO's claim (its predicted_object_id where it names one).",
     );
     let mut t5d = Table::new(
         "ablation_deltas",

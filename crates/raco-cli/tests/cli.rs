@@ -297,7 +297,9 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
         "Human (teacher)",
         "RACO-Base",
         "RACO (nearest-type+geometry-terminal)",
-        "Inspection diagnostics (paper Table 3)",
+        "Inspection diagnostics (paper Table 3; ô by RACO's claim",
+        "RACO (nearest-type+geometry-terminal) [rule]",
+        "RACO names an object in",
         "trigger rates (S5): pre-stage",
         "path length vs base",
         "failure diagnosis (Fig. 1), RACO-Base",
@@ -314,6 +316,25 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
             .is_some_and(|h| h.len() == 64)
     );
     assert!(v["scores"]["variant"]["aggregate"]["SR"]["mean"].is_number());
+    // Both association protocols, each labelled in its file.
+    assert_eq!(v["scores"]["variant"]["meta"]["association"], "claim");
+    assert_eq!(v["scores"]["variant_rule"]["meta"]["association"], "rule");
+    assert!(v["paired_vs_base_rule"]["FVR"]["delta"].is_number());
+    let named = v["claims"]["named"].as_u64().expect("claims");
+    assert!(named > 0, "the heuristic acts on some episodes");
+    // The runs name the claimed object and the action-step ends.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&runs)
+        .expect("runs")
+        .lines()
+        .skip(1)
+        .map(|l| serde_json::from_str(l).expect("line"))
+        .collect();
+    let with_claim = lines
+        .iter()
+        .filter(|l| l["predicted_object_id"].is_i64())
+        .count();
+    assert_eq!(with_claim as u64, named);
+    assert!(lines.iter().all(|l| l["action_ends"].is_array()));
     // The same bytes at one thread, and the runs file scores back through `score`.
     let one = run(&args, Some("1"));
     assert!(one.status.success());
@@ -329,13 +350,117 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
         "--method",
         "heuristic",
     ]);
-    let sr_eval = v["scores"]["variant"]["aggregate"]["SR"]["mean"]
-        .as_f64()
-        .expect("SR");
-    assert!(
-        scored.contains(&format!("{:.2}", sr_eval * 100.0)),
-        "{scored}"
+    for m in ["SR", "OSR", "SPL", "OSA", "FVR"] {
+        let v_eval = v["scores"]["variant"]["aggregate"][m]["mean"]
+            .as_f64()
+            .expect("metric");
+        assert!(
+            scored.contains(&format!("{:.2}", v_eval * 100.0)),
+            "{m} {v_eval} not in {scored}"
+        );
+    }
+    // Under the rule the runs file gives eval's rule scores.
+    let scored_rule = ok(&[
+        "score",
+        "--split",
+        "val_unseen",
+        "--embedded-scale",
+        "0.03",
+        "--trajectories",
+        s(&runs),
+        "--association",
+        "rule",
+        "--format",
+        "json",
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&scored_rule).expect("json");
+    assert_eq!(
+        r["aggregate"]["FVR"]["mean"],
+        v["scores"]["variant_rule"]["aggregate"]["FVR"]["mean"]
     );
+    assert_eq!(r["meta"]["association"], "rule");
+}
+
+#[test]
+fn eval_never_substitutes_a_variant() {
+    // The default variant (full) with --no-bundle: refused, not replaced by a heuristic.
+    for args in [
+        vec!["eval", "--split", "val_seen", "--no-bundle"],
+        vec!["eval", "--split", "val_seen", "--no-bundle", "--variant", "full"],
+    ] {
+        let mut all = args.clone();
+        all.extend(["--embedded-scale", "0.03"]);
+        let out = run(&all, None);
+        assert_eq!(out.status.code(), Some(1), "{all:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("variant full needs a model bundle and --no-bundle was given")
+                && err.contains("--bundle DIR or set RACO_BUNDLE=DIR"),
+            "{err}"
+        );
+        assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
+        assert!(out.stdout.is_empty());
+    }
+    // The same through a config file.
+    let dir = tempfile::tempdir().expect("tmp");
+    let cfg = dir.path().join("run.toml");
+    std::fs::write(&cfg, "[eval]\nno-bundle = true\nsplit = \"val_seen\"\n").expect("cfg");
+    let out = run(
+        &["--config", s(&cfg), "eval", "--embedded-scale", "0.03"],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs a model bundle"));
+    // $RACO_BUNDLE naming a folder that is no bundle is an error naming the variable.
+    let out = cli()
+        .args(["eval", "--split", "val_seen", "--embedded-scale", "0.03"])
+        .env("RACO_BUNDLE", dir.path())
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("RACO_BUNDLE=") && err.contains("no manifest.json"), "{err}");
+}
+
+#[test]
+fn eval_finds_the_bundle_outside_the_repository_root() {
+    // Run from an unrelated directory: the committed bundle is found from the build's source
+    // path (not the current directory) and full RACO runs.
+    let dir = tempfile::tempdir().expect("tmp");
+    let args = [
+        "eval",
+        "--split",
+        "val_seen",
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "20",
+    ];
+    let out = cli()
+        .args(args)
+        .current_dir(dir.path())
+        .env_remove("RACO_BUNDLE")
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("RACO (full)") && text.contains("models/embedded"), "{text}");
+    // $RACO_BUNDLE wins over the repository's bundle.
+    let copy = dir.path().join("b");
+    std::fs::create_dir(&copy).expect("mkdir");
+    for e in std::fs::read_dir(repo().join("models/embedded")).expect("bundle") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), copy.join(e.file_name())).expect("copy");
+    }
+    let out = cli()
+        .args(args)
+        .current_dir(dir.path())
+        .env("RACO_BUNDLE", &copy)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text2 = String::from_utf8_lossy(&out.stdout);
+    assert!(text2.contains(&format!("bundle {}", copy.display())), "{text2}");
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split};
 use lguvi_core::loader::{BadRecordPolicy, LoadOptions, load_dataset};
-use lguvi_core::metrics::Profile;
+use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Dataset, Episode, EpisodeId, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
 use lguvi_core::source::{DirSource, FileSource, paths};
@@ -168,7 +168,7 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
     for (k, v) in d.iter() {
         let id = episode_key(&k)?;
         let what = format!("trajectory of episode {id}");
-        let (points, predicted, stages) = if let Ok(entry) = v.cast::<PyDict>() {
+        let (points, predicted, stages, ends) = if let Ok(entry) = v.cast::<PyDict>() {
             for key in entry.keys() {
                 let key: String = key.extract().unwrap_or_default();
                 if !matches!(
@@ -199,10 +199,20 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                 })?,
                 _ => Vec::new(),
             };
-            (trajectory_points(&t, &what)?, predicted, stages)
+            let ends = match entry.get_item("action_ends")? {
+                Some(s) if !s.is_none() => s.extract::<Vec<usize>>().map_err(|_| {
+                    Error::input(format!(
+                        "{what}, field `action_ends`: expected a list of indices"
+                    ))
+                })?,
+                _ => Vec::new(),
+            };
+            (trajectory_points(&t, &what)?, predicted, stages, ends)
         } else {
-            (trajectory_points(&v, &what)?, None, Vec::new())
+            (trajectory_points(&v, &what)?, None, Vec::new(), Vec::new())
         };
+        lguvi_core::trajectories::check_action_ends(&ends, points.len())
+            .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
         if set
             .by_episode
             .insert(
@@ -211,6 +221,7 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                     points,
                     predicted_object_id: predicted,
                     stage_boundaries: stages,
+                    action_ends: ends,
                 },
             )
             .is_some()
@@ -441,9 +452,11 @@ impl PyDataset {
 
     /// Scores a method on a split. `trajectories` is a dict keyed by episode id (tuple repr
     /// string or tuple) whose values are `{"trajectory": (n, 3) array or list of points,
-    /// "predicted_object_id": int | None}` or the points alone, or a path to a native JSONL
-    /// or CityNav result JSON file. Returns the result file (meta, aggregate, per_type,
-    /// episodes) as a dict.
+    /// "predicted_object_id": int | None, "action_ends": [int] (optional)}` or the points
+    /// alone, or a path to a native JSONL or CityNav result JSON file. `association` is
+    /// `"claim"` (the method's predicted_object_id where given; the paper's protocol) or
+    /// `"rule"` (the post-hoc same-type rule for every episode). Returns the result file (meta,
+    /// aggregate, per_type, episodes) as a dict.
     ///
     /// ```python
     /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
@@ -455,7 +468,7 @@ impl PyDataset {
     /// (1.0, 'straight-to-target')
     ///
     /// ```
-    #[pyo3(signature = (split, trajectories, method = None, profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, allow_missing = false, pool_seed = 0, max_hard_distractors = 15))]
+    #[pyo3(signature = (split, trajectories, method = None, profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, allow_missing = false, pool_seed = 0, max_hard_distractors = 15, association = "claim"))]
     #[allow(clippy::too_many_arguments)]
     fn score<'py>(
         &self,
@@ -469,9 +482,15 @@ impl PyDataset {
         allow_missing: bool,
         pool_seed: u64,
         max_hard_distractors: usize,
+        association: &str,
     ) -> Result<Bound<'py, PyAny>> {
         let (s, _) = self.split_episodes(split)?;
         let profile = parse_profile(profile)?;
+        let association = Association::parse(association).ok_or_else(|| {
+            Error::input(format!(
+                "unknown association `{association}` (claim, rule)"
+            ))
+        })?;
         let (set, default_method) = if let Ok(d) = trajectories.cast::<PyDict>() {
             (trajectories_from_dict(d)?, "python".to_string())
         } else if let Ok(p) = trajectories.extract::<PathBuf>() {
@@ -493,6 +512,7 @@ impl PyDataset {
                 seed: bootstrap_seed,
             },
             allow_missing,
+            association,
         };
         let method = method.unwrap_or(default_method);
         let f = py.detach(|| self.score_file(s, &set, &method, &opts))?;

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use lguvi_core::lguvi::BuildConfig;
-use lguvi_core::metrics::Profile;
+use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Episode, EpisodeId, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions};
 use lguvi_core::source::write_atomic;
@@ -19,7 +19,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use raco_runtime::backbone::{Backbone, ReplayBackbone};
 use raco_runtime::eval::{
-    Perturbation, diagnose, path_change, run_split, runtime_scenes, trajectories, trigger_rates,
+    Perturbation, claim_counts, diagnose, path_change, run_split, runtime_scenes, trajectories,
+    trigger_rates,
 };
 use raco_runtime::features;
 use raco_runtime::offline::build_tables;
@@ -507,8 +508,11 @@ impl PyRuntime {
     }
 
     /// Runs base and `variant` on `split` and scores both with LG-UVI: `scores` {base,
-    /// variant} (result files), `paired_vs_base` (deltas with 95% paired bootstrap CI and
-    /// McNemar p), `trigger_rates`, `path_change_vs_base`, `diagnosis_base` /
+    /// variant, variant_rule} (result files; `variant` with ô by RACO's claimed
+    /// `predicted_object_id` where it names one, the paper's protocol, `variant_rule` by the
+    /// post-hoc rule for every episode), `paired_vs_base` / `paired_vs_base_rule` (deltas with
+    /// 95% paired bootstrap CI and McNemar p), `claims` (how often RACO named an object),
+    /// `trigger_rates`, `path_change_vs_base`, `diagnosis_base` /
     /// `diagnosis_variant` (paper Fig. 1) and `meta`.
     /// With `record`, both runs are also written to that path as an MCAP recording (the file
     /// of `raco-cli eval --record`; docs/formats.md).
@@ -545,7 +549,13 @@ impl PyRuntime {
         let out = py.detach(|| -> Result<serde_json::Value> {
             let f_base = self.score_runs(s, &base, "raco-base", &opts)?;
             let f_var = self.score_runs(s, &runs, &vname, &opts)?;
+            let rule = ScoreOptions {
+                association: Association::Rule,
+                ..opts
+            };
+            let f_var_rule = self.score_runs(s, &runs, &vname, &rule)?;
             let deltas = paired(&f_base.episodes, &f_var.episodes, boot);
+            let deltas_rule = paired(&f_base.episodes, &f_var_rule.episodes, boot);
             if let Some(path) = &record {
                 self.write_recording(path, s, v, (&base, &f_base), (&runs, &f_var), boot)?;
             }
@@ -560,8 +570,10 @@ impl PyRuntime {
                 "path_change_vs_base": path_change(&f_base.episodes, &f_var.episodes),
                 "diagnosis_base": diagnose(&f_base.episodes),
                 "diagnosis_variant": diagnose(&f_var.episodes),
-                "scores": {"base": f_base, "variant": f_var},
+                "claims": claim_counts(&runs),
+                "scores": {"base": f_base, "variant": f_var, "variant_rule": f_var_rule},
                 "paired_vs_base": deltas,
+                "paired_vs_base_rule": deltas_rule,
             }))
         })?;
         Ok(json_to_py(py, &out)?)

@@ -211,8 +211,9 @@ pub fn run_episodes(
         .collect()
 }
 
-/// The runs as trajectories for lguvi-core's scorer (no explicit object choice: ô follows the
-/// association rule, for every method alike).
+/// The runs as trajectories for lguvi-core's scorer: every 5 m pose with the action-step ends
+/// (`hett_2d` samples there) and RACO's claimed object, which the scorer uses under the claim
+/// protocol and ignores under the rule.
 pub fn trajectories(runs: &[(EpisodeId, EpisodeRun)], label: &str) -> TrajectorySet {
     TrajectorySet {
         by_episode: runs
@@ -222,8 +223,9 @@ pub fn trajectories(runs: &[(EpisodeId, EpisodeRun)], label: &str) -> Trajectory
                     id.clone(),
                     MethodTrajectory {
                         points: r.trajectory.clone(),
-                        predicted_object_id: None,
+                        predicted_object_id: r.predicted_object_id,
                         stage_boundaries: r.stage_boundaries.clone(),
+                        action_ends: r.action_ends.clone(),
                     },
                 )
             })
@@ -231,6 +233,34 @@ pub fn trajectories(runs: &[(EpisodeId, EpisodeRun)], label: &str) -> Trajectory
         format: "raco_runtime",
         source: label.to_string(),
     }
+}
+
+/// How often RACO named an object, and from which anchor ([`crate::runner::ClaimSource`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+pub struct ClaimCounts {
+    pub episodes: usize,
+    pub named: usize,
+    pub terminal: usize,
+    pub boundary: usize,
+    pub pre: usize,
+}
+
+pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
+    use crate::runner::ClaimSource;
+    let mut c = ClaimCounts {
+        episodes: runs.len(),
+        ..ClaimCounts::default()
+    };
+    for (_, r) in runs {
+        match r.claim {
+            ClaimSource::Terminal => c.terminal += 1,
+            ClaimSource::Boundary => c.boundary += 1,
+            ClaimSource::Pre => c.pre += 1,
+            ClaimSource::None => continue,
+        }
+        c.named += 1;
+    }
+    c
 }
 
 /// Per-module trigger rates (paper Table S5: activated at least once in an episode).

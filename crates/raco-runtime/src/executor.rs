@@ -4,7 +4,8 @@
 //! 5 m of it; Stage 1 repeats coarse steps until the goal is within 5 m. Every coarse step of
 //! Stage 1, of a boundary replan and every Stage-2 action counts against the episode-level
 //! maximum action length (20). The trajectory is logged after every primitive that moves the
-//! UAV, with the index where each stage begins.
+//! UAV, with the index where each stage begins and the index of the pose that ends each action
+//! step (HETT's agent logs one pose per action step; `hett_2d` scores the flight sampled there).
 
 use lguvi_core::model::Pose;
 use serde::Serialize;
@@ -33,6 +34,8 @@ pub struct Flight {
     pub poses: Vec<Pose>,
     /// (stage, index of the first pose logged in it).
     pub stages: Vec<(Stage, usize)>,
+    /// Index of the pose at the end of each action step (coarse steps and the terminal move).
+    pub action_ends: Vec<usize>,
     pub actions_used: usize,
     pub max_actions: usize,
     pub primitives: usize,
@@ -68,6 +71,7 @@ impl Flight {
             yaw_rad: start.yaw_rad,
             poses: vec![start],
             stages: Vec::new(),
+            action_ends: Vec::new(),
             actions_used: 0,
             max_actions,
             primitives: 0,
@@ -135,6 +139,7 @@ impl Flight {
                 break;
             }
         }
+        self.action_ends.push(self.poses.len() - 1);
         true
     }
 
@@ -158,6 +163,7 @@ impl Flight {
         self.pos[0] = to[0];
         self.pos[1] = to[1];
         self.log();
+        self.action_ends.push(self.poses.len() - 1);
     }
 
     /// Path length in xy over the logged poses from index `from`.
@@ -192,6 +198,10 @@ mod tests {
         // ~108 m at 5 m a primitive, 10 primitives a step: at least 3 steps.
         assert!(r.steps >= 3 && r.steps <= 4, "{r:?}");
         assert_eq!(f.actions_used, r.steps);
+        // One pose ends each step; the last one is the final pose.
+        assert_eq!(f.action_ends.len(), r.steps);
+        assert_eq!(f.action_ends.last(), Some(&(f.poses.len() - 1)));
+        assert!(f.action_ends.windows(2).all(|w| w[0] < w[1]));
         assert!(f.poses[1..].iter().all(|p| p.xyz[2] == 50.0));
     }
 

@@ -835,6 +835,8 @@ pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
                 json!({"label": run.label, "method": run.method,
                        "trajectory_topic": rec::trajectory_topic(run.label),
                        "poses": e.trajectory.len(), "stage_boundaries": e.stage_boundaries,
+                       "action_ends": e.action_ends,
+                       "predicted_object_id": e.predicted_object_id, "claim": e.claim,
                        "actions_used": e.actions_used, "path_length_m": e.path_length_m,
                        "metrics": m.get(&ep.id).cloned().unwrap_or(Value::Null)})
             })

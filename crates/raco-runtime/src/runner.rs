@@ -386,6 +386,21 @@ pub struct TerminalDecision {
     pub applied: bool,
 }
 
+/// Which of RACO's anchors is the object it claims to inspect (the last one a correction acted
+/// on): the terminal anchor a_T when the terminal refinement moved, else the boundary anchor
+/// a_B* when the boundary replan flew, else the accepted pre-stage anchor a* when Stage 1 flew
+/// to it; none when no correction acted (the flight is then the backbone's own, and ô follows
+/// the association rule as for the base).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ClaimSource {
+    Terminal,
+    Boundary,
+    Pre,
+    #[default]
+    None,
+}
+
 /// What happened in one episode: the trajectory and every decision, all runtime-observable.
 /// Deserialize reads back what Serialize wrote (the eval checkpoint journal), without `features`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -402,6 +417,14 @@ pub struct EpisodeRun {
     pub handoff: [f64; 2],
     pub trajectory: Vec<[f64; 3]>,
     pub stage_boundaries: Vec<usize>,
+    /// Index of the pose ending each action step (see [`crate::executor::Flight`]).
+    #[serde(default)]
+    pub action_ends: Vec<usize>,
+    /// The object RACO claims to inspect ([`ClaimSource`] says which anchor it is).
+    #[serde(default)]
+    pub predicted_object_id: Option<i64>,
+    #[serde(default)]
+    pub claim: ClaimSource,
     pub actions_used: usize,
     pub path_length_m: f64,
     #[serde(skip)]
@@ -846,6 +869,13 @@ pub fn run_episode(
         log.boundary_gate = brow;
     }
     let path_length_m = flight.path_length_from(0);
+    let anchor_id = |k: usize| log.anchor_ids[k];
+    let (claim, predicted_object_id) = match (pre.anchor, boundary.anchor) {
+        (Some(k), _) if terminal.applied => (ClaimSource::Terminal, Some(anchor_id(k))),
+        (_, Some(k)) if boundary.triggered => (ClaimSource::Boundary, Some(anchor_id(k))),
+        (Some(k), _) if pre.triggered => (ClaimSource::Pre, Some(anchor_id(k))),
+        _ => (ClaimSource::None, None),
+    };
     Ok(EpisodeRun {
         key: ep.key().to_string(),
         cue: parsed.cue,
@@ -859,6 +889,9 @@ pub fn run_episode(
         handoff,
         trajectory: flight.poses.iter().map(|p| p.xyz).collect(),
         stage_boundaries: flight.stages.iter().map(|s| s.1).collect(),
+        action_ends: flight.action_ends,
+        predicted_object_id,
+        claim,
         actions_used: flight.actions_used,
         path_length_m,
         features: opts.log_features.then_some(log),
@@ -866,11 +899,17 @@ pub fn run_episode(
 }
 
 /// The Random row: every action a coarse step of 10 random primitives (seeded per episode).
-pub fn random_flight(ep: &RuntimeEpisode, scene: &SceneView, seed: u64) -> Vec<[f64; 3]> {
+/// Returns the poses and the index of the pose ending each action step.
+pub fn random_flight(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    seed: u64,
+) -> (Vec<[f64; 3]>, Vec<usize>) {
     let mut rng = Rng::derive(seed, &format!("random/{}", ep.key()));
     let mut pos = [ep.start_pose.xyz[0], ep.start_pose.xyz[1], scene.flight_z];
     let mut yaw = ep.start_pose.yaw_rad;
     let mut out = vec![ep.start_pose.xyz];
+    let mut ends = Vec::with_capacity(MAX_ACTIONS);
     for _ in 0..MAX_ACTIONS {
         for _ in 0..crate::executor::MOVE_ITERATION {
             match rng.below(3) {
@@ -883,8 +922,9 @@ pub fn random_flight(ep: &RuntimeEpisode, scene: &SceneView, seed: u64) -> Vec<[
                 _ => yaw -= crate::executor::TURN_DEG.to_radians(),
             }
         }
+        ends.push(out.len() - 1);
     }
-    out
+    (out, ends)
 }
 
 #[cfg(test)]

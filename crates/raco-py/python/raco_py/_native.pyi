@@ -8,7 +8,14 @@ import numpy as np
 import numpy.typing as npt
 
 from raco_py.backbone import Backbone
-from raco_py.types import PathLike, ProfileName, SplitName, Trajectories, VariantName
+from raco_py.types import (
+    AssociationName,
+    PathLike,
+    ProfileName,
+    SplitName,
+    Trajectories,
+    VariantName,
+)
 
 __all__ = ["Dataset", "InputError", "RacoError", "Runtime", "SceneInfo", "__version__"]
 
@@ -98,9 +105,12 @@ class Dataset:
         allow_missing: bool = False,
         pool_seed: int = 0,
         max_hard_distractors: int = 15,
+        association: AssociationName = "claim",
     ) -> dict[str, Any]:
         """Scores trajectories: a dict keyed by episode id (tuple repr or tuple) or a path to
-        a native JSONL / CityNav result JSON. Returns the result file as a dict: ``meta``,
+        a native JSONL / CityNav result JSON. ``association``: ``"claim"`` uses the method's
+        predicted_object_id where it gives one, ``"rule"`` the post-hoc rule for every
+        episode. Returns the result file as a dict: ``meta``,
         ``aggregate`` {metric: {mean, ci95}}, ``per_type``, ``episodes`` (per-episode
         records in split order)."""
 

@@ -4,7 +4,7 @@
 >>> split: SplitName = "val_seen"
 >>> entry: TrajectoryEntry = {"trajectory": [[0.0, 0.0, 50.0]], "predicted_object_id": 7}
 >>> sorted(TrajectoryEntry.__optional_keys__)
-['extra', 'predicted_object_id', 'stage_boundaries', 'trajectory']
+['action_ends', 'extra', 'predicted_object_id', 'stage_boundaries', 'trajectory']
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ import numpy.typing as npt
 
 SplitName = Literal["train_seen", "val_seen", "val_unseen", "test_unseen"]
 ProfileName = Literal["hett_2d", "citynav_mgp", "citynav_vlnce", "diagnostic_3d"]
+#: How ô is found: the method's claimed predicted_object_id (the paper's protocol) or the rule.
+AssociationName = Literal["claim", "rule"]
 VariantName = Literal[
     "base",
     "pre-only",
@@ -42,6 +44,8 @@ class TrajectoryEntry(TypedDict, total=False):
     trajectory: Points
     predicted_object_id: Optional[int]
     stage_boundaries: Sequence[int]
+    #: Index of the point ending each action step (``hett_2d`` scores the trajectory sampled there).
+    action_ends: Sequence[int]
     extra: Any
 
 
@@ -59,6 +63,7 @@ __all__ = [
     "PathLike",
     "Points",
     "ProfileName",
+    "AssociationName",
     "SplitName",
     "Trajectories",
     "TrajectoryEntry",
