@@ -519,6 +519,9 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             let rec = Recorder::new(backbone);
             let runs = if a.record_backbone.is_some() {
                 run_variant(&s, split, variant, false, &rec)?
+            } else if variant == Variant::Base {
+                // The variant is the base: its flights are the ones just flown.
+                base.clone()
             } else {
                 run_variant(&s, split, variant, false, backbone)?
             };

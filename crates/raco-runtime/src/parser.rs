@@ -335,8 +335,30 @@ impl Tok {
 
 type Sentence = Vec<Tok>;
 
+thread_local! {
+    /// The last instruction parsed on this thread and its result: an episode's instruction is
+    /// read by the runner and, at every step, by the simulated backbone.
+    static LAST_PARSE: std::cell::RefCell<Option<(String, ParsedInstruction)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
 /// Parses one instruction. Never panics; text with no recognisable structure gives `cue: None`.
+/// The result depends on the text alone; a repeat of the thread's previous instruction is
+/// answered from a one-entry cache.
 pub fn parse(instruction: &str) -> ParsedInstruction {
+    LAST_PARSE.with(|cell| {
+        if let Some((text, parsed)) = cell.borrow().as_ref()
+            && text == instruction
+        {
+            return parsed.clone();
+        }
+        let parsed = parse_uncached(instruction);
+        *cell.borrow_mut() = Some((instruction.to_string(), parsed.clone()));
+        parsed
+    })
+}
+
+fn parse_uncached(instruction: &str) -> ParsedInstruction {
     let mut sentences = tokenize(instruction);
     let proper_names = mark_names(instruction, &mut sentences);
     let mut out = ParsedInstruction {
@@ -988,6 +1010,16 @@ mod tests {
     #[track_caller]
     fn cue(text: &str, want: Option<ObjectType>) {
         assert_eq!(type_cue(text), want, "{text:?} -> {:#?}", parse(text));
+    }
+
+    #[test]
+    fn the_one_entry_cache_answers_as_a_fresh_parse() {
+        let a = "The target is the red car parked next to the Old Library.";
+        let b = "Find the parking lot south of the tower.";
+        for text in [a, a, b, a, b, b] {
+            assert_eq!(parse(text), parse_uncached(text), "{text}");
+        }
+        assert_ne!(parse(a), parse(b));
     }
 
     #[test]

@@ -142,6 +142,8 @@ pub enum CoarseMode {
 }
 
 pub struct SimulatedBackbone {
+    /// Distinguishes instances in the per-thread plan cache (new for every parameter change).
+    instance: u64,
     seed: u64,
     params: SimParams,
     truth: HashMap<String, Truth>,
@@ -149,6 +151,23 @@ pub struct SimulatedBackbone {
     /// (word, direction) of every attribute value, and the type directions.
     vocab: Vec<(Vec<String>, String, [f64; APPEARANCE_DIM])>,
     type_dirs: BTreeMap<ObjectType, [f64; APPEARANCE_DIM]>,
+}
+
+fn next_instance() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
+/// The key of a Stage-2 plan: backbone instance, scene (address and size), map, episode key and
+/// handoff (bit-exact).
+type PlanKey = (u64, [usize; 2], String, String, [u64; 2]);
+type Plan = Option<([f64; 2], usize)>;
+
+thread_local! {
+    /// The last Stage-2 plan computed on this thread: the plan depends only on the episode, its
+    /// map and the handoff, and Stage 2 asks for it at every step of an episode.
+    static LAST_PLAN: std::cell::RefCell<Option<(PlanKey, Plan)>> =
+        const { std::cell::RefCell::new(None) };
 }
 
 fn surface_words(name: &str, value: &str) -> Vec<String> {
@@ -210,6 +229,7 @@ impl SimulatedBackbone {
             table
         });
         SimulatedBackbone {
+            instance: next_instance(),
             seed,
             params: SimParams::default(),
             truth,
@@ -221,6 +241,7 @@ impl SimulatedBackbone {
 
     pub fn with_params(mut self, params: SimParams) -> Self {
         self.params = params;
+        self.instance = next_instance();
         self
     }
 
@@ -487,7 +508,28 @@ impl Backbone for SimulatedBackbone {
         scene: &SceneView,
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
-        let Some((w, _)) = self.stage2_plan(ep, scene, ctx.handoff)? else {
+        let key: PlanKey = (
+            self.instance,
+            [std::ptr::from_ref(scene) as usize, scene.objects.len()],
+            scene.map_name.clone(),
+            ep.key().to_string(),
+            [ctx.handoff[0].to_bits(), ctx.handoff[1].to_bits()],
+        );
+        let cached = LAST_PLAN.with(|c| {
+            c.borrow()
+                .as_ref()
+                .filter(|(k, _)| *k == key)
+                .map(|(_, plan)| *plan)
+        });
+        let plan = match cached {
+            Some(p) => p,
+            None => {
+                let p = self.stage2_plan(ep, scene, ctx.handoff)?;
+                LAST_PLAN.with(|c| *c.borrow_mut() = Some((key, p)));
+                p
+            }
+        };
+        let Some((w, _)) = plan else {
             return Ok(Stage2Action::Stop);
         };
         if xy_dist(ctx.flight.xy(), w) > GOAL_TOLERANCE_M {
