@@ -383,21 +383,27 @@ def test_run_matches_cli_eval_runs(rt, cli_eval):
 def test_evaluate_matches_cli_eval(ds, rt, cli_eval):
     ev = rt.evaluate(SPLIT, HEURISTIC)
     cli = json.loads((cli_eval / "eval.json").read_text())
-    assert set(ev) == {"meta", "scores", "paired_vs_base", "trigger_rates", "path_change_vs_base",
-                       "diagnosis_base", "diagnosis_variant"}
+    assert set(ev) == {"meta", "scores", "paired_vs_base", "paired_vs_base_rule", "claims",
+                       "trigger_rates", "path_change_vs_base", "diagnosis_base", "diagnosis_variant"}
     assert ev["meta"]["variant"] == HEURISTIC and ev["meta"]["data_hash"] == ds.data_hash
     assert ev["scores"]["variant"]["meta"]["method"] == f"raco-{HEURISTIC}"
-    assert_same_scores(ev["scores"]["base"], cli["scores"]["base"])
-    assert_same_scores(ev["scores"]["variant"], cli["scores"]["variant"])
-    for k in ("paired_vs_base", "trigger_rates", "path_change_vs_base", "diagnosis_base",
-              "diagnosis_variant"):
+    assert ev["scores"]["variant"]["meta"]["association"] == "claim"
+    assert ev["scores"]["variant_rule"]["meta"]["association"] == "rule"
+    for k in ("base", "variant", "variant_rule"):
+        assert_same_scores(ev["scores"][k], cli["scores"][k])
+    for k in ("paired_vs_base", "paired_vs_base_rule", "claims", "trigger_rates",
+              "path_change_vs_base", "diagnosis_base", "diagnosis_variant"):
         assert ev[k] == cli[k], k
     assert ev["trigger_rates"]["episodes"] == len(ds.episodes(SPLIT))
-    # evaluate = run + score.
+    # evaluate = run + score: the runs carry RACO's claimed object and the action-step ends.
     runs = rt.run(SPLIT, HEURISTIC)
-    mine = ds.score(SPLIT, {r["episode_id"]: {"trajectory": r["trajectory"]} for r in runs},
-                    method=f"raco-{HEURISTIC}")
+    assert sum(r["predicted_object_id"] is not None for r in runs) == ev["claims"]["named"] > 0
+    entries = {r["episode_id"]: {"trajectory": r["trajectory"], "action_ends": r["action_ends"],
+                                 "predicted_object_id": r["predicted_object_id"]} for r in runs}
+    mine = ds.score(SPLIT, entries, method=f"raco-{HEURISTIC}")
     assert_same_scores(mine, ev["scores"]["variant"])
+    mine_rule = ds.score(SPLIT, entries, method=f"raco-{HEURISTIC}", association="rule")
+    assert_same_scores(mine_rule, ev["scores"]["variant_rule"])
 
 
 def test_replay_backbone_reproduces_the_recorded_run(ds, rt, cli_eval):

@@ -173,10 +173,10 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                 let key: String = key.extract().unwrap_or_default();
                 if !matches!(
                     key.as_str(),
-                    "trajectory" | "predicted_object_id" | "stage_boundaries" | "extra"
+                    "trajectory" | "predicted_object_id" | "stage_boundaries" | "action_ends" | "extra"
                 ) {
                     return Err(Error::input(format!(
-                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, extra)"
+                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, action_ends, extra)"
                     )));
                 }
             }
