@@ -4,33 +4,43 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup run demo train results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
 
+# Two levels. `setup-run` is what the main job needs: the ONNX Runtime library (the onnxruntime
+# wheel, python/requirements-run.txt) and one release build of raco-cli. `setup` adds the rest:
+# the test and training packages (python/requirements.txt includes requirements-{test,train}.txt),
+# the raco_py bindings and raco_training.
 # raco_py is installed as users install it: `pip install .` (the root pyproject.toml, maturin).
-# No build isolation: maturin comes from requirements.txt, so pip downloads nothing more; a target
-# dir of its own keeps this build and `cargo test` from rebuilding each other.
-setup: ## Install the Python packages, build the CLI (release) and install the raco_py bindings
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
+# No build isolation: maturin comes from requirements-test.txt, so pip downloads nothing more; a
+# target dir of its own keeps this build and `cargo test` from rebuilding each other.
+cli: ## Build the CLI (release): target/release/raco-cli
 	cargo build --release --locked -p raco-cli
+
+setup-run: cli ## Only what `make run` / `make reproduce` need: onnxruntime (pip) and the CLI
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements-run.txt
+
+setup: setup-run ## Everything: also the test and training packages, raco_py and raco_training
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
 	CARGO_TARGET_DIR=target/maturin $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
-run: setup ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
-	$(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
+# PYTHON is passed on: the CLI finds ONNX Runtime in that interpreter's onnxruntime wheel.
+run: setup-run ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
+	PYTHON=$(PYTHON) $(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded
 	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
 
-reproduce: setup ## Every paper table and figure: out/reproduce/report.{md,json,html}, figures/ (cached runs reused)
-	$(CLI) reproduce --out $(OUT)/reproduce
+reproduce: setup-run ## Every paper table and figure: out/reproduce/report.{md,json,html}, figures/ (cached runs reused)
+	PYTHON=$(PYTHON) $(CLI) reproduce --out $(OUT)/reproduce
 
 results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json
 	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json
 
-demo: setup ## LG-UVI alone: synth, build, stats, teacher score
+demo: cli ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) synth --out $(DATA)
 	$(CLI) build --data $(DATA) --out $(OUT)/lguvi
 	$(CLI) stats --data $(DATA)

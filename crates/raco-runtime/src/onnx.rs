@@ -3,7 +3,7 @@
 //! The library is loaded at run time (`ort`'s `load-dynamic`), so a build never needs ONNX
 //! Runtime and a missing wheel is an error message, not a link failure or a panic. [`init`]
 //! finds it once per process: `ORT_DYLIB_PATH` if set, else the `onnxruntime` wheel of
-//! `$PYTHON` (default `python3`), which `pip install -r python/requirements.txt` provides.
+//! `$PYTHON` (default `python3`), which `pip install -r python/requirements-run.txt` provides.
 //!
 //! A [`Model`] checks at load time that the file has the signature its [`ModelKind`] promises
 //! (names, element types, ranks, the feature axis), so a wrong export fails with the file and
