@@ -6,6 +6,12 @@
 //! the branch's ref, packed-refs or the index change (a commit, a checkout, `git add`) and when a
 //! source file of the binary changes (this crate's and the two library crates' `src/`); an edit
 //! elsewhere (docs, Python) does not rerun it, so there the dirty flag is as of the last build.
+//!
+//! A git repository only counts when it tracks this crate's `build.rs`: a source tarball
+//! unpacked inside some other repository (a `cargo install` from crates.io into a checked-out
+//! home directory) must not take that repository's revision. `RACO_VERSION_TEXT` is what
+//! `raco-cli --version` prints after the name: `0.1.0 (git 1cf3393e5a12)`, with `, uncommitted
+//! changes` when dirty, or `0.1.0 (git revision unknown)` without git.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -19,7 +25,8 @@ fn git(args: &[&str]) -> Option<String> {
 }
 
 fn main() {
-    let revision = git(&["rev-parse", "HEAD"]).filter(|r| !r.is_empty());
+    let ours = git(&["ls-files", "--error-unmatch", "build.rs"]).is_some();
+    let revision = git(&["rev-parse", "HEAD"]).filter(|r| ours && !r.is_empty());
     let dirty = match &revision {
         None => "unknown",
         Some(_) => match git(&["status", "--porcelain", "--untracked-files=no"]) {
@@ -33,6 +40,13 @@ fn main() {
         revision.as_deref().unwrap_or("unknown")
     );
     println!("cargo:rustc-env=RACO_GIT_DIRTY={dirty}");
+    let version = std::env::var("CARGO_PKG_VERSION").unwrap_or_default();
+    let text = match (&revision, dirty) {
+        (Some(r), "true") => format!("{version} (git {}, uncommitted changes)", short(r)),
+        (Some(r), _) => format!("{version} (git {})", short(r)),
+        (None, _) => format!("{version} (git revision unknown)"),
+    };
+    println!("cargo:rustc-env=RACO_VERSION_TEXT={text}");
     println!("cargo:rerun-if-changed=build.rs");
     // Directories: cargo reruns when any file under them changes.
     for d in SOURCES {
@@ -104,6 +118,11 @@ fn source_hash() -> String {
         eat(&[0]);
     }
     format!("{h:016x}")
+}
+
+/// The first 12 hex digits of a revision (what `git log --abbrev=12` shows).
+fn short(revision: &str) -> &str {
+    revision.get(..12).unwrap_or(revision)
 }
 
 fn watch(p: &Path) {

@@ -266,7 +266,7 @@ pub fn run_resumable(
         None
     };
     let left = eps.len() - (done.len() * CHUNK_EPISODES).min(eps.len());
-    let pb = progress(2 * left, variant.as_str());
+    let pb = progress(2 * left, &format!("{split} base+{}", variant.as_str()));
     let tick = || pb.inc(1);
     for (i, chunk_eps) in eps.chunks(CHUNK_EPISODES).enumerate() {
         let ids: Vec<String> = chunk_eps.iter().map(|e| e.id.to_string()).collect();

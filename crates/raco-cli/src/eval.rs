@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use lguvi_core::lguvi::PreparedScenes;
@@ -204,13 +203,9 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     })
 }
 
-pub fn progress(n: usize, what: &str) -> ProgressBar {
-    let pb = crate::logging::bar(n as u64);
-    if let Ok(s) = ProgressStyle::with_template("{msg:>24} [{bar:30}] {pos}/{len} {elapsed}") {
-        pb.set_style(s.progress_chars("=> "));
-    }
-    pb.set_message(what.to_string());
-    pb
+/// Progress of `n` episodes labelled `what` (split and variant): `progress.rs`.
+pub fn progress(n: usize, what: &str) -> crate::progress::Progress {
+    crate::progress::Progress::new(n as u64, what)
 }
 
 /// Runs one variant of the runtime on a split.
@@ -229,7 +224,7 @@ pub fn run_variant(
         );
     }
     let n = s.ds.splits.get(&split).map_or(0, |e| e.episodes.len());
-    let pb = progress(n, variant.as_str());
+    let pb = progress(n, &format!("{split} {}", variant.as_str()));
     let tick = || pb.inc(1);
     // Base and the heuristics ignore the models; skip them for speed unless features are logged.
     let use_models = if variant.needs_models() || log_features {

@@ -3,13 +3,12 @@
 //! The notes of the commands go through the `log` facade to this small stderr logger: `-q`
 //! shows none of them (errors are still printed by `main`), the default shows `info` and
 //! `warn`, `-v` adds `debug` (timings, files read and written), `-vv` adds `trace`. Progress
-//! bars are drawn on stderr only when it is a terminal (indicatif hides them otherwise) and
-//! never with `-q`.
+//! (`progress.rs`) is a bar when stderr is a terminal, plain periodic lines otherwise, and
+//! nothing with `-q`.
 
 use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use indicatif::ProgressBar;
 use log::{Level, LevelFilter, Log, Metadata, Record};
 
 static PROGRESS: AtomicBool = AtomicBool::new(true);
@@ -58,13 +57,9 @@ pub fn init(quiet: bool, verbose: u8) {
     PROGRESS.store(!quiet, Ordering::Relaxed);
 }
 
-/// A progress bar of `n` steps: hidden with `-q`, and by indicatif when stderr is not a terminal.
-pub fn bar(n: u64) -> ProgressBar {
-    if PROGRESS.load(Ordering::Relaxed) {
-        ProgressBar::new(n)
-    } else {
-        ProgressBar::hidden()
-    }
+/// Whether progress is shown at all (not with `-q`).
+pub fn progress_enabled() -> bool {
+    PROGRESS.load(Ordering::Relaxed)
 }
 
 #[cfg(test)]

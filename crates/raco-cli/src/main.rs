@@ -10,8 +10,10 @@ mod checkpoint;
 mod commands;
 mod config;
 mod data;
+mod doctor;
 mod eval;
 mod logging;
+mod progress;
 mod provenance;
 mod record;
 mod report;
@@ -28,7 +30,7 @@ use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 #[derive(Parser)]
 #[command(
     name = "raco-cli",
-    version,
+    version = env!("RACO_VERSION_TEXT"),
     about = "LG-UVI benchmark and RACO runtime for inspection-oriented UAV VLN"
 )]
 struct Cli {
@@ -150,6 +152,14 @@ enum Command {
     Features(eval::FeaturesArgs),
     /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
     Reproduce(reproduce::ReproduceArgs),
+    /// Check that eval can run here: ONNX Runtime, the model bundle, the dataset, the threads.
+    Doctor(doctor::DoctorArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -167,6 +177,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::eval(&args),
         Command::Features(args) => eval::features(&args),
         Command::Reproduce(args) => reproduce::reproduce(&args),
+        Command::Doctor(args) => doctor::doctor(&args),
+        Command::Completions { shell } => {
+            let mut out = Vec::new();
+            clap_complete::generate(shell, &mut Cli::command(), "raco-cli", &mut out);
+            use std::io::Write as _;
+            std::io::stdout()
+                .lock()
+                .write_all(&out)
+                .context("cannot write the completion script to stdout")
+        }
     }
 }
 

@@ -13,7 +13,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const SUBCOMMANDS: [&str; 8] = [
+const SUBCOMMANDS: [&str; 10] = [
     "synth",
     "build",
     "stats",
@@ -22,6 +22,8 @@ const SUBCOMMANDS: [&str; 8] = [
     "eval",
     "features",
     "reproduce",
+    "doctor",
+    "completions",
 ];
 
 /// The small embedded dataset every test here runs on.
@@ -152,10 +154,12 @@ fn help_of_every_subcommand() {
         let out = ok(&[sub, "--help"]);
         assert_snapshot(&format!("help_{sub}"), &stdout(&out));
     }
+    // The git revision after the version: tests/ux.rs checks it against `git rev-parse HEAD`.
     let v = ok(&["--version"]);
-    assert_eq!(
-        stdout(&v),
-        format!("raco-cli {}\n", env!("CARGO_PKG_VERSION"))
+    assert!(
+        stdout(&v).starts_with(&format!("raco-cli {} (git ", env!("CARGO_PKG_VERSION"))),
+        "{}",
+        stdout(&v)
     );
 }
 
