@@ -129,8 +129,11 @@ fn read_table(path: &Path) -> anyhow::Result<toml::Table> {
 }
 
 fn find_arg<'a>(cmd: &'a Command, key: &str) -> Option<&'a clap::Arg> {
-    cmd.get_arguments()
-        .find(|a| a.get_long() == Some(key) && !GLOBALS.contains(&key))
+    // An option's old spelling (a hidden alias, e.g. synth's `scale`) is a key too.
+    cmd.get_arguments().find(|a| {
+        (a.get_long() == Some(key) || a.get_all_aliases().is_some_and(|v| v.contains(&key)))
+            && !GLOBALS.contains(&key)
+    })
 }
 
 /// Where a key sits, for messages; the file's own names are kept on one line (a quoted TOML key

@@ -113,12 +113,17 @@ pub struct BuildArgs {
 enum Command {
     /// Write the embedded synthetic dataset in the real CityNav/CityRefer layout.
     Synth {
+        /// Output folder (cityrefer/, citynav/ and lguvi_synth/, the generator's world files).
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
-        #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SEED)]
-        seed: u64,
-        #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SCALE)]
-        scale: f64,
+        /// Seed of the embedded dataset (the other subcommands' option of the same name).
+        /// `--seed` is its old spelling, still accepted.
+        #[arg(long, alias = "seed", default_value_t = lguvi_core::synth::DEFAULT_SEED, value_name = "N")]
+        embedded_seed: u64,
+        /// Scale of the embedded dataset (1 = the paper's episode counts). `--scale` is its old
+        /// spelling, still accepted.
+        #[arg(long, alias = "scale", default_value_t = lguvi_core::synth::DEFAULT_SCALE, value_name = "S")]
+        embedded_scale: f64,
     },
     /// Build LG-UVI: one JSONL record per episode per split, plus a build report.
     Build {
@@ -164,7 +169,11 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Synth { out, seed, scale } => commands::synth(&out, seed, scale),
+        Command::Synth {
+            out,
+            embedded_seed,
+            embedded_scale,
+        } => commands::synth(&out, embedded_seed, embedded_scale),
         Command::Build { data, build, out } => commands::build(&data, &build, &out),
         Command::Stats {
             data,

@@ -1,5 +1,6 @@
 //! The user-facing extras of issue 17 with the real binary: `--version` with the git revision,
-//! `completions`, `doctor`, plain progress lines off a terminal.
+//! `completions`, `doctor`, plain progress lines off a terminal, one spelling per shared option
+//! (old spellings as hidden aliases).
 #![allow(clippy::expect_used, clippy::unwrap_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
@@ -100,13 +101,15 @@ fn version_names_the_git_revision_the_binary_was_built_from() {
 // ---------------------------------------------------------------- completions
 
 #[test]
-fn completion_scripts_load_in_their_shell() {
+fn completion_scripts_load_in_their_shell_and_offer_the_current_spellings() {
     let bash = stdout(&ok(&["completions", "bash"]));
     assert!(
         bash.contains("--embedded-scale"),
         "bash script lacks the option"
     );
     assert!(bash.contains("doctor"), "bash script lacks the subcommand");
+    // The old spellings are hidden aliases: accepted, not offered.
+    assert!(!bash.contains(" --scale "), "the hidden alias is offered");
     // bash really loads it and registers the completion function.
     let dir = tempfile::tempdir().expect("tmp");
     let script = dir.path().join("raco-cli.bash");
@@ -249,4 +252,62 @@ fn progress_off_a_terminal_is_plain_lines_with_label_count_and_eta() {
         .expect("runs");
     assert!(quiet.stderr.is_empty(), "{}", stderr(&quiet));
     assert_eq!(quiet.stdout, out.stdout);
+}
+
+// ---------------------------------------------------------------- one name per option
+
+#[test]
+fn synth_takes_the_shared_spelling_and_its_old_one_as_a_hidden_alias() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    ok(&[
+        "synth",
+        "--out",
+        s(&a),
+        "--embedded-scale",
+        "0.02",
+        "--embedded-seed",
+        "3",
+    ]);
+    ok(&["synth", "--out", s(&b), "--scale", "0.02", "--seed", "3"]);
+    let cfg = dir.path().join("old.toml");
+    std::fs::write(&cfg, "[synth]\nscale = 0.02\nseed = 3\n").expect("write");
+    ok(&["--config", s(&cfg), "synth", "--out", s(&c)]);
+    for f in ["cityrefer/objects.json", "citynav/citynav_val_seen.json"] {
+        let x = std::fs::read(a.join(f)).expect("a");
+        assert_eq!(x, std::fs::read(b.join(f)).expect("b"), "{f}");
+        assert_eq!(x, std::fs::read(c.join(f)).expect("c"), "{f}");
+    }
+    // The data written is the one score generates in memory from the same options.
+    let from_dir = ok(&[
+        "score",
+        "--data",
+        s(&a),
+        "--split",
+        "val_seen",
+        "--method",
+        "teacher",
+        "--format",
+        "json",
+        "--bootstrap",
+        "10",
+    ]);
+    let v: Value = serde_json::from_slice(&from_dir.stdout).expect("json");
+    assert!(v["meta"]["episodes_evaluated"].as_u64().unwrap() > 0);
+    let help = stdout(&ok(&["synth", "--help"]));
+    assert!(help.contains("--embedded-scale <S>"), "{help}");
+    assert!(!help.contains("--scale <"), "{help}");
+    let shown = stdout(&ok(&[
+        "synth",
+        "--out",
+        "x",
+        "--scale",
+        "0.5",
+        "--show-config",
+    ]));
+    assert!(shown.contains("embedded-scale = 0.5"), "{shown}");
 }
