@@ -57,6 +57,9 @@ pub struct ScoreMeta {
     pub episodes_evaluated: usize,
     pub missing_trajectories: usize,
     pub extra_trajectories: usize,
+    /// The episode selection (`raco-cli score --episodes/--limit`), when the split was cut.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<serde_json::Value>,
 }
 
 /// A result file (`raco-cli score --json`).
@@ -167,6 +170,7 @@ pub fn score_split(
             episodes_evaluated: episodes.len(),
             missing_trajectories: missing.len(),
             extra_trajectories: extra,
+            selection: None,
         },
         aggregate: aggregate(&episodes, opts.bootstrap),
         per_type: per_type(&episodes),

@@ -17,6 +17,7 @@ use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
 use lguvi_core::trajectories::{load_trajectories_from, teacher};
 
+use crate::episodes::{RowsFormat, SelectArgs};
 use crate::provenance::{provenance, sha256_hex, stamp};
 use crate::{BuildArgs, DataArgs, Format, data, table};
 
@@ -221,9 +222,11 @@ pub struct ScoreArgs {
     /// Write the result file (provenance, meta, aggregates, per-type, per-episode records).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-    /// table or json (stdout; json is what --json writes).
-    #[arg(long, value_enum, default_value_t = Format::Table)]
-    format: Format,
+    /// table, json (what --json writes) or csv (the per-episode rows), on stdout.
+    #[arg(long, value_enum, default_value_t = RowsFormat::Table)]
+    format: RowsFormat,
+    #[command(flatten)]
+    select: SelectArgs,
     /// Score the episodes that have a trajectory instead of refusing when some are missing.
     #[arg(long)]
     allow_missing: bool,
@@ -235,9 +238,11 @@ pub struct ScoreArgs {
 }
 
 pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
-    let ds = data::open(&a.data)?;
+    let mut ds = data::open(&a.data)?;
+    data::split_episodes(&ds, a.split, &a.data)?;
+    let selection = crate::episodes::apply(&mut ds, a.split, &a.select)?;
     let sd = data::split_episodes(&ds, a.split, &a.data)?;
-    let (trajs, method) = match (&a.trajectories, a.method.as_deref()) {
+    let (mut trajs, method) = match (&a.trajectories, a.method.as_deref()) {
         (Some(p), m) => {
             let name = m.map(str::to_string).unwrap_or_else(|| {
                 p.file_stem()
@@ -260,8 +265,15 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
         },
         allow_missing: a.allow_missing,
     };
+    // Trajectories of the split's episodes left out by the selection are not "extra".
+    if let Some(sel) = &selection {
+        trajs.by_episode.retain(|id, _| !sel.dropped.contains(id));
+    }
     let scenes = PreparedScenes::new(&ds);
-    let result = score_split(&ds, &scenes, a.split, &trajs, &method, &opts)?;
+    let mut result = score_split(&ds, &scenes, a.split, &trajs, &method, &opts)?;
+    result.meta.selection = selection
+        .map(|s| serde_json::to_value(s).context("serialising the selection"))
+        .transpose()?;
     if result.meta.extra_trajectories > 0 {
         log::warn!(
             "{} trajectories are for episodes not in {} (ignored)",
@@ -273,8 +285,13 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     if let Some(p) = &a.json {
         write_json(p, &stamped)?;
     }
-    if a.format == Format::Json {
-        return print_json(&stamped);
+    match a.format {
+        RowsFormat::Json => return print_json(&stamped),
+        RowsFormat::Csv => {
+            print!("{}", crate::episodes::csv(&[(&method, &result)])?);
+            return Ok(());
+        }
+        RowsFormat::Table => {}
     }
     print!("{}", table::score_table(&result));
     Ok(())

@@ -85,9 +85,11 @@ pub struct EvalArgs {
     /// Write everything (provenance, meta, scores, diagnostics) as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// table or json (stdout; json is what --json writes).
-    #[arg(long, value_enum, default_value_t = crate::Format::Table)]
-    pub format: crate::Format,
+    /// table, json (what --json writes) or csv (the per-episode rows of every method), on stdout.
+    #[arg(long, value_enum, default_value_t = crate::episodes::RowsFormat::Table)]
+    pub format: crate::episodes::RowsFormat,
+    #[command(flatten)]
+    pub select: crate::episodes::SelectArgs,
     /// Write the variant's per-episode runs (trajectory, decisions) as JSONL; `raco-cli score
     /// --trajectories` reads it.
     #[arg(long, value_name = "FILE")]
@@ -393,6 +395,9 @@ struct EvalMeta<'a> {
     perturbation: Perturbation,
     random_seed: u64,
     bootstrap: Bootstrap,
+    /// `--episodes` / `--limit`, when the split was cut.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    selection: Option<&'a crate::episodes::Selection>,
 }
 
 #[derive(Serialize)]
@@ -441,9 +446,10 @@ pub fn write_runs(
 }
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
-    let s = setup(&a.rt)?;
+    let mut s = setup(&a.rt)?;
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
+    let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;
     let mut variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
         if variant == Variant::Full && a.rt.bundle.is_none() {
@@ -533,6 +539,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             perturbation: s.perturbation,
             random_seed,
             bootstrap: boot,
+            selection: selection.as_ref(),
         },
         coarse_modes: modes.clone(),
         trigger_rates: rates,
@@ -567,8 +574,19 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     if let Some(cp) = &a.checkpoint {
         crate::checkpoint::finish(cp)?;
     }
-    if a.format == crate::Format::Json {
-        return crate::commands::print_json(&stamped);
+    match a.format {
+        crate::episodes::RowsFormat::Json => return crate::commands::print_json(&stamped),
+        crate::episodes::RowsFormat::Csv => {
+            let files = [
+                ("random", &f_random),
+                ("teacher", &f_teacher),
+                ("raco-base", &f_base),
+                (vname.as_str(), &f_var),
+            ];
+            print!("{}", crate::episodes::csv(&files)?);
+            return Ok(());
+        }
+        crate::episodes::RowsFormat::Table => {}
     }
     let n = eps.len();
     println!(

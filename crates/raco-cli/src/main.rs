@@ -11,6 +11,7 @@ mod commands;
 mod config;
 mod data;
 mod doctor;
+mod episodes;
 mod eval;
 mod logging;
 mod progress;

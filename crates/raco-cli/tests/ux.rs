@@ -1,6 +1,7 @@
 //! The user-facing extras of issue 17 with the real binary: `--version` with the git revision,
 //! `completions`, `doctor`, plain progress lines off a terminal, one spelling per shared option
-//! (old spellings as hidden aliases).
+//! (old spellings as hidden aliases), and per-episode work (`--episodes`, `--limit`,
+//! `--format csv`) on `score` and `eval`.
 #![allow(clippy::expect_used, clippy::unwrap_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
@@ -310,4 +311,257 @@ fn synth_takes_the_shared_spelling_and_its_old_one_as_a_hidden_alias() {
         "--show-config",
     ]));
     assert!(shown.contains("embedded-scale = 0.5"), "{shown}");
+}
+
+// ---------------------------------------------------------------- per-episode work
+
+fn score_json(extra: &[&str]) -> Value {
+    let args = with(
+        &[
+            "score", "--split", "val_seen", "--method", "teacher", "--format", "json",
+        ],
+        &with(&SMALL, extra)
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    serde_json::from_slice(&ok(&refs(&args)).stdout).expect("json")
+}
+
+fn ids(v: &Value) -> Vec<String> {
+    v["episodes"]
+        .as_array()
+        .expect("episodes")
+        .iter()
+        .map(|e| e["episode_id"].as_str().expect("id").to_string())
+        .collect()
+}
+
+#[test]
+fn score_limit_and_episodes_select_records_and_meta() {
+    let full = score_json(&[]);
+    assert!(full["meta"].get("selection").is_none());
+    let all = ids(&full);
+    assert!(all.len() > 10);
+
+    let first5 = score_json(&["--limit", "5"]);
+    assert_eq!(ids(&first5), all[..5].to_vec());
+    // The same per-episode records as in the full run.
+    assert_eq!(
+        first5["episodes"].as_array().unwrap()[..],
+        full["episodes"].as_array().unwrap()[..5]
+    );
+    let sel = &first5["meta"]["selection"];
+    assert_eq!(sel["limit"], 5);
+    assert_eq!(sel["selected"], 5);
+    assert_eq!(sel["of"], all.len());
+    assert_eq!(first5["meta"]["episodes_evaluated"], 5);
+
+    // A list (commas inside the ids belong to them), given out of order: dataset order kept.
+    let list = format!("{},{}", all[7], all[2]);
+    let two = score_json(&["--episodes", &list]);
+    assert_eq!(ids(&two), vec![all[2].clone(), all[7].clone()]);
+    assert_eq!(two["meta"]["selection"]["episodes_named"], 2);
+
+    // A file, with a comment, a blank line and a JSON line; then --limit on top.
+    let dir = tempfile::tempdir().expect("tmp");
+    let f = dir.path().join("ids.txt");
+    std::fs::write(
+        &f,
+        format!(
+            "# chosen\n{}\n\n{{\"episode_id\": \"{}\"}}\n{}\n",
+            all[3], all[9], all[4]
+        ),
+    )
+    .expect("write");
+    let three = score_json(&["--episodes", s(&f)]);
+    assert_eq!(
+        ids(&three),
+        vec![all[3].clone(), all[4].clone(), all[9].clone()]
+    );
+    let limited = score_json(&["--episodes", s(&f), "--limit", "2"]);
+    assert_eq!(ids(&limited), vec![all[3].clone(), all[4].clone()]);
+    assert_eq!(limited["meta"]["selection"]["of"], all.len());
+}
+
+#[test]
+fn bad_selections_are_one_error_line_naming_the_id_or_line() {
+    let out_dir = tempfile::tempdir().expect("tmp");
+    let result = out_dir.path().join("r.json");
+    let base = with(
+        &[
+            "score",
+            "--split",
+            "val_seen",
+            "--method",
+            "teacher",
+            "--json",
+            s(&result),
+        ],
+        &SMALL,
+    );
+    // Each refusal leaves no result file.
+    let go = |extra: &[&str]| {
+        let out = run(&refs(&with(&refs(&base), extra)));
+        assert!(!result.exists(), "{extra:?} wrote the result file");
+        out
+    };
+    one_error_line(
+        &go(&["--episodes", "('birmingham_block_5', 999, 9)"]),
+        "--episodes list: episode ('birmingham_block_5', 999, 9) is not in val_seen (",
+    );
+    one_error_line(
+        &go(&["--episodes", "ids-that-do-not-exist.txt"]),
+        "--episodes: no such file, and not a list of episode ids",
+    );
+    one_error_line(&go(&["--limit", "0"]), "--limit must be at least 1");
+    let dir = tempfile::tempdir().expect("tmp");
+    let f = dir.path().join("ids.txt");
+    std::fs::write(&f, "('birmingham_block_5', 999, 9)\n").expect("write");
+    one_error_line(
+        &go(&["--episodes", s(&f)]),
+        &format!(
+            "--episodes {} line 1: episode ('birmingham_block_5', 999, 9) is not in val_seen",
+            f.display()
+        ),
+    );
+    std::fs::write(&f, "# x\nnot an id\n").expect("write");
+    one_error_line(
+        &go(&["--episodes", s(&f)]),
+        &format!("--episodes {} line 2: not an episode id", f.display()),
+    );
+    std::fs::write(&f, "{\"episode_id\": 3}\n").expect("write");
+    one_error_line(
+        &go(&["--episodes", s(&f)]),
+        &format!(
+            "--episodes {} line 1, field `episode_id`: not a string",
+            f.display()
+        ),
+    );
+    std::fs::write(&f, "# only a comment\n").expect("write");
+    one_error_line(&go(&["--episodes", s(&f)]), "names no episode");
+}
+
+/// Parses simple RFC 4180 CSV (quoted fields, doubled quotes; no line breaks in fields).
+fn parse_csv(text: &str) -> Vec<Vec<String>> {
+    text.lines()
+        .map(|line| {
+            let mut out = Vec::new();
+            let mut cur = String::new();
+            let mut quoted = false;
+            let mut chars = line.chars().peekable();
+            while let Some(c) = chars.next() {
+                match (c, quoted) {
+                    ('"', true) if chars.peek() == Some(&'"') => {
+                        cur.push('"');
+                        chars.next();
+                    }
+                    ('"', _) => quoted = !quoted,
+                    (',', false) => out.push(std::mem::take(&mut cur)),
+                    _ => cur.push(c),
+                }
+            }
+            out.push(cur);
+            out
+        })
+        .collect()
+}
+
+#[test]
+fn csv_rows_match_the_json_records() {
+    let json = score_json(&["--limit", "4"]);
+    let args = with(
+        &[
+            "score", "--split", "val_seen", "--method", "teacher", "--limit", "4", "--format",
+            "csv",
+        ],
+        &SMALL,
+    );
+    let rows = parse_csv(&stdout(&ok(&refs(&args))));
+    let header = &rows[0];
+    assert_eq!(
+        header[..2],
+        ["method".to_string(), "episode_id".to_string()]
+    );
+    assert_eq!(rows.len(), 5);
+    let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+    for (row, rec) in rows[1..].iter().zip(json["episodes"].as_array().unwrap()) {
+        assert_eq!(row.len(), header.len());
+        assert_eq!(row[0], "teacher");
+        assert_eq!(row[1], rec["episode_id"].as_str().unwrap());
+        assert_eq!(row[col("sr")], rec["sr"].to_string());
+        assert_eq!(row[col("ne_m")], rec["ne_m"].to_string());
+        assert_eq!(row[col("final_xyz.2")], rec["final_xyz"][2].to_string());
+    }
+}
+
+#[test]
+fn eval_selection_flies_only_the_selected_episodes() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let (j, runs) = (dir.path().join("e.json"), dir.path().join("runs.jsonl"));
+    let args = with(
+        &[
+            "eval",
+            "--split",
+            "val_seen",
+            "--limit",
+            "6",
+            "--json",
+            s(&j),
+            "--runs",
+            s(&runs),
+            "--format",
+            "csv",
+        ],
+        &SMALL,
+    );
+    let out = ok(&refs(&args));
+    let rows = parse_csv(&stdout(&out));
+    // Random, teacher, base and the variant, six episodes each.
+    assert_eq!(rows.len(), 1 + 4 * 6);
+    let methods: Vec<&str> = rows[1..].iter().map(|r| r[0].as_str()).collect();
+    assert_eq!(methods.iter().filter(|m| **m == "raco-full").count(), 6);
+    assert_eq!(methods.iter().filter(|m| **m == "random").count(), 6);
+    let v: Value = serde_json::from_slice(&std::fs::read(&j).expect("json")).expect("json");
+    assert_eq!(v["meta"]["selection"]["selected"], 6);
+    assert_eq!(v["meta"]["selection"]["limit"], 6);
+    assert_eq!(
+        v["scores"]["variant"]["episodes"].as_array().unwrap().len(),
+        6
+    );
+    // The selected episodes fly as they do in the full run (per-episode seeds, not a stream).
+    let full: Value = serde_json::from_slice(
+        &ok(&refs(&with(
+            &["eval", "--split", "val_seen", "--format", "json"],
+            &SMALL,
+        )))
+        .stdout,
+    )
+    .expect("json");
+    for m in ["random", "base", "variant"] {
+        assert_eq!(
+            v["scores"][m]["episodes"].as_array().unwrap()[..],
+            full["scores"][m]["episodes"].as_array().unwrap()[..6],
+            "{m}"
+        );
+    }
+    // The runs file selects the same episodes again, and score reads it.
+    let again = ok(&refs(&with(
+        &[
+            "score",
+            "--split",
+            "val_seen",
+            "--trajectories",
+            s(&runs),
+            "--episodes",
+            s(&runs),
+            "--format",
+            "json",
+        ],
+        &SMALL,
+    )));
+    let sv: Value = serde_json::from_slice(&again.stdout).expect("json");
+    assert_eq!(sv["meta"]["episodes_evaluated"], 6);
+    assert_eq!(sv["meta"]["extra_trajectories"], 0);
+    assert_eq!(sv["aggregate"], v["scores"]["variant"]["aggregate"]);
 }
