@@ -99,6 +99,88 @@ fn version_names_the_git_revision_the_binary_was_built_from() {
     assert_eq!(stdout(&ok(&["-V"])), v);
 }
 
+/// build.rs, compiled on its own and run where `cargo install` from a tarball runs it: in a
+/// folder without git, and in a package folder inside some other repository (which must not lend
+/// its revision).
+#[test]
+fn the_build_script_says_revision_unknown_without_our_git() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let exe = dir.path().join("build-script");
+    let built = Command::new("rustc")
+        .args(["--edition", "2021", "-o", s(&exe)])
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("build.rs"))
+        .output()
+        .expect("rustc runs");
+    assert!(built.status.success(), "{}", stderr(&built));
+    let emitted = |cwd: &Path| {
+        let out = Command::new(&exe)
+            .current_dir(cwd)
+            .env("CARGO_PKG_VERSION", "9.9.9")
+            .output()
+            .expect("build script runs");
+        assert!(out.status.success(), "{}", stderr(&out));
+        stdout(&out)
+    };
+    let bare = dir.path().join("bare");
+    std::fs::create_dir_all(&bare).expect("mkdir");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("build.rs"),
+        bare.join("build.rs"),
+    )
+    .expect("copy");
+    let foreign = dir.path().join("foreign");
+    let pkg = foreign.join("pkg");
+    std::fs::create_dir_all(&pkg).expect("mkdir");
+    std::fs::copy(bare.join("build.rs"), pkg.join("build.rs")).expect("copy");
+    let git = |args: &[&str]| {
+        let ok = Command::new("git")
+            .args(args)
+            .current_dir(&foreign)
+            .output()
+            .is_ok_and(|o| o.status.success());
+        assert!(ok, "git {args:?}");
+    };
+    git(&["init", "-q"]);
+    git(&[
+        "-c",
+        "user.email=t@t",
+        "-c",
+        "user.name=t",
+        "commit",
+        "-q",
+        "--allow-empty",
+        "-m",
+        "x",
+    ]);
+    for cwd in [&bare, &pkg] {
+        let text = emitted(cwd);
+        assert!(
+            text.contains("cargo:rustc-env=RACO_GIT_REVISION=unknown\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("cargo:rustc-env=RACO_GIT_DIRTY=unknown\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("cargo:rustc-env=RACO_VERSION_TEXT=9.9.9 (git revision unknown)\n"),
+            "{text}"
+        );
+    }
+    // In this checkout (when it is one): the revision.
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let in_git = Command::new("git")
+        .args(["ls-files", "--error-unmatch", "build.rs"])
+        .current_dir(manifest)
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if in_git {
+        let here = emitted(manifest);
+        assert!(!here.contains("RACO_GIT_REVISION=unknown"), "{here}");
+        assert!(here.contains("RACO_VERSION_TEXT=9.9.9 (git "), "{here}");
+    }
+}
+
 // ---------------------------------------------------------------- completions
 
 #[test]
