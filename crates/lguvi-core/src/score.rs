@@ -71,6 +71,9 @@ pub struct ScoreMeta {
     /// Scored episodes whose record's target position is more than 1 m from the object's
     /// position (the goal the metrics use).
     pub goal_position_mismatches: usize,
+    /// The episode selection (`raco-cli score --episodes/--limit`), when the split was cut.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<serde_json::Value>,
 }
 
 /// A result file (`raco-cli score --json`).
@@ -206,6 +209,7 @@ pub fn score_split(
             extra_trajectories: extra,
             profile_filtered,
             goal_position_mismatches,
+            selection: None,
         },
         aggregate: aggregate(&episodes, opts.bootstrap),
         per_type: per_type(&episodes),

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use lguvi_core::lguvi::PreparedScenes;
@@ -128,9 +127,11 @@ pub struct EvalArgs {
     /// Write everything (provenance, meta, scores, diagnostics) as JSON.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
-    /// table or json (stdout; json is what --json writes).
-    #[arg(long, value_enum, default_value_t = crate::Format::Table)]
-    pub format: crate::Format,
+    /// table, json (what --json writes) or csv (the per-episode rows of every method), on stdout.
+    #[arg(long, value_enum, default_value_t = crate::episodes::RowsFormat::Table)]
+    pub format: crate::episodes::RowsFormat,
+    #[command(flatten)]
+    pub select: crate::episodes::SelectArgs,
     /// Write the variant's per-episode runs (trajectory, decisions) as JSONL; `raco-cli score
     /// --trajectories` reads it.
     #[arg(long, value_name = "FILE")]
@@ -246,13 +247,9 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     })
 }
 
-pub fn progress(n: usize, what: &str) -> ProgressBar {
-    let pb = crate::logging::bar(n as u64);
-    if let Ok(s) = ProgressStyle::with_template("{msg:>24} [{bar:30}] {pos}/{len} {elapsed}") {
-        pb.set_style(s.progress_chars("=> "));
-    }
-    pb.set_message(what.to_string());
-    pb
+/// Progress of `n` episodes labelled `what` (split and variant): `progress.rs`.
+pub fn progress(n: usize, what: &str) -> crate::progress::Progress {
+    crate::progress::Progress::new(n as u64, what)
 }
 
 /// Runs one variant of the runtime on a split.
@@ -268,7 +265,7 @@ pub fn run_variant(
         return Err(needs_bundle_error(variant, s.bundle_note == NO_BUNDLE));
     }
     let n = s.ds.splits.get(&split).map_or(0, |e| e.episodes.len());
-    let pb = progress(n, variant.as_str());
+    let pb = progress(n, &format!("{split} {}", variant.as_str()));
     let tick = || pb.inc(1);
     // Base and the heuristics ignore the models; skip them for speed unless features are logged.
     let use_models = if variant.needs_models() || log_features {
@@ -440,6 +437,9 @@ struct EvalMeta<'a> {
     perturbation: Perturbation,
     random_seed: u64,
     bootstrap: Bootstrap,
+    /// `--episodes` / `--limit`, when the split was cut.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    selection: Option<&'a crate::episodes::Selection>,
 }
 
 #[derive(Serialize)]
@@ -499,9 +499,10 @@ pub fn write_runs(
 }
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
-    let s = setup(&a.rt)?;
+    let mut s = setup(&a.rt)?;
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
+    let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;
     // A variant that cannot run is refused, never replaced by another.
     let variant = a.variant;
     if s.models.is_none() && variant.needs_models() {
@@ -594,6 +595,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             perturbation: s.perturbation,
             random_seed,
             bootstrap: boot,
+            selection: selection.as_ref(),
         },
         coarse_modes: modes.clone(),
         claims,
@@ -630,8 +632,19 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     if let Some(cp) = &a.checkpoint {
         crate::checkpoint::finish(cp)?;
     }
-    if a.format == crate::Format::Json {
-        return crate::commands::print_json(&stamped);
+    match a.format {
+        crate::episodes::RowsFormat::Json => return crate::commands::print_json(&stamped),
+        crate::episodes::RowsFormat::Csv => {
+            let files = [
+                ("random", &f_random),
+                ("teacher", &f_teacher),
+                ("raco-base", &f_base),
+                (vname.as_str(), &f_var),
+            ];
+            print!("{}", crate::episodes::csv(&files)?);
+            return Ok(());
+        }
+        crate::episodes::RowsFormat::Table => {}
     }
     let n = eps.len();
     println!(

@@ -10,8 +10,11 @@ mod checkpoint;
 mod commands;
 mod config;
 mod data;
+mod doctor;
+mod episodes;
 mod eval;
 mod logging;
+mod progress;
 mod provenance;
 mod record;
 mod report;
@@ -28,7 +31,7 @@ use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 #[derive(Parser)]
 #[command(
     name = "raco-cli",
-    version,
+    version = env!("RACO_VERSION_TEXT"),
     about = "LG-UVI benchmark and RACO runtime for inspection-oriented UAV VLN"
 )]
 struct Cli {
@@ -111,12 +114,17 @@ pub struct BuildArgs {
 enum Command {
     /// Write the embedded synthetic dataset in the real CityNav/CityRefer layout.
     Synth {
+        /// Output folder (cityrefer/, citynav/ and lguvi_synth/, the generator's world files).
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
-        #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SEED)]
-        seed: u64,
-        #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SCALE)]
-        scale: f64,
+        /// Seed of the embedded dataset (the other subcommands' option of the same name).
+        /// `--seed` is its old spelling, still accepted.
+        #[arg(long, alias = "seed", default_value_t = lguvi_core::synth::DEFAULT_SEED, value_name = "N")]
+        embedded_seed: u64,
+        /// Scale of the embedded dataset (1 = the paper's episode counts). `--scale` is its old
+        /// spelling, still accepted.
+        #[arg(long, alias = "scale", default_value_t = lguvi_core::synth::DEFAULT_SCALE, value_name = "S")]
+        embedded_scale: f64,
     },
     /// Build LG-UVI: one JSONL record per episode per split, plus a build report.
     Build {
@@ -150,11 +158,23 @@ enum Command {
     Features(eval::FeaturesArgs),
     /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
     Reproduce(reproduce::ReproduceArgs),
+    /// Check that eval can run here: ONNX Runtime, the model bundle, the dataset, the threads.
+    Doctor(doctor::DoctorArgs),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Synth { out, seed, scale } => commands::synth(&out, seed, scale),
+        Command::Synth {
+            out,
+            embedded_seed,
+            embedded_scale,
+        } => commands::synth(&out, embedded_seed, embedded_scale),
         Command::Build { data, build, out } => commands::build(&data, &build, &out),
         Command::Stats {
             data,
@@ -167,6 +187,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::eval(&args),
         Command::Features(args) => eval::features(&args),
         Command::Reproduce(args) => reproduce::reproduce(&args),
+        Command::Doctor(args) => doctor::doctor(&args),
+        Command::Completions { shell } => {
+            let mut out = Vec::new();
+            clap_complete::generate(shell, &mut Cli::command(), "raco-cli", &mut out);
+            use std::io::Write as _;
+            std::io::stdout()
+                .lock()
+                .write_all(&out)
+                .context("cannot write the completion script to stdout")
+        }
     }
 }
 
