@@ -16,6 +16,192 @@ pub trait FileSource: Sync {
     fn describe(&self) -> String;
 }
 
+/// The kinds of input files, each with a size cap (docs/bad-input.md, "Limits"). Inputs are read
+/// only from regular files: a FIFO would block the run forever and `/dev/zero` would grow
+/// memory without end, so both are refused by their type before they are opened, and a file
+/// over its kind's cap is refused before it is read. `RACO_MAX_<KIND>_MB` raises (or lowers) a cap.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputKind {
+    /// A file of the dataset folder (`objects.json`, a split file, the generator's files).
+    DatasetFile,
+    /// `score --trajectories` (JSONL, CityNav result JSON or MCAP).
+    Trajectories,
+    /// A result file `compare` reads, or a cached run of `reproduce`.
+    ResultFile,
+    /// `--config FILE`.
+    Config,
+    /// A bundle's `manifest.json`.
+    BundleManifest,
+    /// An ONNX model of a bundle (hashed streaming, never read whole by the tool).
+    Model,
+    /// `--backbone replay:FILE`.
+    Replay,
+    /// An `eval --checkpoint` journal.
+    Checkpoint,
+}
+
+impl InputKind {
+    pub const ALL: [InputKind; 8] = [
+        InputKind::DatasetFile,
+        InputKind::Trajectories,
+        InputKind::ResultFile,
+        InputKind::Config,
+        InputKind::BundleManifest,
+        InputKind::Model,
+        InputKind::Replay,
+        InputKind::Checkpoint,
+    ];
+
+    /// How messages name the kind.
+    pub fn name(self) -> &'static str {
+        match self {
+            InputKind::DatasetFile => "dataset file",
+            InputKind::Trajectories => "trajectory file",
+            InputKind::ResultFile => "result file",
+            InputKind::Config => "config file",
+            InputKind::BundleManifest => "bundle manifest",
+            InputKind::Model => "model file",
+            InputKind::Replay => "backbone replay file",
+            InputKind::Checkpoint => "checkpoint journal",
+        }
+    }
+
+    /// The environment variable that overrides the cap (in MB, 10^6 bytes).
+    pub fn env_var(self) -> &'static str {
+        match self {
+            InputKind::DatasetFile => "RACO_MAX_DATASET_FILE_MB",
+            InputKind::Trajectories => "RACO_MAX_TRAJECTORIES_MB",
+            InputKind::ResultFile => "RACO_MAX_RESULT_FILE_MB",
+            InputKind::Config => "RACO_MAX_CONFIG_MB",
+            InputKind::BundleManifest => "RACO_MAX_BUNDLE_MANIFEST_MB",
+            InputKind::Model => "RACO_MAX_MODEL_MB",
+            InputKind::Replay => "RACO_MAX_REPLAY_MB",
+            InputKind::Checkpoint => "RACO_MAX_CHECKPOINT_MB",
+        }
+    }
+
+    /// The default cap in MB: well above the real data (the largest CityNav split file is
+    /// about 0.4 GB), well below what would exhaust memory.
+    pub fn default_mb(self) -> u64 {
+        match self {
+            InputKind::DatasetFile | InputKind::Trajectories | InputKind::Replay => 4000,
+            InputKind::ResultFile | InputKind::Checkpoint => 2000,
+            InputKind::Config => 1,
+            InputKind::BundleManifest => 16,
+            InputKind::Model => 1000,
+        }
+    }
+
+    /// The cap in bytes: the environment variable's value, or the default.
+    pub fn limit_bytes(self) -> std::io::Result<u64> {
+        match std::env::var(self.env_var()) {
+            Ok(v) => v
+                .trim()
+                .parse::<u64>()
+                .ok()
+                .and_then(|mb| mb.checked_mul(1_000_000))
+                .ok_or_else(|| {
+                    std::io::Error::new(
+                        std::io::ErrorKind::InvalidInput,
+                        format!(
+                            "{}={v:?} is not a whole number of megabytes",
+                            self.env_var()
+                        ),
+                    )
+                }),
+            Err(_) => Ok(self.default_mb() * 1_000_000),
+        }
+    }
+}
+
+/// What a file that is not a regular file is, for messages.
+fn file_type_name(t: std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// Opens an input file of `kind`: refused, without opening it, when it is not a regular file
+/// (symbolic links followed) or is over the kind's cap. Returns the file and its length.
+pub fn open_input(path: &Path, kind: InputKind) -> std::io::Result<(std::fs::File, u64)> {
+    let m = std::fs::metadata(path)?;
+    if !m.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "{} must be a regular file, this is {}",
+                kind.name(),
+                file_type_name(m.file_type())
+            ),
+        ));
+    }
+    let limit = kind.limit_bytes()?;
+    if m.len() > limit {
+        return Err(too_large(kind, m.len(), limit));
+    }
+    Ok((std::fs::File::open(path)?, m.len()))
+}
+
+fn too_large(kind: InputKind, len: u64, limit: u64) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        format!(
+            "{} of {len} bytes is over the {} MB limit (set {} to raise it)",
+            kind.name(),
+            limit / 1_000_000,
+            kind.env_var()
+        ),
+    )
+}
+
+/// Reads an input file of `kind` whole, after the checks of [`open_input`]; a file that grows
+/// past the cap while it is read is refused too.
+pub fn read_input(path: &Path, kind: InputKind) -> std::io::Result<Vec<u8>> {
+    use std::io::Read as _;
+    let (f, len) = open_input(path, kind)?;
+    let limit = kind.limit_bytes()?;
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large(kind, bytes.len() as u64, limit));
+    }
+    Ok(bytes)
+}
+
+/// sha256 of an input file of `kind`, read in 1 MB pieces (a model is never held whole).
+pub fn sha256_input(path: &Path, kind: InputKind) -> std::io::Result<String> {
+    use sha2::Digest as _;
+    use std::io::Read as _;
+    let (mut f, _) = open_input(path, kind)?;
+    let limit = kind.limit_bytes()?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut total = 0u64;
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        total += n as u64;
+        if total > limit {
+            return Err(too_large(kind, total, limit));
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// Files under a directory.
 #[derive(Debug, Clone)]
 pub struct DirSource {
@@ -32,7 +218,7 @@ impl DirSource {
 
 impl FileSource for DirSource {
     fn read(&self, rel_path: &str) -> std::io::Result<Option<Vec<u8>>> {
-        match std::fs::read(self.root.join(rel_path)) {
+        match read_input(&self.root.join(rel_path), InputKind::DatasetFile) {
             Ok(b) => Ok(Some(b)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(e),

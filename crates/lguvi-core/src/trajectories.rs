@@ -41,12 +41,9 @@ pub struct TrajectorySet {
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrajectoryError {
-    #[error("cannot read trajectories: {source}: {path}")]
-    Io {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The reason is in the message, not a `source`: `{:#}` chains would print it twice.
+    #[error("cannot read trajectories: {error}: {path}")]
+    Io { path: String, error: std::io::Error },
     #[error("{}, field `{}`: {}: {path}", one_line(.what), one_line(.field), one_line(.reason))]
     Record {
         path: String,
@@ -157,10 +154,12 @@ pub fn load_trajectories_from(
     mcap_topic: Option<&str>,
 ) -> Result<TrajectorySet, TrajectoryError> {
     let p = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| TrajectoryError::Io {
-        path: p.clone(),
-        source,
-    })?;
+    let bytes = crate::source::read_input(path, crate::source::InputKind::Trajectories).map_err(
+        |error| TrajectoryError::Io {
+            path: p.clone(),
+            error,
+        },
+    )?;
     let mcap_ext = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));

@@ -27,7 +27,12 @@ impl<'de> Deserialize<'de> for Block {
                 f.write_str("a block number (integer or string)")
             }
             fn visit_str<E: de::Error>(self, v: &str) -> Result<Block, E> {
-                let v = v.trim();
+                // `"13 "` used to be read as block 13: a value is used as written or refused.
+                if v.trim() != v {
+                    return Err(E::custom(format!(
+                        "block `{v}` has leading or trailing spaces"
+                    )));
+                }
                 let v = v.strip_prefix("block_").unwrap_or(v);
                 if v.is_empty() {
                     return Err(E::custom("empty block"));

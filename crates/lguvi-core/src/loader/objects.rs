@@ -83,6 +83,15 @@ struct RawObject {
     contour: Vec<Vec<Coord>>,
 }
 
+/// An object id key, written as the integer itself: `"01"`, `"13 "` or `"+5"` used to be read as
+/// 1, 13 and 5, so two spellings could name one object.
+fn strict_id(key: &str) -> Result<i64, ()> {
+    match key.parse::<i64>() {
+        Ok(id) if id.to_string() == key => Ok(id),
+        _ => Err(()),
+    }
+}
+
 fn parse_object(bytes: &[u8], k: &Keyed) -> Result<SceneObject, Problem> {
     let raw_bytes = bytes.get(k.range.clone()).unwrap_or_default();
     let text = jsonscan::sanitize(raw_bytes).map_err(|b| {
@@ -104,7 +113,13 @@ fn parse_object(bytes: &[u8], k: &Keyed) -> Result<SceneObject, Problem> {
             ),
         ));
     }
-    match k.key.trim().parse::<i64>() {
+    if crate::maps::meta(&k.map).is_none() {
+        return Err(Problem::new(
+            "map_name",
+            format!("unknown map `{}` (not one of the CityNav maps)", k.map),
+        ));
+    }
+    match strict_id(&k.key) {
         Ok(id) if id == raw.id => {}
         Ok(_) => {
             return Err(Problem::new(
@@ -112,10 +127,13 @@ fn parse_object(bytes: &[u8], k: &Keyed) -> Result<SceneObject, Problem> {
                 format!("id {} does not match its key `{}`", raw.id, k.key),
             ));
         }
-        Err(_) => {
+        Err(()) => {
             return Err(Problem::new(
                 "id",
-                format!("key `{}` is not an integer object id", k.key),
+                format!(
+                    "key `{}` is not an integer object id written plainly (no spaces, sign or leading zeros)",
+                    k.key
+                ),
             ));
         }
     }
@@ -130,6 +148,12 @@ fn parse_object(bytes: &[u8], k: &Keyed) -> Result<SceneObject, Problem> {
     })?;
     let position = xyz(&raw.position, || "position".into())?;
     let dimension = xyz(&raw.dimension, || "dimension".into())?;
+    if let Some(i) = dimension.iter().position(|d| *d < 0.0) {
+        return Err(Problem::new(
+            format!("dimension[{i}]"),
+            format!("{} is negative (a size)", dimension[i]),
+        ));
+    }
     let mut contour = Vec::with_capacity(raw.contour.len());
     for (i, p) in raw.contour.iter().enumerate() {
         match p.as_slice() {
@@ -228,7 +252,7 @@ pub(super) fn load_processed(
                     ),
                 )
             })?;
-            let id = k.key.trim().parse::<i64>().map_err(|_| {
+            let id = strict_id(&k.key).map_err(|_| {
                 Problem::new(".", format!("key `{}` is not an integer object id", k.key))
             })?;
             let v: Vec<ProcessedDescription> = parse_record(&text)?;
