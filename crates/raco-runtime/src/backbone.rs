@@ -205,7 +205,7 @@ impl ReplayBackbone {
     /// numbers and a second record for the same episode key are refused: either would replay
     /// silently wrong flights.
     pub fn from_jsonl(path: &std::path::Path) -> Result<Self, String> {
-        let bytes = std::fs::read(path)
+        let bytes = lguvi_core::source::read_input(path, lguvi_core::source::InputKind::Replay)
             .map_err(|e| format!("cannot read backbone records: {e}: {}", path.display()))?;
         let text = std::str::from_utf8(&bytes).map_err(|e| {
             let line = bytes[..e.valid_up_to()]

@@ -409,8 +409,16 @@ impl Bundle {
     /// of each `.onnx` file.
     pub fn load(dir: &Path, expected: &[ExpectedModel]) -> Result<Bundle, BundleError> {
         let manifest_path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&manifest_path).map_err(|error| BundleError::Read {
+        let bytes = lguvi_core::source::read_input(
+            &manifest_path,
+            lguvi_core::source::InputKind::BundleManifest,
+        )
+        .map_err(|error| BundleError::Read {
             error,
+            path: manifest_path.clone(),
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| BundleError::Read {
+            error: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
             path: manifest_path.clone(),
         })?;
         Self::from_manifest(dir, manifest_path, &text, expected)
@@ -590,23 +598,24 @@ impl Bundle {
 }
 
 fn verify_file(spec: &ModelSpec) -> Result<(), BundleError> {
-    let bytes = match std::fs::read(&spec.path) {
-        Ok(bytes) => bytes,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            return Err(BundleError::MissingFile {
-                name: spec.name.clone(),
-                path: spec.path.clone(),
-            });
-        }
-        Err(error) => {
-            return Err(BundleError::ReadFile {
-                name: spec.name.clone(),
-                error,
-                path: spec.path.clone(),
-            });
-        }
-    };
-    let found = sha256_hex(&bytes);
+    // Hashed streaming (1 MB at a time): a huge file is not read into memory first.
+    let found =
+        match lguvi_core::source::sha256_input(&spec.path, lguvi_core::source::InputKind::Model) {
+            Ok(h) => h,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(BundleError::MissingFile {
+                    name: spec.name.clone(),
+                    path: spec.path.clone(),
+                });
+            }
+            Err(error) => {
+                return Err(BundleError::ReadFile {
+                    name: spec.name.clone(),
+                    error,
+                    path: spec.path.clone(),
+                });
+            }
+        };
     if found != spec.sha256 {
         return Err(BundleError::Sha256 {
             name: spec.name.clone(),

@@ -212,6 +212,15 @@ pub enum ModelsError {
         path: String,
     },
     #[error(
+        "bundle manifest has no threshold `{name}` (it has: {present}); a complete bundle gives every one ({known}) rather than leave the runtime to a default: {path}"
+    )]
+    MissingThreshold {
+        name: String,
+        present: String,
+        known: String,
+        path: String,
+    },
+    #[error(
         "bundle manifest field `thresholds.{name}`: {value} is outside [0, 1] (it gates a probability): {path}"
     )]
     BadThreshold {
@@ -310,6 +319,26 @@ impl LoadedModels {
             return Err(ModelsError::BadThreshold {
                 name: name.clone(),
                 value: *value,
+                path: bundle.manifest_path().display().to_string(),
+            });
+        }
+        // A complete bundle (what eval runs) must give every threshold: a missing or partial
+        // `thresholds` object used to fall back to the defaults without a word. A partial bundle
+        // (training's shadow runs) may still leave them out.
+        if require_all
+            && let Some(name) = THRESHOLD_NAMES
+                .iter()
+                .find(|n| bundle.threshold(n).is_none())
+        {
+            let present: Vec<&str> = bundle.thresholds().keys().map(String::as_str).collect();
+            return Err(ModelsError::MissingThreshold {
+                name: (*name).to_string(),
+                present: if present.is_empty() {
+                    "none".to_string()
+                } else {
+                    present.join(", ")
+                },
+                known: THRESHOLD_NAMES.join(", "),
                 path: bundle.manifest_path().display().to_string(),
             });
         }
