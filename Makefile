@@ -31,7 +31,7 @@ results: reproduce ## Regenerate the README's results tables from out/reproduce/
 	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json
 
 demo: setup ## LG-UVI alone: synth, build, stats, teacher score
-	$(CLI) synth --out $(DATA)
+	$(CLI) synth --force --out $(DATA)
 	$(CLI) build --data $(DATA) --out $(OUT)/lguvi
 	$(CLI) stats --data $(DATA)
 	$(CLI) score --data $(DATA) --split val_seen --method teacher --json $(OUT)/teacher_val_seen.json

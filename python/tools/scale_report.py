@@ -65,7 +65,7 @@ def main():
         data = os.path.join(a.work, f"s{s:g}")
         out = os.path.join(a.work, f"b{s:g}")
         r = {"scale": s}
-        r["synth"] = timed([a.cli, "synth", "--out", data, "--scale", str(s)], env)[:2]
+        r["synth"] = timed([a.cli, "synth", "--force", "--out", data, "--scale", str(s)], env)[:2]
         with open(os.path.join(data, "lguvi_synth/manifest.json")) as f:
             man = json.load(f)
         r["episodes"] = sum(man["episodes_after_marker_filter"].values())

@@ -76,7 +76,11 @@ fn settings(
     let eps = s.ds.splits.get(&split).map_or(&[][..], |e| &e.episodes);
     let ids: Vec<String> = eps.iter().map(|e| e.id.to_string()).collect();
     let replay = match a.rt.backbone.strip_prefix("replay:") {
-        Some(f) => sha256_hex(&std::fs::read(f).with_context(|| format!("cannot read {f}"))?),
+        Some(f) => lguvi_core::source::sha256_input(
+            std::path::Path::new(f),
+            lguvi_core::source::InputKind::Replay,
+        )
+        .with_context(|| format!("cannot read {f}"))?,
         None => "none".to_string(),
     };
     let bundle = match &s.models {
@@ -118,11 +122,12 @@ fn settings(
 /// Reads the finished chunks of an existing journal; returns them and the byte length of the
 /// journal's sound part.
 fn read_journal(path: &Path, header: &Header) -> anyhow::Result<Option<(Vec<Chunk>, u64)>> {
-    let bytes = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
-    };
+    let bytes =
+        match lguvi_core::source::read_input(path, lguvi_core::source::InputKind::Checkpoint) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+        };
     let p = path.display();
     let mut chunks = Vec::new();
     let mut good = 0usize;

@@ -17,6 +17,7 @@ use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
 use lguvi_core::trajectories::{load_trajectories_from, teacher};
 
+use crate::paths::Plan;
 use crate::provenance::{provenance, sha256_hex, stamp};
 use crate::{BuildArgs, DataArgs, Format, data, table};
 
@@ -40,6 +41,22 @@ fn parse_profile(s: &str) -> Result<Profile, String> {
     })
 }
 
+/// The most bootstrap resamples a run takes: more change no reported digit and only cost time.
+pub const MAX_BOOTSTRAP: usize = 100_000;
+
+/// `--bootstrap N`: 1 ≤ N ≤ [`MAX_BOOTSTRAP`] (0 used to be read as 1 without a word).
+pub fn parse_bootstrap(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a whole number of resamples"))?;
+    if !(1..=MAX_BOOTSTRAP).contains(&n) {
+        return Err(format!(
+            "{n} resamples: give 1 to {MAX_BOOTSTRAP} (the intervals need at least one)"
+        ));
+    }
+    Ok(n)
+}
+
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     let mut bytes = serde_json::to_vec_pretty(value).context("serialising results")?;
     bytes.push(b'\n');
@@ -51,20 +68,21 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
 /// `--format json`: the result file's JSON on stdout.
 pub fn print_json<T: Serialize>(value: &T) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(value).context("serialising results")?;
-    println!("{text}");
+    outln!("{text}")?;
     Ok(())
 }
 
-pub fn synth(out: &Path, seed: u64, scale: f64) -> anyhow::Result<()> {
+pub fn synth(out: &Path, seed: u64, scale: f64, force: bool) -> anyhow::Result<()> {
+    crate::paths::check_synth_out(out, force)?;
     let src = write_to_dir(&SynthConfig { seed, scale }, out)?;
     let total: usize = src.files.values().map(Vec::len).sum();
-    println!(
+    outln!(
         "wrote {} files ({:.1} MB) of {} to {}",
         src.files.len(),
         total as f64 / 1e6,
         src.label,
         out.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -103,6 +121,19 @@ fn accounts(ds: &Dataset) -> BTreeMap<String, SplitAccount> {
 }
 
 pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
+    let mut plan = Plan::new();
+    plan.dataset(d.data.as_deref());
+    let names: Vec<String> = lguvi_core::model::Split::ALL
+        .iter()
+        .map(|s| format!("lguvi_{s}.jsonl"))
+        .chain(["lguvi_build_report.json".to_string()])
+        .collect();
+    crate::paths::out_files(
+        &mut plan,
+        out,
+        &names.iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    plan.check()?;
     let ds = data::open(d)?;
     let cfg = build_config(b);
     let scenes = PreparedScenes::new(&ds);
@@ -135,17 +166,18 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
         &out.join("lguvi_build_report.json"),
         &stamp(provenance(Some(&ds.data_hash), &[]), &report),
     )?;
-    print!("{}", table1(&stats));
+    out!("{}", table1(&stats))?;
     let c = contour_report(&scenes);
-    println!(
+    outln!(
         "contours: {} repaired (convex hull), {} replaced by the footprint box",
-        c.repaired, c.fallback_box
-    );
-    println!(
+        c.repaired,
+        c.fallback_box
+    )?;
+    outln!(
         "wrote {} split files and lguvi_build_report.json to {}",
         stats.len(),
         out.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -155,6 +187,10 @@ pub fn stats(
     json: Option<&Path>,
     format: Format,
 ) -> anyhow::Result<()> {
+    Plan::new()
+        .dataset(d.data.as_deref())
+        .output_opt("--json", json)
+        .check()?;
     let ds = data::open(d)?;
     let cfg = build_config(b);
     let scenes = PreparedScenes::new(&ds);
@@ -177,21 +213,30 @@ pub fn stats(
     if format == Format::Json {
         return print_json(&v);
     }
-    print!("{}", table1(&rows));
-    println!(
+    out!("{}", table1(&rows))?;
+    outln!(
         "\n{:<12} {:>12} {:>15} {:>14} {:>10}",
-        "Split", "records read", "marker-filtered", "bad skipped", "evaluated"
-    );
+        "Split",
+        "records read",
+        "marker-filtered",
+        "bad skipped",
+        "evaluated"
+    )?;
     for (s, a) in accounts(&ds) {
-        println!(
+        outln!(
             "{:<12} {:>12} {:>15} {:>14} {:>10}",
-            s, a.records_read, a.marker_filtered, a.bad_records_skipped, a.episodes
-        );
+            s,
+            a.records_read,
+            a.marker_filtered,
+            a.bad_records_skipped,
+            a.episodes
+        )?;
     }
-    println!(
+    outln!(
         "contours: {} repaired (convex hull), {} replaced by the footprint box",
-        c.repaired, c.fallback_box
-    );
+        c.repaired,
+        c.fallback_box
+    )?;
     Ok(())
 }
 
@@ -228,13 +273,19 @@ pub struct ScoreArgs {
     #[arg(long)]
     allow_missing: bool,
     /// Bootstrap resamples for the 95% intervals.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = parse_bootstrap)]
     bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     bootstrap_seed: u64,
 }
 
 pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
+    let mut plan = Plan::new();
+    plan.dataset(a.data.data.as_deref());
+    if let Some(t) = &a.trajectories {
+        plan.input("--trajectories", t);
+    }
+    plan.output_opt("--json", a.json.as_deref()).check()?;
     let ds = data::open(&a.data)?;
     let sd = data::split_episodes(&ds, a.split, &a.data)?;
     let (trajs, method) = match (&a.trajectories, a.method.as_deref()) {
@@ -255,7 +306,7 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
         profile: a.profile,
         build: build_config(&a.build),
         bootstrap: Bootstrap {
-            samples: a.bootstrap.max(1),
+            samples: a.bootstrap,
             seed: a.bootstrap_seed,
         },
         allow_missing: a.allow_missing,
@@ -276,7 +327,7 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     if a.format == Format::Json {
         return print_json(&stamped);
     }
-    print!("{}", table::score_table(&result));
+    out!("{}", table::score_table(&result))?;
     Ok(())
 }
 
@@ -292,14 +343,15 @@ pub struct CompareArgs {
     /// table or json (stdout; json is what --json writes).
     #[arg(long, value_enum, default_value_t = Format::Table)]
     format: Format,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = parse_bootstrap)]
     bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     bootstrap_seed: u64,
 }
 
 fn read_result(p: &Path) -> anyhow::Result<(ScoreFile, Vec<u8>)> {
-    let bytes = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+    let bytes = lguvi_core::source::read_input(p, lguvi_core::source::InputKind::ResultFile)
+        .with_context(|| format!("cannot read {}", p.display()))?;
     log::debug!("read {}", p.display());
     let f = serde_json::from_slice(&bytes)
         .map_err(|e| anyhow::anyhow!("not a raco-cli result file ({e}): {}", p.display()))?;
@@ -307,6 +359,11 @@ fn read_result(p: &Path) -> anyhow::Result<(ScoreFile, Vec<u8>)> {
 }
 
 pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
+    Plan::new()
+        .input("compare input A", &c.a)
+        .input("compare input B", &c.b)
+        .output_opt("--json", c.json.as_deref())
+        .check()?;
     let ((a, bytes_a), (b, bytes_b)) = (read_result(&c.a)?, read_result(&c.b)?);
     if a.meta.profile != b.meta.profile {
         bail!(
@@ -343,7 +400,7 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
         );
     }
     let boot = Bootstrap {
-        samples: c.bootstrap.max(1),
+        samples: c.bootstrap,
         seed: c.bootstrap_seed,
     };
     let rows = paired(&a.episodes, &b.episodes, boot);
@@ -362,9 +419,9 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
     if c.format == Format::Json {
         return print_json(&v);
     }
-    print!(
+    out!(
         "{}",
         table::compare_table(&a.meta.method, &b.meta.method, a.episodes.len(), &rows)
-    );
+    )?;
     Ok(())
 }

@@ -113,8 +113,10 @@ fn scan(cmd: &Command, raw: &[OsString]) -> (Option<PathBuf>, Option<(usize, Str
 }
 
 fn read_table(path: &Path) -> anyhow::Result<toml::Table> {
-    let text = std::fs::read_to_string(path)
+    let bytes = lguvi_core::source::read_input(path, lguvi_core::source::InputKind::Config)
         .with_context(|| format!("cannot read the config file {}", path.display()))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| anyhow::anyhow!("config file is not UTF-8 ({e}): {}", path.display()))?;
     text.parse::<toml::Table>().map_err(|e| {
         let line = e
             .span()

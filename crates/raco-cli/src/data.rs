@@ -25,13 +25,26 @@ pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn Fil
     };
     let (ds, src): (Dataset, Box<dyn FileSource>) = match &args.data {
         Some(dir) => {
+            // The embedded dataset's options have defaults, so clap cannot tell them apart
+            // from absent ones; a value other than the default beside --data was silently
+            // unused (and --show-config's files, which list the defaults, must still load).
+            if args.embedded_seed != lguvi_core::synth::DEFAULT_SEED
+                || args.embedded_scale.to_bits() != lguvi_core::synth::DEFAULT_SCALE.to_bits()
+            {
+                anyhow::bail!(
+                    "--embedded-seed and --embedded-scale describe the embedded dataset and are not used with --data; drop them: {}",
+                    dir.display()
+                );
+            }
             if !dir.is_dir() {
                 anyhow::bail!("dataset directory does not exist: {}", dir.display());
             }
             // Real downloads may hold only some splits: load the split files that exist.
             let present: Vec<Split> = Split::ALL
                 .into_iter()
-                .filter(|s| dir.join(paths::split_file(*s)).is_file())
+                // `exists`, not `is_file`: a split file that is a FIFO or a device is refused
+                // by the reader, not silently taken for a missing split.
+                .filter(|s| dir.join(paths::split_file(*s)).exists())
                 .collect();
             if present.is_empty() {
                 anyhow::bail!(

@@ -100,7 +100,7 @@ pub struct EvalArgs {
     /// Record the backbone's outputs for the variant's run (replay format).
     #[arg(long, value_name = "FILE")]
     pub record_backbone: Option<PathBuf>,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
     pub bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     pub bootstrap_seed: u64,
@@ -446,6 +446,7 @@ pub fn write_runs(
 }
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+    crate::paths::check_eval(a)?;
     let s = setup(&a.rt)?;
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
@@ -576,7 +577,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         return crate::commands::print_json(&stamped);
     }
     let n = eps.len();
-    println!(
+    outln!(
         "RACO eval: split {split}, {n} episodes; backbone {}; {}; variant {}{}",
         s.backbone_label,
         s.bundle_note,
@@ -586,60 +587,63 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         } else {
             format!("; runtime map perturbed ({})", a.rt.perturb)
         }
-    );
+    )?;
     let rows = vec![
         ("Random".to_string(), &f_random),
         ("Human (teacher)".to_string(), &f_teacher),
         ("RACO-Base".to_string(), &f_base),
         (format!("RACO ({})", variant.as_str()), &f_var),
     ];
-    println!();
-    print!(
+    outln!()?;
+    out!(
         "{}",
         main_table(
             "Main results (paper Table 2, hett_2d)",
             &rows,
             &METRICS[..4]
         )
-    );
-    println!();
-    print!(
+    )?;
+    outln!()?;
+    out!(
         "{}",
         main_table(
             "Inspection diagnostics (paper Table 3)",
             &rows[2..],
             &METRICS[4..]
         )
-    );
-    println!();
-    print!(
+    )?;
+    outln!()?;
+    out!(
         "{}",
         table::compare_table("raco-base", &vname, f_var.episodes.len(), &deltas)
-    );
-    println!();
-    println!(
+    )?;
+    outln!()?;
+    outln!(
         "trigger rates (S5): pre-stage {}, boundary {}, terminal {} (boundary gate fired {}, terminal band eligible {})",
         pct(rates.pre),
         pct(rates.boundary),
         pct(rates.terminal),
         pct(rates.boundary_gate_fired),
         pct(rates.terminal_eligible)
-    );
-    println!(
+    )?;
+    outln!(
         "path length vs base: mean {:+.2} m, median {:+.2} m, unchanged {}/{}",
-        pc.mean_m, pc.median_m, pc.unchanged, pc.episodes
-    );
+        pc.mean_m,
+        pc.median_m,
+        pc.unchanged,
+        pc.episodes
+    )?;
     if let Some(m) = &modes {
         let t = n.max(1) as f64;
-        println!(
+        outln!(
             "simulated backbone coarse goals: near-correct {}, drift to a look-alike {}, far-off {}",
             pct(m.near_correct as f64 / t),
             pct(m.drift as f64 / t),
             pct(m.far_off as f64 / t)
-        );
+        )?;
     }
-    print!("{}", diagnosis_text("RACO-Base", &d_base));
-    print!("{}", diagnosis_text(&vname, &d_var));
+    out!("{}", diagnosis_text("RACO-Base", &d_base))?;
+    out!("{}", diagnosis_text(&vname, &d_var))?;
     log::debug!("ran base and {} in {elapsed:.2} s", variant.as_str());
     Ok(())
 }
@@ -665,6 +669,7 @@ pub struct FeaturesArgs {
 /// Models in the bundle (it may be partial) run in shadow mode, so later-stage features see
 /// the earlier stages' outputs as a full run would.
 pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
+    crate::paths::check_features(a)?;
     let s = setup_with(&a.rt, false)?;
     let split = a.split;
     let eps = data::split_episodes(&s.ds, split, &a.rt.data)?;
@@ -694,12 +699,12 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
         "wrote the feature tables and tables.json to {}",
         a.out.display()
     );
-    println!(
+    outln!(
         "wrote feature tables of {} episodes of {split} ({} ranker rows, {} terminal rows) to {}",
         tables.episode_ids.len(),
         tables.pre_ranker.rows,
         tables.terminal.rows,
         a.out.display()
-    );
+    )?;
     Ok(())
 }

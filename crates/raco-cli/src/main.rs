@@ -6,12 +6,16 @@
 //! internal error (a bug). Options may come from a TOML file (`--config`), see `config.rs` and
 //! docs/cli.md.
 
+#[macro_use]
+mod out;
+
 mod checkpoint;
 mod commands;
 mod config;
 mod data;
 mod eval;
 mod logging;
+mod paths;
 mod provenance;
 mod record;
 mod report;
@@ -19,6 +23,7 @@ mod reproduce;
 mod table;
 
 use std::ffi::OsString;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -117,6 +122,9 @@ enum Command {
         seed: u64,
         #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SCALE)]
         scale: f64,
+        /// Write into an --out folder that is not empty (its dataset files are replaced).
+        #[arg(long)]
+        force: bool,
     },
     /// Build LG-UVI: one JSONL record per episode per split, plus a build report.
     Build {
@@ -154,7 +162,12 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Synth { out, seed, scale } => commands::synth(&out, seed, scale),
+        Command::Synth {
+            out,
+            seed,
+            scale,
+            force,
+        } => commands::synth(&out, seed, scale, force),
         Command::Build { data, build, out } => commands::build(&data, &build, &out),
         Command::Stats {
             data,
@@ -170,18 +183,42 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// One rayon pool for the whole run, sized by `--threads` (rayon's default, all cores or
-/// `RAYON_NUM_THREADS`, without it).
+/// The most worker threads a run starts, per core: more only add contention (10000 threads
+/// took > 120 s on a run 2 threads finish in 0.1 s). docs/cli.md.
+pub const THREADS_PER_CORE_CAP: usize = 4;
+
+/// The thread count a request gets: at least 1, at most [`THREADS_PER_CORE_CAP`] × `cores`.
+fn capped_threads(requested: usize, cores: usize) -> usize {
+    requested.clamp(1, THREADS_PER_CORE_CAP * cores.max(1))
+}
+
+/// One rayon pool for the whole run, sized by `--threads`, else `RAYON_NUM_THREADS`, else all
+/// cores; a count over the cap is lowered to it with a warning.
 fn init_threads(n: Option<usize>) -> anyhow::Result<()> {
-    if let Some(n) = n {
-        if n == 0 {
-            bail!("--threads must be at least 1");
-        }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .context("cannot start the worker threads")?;
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let (requested, source) = match n {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => (n, "--threads"),
+        None => match std::env::var("RAYON_NUM_THREADS") {
+            Ok(v) => match v.trim().parse::<usize>() {
+                // rayon reads 0 as "all cores".
+                Ok(0) => (cores, "RAYON_NUM_THREADS"),
+                Ok(n) => (n, "RAYON_NUM_THREADS"),
+                Err(_) => bail!("RAYON_NUM_THREADS={v:?} is not a whole number of threads"),
+            },
+            Err(_) => (cores, "the core count"),
+        },
+    };
+    let threads = capped_threads(requested, cores);
+    if threads != requested {
+        log::warn!(
+            "{source} {requested} lowered to {threads} threads ({THREADS_PER_CORE_CAP} per core, {cores} cores)"
+        );
     }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .context("cannot start the worker threads")?;
     Ok(())
 }
 
@@ -201,12 +238,13 @@ fn parse_and_run(raw: Vec<OsString>) -> anyhow::Result<Outcome> {
     let matches = match cmd.try_get_matches_from_mut(argv) {
         Ok(m) => m,
         Err(e) => {
-            let _ = e.print();
-            return Ok(if e.use_stderr() {
-                Outcome::BadInput
-            } else {
-                Outcome::Done
-            });
+            let printed = e.print();
+            if e.use_stderr() {
+                return Ok(Outcome::BadInput);
+            }
+            // --help / --version go to stdout: a failed write is reported like any other.
+            printed.map_err(|io| anyhow::Error::new(out::StdoutError(io)))?;
+            return Ok(Outcome::Done);
         }
     };
     let cli = Cli::from_arg_matches(&matches).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -215,7 +253,8 @@ fn parse_and_run(raw: Vec<OsString>) -> anyhow::Result<Outcome> {
     let sub = cmd.find_subcommand(name).context("no subcommand")?;
     let effective = config::Effective::from_matches(sub, sub_m)?;
     if cli.global.show_config {
-        print!("{}", effective.show());
+        out!("{}", effective.show())?;
+        out::flush()?;
         return Ok(Outcome::Done);
     }
     provenance::set_context(provenance::RunContext {
@@ -223,22 +262,32 @@ fn parse_and_run(raw: Vec<OsString>) -> anyhow::Result<Outcome> {
         config_hash: effective.hash(),
         seeds: effective.seeds(),
     });
+    if let Some(c) = &cli.global.config {
+        paths::set_config_file(c);
+    }
     init_threads(cli.global.threads)?;
     run(cli)?;
+    out::flush()?;
     Ok(Outcome::Done)
 }
 
 /// The exit code of a run: 0 done, 1 bad input (an error returned), 2 a bug (a panic).
+/// A closed stdout (broken pipe) is a normal end: 0 and no message. The error line itself is
+/// written without `eprintln!`, which would panic (exit 101) on a full or closed stderr.
 fn exit_code(r: std::thread::Result<anyhow::Result<Outcome>>) -> u8 {
     match r {
         Ok(Ok(Outcome::Done)) => 0,
         Ok(Ok(Outcome::BadInput)) => 1,
+        Ok(Err(e)) if out::stdout_error(&e).is_some_and(out::StdoutError::is_broken_pipe) => 0,
         Ok(Err(e)) => {
-            eprintln!("error: {e:#}");
+            let _ = writeln!(std::io::stderr().lock(), "error: {e:#}");
             1
         }
         Err(_) => {
-            eprintln!("internal error (a bug): please report it with the command you ran");
+            let _ = writeln!(
+                std::io::stderr().lock(),
+                "internal error (a bug): please report it with the command you ran"
+            );
             2
         }
     }
@@ -262,6 +311,25 @@ mod tests {
             panic!("a bug");
         });
         assert_eq!(exit_code(panicked), 2);
+    }
+
+    #[test]
+    fn thread_counts_are_capped_at_a_multiple_of_the_cores() {
+        assert_eq!(capped_threads(1, 2), 1);
+        assert_eq!(capped_threads(8, 2), 8);
+        assert_eq!(capped_threads(9, 2), 8);
+        assert_eq!(capped_threads(10_000, 2), 8);
+        assert_eq!(capped_threads(5, 0), 4);
+    }
+
+    #[test]
+    fn a_broken_pipe_exits_0_and_a_full_stdout_1() {
+        let broken = anyhow::Error::new(out::StdoutError(std::io::Error::from(
+            std::io::ErrorKind::BrokenPipe,
+        )));
+        assert_eq!(exit_code(Ok(Err(broken.context("printing")))), 0);
+        let full = anyhow::Error::new(out::StdoutError(std::io::Error::from_raw_os_error(28)));
+        assert_eq!(exit_code(Ok(Err(full))), 1);
     }
 
     #[test]

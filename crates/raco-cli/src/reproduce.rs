@@ -52,7 +52,7 @@ pub struct ReproduceArgs {
     /// Output folder: report.md, report.json, report.html, figures/, cache/.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
     pub bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     pub bootstrap_seed: u64,
@@ -188,7 +188,8 @@ impl Ctx<'_> {
         );
         if !self.a.no_cache && path.is_file() {
             let bytes =
-                std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                lguvi_core::source::read_input(&path, lguvi_core::source::InputKind::ResultFile)
+                    .with_context(|| format!("cannot read {}", path.display()))?;
             match serde_json::from_slice::<CachedRun>(&bytes) {
                 Ok(r) if r.key == key => {
                     log::info!("  {label}: cached");
@@ -331,6 +332,7 @@ fn arrow(m: &str) -> String {
 }
 
 pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
+    crate::paths::check_reproduce(a)?;
     let t_start = Instant::now();
     if a.rt.perturb != "none" {
         bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
@@ -497,12 +499,12 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     let tp = a.out.join("timing.json");
     write_atomic(&tp, timing.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", tp.display()))?;
-    println!(
+    outln!(
         "wrote {}, report.json, report.html and {} figures to {}",
         a.out.join("report.md").display(),
         figures.len(),
         a.out.display()
-    );
+    )?;
     log::info!(
         "reproduce: {} runs ({} cached, {} computed), total time {wall:.2} s",
         ctx.runs.len(),
