@@ -9,7 +9,8 @@
 //! by ~5e-8 m), as `tests/it/zones.rs` checks.
 
 use geo::algorithm::buffer::{BufferStyle, LineJoin};
-use geo::{Buffer, Coord, LineString, MultiPolygon, Polygon};
+use geo::algorithm::sweep::Cross;
+use geo::{Buffer, Coord, Intersections, Line, LineString, MultiPolygon, Polygon};
 use serde::Serialize;
 
 /// How far inside the true 20 m offset the buffer polygon's arcs may lie. The round-join
@@ -149,6 +150,8 @@ fn orient(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
     (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 }
 
+/// Only the pairwise reference test uses it now.
+#[cfg(test)]
 fn on_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> bool {
     p[0] >= a[0].min(b[0])
         && p[0] <= a[0].max(b[0])
@@ -157,6 +160,8 @@ fn on_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> bool {
 }
 
 /// Closed-segment intersection test (touching counts).
+/// Only the pairwise reference test uses it now.
+#[cfg(test)]
 fn segments_intersect(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
     let (o1, o2, o3, o4) = (
         orient(a, b, c),
@@ -175,7 +180,32 @@ fn segments_intersect(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> boo
         || (o4 == 0.0 && on_segment(c, d, b))
 }
 
+/// The most vertices a contour may have, as read: a contour over it is
+/// refused as a bad record, not slowly repaired (docs/bad-input.md). Real footprints have tens to
+/// hundreds; the builder is n log n in the vertex count, so the cap bounds memory and the
+/// sweep's worst case (edges overlapping in x without crossing), not typical time.
+pub const MAX_CONTOUR_VERTICES: usize = 20_000;
+
+/// One edge of a ring, with its index, for geo's sweep.
+#[derive(Clone, Copy, Debug)]
+struct Edge {
+    index: usize,
+    line: Line<f64>,
+}
+
+impl Cross for Edge {
+    type Scalar = f64;
+
+    fn line(&self) -> Line<f64> {
+        self.line
+    }
+}
+
 /// True when no two edges of the closed ring meet except adjacent edges at their shared vertex.
+///
+/// The pairs of edges that meet come from geo's sweep-line [`Intersections`] (a simplified
+/// Bentley–Ottmann, O((n + m) log n) with m the pairs overlapping in x), not from comparing every
+/// pair: that was O(n²), 68 s for one 100 000-vertex contour.
 pub fn is_simple(points: &[[f64; 2]]) -> bool {
     let n = points.len();
     let edge = |i: usize| (points[i], points[(i + 1) % n]);
@@ -188,14 +218,23 @@ pub fn is_simple(points: &[[f64; 2]]) -> bool {
         {
             return false;
         }
-        for j in (i + 2)..n {
-            if i == 0 && j == n - 1 {
-                continue; // adjacent through the closing vertex
+    }
+    let edges: Vec<Edge> = (0..n)
+        .map(|i| {
+            let (a, b) = edge(i);
+            Edge {
+                index: i,
+                line: Line::new(Coord { x: a[0], y: a[1] }, Coord { x: b[0], y: b[1] }),
             }
-            let (c, d) = edge(j);
-            if segments_intersect(a, b, c, d) {
-                return false;
-            }
+        })
+        .collect();
+    for (e1, e2, _) in Intersections::from_iter(edges) {
+        let (i, j) = (e1.index.min(e2.index), e1.index.max(e2.index));
+        let adjacent = j == i + 1 || (i == 0 && j == n - 1);
+        // Adjacent edges always meet at their shared vertex; their folding back is the spike
+        // test above.
+        if !adjacent {
+            return false;
         }
     }
     true
@@ -342,6 +381,58 @@ mod tests {
         ];
         let (ring, st) = repair_contour(&closed, [5.0, 5.0], [10.0, 10.0, 5.0]);
         assert_eq!((st, ring.points.len()), (ContourStatus::Valid, 4));
+    }
+
+    /// The pairwise test `is_simple` replaced, as the reference it must agree with.
+    fn is_simple_pairwise(points: &[[f64; 2]]) -> bool {
+        let n = points.len();
+        let edge = |i: usize| (points[i], points[(i + 1) % n]);
+        for i in 0..n {
+            let (a, b) = edge(i);
+            let (_, c) = edge((i + 1) % n);
+            if orient(a, b, c) == 0.0
+                && ((c[0] - b[0]) * (a[0] - b[0]) + (c[1] - b[1]) * (a[1] - b[1])) > 0.0
+            {
+                return false;
+            }
+            for j in (i + 2)..n {
+                if i == 0 && j == n - 1 {
+                    continue;
+                }
+                let (c, d) = edge(j);
+                if segments_intersect(a, b, c, d) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn the_sweep_agrees_with_the_pairwise_test() {
+        // Random rings on a small integer grid: many touchings, collinear overlaps, spikes.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut simple, mut not) = (0, 0);
+        for _ in 0..20_000 {
+            let n = 3 + (next() % 7) as usize;
+            let pts: Vec<[f64; 2]> = (0..n)
+                .map(|_| [(next() % 6) as f64, (next() % 6) as f64])
+                .collect();
+            let want = is_simple_pairwise(&pts);
+            assert_eq!(is_simple(&pts), want, "{pts:?}");
+            if want {
+                simple += 1;
+            } else {
+                not += 1;
+            }
+        }
+        assert!(simple > 500 && not > 500, "{simple} simple, {not} not");
     }
 
     #[test]

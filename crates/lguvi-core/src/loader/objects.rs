@@ -154,6 +154,16 @@ fn parse_object(bytes: &[u8], k: &Keyed) -> Result<SceneObject, Problem> {
             format!("{} is negative (a size)", dimension[i]),
         ));
     }
+    if raw.contour.len() > crate::geometry::MAX_CONTOUR_VERTICES {
+        return Err(Problem::new(
+            "contour",
+            format!(
+                "{} vertices, over the cap of {} per contour",
+                raw.contour.len(),
+                crate::geometry::MAX_CONTOUR_VERTICES
+            ),
+        ));
+    }
     let mut contour = Vec::with_capacity(raw.contour.len());
     for (i, p) in raw.contour.iter().enumerate() {
         match p.as_slice() {

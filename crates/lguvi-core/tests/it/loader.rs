@@ -837,7 +837,10 @@ fn object_issues_and_keys() {
     );
     let reasons: Vec<&str> = ds.object_issues.iter().map(|i| i.reason.as_str()).collect();
     assert_eq!(reasons[0], "id 3 does not match its key `2`");
-    assert_eq!(reasons[1], "key `x` is not an integer object id");
+    assert_eq!(
+        reasons[1],
+        "key `x` is not an integer object id written plainly (no spaces, sign or leading zeros)"
+    );
     assert_eq!(reasons[2], "expected 3 numbers [x, y, z], got 2");
     assert_eq!(reasons[4], "coordinate is not a finite number");
     assert_eq!(reasons[5], "duplicate object id 1, first at record 0");
