@@ -296,3 +296,32 @@ fn a_thread_count_over_the_cap_is_lowered_with_a_warning() {
         &["RAYON_NUM_THREADS=\"many\" is not a whole number of threads"],
     );
 }
+
+#[test]
+fn a_contour_over_the_vertex_cap_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    copy_dir(master(), &data);
+    let p = data.join("cityrefer/objects.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    let map = v.as_object().unwrap().keys().next().unwrap().clone();
+    let key = v[&map].as_object().unwrap().keys().next().unwrap().clone();
+    let n = 20_001;
+    let ring: Vec<[f64; 2]> = (0..n)
+        .map(|i| {
+            let t = std::f64::consts::TAU * f64::from(i) / f64::from(n);
+            [10.0 * t.cos(), 10.0 * t.sin()]
+        })
+        .collect();
+    v[&map][&key]["contour"] = serde_json::json!(ring);
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+    refused(
+        &args(&["stats", "--data", &s(&data)]),
+        &[
+            &format!(
+                "(`{map}/{key}`), field `contour`: 20001 vertices, over the cap of 20000 per contour"
+            ),
+            "objects.json",
+        ],
+    );
+}
