@@ -4,8 +4,9 @@
 //! Each finished (split, variant, map perturbation) run is cached in `OUT/cache/<key>.json`
 //! (its scored episodes, trigger rates, and the decisions Fig. 3 draws); the key hashes
 //! everything the run depends on, so a rerun reuses it and writes byte-identical reports. The
-//! report records the runs' measured compute time (from the cache when cached); the wall time of
-//! this invocation goes to stderr and `OUT/timing.json`, so the reports stay byte-identical.
+//! reports hold no measured time: the runs' compute time (from the cache when cached) and the
+//! wall time of this invocation go to stderr and `OUT/timing.json`, so two fresh runs write
+//! byte-identical reports.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -438,8 +439,9 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             a.bootstrap.max(1),
             a.bootstrap_seed
         ),
+        // No time here: a measured figure would make two fresh runs differ (timing.json has it).
         format!(
-            "Total time: {} runs, {compute_s:.2} s of run + scoring compute (each run timed when it was made; the wall time of an invocation is on stderr and in timing.json).",
+            "Runs: {} (split × variant × map perturbation); their compute time and this invocation's wall time are in timing.json and on stderr, not in the reports, which are byte-identical across runs.",
             ctx.runs.len()
         ),
     ];
@@ -474,7 +476,6 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             "bootstrap": boot(a),
             "profile": "hett_2d",
             "runs": ctx.runs.len(),
-            "compute_seconds": compute_s,
         },
         "header": header,
         "tables": tables,
@@ -495,7 +496,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         write_atomic(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let wall = t_start.elapsed().as_secs_f64();
-    let timing = serde_json::json!({"wall_seconds": wall, "runs": ctx.runs.len(), "cached": ctx.hits, "computed": ctx.computed});
+    let timing = serde_json::json!({"wall_seconds": wall, "compute_seconds": compute_s, "runs": ctx.runs.len(), "cached": ctx.hits, "computed": ctx.computed});
     let tp = a.out.join("timing.json");
     write_atomic(&tp, timing.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", tp.display()))?;

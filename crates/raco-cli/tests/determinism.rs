@@ -351,30 +351,13 @@ fn features_are_the_same_at_any_thread_count_and_across_runs() {
     }
 }
 
-/// The reports without the one figure that measures this machine: the summed compute seconds
-/// of the runs (the paper's "total time"), which no two fresh runs share.
+/// The reports, unmasked: every byte must match across fresh runs. Only `timing.json` (the
+/// measured times) and the cache (each run's own compute seconds) are left out.
 fn reports(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut out: Vec<(PathBuf, Vec<u8>)> = files_under(dir)
+    files_under(dir)
         .into_iter()
         .filter(|(p, _)| !p.starts_with("cache") && p != Path::new("timing.json"))
-        .collect();
-    for (p, bytes) in &mut out {
-        if p.extension().is_some_and(|e| e != "svg") {
-            let text = String::from_utf8(bytes.clone()).unwrap();
-            let masked: Vec<String> = text
-                .split_inclusive('\n')
-                .map(|l| {
-                    if l.contains("Total time:") || l.contains("\"compute_seconds\"") {
-                        "<total time>\n".to_string()
-                    } else {
-                        l.to_string()
-                    }
-                })
-                .collect();
-            *bytes = masked.concat().into_bytes();
-        }
-    }
-    out
+        .collect()
 }
 
 fn reproduce_args(out: &Path, threads: &str) -> Vec<String> {

@@ -92,7 +92,14 @@ fn reproduce_writes_every_table_and_reruns_from_the_cache_identically() {
     for h in HEADINGS {
         assert!(md.contains(h), "report.md lacks `{h}`");
     }
-    assert!(md.contains("Total time:"), "report.md lacks the total time");
+    // Timings are in timing.json only: the reports are byte-identical across fresh runs.
+    assert!(
+        !md.contains("Total time"),
+        "report.md holds a measured time"
+    );
+    let timing: serde_json::Value =
+        serde_json::from_slice(&read(&out.join("timing.json"))).expect("timing.json parses");
+    assert!(timing["compute_seconds"].as_f64().is_some(), "{timing}");
     assert!(md.contains("data hash"), "report.md lacks the provenance");
     // Every delta to base carries its interval.
     assert!(md.matches(" [").count() > 50, "too few paired intervals");
