@@ -25,7 +25,7 @@ fn circle(n: usize) -> Vec<[f64; 2]> {
 
 /// A self-intersecting ring (a star polygon {n/3} for n not divisible by 3): repaired by hull.
 fn star(n: usize) -> Vec<[f64; 2]> {
-    let n = if n % 3 == 0 { n + 1 } else { n };
+    let n = if n.is_multiple_of(3) { n + 1 } else { n };
     (0..n)
         .map(|i| {
             let t = std::f64::consts::TAU * ((i * 3) % n) as f64 / n as f64;

@@ -52,13 +52,11 @@ pub fn stdout_error(e: &anyhow::Error) -> Option<&StdoutError> {
 }
 
 /// `print!` that returns the write error (use with `?`).
-
 macro_rules! out {
     ($($t:tt)*) => { $crate::out::write_fmt(format_args!($($t)*)) };
 }
 
 /// `println!` that returns the write error (use with `?`).
-
 macro_rules! outln {
     () => { $crate::out::write_fmt(format_args!("\n")) };
     ($($t:tt)*) => { $crate::out::write_fmt(format_args!("{}\n", format_args!($($t)*))) };

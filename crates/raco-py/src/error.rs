@@ -149,6 +149,7 @@ pub fn models_error(e: raco_runtime::runner::ModelsError) -> Error {
         raco_runtime::runner::ModelsError::Bundle(b) => Error::Input(b.to_string()),
         raco_runtime::runner::ModelsError::Onnx(o) => Error::runtime(o.to_string()),
         e @ (raco_runtime::runner::ModelsError::UnknownThreshold { .. }
+        | raco_runtime::runner::ModelsError::MissingThreshold { .. }
         | raco_runtime::runner::ModelsError::BadThreshold { .. }) => Error::Input(e.to_string()),
     }
 }
