@@ -160,7 +160,7 @@ pub fn doctor(a: &DoctorArgs) -> anyhow::Result<()> {
     });
     checks.push(threads());
     for c in &checks {
-        println!("{}", c.line());
+        outln!("{}", c.line())?;
     }
     let failed: Vec<&str> = checks
         .iter()

@@ -4,8 +4,9 @@
 //! Each finished (split, variant, map perturbation) run is cached in `OUT/cache/<key>.json`
 //! (its scored episodes, trigger rates, and the decisions Fig. 3 draws); the key hashes
 //! everything the run depends on, so a rerun reuses it and writes byte-identical reports. The
-//! report records the runs' measured compute time (from the cache when cached); the wall time of
-//! this invocation goes to stderr and `OUT/timing.json`, so the reports stay byte-identical.
+//! reports hold no measured time: the runs' compute time (from the cache when cached) and the
+//! wall time of this invocation go to stderr and `OUT/timing.json`, so two fresh runs write
+//! byte-identical reports.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -52,7 +53,7 @@ pub struct ReproduceArgs {
     /// Output folder: report.md, report.json, report.html, figures/, cache/.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
     pub bootstrap: usize,
     #[arg(long, default_value_t = 0)]
     pub bootstrap_seed: u64,
@@ -193,7 +194,8 @@ impl Ctx<'_> {
         );
         if !self.a.no_cache && path.is_file() {
             let bytes =
-                std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                lguvi_core::source::read_input(&path, lguvi_core::source::InputKind::ResultFile)
+                    .with_context(|| format!("cannot read {}", path.display()))?;
             match serde_json::from_slice::<CachedRun>(&bytes) {
                 Ok(r) if r.key == key => {
                     log::info!("  {label}: cached");
@@ -346,6 +348,7 @@ fn arrow(m: &str) -> String {
 }
 
 pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
+    crate::paths::check_reproduce(a)?;
     let t_start = Instant::now();
     if a.rt.perturb != "none" {
         bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
@@ -451,8 +454,9 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             a.bootstrap.max(1),
             a.bootstrap_seed
         ),
+        // No time here: a measured figure would make two fresh runs differ (timing.json has it).
         format!(
-            "Total time: {} runs, {compute_s:.2} s of run + scoring compute (each run timed when it was made; the wall time of an invocation is on stderr and in timing.json).",
+            "Runs: {} (split × variant × map perturbation); their compute time and this invocation's wall time are in timing.json and on stderr, not in the reports, which are byte-identical across runs.",
             ctx.runs.len()
         ),
     ];
@@ -487,7 +491,6 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
             "bootstrap": boot(a),
             "profile": "hett_2d",
             "runs": ctx.runs.len(),
-            "compute_seconds": compute_s,
         },
         "header": header,
         "tables": tables,
@@ -508,16 +511,16 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         write_atomic(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let wall = t_start.elapsed().as_secs_f64();
-    let timing = serde_json::json!({"wall_seconds": wall, "runs": ctx.runs.len(), "cached": ctx.hits, "computed": ctx.computed});
+    let timing = serde_json::json!({"wall_seconds": wall, "compute_seconds": compute_s, "runs": ctx.runs.len(), "cached": ctx.hits, "computed": ctx.computed});
     let tp = a.out.join("timing.json");
     write_atomic(&tp, timing.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", tp.display()))?;
-    println!(
+    outln!(
         "wrote {}, report.json, report.html and {} figures to {}",
         a.out.join("report.md").display(),
         figures.len(),
         a.out.display()
-    );
+    )?;
     log::info!(
         "reproduce: {} runs ({} cached, {} computed), total time {wall:.2} s",
         ctx.runs.len(),
