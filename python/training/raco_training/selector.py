@@ -221,9 +221,12 @@ def export(model: CandidateSelector, example_tokens: np.ndarray, example_mask: n
 
 class _quiet_exporter:
     """The exporter logs warnings that say nothing about this model (torchvision is not
-    installed, dimension names folded, constant folding skipped); keep errors only."""
+    installed, dimension names folded, constant folding skipped); keep errors only. Only the
+    exporter's own warnings are silenced (by module): one raised from this package's code still
+    shows, and fails the tests (pytest.ini)."""
 
     NAMES = ("torch.onnx", "torch.export", "onnxscript", "onnx_ir", "torch._dynamo")
+    WARNING_MODULES = r"(torch|onnxscript|onnx_ir|onnx)(\.|$)"
 
     def __enter__(self):
         self.levels = {n: logging.getLogger(n).level for n in self.NAMES}
@@ -231,7 +234,7 @@ class _quiet_exporter:
             logging.getLogger(n).setLevel(logging.ERROR)
         self.warnings = warnings.catch_warnings()
         self.warnings.__enter__()
-        warnings.simplefilter("ignore")
+        warnings.filterwarnings("ignore", module=self.WARNING_MODULES)
 
     def __exit__(self, *exc):
         self.warnings.__exit__(*exc)
