@@ -538,7 +538,7 @@ def score_split(data_dir: Path, split: str, profile: str = "hett_2d", trajectori
     filtered = 0
     for ep, rec in zip(episodes, records):
         if profile in ("citynav_mgp", "citynav_vlnce") and \
-                len(ep.record["trajectory"]) - 1 > CITYNAV_MAX_TEACHER_STEPS:
+                len(ep.record["trajectory"]) > CITYNAV_MAX_TEACHER_STEPS:
             filtered += 1
             continue
         if given is None:

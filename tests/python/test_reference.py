@@ -794,15 +794,16 @@ def test_cli_score_generated_rule(profile, raco_cli, synth_data, ref_maps, mixed
     _assert_no_mismatch(_mismatches(ref_res, cli_res), f"generated {split} {profile} rule")
 
 
-def test_toy_action_step_sampling_and_filter(toy_data, tmp_path):
+def test_toy_action_step_sampling_and_spl_start(toy_data, tmp_path):
     eid = "('birmingham_block_1', 10, 0)"
-    # the 10 m pose lies inside the second action step: HETT never logs it
-    traj = [[50, -50, 51], [50, 0, 51], [50, 40, 51], [50, 100, 51]]
+    # the pose 10 m from the car lies inside the second action step: HETT never logs it
+    traj = [[50, -50, 51], [50, 0, 51], [60, 40, 51], [50, 100, 51]]
     line = [{"episode_id": eid, "trajectory": traj, "action_ends": [1, 3]}]
     hett = _toy_score(toy_data, tmp_path, line, "hett_2d")[0][eid]
     mgp = _toy_score(toy_data, tmp_path, line, "citynav_mgp")[0][eid]
     assert hett["osr"] is False and hett["path_length_m"] == pytest.approx(50.0 + 100.0)
-    assert mgp["osr"] is True and mgp["path_length_m"] == pytest.approx(150.0)
+    assert mgp["osr"] is True
+    assert mgp["path_length_m"] == pytest.approx(50.0 + math.hypot(10, 40) + math.hypot(10, 60))
     # a one-point trajectory at the goal: l* from that point is 0, SPL 0 (HETT's value)
     one = _toy_score(toy_data, tmp_path, [{"episode_id": eid, "trajectory": [[50, 50, 51]]}])[0][eid]
     assert one["sr"] is True and one["spl"] == 0.0 and one["shortest_path_m"] == 0.0

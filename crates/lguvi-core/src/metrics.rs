@@ -47,7 +47,7 @@ pub enum Profile {
 }
 
 /// How a profile turns a trajectory into numbers, written into every result file.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct Conventions {
     /// The evaluator the profile follows (file and function), or "ours".
     pub peer: String,
@@ -122,7 +122,7 @@ impl Profile {
         };
         let episode_filter = match self.teacher_step_limit() {
             Some(n) => format!(
-                "episodes whose teacher rollout (the recorded human poses after the first) has more than {n} steps are not scored"
+                "episodes whose teacher rollout has more than {n} actions (one per recorded human pose: a move per step between poses, then STOP) are not scored"
             ),
             None => "none".into(),
         };
@@ -271,7 +271,10 @@ pub fn score_episode(
     let (l_star, path_len) = if three_d {
         let rest = points.get(1..).unwrap_or(&[]);
         let first_leg = rest.first().map_or(0.0, |&p1| xyz_distance_m(first, p1));
-        (xyz_distance_m(first, g), first_leg + path_length(rest, true))
+        (
+            xyz_distance_m(first, g),
+            first_leg + path_length(rest, true),
+        )
     } else {
         (xy_distance_m(xy(first), xy(g)), path_length(points, false))
     };
@@ -427,7 +430,9 @@ mod tests {
         let s = scene();
         let rec = record(&s);
         // Straight flight from the start to 8 m past the neighbour: 80 m of path.
-        let m = score_episode(Profile::Hett2d, Association::Claim,
+        let m = score_episode(
+            Profile::Hett2d,
+            Association::Claim,
             &rec,
             &s,
             &traj(vec![[100.0, 0.0, 60.0], [20.0, 0.0, 50.0]], None),
@@ -439,7 +444,9 @@ mod tests {
             (m.assoc_object_id, m.osa, m.fvr, m.zone, m.isr),
             (Some(2), false, true, true, false)
         );
-        let m = score_episode(Profile::Hett2d, Association::Claim,
+        let m = score_episode(
+            Profile::Hett2d,
+            Association::Claim,
             &rec,
             &s,
             &traj(vec![[20.01, 0.0, 50.0]], Some(1)),
@@ -451,7 +458,9 @@ mod tests {
         assert_eq!(m.assoc_source, AssocSource::Predicted);
         assert_eq!(m.spl, Some(0.0));
         // Tie at 6 m between cars 1 and 2: the smaller id wins.
-        let m = score_episode(Profile::Hett2d, Association::Claim,
+        let m = score_episode(
+            Profile::Hett2d,
+            Association::Claim,
             &rec,
             &s,
             &traj(vec![[6.0, 0.0, 50.0]], None),
@@ -477,6 +486,9 @@ mod tests {
         assert_eq!((vl.ne_m, vl.sr, vl.osr), (20.0, false, true));
         let d3 = score_episode(Profile::Diagnostic3d, Association::Claim, &rec, &s, &t);
         assert_eq!((d3.sr, d3.osr), (true, true));
-        assert_eq!(score_episode(Profile::CitynavMgp, Association::Claim, &rec, &s, &t).spl, None);
+        assert_eq!(
+            score_episode(Profile::CitynavMgp, Association::Claim, &rec, &s, &t).spl,
+            None
+        );
     }
 }

@@ -54,10 +54,14 @@ pub struct ScoreMeta {
     pub trajectory_format: String,
     pub build: BuildConfig,
     pub bootstrap: Bootstrap,
-    /// `claim` (the method's predicted_object_id where it gives one) or `rule`.
+    /// `claim` (the method's predicted_object_id where it gives one) or `rule`. This and the
+    /// next three fields default when absent: result files written before they existed read
+    /// back (their protocol was the claim's; their conventions were not recorded).
+    #[serde(default)]
     pub association: Association,
     pub association_rule: String,
     /// How the profile turns trajectories into numbers (goal, sampling, ℓ*, episode filter).
+    #[serde(default)]
     pub conventions: Conventions,
     pub records_read: usize,
     pub marker_filtered: usize,
@@ -67,9 +71,11 @@ pub struct ScoreMeta {
     pub extra_trajectories: usize,
     /// Episodes not scored because the profile's evaluator drops them (CityNav's 500-step
     /// teacher filter).
+    #[serde(default)]
     pub profile_filtered: usize,
     /// Scored episodes whose record's target position is more than 1 m from the object's
     /// position (the goal the metrics use).
+    #[serde(default)]
     pub goal_position_mismatches: usize,
     /// The episode selection (`raco-cli score --episodes/--limit`), when the split was cut.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -217,7 +223,8 @@ pub fn score_split(
     })
 }
 
-/// Steps of an episode's teacher rollout: its recorded human poses after the first.
+/// Actions of an episode's teacher rollout as CityNav counts them for its 500-action filter: one
+/// move per step between the recorded human poses, then STOP — as many as the poses.
 pub fn teacher_steps(e: &crate::model::Episode) -> usize {
-    e.trajectory.len().saturating_sub(1)
+    e.trajectory.len()
 }

@@ -389,7 +389,8 @@ fn parse_citynav_result(logs: &[u8], path: &str) -> Result<TrajectorySet, Trajec
                 episode: id.to_string(),
             });
         }
-        set.by_episode.insert(id, MethodTrajectory::new(points, None));
+        set.by_episode
+            .insert(id, MethodTrajectory::new(points, None));
     }
     Ok(set)
 }

@@ -424,6 +424,15 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
             b.meta.profile.as_str()
         );
     }
+    if a.meta.association != b.meta.association {
+        bail!(
+            "association protocols differ: {} is scored by {}, {} by {} (score both with the same --association)",
+            c.a.display(),
+            a.meta.association.as_str(),
+            c.b.display(),
+            b.meta.association.as_str()
+        );
+    }
     if a.meta.split != b.meta.split
         || a.episodes.len() != b.episodes.len()
         || a.episodes
@@ -459,7 +468,8 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
     let v = serde_json::json!({
             "meta": {"tool": "raco-cli", "version": env!("CARGO_PKG_VERSION"), "a": c.a.display().to_string(),
                      "b": c.b.display().to_string(), "a_method": a.meta.method, "b_method": b.meta.method,
-                     "split": a.meta.split, "profile": a.meta.profile, "episodes": a.episodes.len(), "bootstrap": boot},
+                     "split": a.meta.split, "profile": a.meta.profile, "association": a.meta.association,
+                     "episodes": a.episodes.len(), "bootstrap": boot},
             "deltas": rows,
     });
     let v = stamp(provenance(Some(&data_hash), &[]), &v);

@@ -58,6 +58,24 @@ pub fn default_bundle() -> anyhow::Result<Option<(PathBuf, String)>> {
         .then(|| (repo.to_path_buf(), "models/embedded".to_string())))
 }
 
+/// A partial bundle runs only the variants whose models it has: a variant is never flown with
+/// one of its modules silently missing.
+pub fn partial_bundle_check(
+    variant: Variant,
+    models: &LoadedModels,
+    bundle_note: &str,
+) -> anyhow::Result<()> {
+    let missing = variant.missing_models(&models.present());
+    if !missing.is_empty() {
+        bail!(
+            "variant {} acts on the models {} that the {bundle_note} lacks (a partial bundle): pass a complete bundle, or a variant whose models it has",
+            variant.as_str(),
+            missing.join(", ")
+        );
+    }
+    Ok(())
+}
+
 /// The refusal for a variant that needs models when no bundle is loaded.
 pub fn needs_bundle_error(variant: Variant, no_bundle: bool) -> anyhow::Error {
     let why = if no_bundle {
@@ -263,6 +281,9 @@ pub fn run_variant(
     let models = s.models.as_ref().map(LoadedModels::models);
     if variant.needs_models() && models.is_none() {
         return Err(needs_bundle_error(variant, s.bundle_note == NO_BUNDLE));
+    }
+    if let Some(m) = &s.models {
+        partial_bundle_check(variant, m, &s.bundle_note)?;
     }
     let n = s.ds.splits.get(&split).map_or(0, |e| e.episodes.len());
     let pb = progress(n, &format!("{split} {}", variant.as_str()));
@@ -549,7 +570,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     )?;
     let f_teacher = score(&s, split, &teacher(eps), "teacher", a, claim)?;
     // The base names no object: its ô follows the rule under either protocol.
-    let f_base = score(&s, split, &trajectories(&base, "base"), "raco-base", a, claim)?;
+    let f_base = score(
+        &s,
+        split,
+        &trajectories(&base, "base"),
+        "raco-base",
+        a,
+        claim,
+    )?;
     let vname = format!("raco-{}", variant.as_str());
     let var_trajs = trajectories(&runs, &vname);
     let f_var = score(&s, split, &var_trajs, &vname, a, claim)?;

@@ -214,12 +214,10 @@ pub fn runtime_inputs(rt: &crate::eval::RuntimeArgs) -> Plan {
     plan.dataset(rt.data.data.as_deref());
     if !rt.no_bundle {
         // The default bundle as `eval` resolves it; a bad $RACO_BUNDLE is reported by setup.
-        let dir = rt.bundle.clone().or_else(|| {
-            crate::eval::default_bundle()
-                .ok()
-                .flatten()
-                .map(|(d, _)| d)
-        });
+        let dir = rt
+            .bundle
+            .clone()
+            .or_else(|| crate::eval::default_bundle().ok().flatten().map(|(d, _)| d));
         if let Some(dir) = dir {
             plan.bundle(Some(&dir));
         }

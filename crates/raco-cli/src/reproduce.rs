@@ -212,10 +212,13 @@ impl Ctx<'_> {
         let s = &self.s;
         let models = s.models.as_ref().map(LoadedModels::models);
         if variant.needs_models() && models.is_none() {
-            bail!(
-                "variant {} needs a model bundle (--bundle DIR)",
-                variant.as_str()
-            );
+            return Err(crate::eval::needs_bundle_error(
+                variant,
+                self.a.rt.no_bundle,
+            ));
+        }
+        if let Some(m) = &s.models {
+            crate::eval::partial_bundle_check(variant, m, &s.bundle_note)?;
         }
         let use_models = if variant.needs_models() {
             models.as_ref()
@@ -428,7 +431,13 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     let mut reference = BTreeMap::new();
     for sp in MAIN_SPLITS {
         let eps = &ctx.s.ds.splits[&sp].episodes;
-        let r = score(&ctx, sp, &random_trajectories(&ctx.s, sp, 0), "random", Association::Claim)?;
+        let r = score(
+            &ctx,
+            sp,
+            &random_trajectories(&ctx.s, sp, 0),
+            "random",
+            Association::Claim,
+        )?;
         let t = score(&ctx, sp, &teacher(eps), "teacher", Association::Claim)?;
         reference.insert(sp, (r, t));
     }
@@ -665,7 +674,11 @@ fn build_sections(ctx: &Ctx<'_>, reference: &Reference) -> anyhow::Result<Vec<Se
             ("RACO (full) [rule]", Some(&d_rule)),
         ];
         for (k, (name, deltas)) in rows.into_iter().enumerate() {
-            let r = run(sp, if k == 0 { Variant::Base } else { Variant::Full }, "none")?;
+            let r = run(
+                sp,
+                if k == 0 { Variant::Base } else { Variant::Full },
+                "none",
+            )?;
             let f = if k == 2 { &r.score_rule } else { &r.score };
             let mut row = vec![sp.to_string(), name.to_string()];
             row.extend(METRICS[4..].iter().map(|m| val(f, m)));

@@ -24,10 +24,11 @@ pub fn score_table(f: &ScoreFile) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "LG-UVI score: split {}, profile {}, method {}",
+        "LG-UVI score: split {}, profile {}, method {}, association {}",
         m.split,
         m.profile.as_str(),
-        m.method
+        m.method,
+        m.association.as_str()
     );
     let _ = writeln!(
         out,

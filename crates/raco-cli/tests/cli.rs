@@ -386,7 +386,14 @@ fn eval_never_substitutes_a_variant() {
     // The default variant (full) with --no-bundle: refused, not replaced by a heuristic.
     for args in [
         vec!["eval", "--split", "val_seen", "--no-bundle"],
-        vec!["eval", "--split", "val_seen", "--no-bundle", "--variant", "full"],
+        vec![
+            "eval",
+            "--split",
+            "val_seen",
+            "--no-bundle",
+            "--variant",
+            "full",
+        ],
     ] {
         let mut all = args.clone();
         all.extend(["--embedded-scale", "0.03"]);
@@ -398,7 +405,11 @@ fn eval_never_substitutes_a_variant() {
                 && err.contains("--bundle DIR or set RACO_BUNDLE=DIR"),
             "{err}"
         );
-        assert_eq!(err.lines().filter(|l| l.starts_with("error")).count(), 1, "{err}");
+        assert_eq!(
+            err.lines().filter(|l| l.starts_with("error")).count(),
+            1,
+            "{err}"
+        );
         assert!(out.stdout.is_empty());
     }
     // The same through a config file.
@@ -419,7 +430,10 @@ fn eval_never_substitutes_a_variant() {
         .expect("runs");
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("RACO_BUNDLE=") && err.contains("no manifest.json"), "{err}");
+    assert!(
+        err.contains("RACO_BUNDLE=") && err.contains("no manifest.json"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -442,9 +456,16 @@ fn eval_finds_the_bundle_outside_the_repository_root() {
         .env_remove("RACO_BUNDLE")
         .output()
         .expect("runs");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("RACO (full)") && text.contains("models/embedded"), "{text}");
+    assert!(
+        text.contains("RACO (full)") && text.contains("models/embedded"),
+        "{text}"
+    );
     // $RACO_BUNDLE wins over the repository's bundle.
     let copy = dir.path().join("b");
     std::fs::create_dir(&copy).expect("mkdir");
@@ -458,9 +479,16 @@ fn eval_finds_the_bundle_outside_the_repository_root() {
         .env("RACO_BUNDLE", &copy)
         .output()
         .expect("runs");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text2 = String::from_utf8_lossy(&out.stdout);
-    assert!(text2.contains(&format!("bundle {}", copy.display())), "{text2}");
+    assert!(
+        text2.contains(&format!("bundle {}", copy.display())),
+        "{text2}"
+    );
 }
 
 #[test]

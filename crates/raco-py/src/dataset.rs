@@ -173,7 +173,11 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                 let key: String = key.extract().unwrap_or_default();
                 if !matches!(
                     key.as_str(),
-                    "trajectory" | "predicted_object_id" | "stage_boundaries" | "action_ends" | "extra"
+                    "trajectory"
+                        | "predicted_object_id"
+                        | "stage_boundaries"
+                        | "action_ends"
+                        | "extra"
                 ) {
                     return Err(Error::input(format!(
                         "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, action_ends, extra)"
@@ -487,9 +491,7 @@ impl PyDataset {
         let (s, _) = self.split_episodes(split)?;
         let profile = parse_profile(profile)?;
         let association = Association::parse(association).ok_or_else(|| {
-            Error::input(format!(
-                "unknown association `{association}` (claim, rule)"
-            ))
+            Error::input(format!("unknown association `{association}` (claim, rule)"))
         })?;
         let (set, default_method) = if let Ok(d) = trajectories.cast::<PyDict>() {
             (trajectories_from_dict(d)?, "python".to_string())

@@ -130,6 +130,17 @@ impl PyRuntime {
                 variant.as_str()
             )));
         }
+        if let Some(m) = &self.models {
+            let missing = variant.missing_models(&m.present());
+            if !missing.is_empty() {
+                return Err(Error::input(format!(
+                    "variant {} acts on the models {} that the {} lacks (a partial bundle): pass a complete bundle, or a variant whose models it has",
+                    variant.as_str(),
+                    missing.join(", "),
+                    self.bundle_note()
+                )));
+            }
+        }
         let ds = self.ds();
         let (s, _) = ds.split_episodes(split)?;
         // Models run in shadow mode in every variant: each run reports what the gates would do.

@@ -837,6 +837,7 @@ pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
                        "poses": e.trajectory.len(), "stage_boundaries": e.stage_boundaries,
                        "action_ends": e.action_ends,
                        "predicted_object_id": e.predicted_object_id, "claim": e.claim,
+                       "association": "claim",
                        "actions_used": e.actions_used, "path_length_m": e.path_length_m,
                        "metrics": m.get(&ep.id).cloned().unwrap_or(Value::Null)})
             })

@@ -180,6 +180,36 @@ impl Variant {
         }
     }
 
+    /// The bundle models the variant acts on: the pre-stage gate and ranker when the pre-stage
+    /// acts (and for the terminal refinement, whose anchor is the ranker's), the boundary gate
+    /// and the selector when the boundary acts, the terminal scorer for the scale-adaptive
+    /// terminal.
+    pub fn required_models(self) -> Vec<&'static str> {
+        let (pre, boundary, terminal, _, heuristic) = self.plan();
+        let mut out = Vec::new();
+        if heuristic {
+            return out;
+        }
+        if pre || terminal != TerminalMode::None {
+            out.extend(["pre_gate", "pre_ranker"]);
+        }
+        if boundary {
+            out.extend(["selector", "boundary_gate"]);
+        }
+        if terminal == TerminalMode::ScaleAdaptive {
+            out.push("terminal");
+        }
+        out
+    }
+
+    /// The models of [`Variant::required_models`] that `present` lacks (a partial bundle).
+    pub fn missing_models(self, present: &[String]) -> Vec<&'static str> {
+        self.required_models()
+            .into_iter()
+            .filter(|m| !present.iter().any(|p| p == m))
+            .collect()
+    }
+
     /// Whether the variant needs the learned models.
     pub fn needs_models(self) -> bool {
         !matches!(
@@ -999,6 +1029,21 @@ mod tests {
         assert_eq!(
             terminal_choose(&[-0.4, -0.3, -0.1, -0.2, -0.5], 0.0),
             (2, false)
+        );
+    }
+
+    #[test]
+    fn every_model_variant_names_the_models_it_acts_on() {
+        for v in Variant::ALL {
+            assert_eq!(v.needs_models(), !v.required_models().is_empty(), "{v:?}");
+        }
+        let all: Vec<String> = MODEL_NAMES.iter().map(|s| s.to_string()).collect();
+        assert!(Variant::Full.missing_models(&all).is_empty());
+        let pre_only = vec!["pre_gate".to_string(), "pre_ranker".to_string()];
+        assert!(Variant::PreOnly.missing_models(&pre_only).is_empty());
+        assert_eq!(
+            Variant::Full.missing_models(&pre_only),
+            vec!["selector", "boundary_gate", "terminal"]
         );
     }
 

@@ -158,9 +158,9 @@ fn next_instance() -> u64 {
     NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
-/// The key of a Stage-2 plan: backbone instance, scene (address and size), map, episode key and
-/// handoff (bit-exact).
-type PlanKey = (u64, [usize; 2], String, String, [u64; 2]);
+/// The key of a Stage-2 plan: backbone instance, scene (address and size), map, episode key,
+/// instruction and handoff (bit-exact).
+type PlanKey = (u64, [usize; 2], String, String, String, [u64; 2]);
 type Plan = Option<([f64; 2], usize)>;
 
 thread_local! {
@@ -513,6 +513,7 @@ impl Backbone for SimulatedBackbone {
             [std::ptr::from_ref(scene) as usize, scene.objects.len()],
             scene.map_name.clone(),
             ep.key().to_string(),
+            ep.instruction.clone(),
             [ctx.handoff[0].to_bits(), ctx.handoff[1].to_bits()],
         );
         let cached = LAST_PLAN.with(|c| {

@@ -21,6 +21,8 @@ struct World {
     views: BTreeMap<String, SceneView>,
     maps: BTreeMap<String, RuntimeScene>,
     sim: SimulatedBackbone,
+    /// The generator's world files (attribute table and seed) the simulator perceives through.
+    world_files: Option<(raco_runtime::world::AttributeTable, u64)>,
 }
 
 fn world() -> World {
@@ -33,12 +35,18 @@ fn world() -> World {
     let app = load_appearance(&src).unwrap();
     let views = scene_views(&ds, app.as_ref());
     let maps = runtime_scenes(&views, &Perturbation::default());
-    let sim = SimulatedBackbone::new(&ds, load_world_files(&src).unwrap(), 3);
+    let world_files = load_world_files(&src).unwrap();
+    assert!(
+        world_files.is_some(),
+        "the embedded dataset ships its world files"
+    );
+    let sim = SimulatedBackbone::new(&ds, world_files.clone(), 3);
     World {
         ds,
         views,
         maps,
         sim,
+        world_files,
     }
 }
 
@@ -122,8 +130,9 @@ fn leakage_case(variant: Variant, models: Option<&Models<'_>>) {
             .count()
             > ids_a.len() / 2
     );
-    // ...and the simulated world (which reads it) would behave differently on it...
-    let sim_b = SimulatedBackbone::new(&scrambled, None, 3);
+    // ...and the simulated world (which reads it), built on the same world files and seed,
+    // behaves differently on it: only the ground truth differs between the two arms...
+    let sim_b = SimulatedBackbone::new(&scrambled, w.world_files.clone(), 3);
     let moved = run(&w, &scrambled, split, &sim_b, models, variant);
     assert_ne!(bytes(&original), bytes(&moved));
     // ...but RACO, fed the same backbone outputs, decides and flies byte-identically.

@@ -58,7 +58,14 @@ fn episode(desc: i64, poses: usize, shift: f64) -> Episode {
 }
 
 fn score(profile: Profile, points: Vec<[f64; 3]>, ends: Vec<usize>) -> EpisodeMetrics {
-    score_with(profile, Association::Claim, &episode(0, 1, 0.0), points, ends, None)
+    score_with(
+        profile,
+        Association::Claim,
+        &episode(0, 1, 0.0),
+        points,
+        ends,
+        None,
+    )
 }
 
 fn score_with(
@@ -90,9 +97,15 @@ fn exactly_20_m_in_xy() {
     let mgp = score(Profile::CitynavMgp, t.clone(), vec![]);
     let vlnce = score(Profile::CitynavVlnce, t.clone(), vec![]);
     let d3 = score(Profile::Diagnostic3d, t, vec![]);
-    assert!(close(hett.ne_m, 20.0) && hett.sr && hett.osr, "HETT: ≤ 20 in xy");
+    assert!(
+        close(hett.ne_m, 20.0) && hett.sr && hett.osr,
+        "HETT: ≤ 20 in xy"
+    );
     assert!(mgp.sr && mgp.osr, "MGP: ≤ 20 in xy");
-    assert!(close(vlnce.ne_m, 20.0) && !vlnce.sr && vlnce.osr, "VLN-CE: NE < 20 in 3-D, OSR ≤ 20 xy");
+    assert!(
+        close(vlnce.ne_m, 20.0) && !vlnce.sr && vlnce.osr,
+        "VLN-CE: NE < 20 in 3-D, OSR ≤ 20 xy"
+    );
     assert!(d3.sr && d3.osr, "diagnostic_3d: ≤ 20 in 3-D");
     // At flight altitude (50 m) the same xy point is 52 m away in 3-D.
     let t = vec![START, [20.0, 0.0, 50.0]];
@@ -109,9 +122,15 @@ fn exactly_20_m_in_3d() {
     // 12 m in xy, 16 m below the UAV: 20 m in 3-D.
     let t = vec![START, [12.0, 0.0, 18.0]];
     let vlnce = score(Profile::CitynavVlnce, t.clone(), vec![]);
-    assert!(close(vlnce.ne_m, 20.0) && !vlnce.sr, "VLN-CE: strictly below 20");
+    assert!(
+        close(vlnce.ne_m, 20.0) && !vlnce.sr,
+        "VLN-CE: strictly below 20"
+    );
     let d3 = score(Profile::Diagnostic3d, t.clone(), vec![]);
-    assert!(close(d3.ne_m, 20.0) && d3.sr && d3.osr, "diagnostic_3d: ≤ 20");
+    assert!(
+        close(d3.ne_m, 20.0) && d3.sr && d3.osr,
+        "diagnostic_3d: ≤ 20"
+    );
     let hett = score(Profile::Hett2d, t, vec![]);
     assert!(close(hett.ne_m, 12.0) && hett.sr);
 }
@@ -120,12 +139,21 @@ fn exactly_20_m_in_3d() {
 fn oracle_only_pass_and_per_action_step_sampling() {
     // Two action steps: the first ends 50 m from the goal; the second passes it at 10 m on a
     // 5 m pose inside the step and ends 60 m away.
-    let t = vec![START, [50.0, 0.0, 50.0], [10.0, 0.0, 50.0], [60.0, 0.0, 50.0]];
+    let t = vec![
+        START,
+        [50.0, 0.0, 50.0],
+        [10.0, 0.0, 50.0],
+        [60.0, 0.0, 50.0],
+    ];
     let ends = vec![1, 3];
     // HETT logs one pose per action step: it never sees the 10 m pose.
     let hett = score(Profile::Hett2d, t.clone(), ends.clone());
     assert!(!hett.sr && !hett.osr);
-    assert!(close(hett.path_length_m, 50.0 + 10.0), "{}", hett.path_length_m);
+    assert!(
+        close(hett.path_length_m, 50.0 + 10.0),
+        "{}",
+        hett.path_length_m
+    );
     assert_eq!(hett.final_xyz, [60.0, 0.0, 50.0]);
     // Without action_ends HETT's profile scores every point: an oracle-only pass.
     let hett_all = score(Profile::Hett2d, t.clone(), vec![]);
@@ -147,7 +175,10 @@ fn spl_from_the_trajectorys_first_point() {
     let one = score(Profile::Hett2d, vec![[0.0, 0.0, 50.0]], vec![]);
     assert!(one.sr && one.spl == Some(0.0));
     assert_eq!(one.shortest_path_m, 0.0);
-    assert!(one.path_length_m == 0.0 && one.path_length_m.is_sign_positive(), "never -0");
+    assert!(
+        one.path_length_m == 0.0 && one.path_length_m.is_sign_positive(),
+        "never -0"
+    );
     // An off-start trajectory with a detour: ℓ* = 50 (first point), L = 80 + 50.
     let off = score(
         Profile::Hett2d,
@@ -158,7 +189,11 @@ fn spl_from_the_trajectorys_first_point() {
     assert!(close(off.spl.expect("hett has SPL"), 50.0 / 130.0));
     // Neither CityNav evaluator computes SPL.
     for p in [Profile::CitynavMgp, Profile::CitynavVlnce] {
-        assert_eq!(score(p, vec![START, [0.0, 0.0, 2.0]], vec![]).spl, None, "{p:?}");
+        assert_eq!(
+            score(p, vec![START, [0.0, 0.0, 2.0]], vec![]).spl,
+            None,
+            "{p:?}"
+        );
     }
 }
 
@@ -186,7 +221,14 @@ fn goal_is_the_objects_position_not_the_records() {
     // The record's target position is shifted 15 m; every profile measures from the object.
     let ep = episode(0, 1, 15.0);
     for p in Profile::ALL {
-        let m = score_with(p, Association::Claim, &ep, vec![START, [0.0, 0.0, 2.0]], vec![], None);
+        let m = score_with(
+            p,
+            Association::Claim,
+            &ep,
+            vec![START, [0.0, 0.0, 2.0]],
+            vec![],
+            None,
+        );
         assert_eq!(m.ne_m, 0.0, "{p:?}");
         assert!(m.sr, "{p:?}");
     }
@@ -197,7 +239,14 @@ fn claim_versus_rule() {
     // x_T on the target; the method claims the look-alike 12 m away.
     let ep = episode(0, 1, 0.0);
     let t = vec![START, [0.0, 0.0, 50.0]];
-    let claim = score_with(Profile::Hett2d, Association::Claim, &ep, t.clone(), vec![], Some(2));
+    let claim = score_with(
+        Profile::Hett2d,
+        Association::Claim,
+        &ep,
+        t.clone(),
+        vec![],
+        Some(2),
+    );
     assert_eq!(claim.assoc_object_id, Some(2));
     assert_eq!(claim.assoc_source, AssocSource::Predicted);
     assert!(!claim.osa && claim.fvr && !claim.isr);
@@ -231,11 +280,11 @@ fn dataset(eps: Vec<Episode>) -> Dataset {
 
 #[test]
 fn citynav_500_step_filter_and_goal_mismatch_count() {
-    // Episode 0: 501 poses = 500 steps (kept); episode 1: 502 poses = 501 steps (dropped by
+    // Episode 0: 500 poses = 500 teacher actions with STOP (kept); episode 1: 501 (dropped by
     // CityNav's evaluators only); episode 2: its record's target position is 15 m off.
     let eps = vec![
-        episode(0, 501, 0.0),
-        episode(1, 502, 0.0),
+        episode(0, 500, 0.0),
+        episode(1, 501, 0.0),
         episode(2, 1, 15.0),
     ];
     let ds = dataset(eps.clone());
@@ -243,13 +292,18 @@ fn citynav_500_step_filter_and_goal_mismatch_count() {
     // Only episodes 0 and 2 have trajectories: the CityNav profiles need no other.
     let mut set = TrajectorySet::default();
     for e in [&eps[0], &eps[2]] {
-        set.by_episode
-            .insert(e.id.clone(), MethodTrajectory::new(vec![START, [0.0, 0.0, 50.0]], None));
+        set.by_episode.insert(
+            e.id.clone(),
+            MethodTrajectory::new(vec![START, [0.0, 0.0, 50.0]], None),
+        );
     }
     for p in [Profile::CitynavMgp, Profile::CitynavVlnce] {
         let opts = ScoreOptions {
             profile: p,
-            bootstrap: Bootstrap { samples: 10, seed: 0 },
+            bootstrap: Bootstrap {
+                samples: 10,
+                seed: 0,
+            },
             ..ScoreOptions::default()
         };
         let f = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &opts).expect("scores");
@@ -260,7 +314,10 @@ fn citynav_500_step_filter_and_goal_mismatch_count() {
     }
     // HETT filters nothing, so episode 1's missing trajectory is an error there.
     let opts = ScoreOptions {
-        bootstrap: Bootstrap { samples: 10, seed: 0 },
+        bootstrap: Bootstrap {
+            samples: 10,
+            seed: 0,
+        },
         ..ScoreOptions::default()
     };
     let err = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &opts).expect_err("missing");
