@@ -720,3 +720,23 @@ def test_gil_is_released_around_parallel_work():
         duration, gap = max_main_thread_gap(work)
         assert duration > 0.05
         assert gap < 0.5 * duration, (duration, gap)
+
+
+def test_a_partial_bundle_runs_only_the_variants_whose_models_it_has(ds, tmp_path):
+    """No variant is flown with one of its modules silently missing: a bundle without the
+    terminal scorer runs pre-only and pre+boundary, and refuses full, naming what is missing."""
+    import shutil
+
+    partial = tmp_path / "partial"
+    shutil.copytree(BUNDLE, partial)
+    manifest = json.loads((partial / "manifest.json").read_text())
+    del manifest["models"]["terminal"]
+    (partial / "terminal.onnx").unlink()
+    (partial / "manifest.json").write_text(json.dumps(manifest))
+    rt = raco_py.Runtime(ds, bundle=str(partial))
+    assert "terminal" not in rt.models
+    assert len(rt.run(SPLIT, "pre+boundary")) == len(ds.episodes(SPLIT))
+    with pytest.raises(raco_py.InputError, match="variant full acts on the models terminal"):
+        rt.run(SPLIT, "full")
+    with pytest.raises(raco_py.InputError, match="partial bundle"):
+        rt.evaluate(SPLIT, "scale-adaptive")

@@ -426,6 +426,34 @@ mod tests {
     }
 
     #[test]
+    fn action_ends_are_validated() {
+        let good = b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,50],[5,0,50],[10,0,50],[15,0,50]], \"action_ends\": [1, 1, 3]}\n";
+        let t = parse_trajectories(good, "good.jsonl").expect("parses");
+        let tr = t.by_episode.values().next().expect("one");
+        assert_eq!(tr.action_ends, vec![1, 1, 3]);
+        // Sampling keeps the first point, each step end once, and the last point.
+        assert_eq!(tr.scored_points(true).len(), 3);
+        assert_eq!(tr.scored_points(false).len(), 4);
+        for (ends, want) in [
+            (
+                "[1, 9]",
+                "field `action_ends[1]`: index 9 is past the last of the 4 points",
+            ),
+            (
+                "[2, 1]",
+                "field `action_ends[1]`: index 1 is before the previous one (2)",
+            ),
+        ] {
+            let text = format!(
+                "{{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,50],[5,0,50],[10,0,50],[15,0,50]], \"action_ends\": {ends}}}\n"
+            );
+            let err = parse_trajectories(text.as_bytes(), "bad.jsonl").expect_err("refused");
+            let msg = err.to_string();
+            assert!(msg.contains(want) && msg.contains("line 1"), "{msg}");
+        }
+    }
+
+    #[test]
     fn native_jsonl_all_id_forms() {
         let text = b"{\"episode_id\": \"('m', 1, 0)\", \"trajectory\": [[0,0,50],[3,4,50,0.5]], \"predicted_object_id\": 7}\n\n\
 {\"episode_id\": [\"m\", 2, 1], \"trajectory\": [[1,1,1]]}\n\

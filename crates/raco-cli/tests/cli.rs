@@ -379,6 +379,29 @@ fn eval_runs_the_online_protocol_and_prints_the_tables() {
         v["scores"]["variant_rule"]["aggregate"]["FVR"]["mean"]
     );
     assert_eq!(r["meta"]["association"], "rule");
+    // compare refuses to pair a claim file with a rule file.
+    let (claim_f, rule_f) = (dir.path().join("claim.json"), dir.path().join("rule.json"));
+    for (assoc, f) in [("claim", &claim_f), ("rule", &rule_f)] {
+        ok(&[
+            "score",
+            "--split",
+            "val_unseen",
+            "--embedded-scale",
+            "0.03",
+            "--trajectories",
+            s(&runs),
+            "--association",
+            assoc,
+            "--bootstrap",
+            "20",
+            "--json",
+            s(f),
+        ]);
+    }
+    let out = run(&["compare", s(&claim_f), s(&rule_f)], None);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("association protocols differ"), "{err}");
 }
 
 #[test]
