@@ -198,6 +198,33 @@ impl SceneInfo {
     }
 }
 
+thread_local! {
+    /// Set while this thread runs a Python backbone's method: a `Runtime` call made from inside
+    /// one would wait for the run that is calling it (a deadlock), so it is refused instead.
+    static IN_CALLBACK: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether this thread is inside a Python backbone's `coarse_goal`, `stage2_action` or
+/// `text_feature`.
+pub fn in_backbone_call() -> bool {
+    IN_CALLBACK.with(std::cell::Cell::get)
+}
+
+/// Marks the thread as inside a backbone method until dropped (nesting restores the outer mark).
+struct CallbackScope(bool);
+
+impl CallbackScope {
+    fn enter() -> CallbackScope {
+        CallbackScope(IN_CALLBACK.with(|c| c.replace(true)))
+    }
+}
+
+impl Drop for CallbackScope {
+    fn drop(&mut self) {
+        IN_CALLBACK.with(|c| c.set(self.0));
+    }
+}
+
 /// A Python object behind the `Backbone` trait.
 pub struct PyBackbone {
     obj: Py<PyAny>,
@@ -356,6 +383,7 @@ impl Backbone for PyBackbone {
         ep: &RuntimeEpisode,
         scene: &SceneView,
     ) -> std::result::Result<CoarseOutput, BackboneError> {
+        let _scope = CallbackScope::enter();
         Python::attach(|py| {
             let call = || -> PyResult<CoarseOutput> {
                 py.check_signals()?;
@@ -393,6 +421,7 @@ impl Backbone for PyBackbone {
         _scene: &SceneView,
         ctx: &Stage2Context<'_>,
     ) -> std::result::Result<Stage2Action, BackboneError> {
+        let _scope = CallbackScope::enter();
         Python::attach(|py| {
             let call = || -> PyResult<Stage2Action> {
                 py.check_signals()?;
@@ -425,6 +454,7 @@ impl Backbone for PyBackbone {
             return None;
         }
         // The trait has no error channel here: a failure is kept and raised after the run.
+        let _scope = CallbackScope::enter();
         Python::attach(|py| {
             let call = || -> PyResult<Option<Vec<f32>>> {
                 let out = self

@@ -19,7 +19,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use raco_runtime::backbone::{Backbone, ReplayBackbone};
 use raco_runtime::eval::{
-    Perturbation, claim_counts, diagnose, path_change, run_split, runtime_scenes, trajectories,
+    Perturbation, claim_counts, diagnose, path_change, run_episodes, runtime_scenes, trajectories,
     trigger_rates,
 };
 use raco_runtime::features;
@@ -75,6 +75,10 @@ fn hash(names: &[String]) -> String {
     raco_runtime::bundle::schema_hash(&r)
 }
 
+/// Episodes run between two looks for Ctrl-C (KeyboardInterrupt) in `Runtime.run`, `evaluate`
+/// and `feature_tables`.
+const RUN_CHUNK: usize = 32;
+
 /// The RACO runtime on a dataset with a backbone and an optional model bundle:
 /// `Runtime(dataset, bundle=None, backbone=None, sim_seed=0, perturb="none", perturb_seed=0,
 /// require_all_models=False, threads=None)`.
@@ -123,6 +127,11 @@ impl PyRuntime {
         variant: &str,
         log_features: bool,
     ) -> Result<(Split, Vec<(EpisodeId, EpisodeRun)>)> {
+        if crate::backbone::in_backbone_call() {
+            return Err(Error::input(
+                "re-entrant call: a Python backbone's coarse_goal, stage2_action or text_feature cannot run a Runtime (run, evaluate, feature_tables) while the run that called it is in progress",
+            ));
+        }
         let variant = parse_variant(variant)?;
         if variant.needs_models() && self.models.is_none() {
             return Err(Error::input(format!(
@@ -150,10 +159,15 @@ impl PyRuntime {
             log_features,
         };
         let backbone = self.backbone.as_dyn();
-        let work = || {
-            run_split(
-                &ds.ds,
-                s,
+        let episodes = ds
+            .ds
+            .splits
+            .get(&s)
+            .map(|e| e.episodes.as_slice())
+            .unwrap_or(&[]);
+        let work = |chunk: &[Episode]| {
+            run_episodes(
+                chunk,
                 &self.world,
                 &self.maps,
                 backbone,
@@ -166,7 +180,7 @@ impl PyRuntime {
             BackboneKind::Python(b) => Some(b),
             _ => None,
         };
-        let (result, failure) = py.detach(|| {
+        let (result, failure, interrupt) = py.detach(|| {
             // One run at a time through a Python backbone: its calls stay in episode order
             // and its failure belongs to this run.
             let _serial =
@@ -174,12 +188,28 @@ impl PyRuntime {
             if let Some(b) = python {
                 b.reset();
             }
-            let result = match &self.pool {
-                Some(p) => p.install(work),
-                None => work(),
-            };
-            (result, python.and_then(|b| b.take_failure()))
+            // Chunk by chunk, with a look for Ctrl-C between chunks (each episode's run depends
+            // only on that episode, so the chunks give the same runs as one call).
+            let mut runs = Vec::with_capacity(episodes.len());
+            for chunk in episodes.chunks(RUN_CHUNK) {
+                let r = match &self.pool {
+                    Some(p) => p.install(|| work(chunk)),
+                    None => work(chunk),
+                };
+                let failure = python.and_then(|b| b.take_failure());
+                match r {
+                    Ok(v) if failure.is_none() => runs.extend(v),
+                    other => return (other.map(|_| Vec::new()), failure, None),
+                }
+                if let Err(e) = Python::attach(|py| py.check_signals()) {
+                    return (Ok(Vec::new()), None, Some(e));
+                }
+            }
+            (Ok(runs), None, None)
         });
+        if let Some(e) = interrupt {
+            return Err(Error::Python(e));
+        }
         if let (Some(b), Some(e)) = (python, failure) {
             return Err(b.failure_error(py, e));
         }
