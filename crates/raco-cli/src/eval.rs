@@ -282,7 +282,9 @@ pub fn run_variant(
     if variant.needs_models() && models.is_none() {
         return Err(needs_bundle_error(variant, s.bundle_note == NO_BUNDLE));
     }
-    if let Some(m) = &s.models {
+    // Training tables come from partial bundles by design (the stage being fitted has no
+    // model yet); a result never does.
+    if let Some(m) = s.models.as_ref().filter(|_| !log_features) {
         partial_bundle_check(variant, m, &s.bundle_note)?;
     }
     let n = s.ds.splits.get(&split).map_or(0, |e| e.episodes.len());

@@ -139,7 +139,9 @@ impl PyRuntime {
                 variant.as_str()
             )));
         }
-        if let Some(m) = &self.models {
+        // Training tables (`feature_tables`) come from partial bundles by design (the stage
+        // being fitted has no model yet); a result (`run`, `evaluate`) never does.
+        if let Some(m) = self.models.as_ref().filter(|_| !log_features) {
             let missing = variant.missing_models(&m.present());
             if !missing.is_empty() {
                 return Err(Error::input(format!(
