@@ -689,7 +689,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             format!("; runtime map perturbed ({})", a.rt.perturb)
         }
     )?;
-    let rows = vec![
+    let rows = [
         ("Random".to_string(), &f_random),
         ("Human (teacher)".to_string(), &f_teacher),
         ("RACO-Base".to_string(), &f_base),
