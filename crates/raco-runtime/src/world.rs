@@ -508,24 +508,34 @@ impl Backbone for SimulatedBackbone {
         scene: &SceneView,
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
-        let key: PlanKey = (
-            self.instance,
-            [std::ptr::from_ref(scene) as usize, scene.objects.len()],
-            scene.map_name.clone(),
-            ep.key().to_string(),
-            ep.instruction.clone(),
-            [ctx.handoff[0].to_bits(), ctx.handoff[1].to_bits()],
-        );
+        let ids = [std::ptr::from_ref(scene) as usize, scene.objects.len()];
+        let bits = [ctx.handoff[0].to_bits(), ctx.handoff[1].to_bits()];
+        // Compared field by field: a hit (every step after the first) allocates nothing.
         let cached = LAST_PLAN.with(|c| {
             c.borrow()
                 .as_ref()
-                .filter(|(k, _)| *k == key)
-                .map(|(_, plan)| *plan)
+                .and_then(|((inst, sc, map, key, text, h), plan)| {
+                    (*inst == self.instance
+                        && *sc == ids
+                        && *h == bits
+                        && map == &scene.map_name
+                        && key == ep.key()
+                        && text == &ep.instruction)
+                        .then_some(*plan)
+                })
         });
         let plan = match cached {
             Some(p) => p,
             None => {
                 let p = self.stage2_plan(ep, scene, ctx.handoff)?;
+                let key: PlanKey = (
+                    self.instance,
+                    ids,
+                    scene.map_name.clone(),
+                    ep.key().to_string(),
+                    ep.instruction.clone(),
+                    bits,
+                );
                 LAST_PLAN.with(|c| *c.borrow_mut() = Some((key, p)));
                 p
             }
