@@ -183,6 +183,8 @@ pub struct Setup {
     pub perturbation: Perturbation,
     pub backbone_label: String,
     pub bundle_note: String,
+    /// `--no-bundle` was given (as opposed to no bundle found).
+    pub no_bundle: bool,
 }
 
 impl Setup {
@@ -262,6 +264,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
         perturbation,
         backbone_label,
         bundle_note,
+        no_bundle: a.no_bundle,
     })
 }
 
@@ -280,7 +283,7 @@ pub fn run_variant(
 ) -> anyhow::Result<Vec<(EpisodeId, EpisodeRun)>> {
     let models = s.models.as_ref().map(LoadedModels::models);
     if variant.needs_models() && models.is_none() {
-        return Err(needs_bundle_error(variant, s.bundle_note == NO_BUNDLE));
+        return Err(needs_bundle_error(variant, s.no_bundle));
     }
     // Training tables come from partial bundles by design (the stage being fitted has no
     // model yet); a result never does.
