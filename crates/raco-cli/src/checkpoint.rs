@@ -25,10 +25,11 @@ use sha2::{Digest, Sha256};
 
 use lguvi_core::model::{EpisodeId, Split};
 use raco_runtime::backbone::{Backbone, BackboneRecord, Recorder};
-use raco_runtime::eval::run_episodes;
-use raco_runtime::runner::{EpisodeRun, LoadedModels, RunOptions, Variant};
+use raco_runtime::runner::{EpisodeRun, Variant};
+use raco_runtime::session::RunRequest;
 
-use crate::eval::{EvalArgs, Setup, progress};
+use crate::args::EvalArgs;
+use crate::setup::{Setup, progress};
 
 pub const FORMAT: &str = "raco-eval-checkpoint/1";
 /// Episodes per journal line. Fixed, so a journal written at one thread count resumes at another.
@@ -83,7 +84,7 @@ fn settings(
         .with_context(|| format!("cannot read {f}"))?,
         None => "none".to_string(),
     };
-    let bundle = match &s.models {
+    let bundle = match &s.session.models {
         Some(m) => m.bundle.manifest_sha256().to_string(),
         None => "none".to_string(),
     };
@@ -102,7 +103,7 @@ fn settings(
         ),
         ("split", split.to_string()),
         ("variant", variant.as_str().to_string()),
-        ("backbone", s.backbone_label.clone()),
+        ("backbone", s.session.backbone_label.clone()),
         ("replay_sha256", replay),
         ("bundle_manifest_sha256", bundle),
         (
@@ -209,6 +210,14 @@ fn append(f: &mut std::fs::File, value: &impl Serialize, path: &Path) -> anyhow:
         .with_context(|| format!("cannot write the checkpoint {}", path.display()))
 }
 
+/// A result run of `variant` through `backbone`.
+fn request(variant: Variant, backbone: &dyn Backbone) -> RunRequest<'_> {
+    RunRequest {
+        backbone: Some(backbone),
+        ..RunRequest::result(variant)
+    }
+}
+
 /// Runs base and `variant` on `split` chunk by chunk, resuming from the journal at `path`.
 pub fn run_resumable(
     s: &Setup,
@@ -264,15 +273,10 @@ pub fn run_resumable(
             n_chunks + 2
         );
     }
-    let models = s.models.as_ref().map(LoadedModels::models);
-    let variant_models = if variant.needs_models() {
-        models.as_ref()
-    } else {
-        None
-    };
     let left = eps.len() - (done.len() * CHUNK_EPISODES).min(eps.len());
     let pb = progress(2 * left, &format!("{split} base+{}", variant.as_str()));
     let tick = || pb.inc(1);
+    let backbone: &dyn Backbone = s.backbone()?;
     for (i, chunk_eps) in eps.chunks(CHUNK_EPISODES).enumerate() {
         let ids: Vec<String> = chunk_eps.iter().map(|e| e.id.to_string()).collect();
         if let Some(c) = done.get(i) {
@@ -284,45 +288,13 @@ pub fn run_resumable(
             }
             continue;
         }
-        let backbone: &dyn Backbone = s.backbone();
-        let base = run_episodes(
-            chunk_eps,
-            &s.world,
-            &s.maps,
-            backbone,
-            None,
-            &RunOptions {
-                variant: Variant::Base,
-                log_features: false,
-            },
-            &tick,
-        )?;
-        let opts = RunOptions {
-            variant,
-            log_features: false,
-        };
+        let base = s.run(chunk_eps, &request(Variant::Base, backbone), &tick)?;
         let (runs, records) = if a.record_backbone.is_some() {
             let rec = Recorder::new(backbone);
-            let runs = run_episodes(
-                chunk_eps,
-                &s.world,
-                &s.maps,
-                &rec,
-                variant_models,
-                &opts,
-                &tick,
-            )?;
+            let runs = s.run(chunk_eps, &request(variant, &rec), &tick)?;
             (runs, rec.into_records())
         } else {
-            let runs = run_episodes(
-                chunk_eps,
-                &s.world,
-                &s.maps,
-                backbone,
-                variant_models,
-                &opts,
-                &tick,
-            )?;
+            let runs = s.run(chunk_eps, &request(variant, backbone), &tick)?;
             (runs, Vec::new())
         };
         let chunk = Chunk {

@@ -18,7 +18,7 @@ use raco_runtime::runner::LoadedModels;
 use raco_runtime::view::{load_appearance, scene_views};
 
 use crate::DataArgs;
-use crate::eval::{BUNDLE_ENV, default_bundle};
+use crate::setup::{BUNDLE_ENV, default_bundle};
 
 #[derive(Args, Debug)]
 pub struct DoctorArgs {

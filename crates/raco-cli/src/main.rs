@@ -9,6 +9,7 @@
 #[macro_use]
 mod out;
 
+mod args;
 mod checkpoint;
 mod commands;
 mod config;
@@ -23,6 +24,7 @@ mod provenance;
 mod record;
 mod report;
 mod reproduce;
+mod setup;
 mod table;
 
 use std::ffi::OsString;
@@ -161,9 +163,9 @@ enum Command {
     /// Paired comparison of two result files (B − A) on the same episodes.
     Compare(commands::CompareArgs),
     /// Run RACO online on a split (base and a variant) and print the paper's tables.
-    Eval(eval::EvalArgs),
+    Eval(args::EvalArgs),
     /// Export the runtime's feature tables and offline labels (training input).
-    Features(eval::FeaturesArgs),
+    Features(args::FeaturesArgs),
     /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
     Reproduce(reproduce::ReproduceArgs),
     /// Check that eval can run here: ONNX Runtime, the model bundle, the dataset, the threads.

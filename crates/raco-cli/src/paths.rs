@@ -209,15 +209,17 @@ impl Plan {
 
 /// The inputs of the runtime commands (`eval`, `features`, `reproduce`): the dataset, the
 /// bundle (the default one when it is used), a `replay:FILE` backbone.
-pub fn runtime_inputs(rt: &crate::eval::RuntimeArgs) -> Plan {
+pub fn runtime_inputs(rt: &crate::args::RuntimeArgs) -> Plan {
     let mut plan = Plan::new();
     plan.dataset(rt.data.data.as_deref());
     if !rt.no_bundle {
         // The default bundle as `eval` resolves it; a bad $RACO_BUNDLE is reported by setup.
-        let dir = rt
-            .bundle
-            .clone()
-            .or_else(|| crate::eval::default_bundle().ok().flatten().map(|(d, _)| d));
+        let dir = rt.bundle.clone().or_else(|| {
+            crate::setup::default_bundle()
+                .ok()
+                .flatten()
+                .map(|(d, _)| d)
+        });
         if let Some(dir) = dir {
             plan.bundle(Some(&dir));
         }
@@ -230,7 +232,7 @@ pub fn runtime_inputs(rt: &crate::eval::RuntimeArgs) -> Plan {
 
 /// `eval`'s files: its inputs, and `--json`, `--runs`, `--record`, `--record-backbone`,
 /// `--checkpoint` (never a result path: it is deleted when the run finishes).
-pub fn check_eval(a: &crate::eval::EvalArgs) -> anyhow::Result<()> {
+pub fn check_eval(a: &crate::args::EvalArgs) -> anyhow::Result<()> {
     runtime_inputs(&a.rt)
         .output_opt("--json", a.json.as_deref())
         .output_opt("--runs", a.runs.as_deref())
@@ -241,7 +243,7 @@ pub fn check_eval(a: &crate::eval::EvalArgs) -> anyhow::Result<()> {
 }
 
 /// `features`' files: its inputs and the tables it writes into `--out`.
-pub fn check_features(a: &crate::eval::FeaturesArgs) -> anyhow::Result<()> {
+pub fn check_features(a: &crate::args::FeaturesArgs) -> anyhow::Result<()> {
     let mut plan = runtime_inputs(&a.rt);
     out_files(&mut plan, &a.out, FEATURE_FILES);
     plan.check()

@@ -12,8 +12,9 @@ use lguvi_core::source::write_atomic;
 use raco_runtime::record::{Recording, RunRecording, record_mcap};
 use raco_runtime::runner::{EpisodeRun, Variant};
 
-use crate::eval::{EvalArgs, Setup};
+use crate::args::EvalArgs;
 use crate::provenance::Provenance;
+use crate::setup::Setup;
 
 /// What the eval hands over: both runs with their score files.
 pub struct Runs<'a> {
@@ -54,14 +55,14 @@ pub fn provenance(
     put("variant", variant.as_str().to_string());
     put("data", s.ds.source.clone());
     put("data_hash", s.ds.data_hash.clone());
-    put("backbone", s.backbone_label.clone());
+    put("backbone", s.session.backbone_label.clone());
     put("sim_seed", a.rt.sim_seed.to_string());
     put("perturb", a.rt.perturb.clone());
     put("perturb_seed", a.rt.perturb_seed.to_string());
     put("bootstrap", a.bootstrap.max(1).to_string());
     put("bootstrap_seed", a.bootstrap_seed.to_string());
     put("bundle", s.bundle_note.clone());
-    if let Some(m) = &s.models {
+    if let Some(m) = &s.session.models {
         p.extend(raco_runtime::record::bundle_provenance(&m.bundle));
     }
     p
@@ -107,8 +108,8 @@ pub fn write_recording(
         episodes: eps,
         scenes: &s.scenes,
         build: crate::commands::build_config(&a.rt.build),
-        world: &s.world,
-        maps: &s.maps,
+        world: &s.session.world,
+        maps: &s.session.maps,
         runs,
         provenance: provenance(s, a, r.variant, run),
     })?;

@@ -61,7 +61,10 @@ fn json_hash(path: &Path) -> String {
 fn runs_hash(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap();
     let (first, rest) = text.split_once('\n').unwrap();
-    assert!(first.starts_with("{\"provenance\""), "first line is provenance");
+    assert!(
+        first.starts_with("{\"provenance\""),
+        "first line is provenance"
+    );
     hex(rest.as_bytes())
 }
 
@@ -102,9 +105,15 @@ fn current() -> BTreeMap<String, String> {
     out.insert("runs.jsonl".into(), runs_hash(&d.join("runs.jsonl")));
     out.insert("runs.mcap".into(), mcap_hash(&d.join("runs.mcap")));
     let r = d.join("reproduce");
-    out.insert("reproduce/report.json".into(), json_hash(&r.join("report.json")));
+    out.insert(
+        "reproduce/report.json".into(),
+        json_hash(&r.join("report.json")),
+    );
     for f in ["report.md", "report.html"] {
-        out.insert(format!("reproduce/{f}"), hex(&std::fs::read(r.join(f)).unwrap()));
+        out.insert(
+            format!("reproduce/{f}"),
+            hex(&std::fs::read(r.join(f)).unwrap()),
+        );
     }
     let mut figs: Vec<_> = std::fs::read_dir(r.join("figures"))
         .unwrap()
@@ -114,7 +123,10 @@ fn current() -> BTreeMap<String, String> {
     assert!(!figs.is_empty(), "reproduce wrote figures");
     for f in figs {
         let name = f.file_name().unwrap().to_str().unwrap().to_string();
-        out.insert(format!("reproduce/figures/{name}"), hex(&std::fs::read(&f).unwrap()));
+        out.insert(
+            format!("reproduce/figures/{name}"),
+            hex(&std::fs::read(&f).unwrap()),
+        );
     }
     out
 }
@@ -124,7 +136,8 @@ fn main_results_are_byte_identical_to_the_pinned_hashes() {
     let now = current();
     let body: String = now.iter().map(|(k, v)| format!("{v}  {k}\n")).collect();
     if std::env::var_os("UPDATE_GOLDEN").is_some() {
-        let head = "# sha256 of the main results on the embedded default; see tests/golden_bytes.rs\n";
+        let head =
+            "# sha256 of the main results on the embedded default; see tests/golden_bytes.rs\n";
         std::fs::write(fixture(), format!("{head}{body}")).unwrap();
         return;
     }

@@ -31,6 +31,7 @@ pub mod onnx;
 pub mod parser;
 pub mod record;
 pub mod runner;
+pub mod session;
 pub mod view;
 pub mod world;
 

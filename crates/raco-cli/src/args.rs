@@ -1,0 +1,109 @@
+//! The flags of the runtime commands (`eval`, `features`, `reproduce`, `doctor`): what
+//! `setup.rs` turns into a [`crate::setup::Setup`], and what `eval.rs`, `checkpoint.rs` and
+//! `record.rs` read. Kept apart so that those modules depend on it and on `setup.rs`, never
+//! on each other in a cycle.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use lguvi_core::model::Split;
+use raco_runtime::runner::Variant;
+
+use crate::{BuildArgs, DataArgs};
+
+pub fn parse_split(s: &str) -> Result<Split, String> {
+    Split::parse(s).ok_or_else(|| {
+        format!("unknown split `{s}` (train_seen, val_seen, val_unseen, test_unseen)")
+    })
+}
+
+pub fn parse_variant(s: &str) -> Result<Variant, String> {
+    Variant::parse(s).ok_or_else(|| {
+        let all: Vec<&str> = Variant::ALL.iter().map(|v| v.as_str()).collect();
+        format!("unknown variant `{s}` ({})", all.join(", "))
+    })
+}
+
+/// What every runtime command shares: data, backbone, bundle, map perturbation.
+#[derive(Args, Debug, Clone)]
+pub struct RuntimeArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    #[command(flatten)]
+    pub build: BuildArgs,
+    /// Model bundle folder (manifest.json + ONNX files). Default: $RACO_BUNDLE, else the
+    /// committed models/embedded of the repository this binary was built from.
+    #[arg(long, value_name = "DIR")]
+    pub bundle: Option<PathBuf>,
+    /// Run without any bundle (only the model-free variants).
+    #[arg(long, conflicts_with = "bundle")]
+    pub no_bundle: bool,
+    /// `simulated` (the embedded dataset's HETT-like backbone) or `replay:FILE` (recorded
+    /// backbone outputs, JSONL).
+    #[arg(long, default_value = "simulated", value_name = "B")]
+    pub backbone: String,
+    /// Seed of the simulated backbone's noise.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub sim_seed: u64,
+    /// Perturb RACO's runtime map: `delete=0.1`, `position=5`, `category=0.2` (comma-separated).
+    #[arg(long, default_value = "none", value_name = "SPEC")]
+    pub perturb: String,
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub perturb_seed: u64,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub rt: RuntimeArgs,
+    #[arg(long, default_value = "test_unseen", value_parser = parse_split)]
+    pub split: Split,
+    /// base, pre-only, boundary-only, pre+boundary, full, full-no-type-filter, terminal-none,
+    /// action-len-21, fixed-5m, scale-adaptive, nearest-type, nearest-type+geometry-terminal.
+    #[arg(long, default_value = "full", value_parser = parse_variant)]
+    pub variant: Variant,
+    /// Write everything (provenance, meta, scores, diagnostics) as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// table, json (what --json writes) or csv (the per-episode rows of every method), on stdout.
+    #[arg(long, value_enum, default_value_t = crate::episodes::RowsFormat::Table)]
+    pub format: crate::episodes::RowsFormat,
+    #[command(flatten)]
+    pub select: crate::episodes::SelectArgs,
+    /// Write the variant's per-episode runs (trajectory, decisions) as JSONL; `raco-cli score
+    /// --trajectories` reads it.
+    #[arg(long, value_name = "FILE")]
+    pub runs: Option<PathBuf>,
+    /// Write base and the variant as one MCAP recording that Foxglove opens (scene, anchors,
+    /// trajectories, decisions; docs/formats.md); `raco-cli score --trajectories` reads it.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Record the backbone's outputs for the variant's run (replay format).
+    #[arg(long, value_name = "FILE")]
+    pub record_backbone: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
+    pub bootstrap: usize,
+    #[arg(long, default_value_t = 0)]
+    pub bootstrap_seed: u64,
+    /// Journal finished chunks of episodes to FILE; rerun with the same inputs to resume after
+    /// an interruption (same output bytes). Removed when eval finishes.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct FeaturesArgs {
+    #[command(flatten)]
+    pub rt: RuntimeArgs,
+    #[arg(long, default_value = "train_seen", value_parser = parse_split)]
+    pub split: Split,
+    /// Output folder for the tables (.npy) and tables.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// The variant whose runs give the rows (default base: the frozen backbone alone). Training
+    /// later stages on runs where the earlier stages act (e.g. pre-only) matches what they see
+    /// online.
+    #[arg(long, default_value = "base", value_parser = parse_variant)]
+    pub variant: Variant,
+}

@@ -1,0 +1,270 @@
+//! The prepared runtime of the CLI's runtime commands: the dataset (and its prepared scenes for
+//! scoring) with a [`raco_runtime::session::Session`] over it. The CLI's own policy lives here:
+//! where the bundle comes from when none is named (`--bundle`, `$RACO_BUNDLE`, the repository's
+//! `models/embedded`), how a refusal is worded with the CLI's flags, and the progress bar.
+//! Everything else (world, maps, backbone, models, the checks before a run) is the session's.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::bail;
+use serde::Serialize;
+
+use lguvi_core::lguvi::PreparedScenes;
+use lguvi_core::metrics::{Association, Profile};
+use lguvi_core::model::{Dataset, EpisodeId, Split};
+use lguvi_core::score::{ScoreFile, ScoreOptions};
+use lguvi_core::stats::Bootstrap;
+use lguvi_core::trajectories::{MethodTrajectory, TrajectorySet};
+use raco_runtime::backbone::Backbone;
+use raco_runtime::runner::{EpisodeRun, Variant, random_flight};
+use raco_runtime::session::{
+    BackboneSpec, BundleSource, ModelUse, RunRequest, Session, SessionError, SessionOptions,
+};
+use raco_runtime::view::{RuntimeEpisode, load_appearance};
+use raco_runtime::world::{CoarseMode, load_world_files};
+
+use crate::args::{EvalArgs, RuntimeArgs};
+use crate::data;
+
+/// The environment variable naming the bundle to use when `--bundle` is not given.
+pub const BUNDLE_ENV: &str = "RACO_BUNDLE";
+
+/// The committed bundle of the repository this binary was built from.
+pub const REPO_BUNDLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/embedded");
+
+/// Where the bundle comes from when none is named, with the name results show for it:
+/// `$RACO_BUNDLE`, then the committed bundle of the repository the binary was built from (shown
+/// as `models/embedded`, so that result files do not depend on where the checkout lies); never
+/// the current directory. `Ok(None)` when neither exists; an error when `$RACO_BUNDLE` names a
+/// folder without a manifest.
+pub fn default_bundle() -> anyhow::Result<Option<(PathBuf, String)>> {
+    if let Some(v) = std::env::var_os(BUNDLE_ENV).filter(|v| !v.is_empty()) {
+        let d = PathBuf::from(v);
+        if !d.join("manifest.json").is_file() {
+            bail!(
+                "{BUNDLE_ENV}={} is not a model bundle (no manifest.json there)",
+                d.display()
+            );
+        }
+        let label = d.display().to_string();
+        return Ok(Some((d, label)));
+    }
+    let repo = Path::new(REPO_BUNDLE);
+    Ok(repo
+        .join("manifest.json")
+        .is_file()
+        .then(|| (repo.to_path_buf(), "models/embedded".to_string())))
+}
+
+/// The refusal for a variant that needs models when no bundle is loaded.
+pub fn needs_bundle_error(variant: Variant, no_bundle: bool) -> anyhow::Error {
+    let why = if no_bundle {
+        "--no-bundle was given".to_string()
+    } else {
+        format!(
+            "none was found (no --bundle, {BUNDLE_ENV} unset, no models/embedded in the repository this binary was built from)"
+        )
+    };
+    anyhow::anyhow!(
+        "variant {} needs a model bundle and {why}: pass --bundle DIR or set {BUNDLE_ENV}=DIR (train one with `python -m raco_training fit`); without a bundle only base, nearest-type and nearest-type+geometry-terminal run",
+        variant.as_str()
+    )
+}
+
+/// A session error in the CLI's words: the refusal for want of a bundle names its flags.
+pub fn session_error(e: SessionError, no_bundle: bool) -> anyhow::Error {
+    match e {
+        SessionError::NeedsBundle { variant } => needs_bundle_error(variant, no_bundle),
+        other => other.into(),
+    }
+}
+
+/// The prepared runtime: the dataset and the session over it.
+pub struct Setup {
+    pub ds: Dataset,
+    pub scenes: PreparedScenes,
+    pub session: Session,
+    /// How results name the bundle: `bundle LABEL`, or why there is none.
+    pub bundle_note: String,
+    /// `--no-bundle` was given (as opposed to no bundle found).
+    pub no_bundle: bool,
+}
+
+/// The bundle note of a run with `--no-bundle`.
+pub const NO_BUNDLE: &str = "no model bundle (--no-bundle)";
+
+pub fn setup(a: &RuntimeArgs) -> anyhow::Result<Setup> {
+    setup_with(a, true)
+}
+
+pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<Setup> {
+    let (ds, src) = data::open_with_source(&a.data)?;
+    let src: &dyn lguvi_core::source::FileSource = src.as_ref();
+    let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
+    let Some(backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {
+        bail!(
+            "unknown backbone `{}` (simulated, or replay:FILE)",
+            a.backbone
+        );
+    };
+    let bundle = match (&a.bundle, a.no_bundle) {
+        (_, true) => None,
+        (Some(d), _) => Some((d.clone(), d.display().to_string())),
+        (None, false) => default_bundle()?,
+    };
+    let options = SessionOptions {
+        backbone,
+        perturb: a.perturb.clone(),
+        perturb_seed: a.perturb_seed,
+        bundle: bundle.map(|(dir, label)| BundleSource { dir, label }),
+        require_all_models,
+    };
+    let session = Session::open(&ds, appearance.as_ref(), || load_world_files(src), options)
+        .map_err(|e| session_error(e, a.no_bundle))?;
+    let bundle_note = match session.bundle_note() {
+        Some(n) => n,
+        None if a.no_bundle => NO_BUNDLE.to_string(),
+        None => "no model bundle found".to_string(),
+    };
+    let scenes = PreparedScenes::new(&ds);
+    Ok(Setup {
+        ds,
+        scenes,
+        session,
+        bundle_note,
+        no_bundle: a.no_bundle,
+    })
+}
+
+impl Setup {
+    /// The session's backbone (the CLI opens only backbones the session owns).
+    pub fn backbone(&self) -> anyhow::Result<&dyn Backbone> {
+        self.session
+            .backbone()
+            .ok_or_else(|| anyhow::anyhow!("no backbone: {}", self.session.backbone_label))
+    }
+
+    /// Runs one variant of the runtime on a split of episodes (models consulted only where
+    /// the variant acts on them, or in shadow mode for feature tables); refuses a variant that
+    /// cannot run as asked.
+    pub fn run(
+        &self,
+        episodes: &[lguvi_core::model::Episode],
+        req: &RunRequest<'_>,
+        tick: &(dyn Fn() + Sync),
+    ) -> anyhow::Result<Vec<(EpisodeId, EpisodeRun)>> {
+        self.session
+            .run_episodes(episodes, req, tick)
+            .map_err(|e| session_error(e, self.no_bundle))
+    }
+
+    /// The episodes of `split` (none when the split is absent).
+    pub fn episodes(&self, split: Split) -> &[lguvi_core::model::Episode] {
+        self.ds.splits.get(&split).map_or(&[][..], |e| &e.episodes)
+    }
+}
+
+/// Progress of `n` episodes labelled `what` (split and variant): `progress.rs`.
+pub fn progress(n: usize, what: &str) -> crate::progress::Progress {
+    crate::progress::Progress::new(n as u64, what)
+}
+
+/// Runs one variant of the runtime on a split, with a progress bar.
+pub fn run_variant(
+    s: &Setup,
+    split: Split,
+    variant: Variant,
+    log_features: bool,
+    backbone: &dyn Backbone,
+) -> anyhow::Result<Vec<(EpisodeId, EpisodeRun)>> {
+    s.session
+        .check(variant, log_features)
+        .map_err(|e| session_error(e, s.no_bundle))?;
+    let eps = s.episodes(split);
+    let pb = progress(eps.len(), &format!("{split} {}", variant.as_str()));
+    let tick = || pb.inc(1);
+    let req = RunRequest {
+        variant,
+        log_features,
+        models: ModelUse::Needed,
+        backbone: Some(backbone),
+        maps: None,
+    };
+    let runs = s.run(eps, &req, &tick)?;
+    pb.finish_and_clear();
+    Ok(runs)
+}
+
+/// Scores runs (or any trajectories) of `split` with the hett_2d profile and `a`'s bootstrap.
+pub fn score(
+    s: &Setup,
+    split: Split,
+    trajs: &TrajectorySet,
+    method: &str,
+    a: &EvalArgs,
+    association: Association,
+) -> anyhow::Result<ScoreFile> {
+    let opts = ScoreOptions {
+        profile: Profile::Hett2d,
+        build: crate::commands::build_config(&a.rt.build),
+        bootstrap: Bootstrap {
+            samples: a.bootstrap.max(1),
+            seed: a.bootstrap_seed,
+        },
+        allow_missing: false,
+        association,
+    };
+    Ok(lguvi_core::score::score_split(
+        &s.ds, &s.scenes, split, trajs, method, &opts,
+    )?)
+}
+
+pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet {
+    let eps =
+        s.ds.splits
+            .get(&split)
+            .map(|e| e.episodes.as_slice())
+            .unwrap_or(&[]);
+    TrajectorySet {
+        by_episode: eps
+            .iter()
+            .filter_map(|e| {
+                let v = s.session.world.get(&e.id.map_name)?;
+                let (points, action_ends) =
+                    random_flight(&RuntimeEpisode::from_episode(e), v, seed);
+                Some((
+                    e.id.clone(),
+                    MethodTrajectory {
+                        action_ends,
+                        ..MethodTrajectory::new(points, None)
+                    },
+                ))
+            })
+            .collect(),
+        format: "random",
+        source: format!("random (seed {seed})"),
+    }
+}
+
+/// Shares of the simulated backbone's coarse-goal modes.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct CoarseModes {
+    pub near_correct: usize,
+    pub drift: usize,
+    pub far_off: usize,
+}
+
+pub fn coarse_modes(s: &Setup, split: Split) -> Option<CoarseModes> {
+    let sim = s.session.simulated()?;
+    let eps = s.ds.splits.get(&split)?;
+    let mut m = CoarseModes::default();
+    for e in &eps.episodes {
+        let v = s.session.world.get(&e.id.map_name)?;
+        match sim.coarse(&RuntimeEpisode::from_episode(e), v).ok()?.0 {
+            CoarseMode::NearCorrect => m.near_correct += 1,
+            CoarseMode::Drift => m.drift += 1,
+            CoarseMode::FarOff => m.far_off += 1,
+        }
+    }
+    Some(m)
+}

@@ -1,0 +1,335 @@
+//! One prepared RACO runtime, shared by every front end (`raco-cli eval`, `checkpoint`,
+//! `record`, `reproduce`, `features` and `raco_py.Runtime`).
+//!
+//! A [`Session`] holds what a run needs beside the dataset: the world the backbone perceives,
+//! RACO's (possibly perturbed) runtime maps, the backbone, the loaded model bundle and the
+//! options they were built with. [`Session::open`] assembles them in one order; every run goes
+//! through [`Session::run_episodes`] / [`Session::run_split`], which refuse a variant that
+//! cannot run as asked (no bundle, or a partial bundle for a result) instead of running another;
+//! [`Session::score`] scores runs with LG-UVI.
+//!
+//! The session does not own the dataset (`raco_py` shares it as a Python object): the methods
+//! that need it take it. Wording that names a front end's flags (`--bundle`, `Runtime(...,
+//! bundle=DIR)`) stays in the front end, which maps [`SessionError::NeedsBundle`] to its own
+//! message; every other error's text is the same everywhere.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use lguvi_core::lguvi::PreparedScenes;
+use lguvi_core::model::{Dataset, Episode, EpisodeId, Split};
+use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, score_split};
+
+use crate::backbone::{Backbone, ReplayBackbone};
+use crate::eval::{Perturbation, run_episodes, runtime_scenes, trajectories};
+use crate::runner::{
+    EpisodeRun, LoadedModels, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
+};
+use crate::view::{AppearanceTable, SceneView, scene_views};
+use crate::world::{AttributeTable, SimulatedBackbone};
+
+/// The simulated backbone's attribute file, as `world::load_world_files` reads it.
+pub type WorldFiles = Option<(AttributeTable, u64)>;
+
+/// Which backbone the session flies.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BackboneSpec {
+    /// The embedded dataset's HETT-like simulated backbone, with the seed of its noise.
+    Simulated { seed: u64 },
+    /// Recorded backbone outputs (JSONL, `raco-cli eval --record-backbone`).
+    Replay(PathBuf),
+    /// A backbone the front end owns (a Python object) and passes to every run; `label` is
+    /// how results describe it.
+    External { label: String },
+}
+
+impl BackboneSpec {
+    /// `simulated` or `replay:FILE`; `None` for anything else (each front end lists what it
+    /// accepts in its own words).
+    pub fn parse(s: &str, sim_seed: u64) -> Option<Self> {
+        if s == "simulated" {
+            Some(Self::Simulated { seed: sim_seed })
+        } else {
+            s.strip_prefix("replay:")
+                .map(|f| Self::Replay(PathBuf::from(f)))
+        }
+    }
+}
+
+/// The bundle to load: its folder and the name results show for it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BundleSource {
+    pub dir: PathBuf,
+    pub label: String,
+}
+
+/// How a session is built.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    pub backbone: BackboneSpec,
+    /// RACO's runtime-map perturbation as given (`none`, `delete=0.1,position=5`, ...).
+    pub perturb: String,
+    pub perturb_seed: u64,
+    pub bundle: Option<BundleSource>,
+    /// Refuse a partial bundle at load time (results); feature tables load partial ones.
+    pub require_all_models: bool,
+}
+
+/// Which models a run consults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelUse {
+    /// Only a variant that acts on the models runs them; base and the heuristics skip them.
+    Needed,
+    /// Every variant runs the loaded models, in shadow mode where it does not act on them, so
+    /// each run also reports what the gates would have done (feature tables, `raco_py`).
+    Shadow,
+}
+
+/// One run of a variant.
+#[derive(Clone, Copy)]
+pub struct RunRequest<'a> {
+    pub variant: Variant,
+    /// Keep the feature rows (training tables). Tables come from partial bundles by design
+    /// (the stage being fitted has no model yet); a result never does.
+    pub log_features: bool,
+    pub models: ModelUse,
+    /// Fly this backbone instead of the session's own (a recorder around it, a Python object).
+    pub backbone: Option<&'a dyn Backbone>,
+    /// Fly over these runtime maps instead of the session's (another perturbation).
+    pub maps: Option<&'a BTreeMap<String, RuntimeScene>>,
+}
+
+impl<'a> RunRequest<'a> {
+    /// A result run of `variant` with the session's backbone and maps.
+    pub fn result(variant: Variant) -> Self {
+        Self {
+            variant,
+            log_features: false,
+            models: ModelUse::Needed,
+            backbone: None,
+            maps: None,
+        }
+    }
+}
+
+/// Why a session could not be built or a run could not go ahead.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    /// The perturbation spec does not parse.
+    #[error("{0}")]
+    Perturbation(String),
+    /// The simulated backbone's world file is unreadable.
+    #[error("{0}")]
+    WorldFiles(String),
+    /// The replay file is unreadable.
+    #[error("{0}")]
+    Replay(String),
+    #[error(transparent)]
+    Models(#[from] ModelsError),
+    /// The variant acts on models and no bundle is loaded: the front end words the refusal
+    /// with its own flags.
+    #[error("variant {} needs a model bundle", .variant.as_str())]
+    NeedsBundle { variant: Variant },
+    #[error(
+        "variant {} acts on the models {} that the {bundle} lacks (a partial bundle): pass a complete bundle, or a variant whose models it has",
+        .variant.as_str(),
+        .missing.join(", ")
+    )]
+    PartialBundle {
+        variant: Variant,
+        missing: Vec<&'static str>,
+        bundle: String,
+    },
+    /// An external backbone was named at open and not passed to the run.
+    #[error("the session's backbone ({0}) is external and this run was given none")]
+    NoBackbone(String),
+    #[error(transparent)]
+    Run(#[from] RunError),
+}
+
+enum OwnedBackbone {
+    Simulated(SimulatedBackbone),
+    Replay(ReplayBackbone),
+    External,
+}
+
+/// The prepared runtime (see the module docs).
+pub struct Session {
+    /// The world the backbone perceives (every object, clean).
+    pub world: BTreeMap<String, SceneView>,
+    /// RACO's runtime maps (perturbed when asked).
+    pub maps: BTreeMap<String, RuntimeScene>,
+    pub models: Option<LoadedModels>,
+    pub perturbation: Perturbation,
+    pub options: SessionOptions,
+    /// How results describe the backbone, e.g. `simulated-hett (seed 0)`.
+    pub backbone_label: String,
+    /// The width of the map's image features (the selector's token width follows it).
+    pub image_dim: usize,
+    backbone: OwnedBackbone,
+}
+
+impl Session {
+    /// Builds the world and runtime maps from `ds` (and its appearance table, when the dataset
+    /// has one), the backbone, and loads the bundle. `world_files` is called only for the
+    /// simulated backbone.
+    pub fn open(
+        ds: &Dataset,
+        appearance: Option<&AppearanceTable>,
+        world_files: impl FnOnce() -> Result<WorldFiles, String>,
+        options: SessionOptions,
+    ) -> Result<Self, SessionError> {
+        let perturbation = Perturbation::parse(&options.perturb, options.perturb_seed)
+            .map_err(SessionError::Perturbation)?;
+        let world = scene_views(ds, appearance);
+        let maps = runtime_scenes(&world, &perturbation);
+        let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
+        let (backbone, backbone_label) = match &options.backbone {
+            BackboneSpec::Simulated { seed } => {
+                let files = world_files().map_err(SessionError::WorldFiles)?;
+                if files.is_none() {
+                    log::info!(
+                        "note: the dataset has no lguvi_synth appearance file; the simulated backbone perceives by geometry only"
+                    );
+                }
+                (
+                    OwnedBackbone::Simulated(SimulatedBackbone::new(ds, files, *seed)),
+                    format!("simulated-hett (seed {seed})"),
+                )
+            }
+            BackboneSpec::Replay(f) => (
+                OwnedBackbone::Replay(ReplayBackbone::from_jsonl(f).map_err(SessionError::Replay)?),
+                format!("replay ({})", f.display()),
+            ),
+            BackboneSpec::External { label } => (OwnedBackbone::External, label.clone()),
+        };
+        let models = match &options.bundle {
+            Some(b) => Some(LoadedModels::open(
+                &b.dir,
+                image_dim,
+                options.require_all_models,
+            )?),
+            None => None,
+        };
+        Ok(Self {
+            world,
+            maps,
+            models,
+            perturbation,
+            options,
+            backbone_label,
+            image_dim,
+            backbone,
+        })
+    }
+
+    /// The session's own backbone; `None` for an external one.
+    pub fn backbone(&self) -> Option<&dyn Backbone> {
+        match &self.backbone {
+            OwnedBackbone::Simulated(s) => Some(s),
+            OwnedBackbone::Replay(r) => Some(r),
+            OwnedBackbone::External => None,
+        }
+    }
+
+    /// The simulated backbone, when the session flies it (its coarse-goal modes are a
+    /// diagnostic of the world, not of RACO).
+    pub fn simulated(&self) -> Option<&SimulatedBackbone> {
+        match &self.backbone {
+            OwnedBackbone::Simulated(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// `bundle DIR` (with the bundle's label), or `None` without a bundle.
+    pub fn bundle_note(&self) -> Option<String> {
+        self.options
+            .bundle
+            .as_ref()
+            .map(|b| format!("bundle {}", b.label))
+    }
+
+    /// Whether `variant` can run: it needs a bundle when it acts on models, and for a result
+    /// (`log_features` false) the bundle must hold every model it acts on.
+    pub fn check(&self, variant: Variant, log_features: bool) -> Result<(), SessionError> {
+        let Some(m) = &self.models else {
+            return if variant.needs_models() {
+                Err(SessionError::NeedsBundle { variant })
+            } else {
+                Ok(())
+            };
+        };
+        if !log_features {
+            let missing = variant.missing_models(&m.present());
+            if !missing.is_empty() {
+                return Err(SessionError::PartialBundle {
+                    variant,
+                    missing,
+                    bundle: self.bundle_note().unwrap_or_default(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs `episodes` (a split or any chunk of one) in order; each episode's run depends only
+    /// on that episode, so chunks give the same runs as the whole.
+    pub fn run_episodes(
+        &self,
+        episodes: &[Episode],
+        req: &RunRequest<'_>,
+        tick: &(dyn Fn() + Sync),
+    ) -> Result<Vec<(EpisodeId, EpisodeRun)>, SessionError> {
+        self.check(req.variant, req.log_features)?;
+        let backbone = match req.backbone.or_else(|| self.backbone()) {
+            Some(b) => b,
+            None => return Err(SessionError::NoBackbone(self.backbone_label.clone())),
+        };
+        let loaded = self.models.as_ref().map(LoadedModels::models);
+        let consult = match req.models {
+            ModelUse::Shadow => true,
+            ModelUse::Needed => req.variant.needs_models() || req.log_features,
+        };
+        let models = loaded.as_ref().filter(|_| consult);
+        let opts = RunOptions {
+            variant: req.variant,
+            log_features: req.log_features,
+        };
+        let maps = req.maps.unwrap_or(&self.maps);
+        Ok(run_episodes(
+            episodes,
+            &self.world,
+            maps,
+            backbone,
+            models,
+            &opts,
+            tick,
+        )?)
+    }
+
+    /// Runs every episode of `split` of `ds` (none when the split is absent).
+    pub fn run_split(
+        &self,
+        ds: &Dataset,
+        split: Split,
+        req: &RunRequest<'_>,
+        tick: &(dyn Fn() + Sync),
+    ) -> Result<Vec<(EpisodeId, EpisodeRun)>, SessionError> {
+        let eps = ds.splits.get(&split).map_or(&[][..], |e| &e.episodes);
+        self.run_episodes(eps, req, tick)
+    }
+
+    /// Scores `runs` as method `method` with LG-UVI (the trajectories carry the action ends
+    /// and RACO's claimed object; `opts.association` says whether the claim is used).
+    pub fn score(
+        &self,
+        ds: &Dataset,
+        scenes: &PreparedScenes,
+        split: Split,
+        runs: &[(EpisodeId, EpisodeRun)],
+        method: &str,
+        opts: &ScoreOptions,
+    ) -> Result<ScoreFile, ScoreError> {
+        score_split(ds, scenes, split, &trajectories(runs, method), method, opts)
+    }
+}
