@@ -153,3 +153,24 @@ pub fn models_error(e: raco_runtime::runner::ModelsError) -> Error {
         | raco_runtime::runner::ModelsError::BadThreshold { .. }) => Error::Input(e.to_string()),
     }
 }
+
+/// A session refusal is the caller's input (worded with `Runtime(...)`'s arguments where it
+/// names one); a failed run is a runtime error.
+impl From<raco_runtime::session::SessionError> for Error {
+    fn from(e: raco_runtime::session::SessionError) -> Error {
+        use raco_runtime::session::SessionError as S;
+        match e {
+            S::Models(m) => models_error(m),
+            S::NeedsBundle { variant } => Error::Input(format!(
+                "variant {} needs a model bundle (Runtime(..., bundle=DIR)); without one only base, nearest-type and nearest-type+geometry-terminal run",
+                variant.as_str()
+            )),
+            S::Run(r) => r.into(),
+            e @ S::NoBackbone(_) => Error::runtime(e.to_string()),
+            e
+            @ (S::Perturbation(_) | S::WorldFiles(_) | S::Replay(_) | S::PartialBundle { .. }) => {
+                Error::Input(e.to_string())
+            }
+        }
+    }
+}

@@ -17,45 +17,27 @@ use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, paired};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use raco_runtime::backbone::{Backbone, ReplayBackbone};
-use raco_runtime::eval::{
-    Perturbation, claim_counts, diagnose, path_change, run_episodes, runtime_scenes, trajectories,
-    trigger_rates,
-};
+use raco_runtime::backbone::Backbone;
+use raco_runtime::eval::{claim_counts, diagnose, path_change, trajectories, trigger_rates};
 use raco_runtime::features;
 use raco_runtime::offline::build_tables;
 use raco_runtime::record::{Recording, RunRecording, bundle_provenance, record_mcap};
-use raco_runtime::runner::{EpisodeRun, LoadedModels, RunOptions, RuntimeScene, Variant};
-use raco_runtime::view::{SceneView, scene_views};
-use raco_runtime::world::SimulatedBackbone;
+use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
+use raco_runtime::session::{
+    BackboneSpec, BundleSource, ModelUse, RunRequest, Session, SessionOptions,
+};
 use serde_json::json;
 
 use crate::backbone::{PyBackbone, SceneInfo};
 use crate::convert::{f32_array, i64_array, json_to_py, to_py};
 use crate::dataset::PyDataset;
-use crate::error::{Error, Result, models_error};
+use crate::error::{Error, Result};
 
 fn parse_variant(s: &str) -> Result<Variant> {
     Variant::parse(s).ok_or_else(|| {
         let all: Vec<&str> = Variant::ALL.iter().map(|v| v.as_str()).collect();
         Error::input(format!("unknown variant `{s}` ({})", all.join(", ")))
     })
-}
-
-enum BackboneKind {
-    Simulated(SimulatedBackbone),
-    Replay(ReplayBackbone),
-    Python(PyBackbone),
-}
-
-impl BackboneKind {
-    fn as_dyn(&self) -> &dyn Backbone {
-        match self {
-            BackboneKind::Simulated(b) => b,
-            BackboneKind::Replay(b) => b,
-            BackboneKind::Python(b) => b,
-        }
-    }
 }
 
 /// The five feature groups: (table name, feature names).
@@ -98,16 +80,12 @@ const RUN_CHUNK: usize = 32;
 #[pyclass(name = "Runtime", module = "raco_py", frozen)]
 pub struct PyRuntime {
     dataset: Py<PyDataset>,
-    world: BTreeMap<String, SceneView>,
-    maps: BTreeMap<String, RuntimeScene>,
-    backbone: BackboneKind,
-    backbone_label: String,
-    models: Option<LoadedModels>,
+    /// World, runtime maps, the simulated or replay backbone, the models: `raco_runtime`'s.
+    session: Session,
+    /// A Python backbone, passed to every run (the session's backbone is external then).
+    python: Option<PyBackbone>,
     bundle_dir: Option<PathBuf>,
-    perturbation: Perturbation,
-    perturb_spec: String,
     sim_seed: u64,
-    image_dim: usize,
     /// A pool of its own: one thread for a Python backbone, `threads` when given.
     pool: Option<rayon::ThreadPool>,
     /// Held for the duration of a run with a Python backbone.
@@ -133,55 +111,27 @@ impl PyRuntime {
             ));
         }
         let variant = parse_variant(variant)?;
-        if variant.needs_models() && self.models.is_none() {
-            return Err(Error::input(format!(
-                "variant {} needs a model bundle (Runtime(..., bundle=DIR)); without one only base, nearest-type and nearest-type+geometry-terminal run",
-                variant.as_str()
-            )));
-        }
-        // Training tables (`feature_tables`) come from partial bundles by design (the stage
-        // being fitted has no model yet); a result (`run`, `evaluate`) never does.
-        if let Some(m) = self.models.as_ref().filter(|_| !log_features) {
-            let missing = variant.missing_models(&m.present());
-            if !missing.is_empty() {
-                return Err(Error::input(format!(
-                    "variant {} acts on the models {} that the {} lacks (a partial bundle): pass a complete bundle, or a variant whose models it has",
-                    variant.as_str(),
-                    missing.join(", "),
-                    self.bundle_note()
-                )));
-            }
-        }
+        // A variant that cannot run as asked is refused (no bundle; a partial bundle for a
+        // result: training tables come from partial bundles by design).
+        self.session.check(variant, log_features)?;
         let ds = self.ds();
         let (s, _) = ds.split_episodes(split)?;
         // Models run in shadow mode in every variant: each run reports what the gates would do.
-        let models = self.models.as_ref().map(LoadedModels::models);
-        let opts = RunOptions {
+        let req = RunRequest {
             variant,
             log_features,
+            models: ModelUse::Shadow,
+            backbone: self.python.as_ref().map(|b| b as &dyn Backbone),
+            maps: None,
         };
-        let backbone = self.backbone.as_dyn();
         let episodes = ds
             .ds
             .splits
             .get(&s)
             .map(|e| e.episodes.as_slice())
             .unwrap_or(&[]);
-        let work = |chunk: &[Episode]| {
-            run_episodes(
-                chunk,
-                &self.world,
-                &self.maps,
-                backbone,
-                models.as_ref(),
-                &opts,
-                &|| {},
-            )
-        };
-        let python = match &self.backbone {
-            BackboneKind::Python(b) => Some(b),
-            _ => None,
-        };
+        let work = |chunk: &[Episode]| self.session.run_episodes(chunk, &req, &|| {});
+        let python = self.python.as_ref();
         let (result, failure, interrupt) = py.detach(|| {
             // One run at a time through a Python backbone: its calls stay in episode order
             // and its failure belongs to this run.
@@ -236,14 +186,14 @@ impl PyRuntime {
             "version": env!("CARGO_PKG_VERSION"),
             "split": split,
             "variant": variant,
-            "backbone": self.backbone_label,
+            "backbone": self.session.backbone_label,
             "sim_seed": self.sim_seed,
             "data": ds.source,
             "data_hash": ds.data_hash,
             "bundle": self.bundle_note(),
-            "bundle_provenance": self.models.as_ref().map(|m| m.bundle.provenance()),
-            "thresholds": self.models.as_ref().map(|m| m.thresholds),
-            "perturbation": self.perturbation,
+            "bundle_provenance": self.session.models.as_ref().map(|m| m.bundle.provenance()),
+            "thresholds": self.session.models.as_ref().map(|m| m.thresholds),
+            "perturbation": self.session.perturbation,
         })
     }
 
@@ -288,15 +238,18 @@ impl PyRuntime {
             ("variant".into(), variant.as_str().into()),
             ("data".into(), ds.ds.source.clone()),
             ("data_hash".into(), ds.ds.data_hash.clone()),
-            ("backbone".into(), self.backbone_label.clone()),
+            ("backbone".into(), self.session.backbone_label.clone()),
             ("sim_seed".into(), self.sim_seed.to_string()),
-            ("perturb".into(), self.perturb_spec.clone()),
-            ("perturbation".into(), json!(self.perturbation).to_string()),
+            ("perturb".into(), self.session.options.perturb.clone()),
+            (
+                "perturbation".into(),
+                json!(self.session.perturbation).to_string(),
+            ),
             ("bootstrap".into(), boot.samples.to_string()),
             ("bootstrap_seed".into(), boot.seed.to_string()),
             ("bundle".into(), self.bundle_note()),
         ]);
-        if let Some(m) = &self.models {
+        if let Some(m) = &self.session.models {
             provenance.extend(bundle_provenance(&m.bundle));
         }
         let bytes = record_mcap(&Recording {
@@ -304,8 +257,8 @@ impl PyRuntime {
             episodes: eps,
             scenes: &ds.scenes,
             build: BuildConfig::default(),
-            world: &self.world,
-            maps: &self.maps,
+            world: &self.session.world,
+            maps: &self.session.maps,
             runs,
             provenance,
         })
@@ -345,29 +298,11 @@ impl PyRuntime {
         threads: Option<usize>,
     ) -> Result<PyRuntime> {
         let ds = dataset.get();
-        let perturbation = Perturbation::parse(perturb, perturb_seed).map_err(Error::Input)?;
-        let simulated = || {
-            (
-                BackboneKind::Simulated(SimulatedBackbone::new(
-                    &ds.ds,
-                    ds.world_files.clone(),
-                    sim_seed,
-                )),
-                format!("simulated-hett (seed {sim_seed})"),
-            )
-        };
-        let (backbone, backbone_label) = match backbone {
-            None => simulated(),
+        let (spec, python) = match backbone {
+            None => (BackboneSpec::Simulated { seed: sim_seed }, None),
             Some(obj) => match obj.extract::<String>() {
-                Ok(s) if s == "simulated" => simulated(),
-                Ok(s) => match s.strip_prefix("replay:") {
-                    Some(f) => (
-                        BackboneKind::Replay(
-                            ReplayBackbone::from_jsonl(std::path::Path::new(f))
-                                .map_err(Error::Input)?,
-                        ),
-                        format!("replay ({f})"),
-                    ),
+                Ok(s) => match BackboneSpec::parse(&s, sim_seed) {
+                    Some(spec) => (spec, None),
                     None => {
                         return Err(Error::input(format!(
                             "unknown backbone `{s}` (\"simulated\", \"replay:FILE\", or a Python object with coarse_goal and stage2_action)"
@@ -377,14 +312,14 @@ impl PyRuntime {
                 Err(_) => {
                     let b = PyBackbone::new(obj)?;
                     let label = format!("python ({})", b.name());
-                    (BackboneKind::Python(b), label)
+                    (BackboneSpec::External { label }, Some(b))
                 }
             },
         };
-        let pool_threads = match (&backbone, threads) {
-            (BackboneKind::Python(_), _) => Some(1),
-            (_, Some(0)) => return Err(Error::input("threads must be at least 1")),
-            (_, t) => t,
+        let pool_threads = match (&python, threads) {
+            (Some(_), _) => Some(1),
+            (None, Some(0)) => return Err(Error::input("threads must be at least 1")),
+            (None, t) => t,
         };
         let pool = match pool_threads {
             Some(n) => Some(
@@ -395,31 +330,30 @@ impl PyRuntime {
             ),
             None => None,
         };
-        let (world, maps) = py.detach(|| {
-            let world = scene_views(&ds.ds, ds.appearance.as_ref());
-            let maps = runtime_scenes(&world, &perturbation);
-            (world, maps)
-        });
-        let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
-        let models = match &bundle {
-            Some(d) => Some(
-                py.detach(|| LoadedModels::open(d, image_dim, require_all_models))
-                    .map_err(models_error)?,
-            ),
-            None => None,
+        let options = SessionOptions {
+            backbone: spec,
+            perturb: perturb.to_string(),
+            perturb_seed,
+            bundle: bundle.as_ref().map(|d| BundleSource {
+                dir: d.clone(),
+                label: d.display().to_string(),
+            }),
+            require_all_models,
         };
+        let session = py.detach(|| {
+            Session::open(
+                &ds.ds,
+                ds.appearance.as_ref(),
+                || Ok(ds.world_files.clone()),
+                options,
+            )
+        })?;
         Ok(PyRuntime {
             dataset,
-            world,
-            maps,
-            backbone,
-            backbone_label,
-            models,
+            session,
+            python,
             bundle_dir: bundle,
-            perturbation,
-            perturb_spec: perturb.to_string(),
             sim_seed,
-            image_dim,
             pool,
             python_runs: std::sync::Mutex::new(()),
         })
@@ -434,16 +368,13 @@ impl PyRuntime {
     /// How the backbone is described in results, e.g. `simulated-hett (seed 0)`.
     #[getter]
     fn backbone(&self) -> &str {
-        &self.backbone_label
+        &self.session.backbone_label
     }
 
     /// The Python backbone object, when there is one.
     #[getter]
     fn backbone_object<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyAny>> {
-        match &self.backbone {
-            BackboneKind::Python(b) => Some(b.object(py)),
-            _ => None,
-        }
+        self.python.as_ref().map(|b| b.object(py))
     }
 
     /// The bundle folder, or None.
@@ -455,7 +386,8 @@ impl PyRuntime {
     /// Names of the bundle's models that the runtime uses (empty without a bundle).
     #[getter]
     fn models(&self) -> Vec<String> {
-        self.models
+        self.session
+            .models
             .as_ref()
             .map(LoadedModels::present)
             .unwrap_or_default()
@@ -465,6 +397,7 @@ impl PyRuntime {
     #[getter]
     fn thresholds<'py>(&self, py: Python<'py>) -> Result<Bound<'py, PyAny>> {
         let t = self
+            .session
             .models
             .as_ref()
             .map(|m| m.thresholds)
@@ -475,7 +408,8 @@ impl PyRuntime {
     /// The bundle's provenance block, or None.
     #[getter]
     fn bundle_provenance<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        self.models
+        self.session
+            .models
             .as_ref()
             .map(|m| json_to_py(py, m.bundle.provenance()))
             .transpose()
@@ -484,13 +418,13 @@ impl PyRuntime {
     /// Length of the map's image features (the selector's token width depends on it).
     #[getter]
     fn image_dim(&self) -> usize {
-        self.image_dim
+        self.session.image_dim
     }
 
     /// The runtime map perturbation as given, e.g. `"none"` or `"delete=0.1"`.
     #[getter]
     fn perturb(&self) -> &str {
-        &self.perturb_spec
+        &self.session.options.perturb
     }
 
     /// Every variant name `run` and `evaluate` take.
@@ -517,9 +451,9 @@ impl PyRuntime {
     #[pyo3(signature = (map_name, runtime = false))]
     fn scene(&self, map_name: &str, runtime: bool) -> Result<SceneInfo> {
         let view = if runtime {
-            self.maps.get(map_name).map(|m| &m.view)
+            self.session.maps.get(map_name).map(|m| &m.view)
         } else {
-            self.world.get(map_name)
+            self.session.world.get(map_name)
         };
         view.map(|v| SceneInfo::new(v.clone()))
             .ok_or_else(|| Error::input(format!("map `{map_name}` is not in the dataset")))
@@ -646,7 +580,7 @@ impl PyRuntime {
         let (s, runs) = self.runs(py, split, variant, true)?;
         let (_, eps) = self.ds().split_episodes(split)?;
         let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
-        let groups = feature_groups(self.image_dim);
+        let groups = feature_groups(self.session.image_dim);
         let token_len = groups.last().map_or(0, |g| g.1.len());
         let t = py
             .detach(|| build_tables(&runs, &truth, token_len))
@@ -708,7 +642,7 @@ impl PyRuntime {
         let mut meta = self.meta(s, variant);
         if let Some(m) = meta.as_object_mut() {
             m.insert("shadow_models".into(), json!(self.models()));
-            m.insert("image_dim".into(), json!(self.image_dim));
+            m.insert("image_dim".into(), json!(self.session.image_dim));
         }
         d.set_item("meta", json_to_py(py, &meta)?)?;
         Ok(d)
@@ -718,14 +652,14 @@ impl PyRuntime {
     /// `{"features": {table: [names]}, "schema_hash": {table: hash}, "image_dim": d}`.
     fn schema<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let (feats, hashes) = (PyDict::new(py), PyDict::new(py));
-        for (name, names) in feature_groups(self.image_dim) {
+        for (name, names) in feature_groups(self.session.image_dim) {
             hashes.set_item(name, hash(&names))?;
             feats.set_item(name, names)?;
         }
         let d = PyDict::new(py);
         d.set_item("features", feats)?;
         d.set_item("schema_hash", hashes)?;
-        d.set_item("image_dim", self.image_dim)?;
+        d.set_item("image_dim", self.session.image_dim)?;
         Ok(d)
     }
 
@@ -733,7 +667,7 @@ impl PyRuntime {
         format!(
             "Runtime({}, backbone={}, {})",
             self.ds().ds.source,
-            self.backbone_label,
+            self.session.backbone_label,
             self.bundle_note()
         )
     }
