@@ -270,6 +270,8 @@ def test_score_errors(ds, tmp_path):
     k = next(iter(teacher))
     with pytest.raises(raco_py.InputError, match=r"trajectory\[1\]\[2\]`: coordinate is not a finite"):
         ds.score(SPLIT, {k: [[0, 0, 0], [1, 1, float("nan")]]}, allow_missing=True)
+    with pytest.raises(raco_py.InputError, match=r"trajectory\[1\]\[0\]`: coordinate 1e300 is beyond"):
+        ds.score(SPLIT, {k: [[0, 0, 0], [1e300, 1, 0]]}, allow_missing=True)
     with pytest.raises(raco_py.InputError, match="a point needs x, y, z"):
         ds.score(SPLIT, {k: [[0, 0]]}, allow_missing=True)
     with pytest.raises(raco_py.InputError, match="empty trajectory"):

@@ -210,6 +210,28 @@ pub struct EpisodeMetrics {
     pub final_xyz: [f64; 3],
 }
 
+impl EpisodeMetrics {
+    /// The first figure that is not a finite number, by its field name. Inputs are finite and
+    /// within `model::MAX_COORD_M`, so none should be; a result file cannot carry one (JSON
+    /// has no NaN or infinity, and `null` is not a number a reader can compare).
+    pub fn first_non_finite(&self) -> Option<&'static str> {
+        let [x, y, z] = self.final_xyz;
+        [
+            ("ne_m", Some(self.ne_m)),
+            ("spl", self.spl),
+            ("assoc_distance_m", self.assoc_distance_m),
+            ("zone_distance_m", Some(self.zone_distance_m)),
+            ("path_length_m", Some(self.path_length_m)),
+            ("shortest_path_m", Some(self.shortest_path_m)),
+            ("final_xyz[0]", Some(x)),
+            ("final_xyz[1]", Some(y)),
+            ("final_xyz[2]", Some(z)),
+        ]
+        .into_iter()
+        .find_map(|(name, v)| v.filter(|v| !v.is_finite()).map(|_| name))
+    }
+}
+
 /// Length of the polyline; 0 (never −0) for fewer than two points.
 fn path_length(points: &[[f64; 3]], three_d: bool) -> f64 {
     let total: f64 = points

@@ -337,6 +337,16 @@ pub fn parse_mcap_trajectories(
                     "coordinate is not a finite number".into(),
                 ));
             }
+            if let Some((a, why)) = xyz
+                .iter()
+                .enumerate()
+                .find_map(|(a, v)| crate::model::coord_out_of_range(*v).map(|w| (a, w)))
+            {
+                return Err(rec_err(
+                    format!("poses[{i}].position.{}", ["x", "y", "z"][a]),
+                    why,
+                ));
+            }
             points.push(xyz);
         }
         let (bounds, action_ends, predicted_object_id) = bounds;

@@ -109,6 +109,15 @@ pub enum ScoreError {
     NothingToScore { split: Split, path: String },
     #[error(transparent)]
     Build(#[from] BuildError),
+    /// A figure came out as NaN or infinity; refused rather than written as `null`.
+    #[error(
+        "episode {episode}, field `{field}`: the figure is not a finite number (the trajectory's values are out of range): {path}"
+    )]
+    NonFinite {
+        episode: String,
+        field: &'static str,
+        path: String,
+    },
 }
 
 /// Scores `trajs` on `split`.
@@ -183,6 +192,16 @@ pub fn score_split(
             score_episode(opts.profile, opts.association, rec, scene, traj)
         })
         .collect();
+    if let Some((m, field)) = episodes
+        .iter()
+        .find_map(|m| m.first_non_finite().map(|f| (m, f)))
+    {
+        return Err(ScoreError::NonFinite {
+            episode: m.episode_id.to_string(),
+            field,
+            path: trajs.source.clone(),
+        });
+    }
     let goal_position_mismatches = records
         .iter()
         .filter(|rec| {

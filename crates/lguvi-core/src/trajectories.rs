@@ -183,7 +183,12 @@ fn points_from(raw: &[Vec<Option<f64>>], field: &str) -> Result<Vec<[f64; 3]>, (
             let mut xyz = [0.0; 3];
             for (k, slot) in xyz.iter_mut().enumerate() {
                 match p[k] {
-                    Some(v) if v.is_finite() => *slot = v,
+                    Some(v) if v.is_finite() => {
+                        if let Some(why) = crate::model::coord_out_of_range(v) {
+                            return Err((format!("{field}[{i}][{k}]"), why));
+                        }
+                        *slot = v
+                    }
                     _ => {
                         return Err((
                             format!("{field}[{i}][{k}]"),

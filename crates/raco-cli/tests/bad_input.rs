@@ -385,6 +385,24 @@ fn nonfinite_object_position() {
     );
 }
 
+/// A finite but absurd position (1e300 m) would make every distance infinite; it is refused at
+/// the reader like a non-finite one (`model::MAX_COORD_M`, 1e7 m).
+#[test]
+fn object_position_out_of_range() {
+    let c = Case::new();
+    c.set_text(OBJECTS, |t| {
+        t.replacen("\"position\":[", "\"position\":[1e300,", 1)
+    });
+    refused(
+        c.build(),
+        &[
+            "record 0 (`birmingham_block_0/0`), field `position[0]`",
+            "is beyond ±1e7 m",
+            OBJECTS,
+        ],
+    );
+}
+
 #[test]
 fn empty_trajectory() {
     let c = Case::new();
@@ -656,6 +674,27 @@ fn trajectory_not_finite() {
     );
 }
 
+/// Coordinates of 1e300 m used to score to `inf` NE, written as `null`, which `compare` could
+/// not read back; they are refused at the reader.
+#[test]
+fn trajectory_out_of_range() {
+    let c = Case::new();
+    let runs = c.runs_file();
+    let t = std::fs::read_to_string(&runs).unwrap();
+    std::fs::write(
+        &runs,
+        t.replacen("\"trajectory\":[[", "\"trajectory\":[[1e300,", 1),
+    )
+    .unwrap();
+    refused(
+        c.score(&["--trajectories", s(&runs)]),
+        &[
+            "line 2, field `trajectory[0][0]`: coordinate 1e300 is beyond ±1e7 m",
+            "runs.jsonl",
+        ],
+    );
+}
+
 #[test]
 fn trajectories_missing_for_episodes() {
     let c = Case::new();
@@ -905,6 +944,24 @@ fn replay_value_not_finite() {
         c.eval(&["--backbone", &spec]),
         &[
             "line 3, field `coarse_goal[1]`: bad backbone record: number out of range",
+            "backbone.jsonl",
+        ],
+    );
+}
+
+#[test]
+fn replay_coarse_goal_out_of_range() {
+    let c = Case::new();
+    let (p, mut lines) = replay_lines(&c);
+    let mut v: Value = serde_json::from_str(&lines[2]).unwrap();
+    v["coarse_goal"][0] = Value::from(-3.0e12);
+    lines[2] = v.to_string();
+    std::fs::write(&p, lines.join("\n")).unwrap();
+    let spec = format!("replay:{}", p.display());
+    refused(
+        c.eval(&["--backbone", &spec]),
+        &[
+            "line 3, field `coarse_goal[0]`: bad backbone record: coordinate -3e12 is beyond ±1e7 m",
             "backbone.jsonl",
         ],
     );

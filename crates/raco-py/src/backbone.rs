@@ -344,7 +344,7 @@ fn value_error(message: String) -> PyErr {
     pyo3::exceptions::PyValueError::new_err(message)
 }
 
-/// [x, y] or [x, y, z] of finite numbers.
+/// [x, y] or [x, y, z] of finite numbers within ±1e7 m (`lguvi_core::model::MAX_COORD_M`).
 fn point(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
     let p: Vec<f64> = obj
         .extract()
@@ -353,6 +353,12 @@ fn point(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
         return Err(value_error(format!(
             "{what}: expected 2 or 3 finite numbers, got {p:?}"
         )));
+    }
+    if let Some(why) = p
+        .iter()
+        .find_map(|x| lguvi_core::model::coord_out_of_range(*x))
+    {
+        return Err(value_error(format!("{what}: {why}")));
     }
     Ok(p)
 }

@@ -148,6 +148,11 @@ pub fn trajectory_points(obj: &Bound<'_, PyAny>, what: &str) -> Result<Vec<[f64;
                         "{what}, field `trajectory[{i}][{k}]`: coordinate is not a finite number"
                     )));
                 }
+                if let Some(why) = lguvi_core::model::coord_out_of_range(p[k]) {
+                    return Err(Error::input(format!(
+                        "{what}, field `trajectory[{i}][{k}]`: {why}"
+                    )));
+                }
                 *slot = p[k];
             }
             Ok(xyz)

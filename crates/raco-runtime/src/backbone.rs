@@ -246,16 +246,29 @@ impl ReplayBackbone {
                 None => Ok(()),
             };
             finite("coarse_goal", &r.coarse_goal)?;
+            // Positions (the coarse goal, the handoff point, Stage-2 waypoints) within the
+            // coordinate range every reader accepts.
+            let in_range = |field: &str, xs: &[f64]| match xs
+                .iter()
+                .enumerate()
+                .find_map(|(k, x)| lguvi_core::model::coord_out_of_range(*x).map(|w| (k, w)))
+            {
+                Some((k, why)) => Err(bad(&format!("{field}[{k}]"), &why)),
+                None => Ok(()),
+            };
+            in_range("coarse_goal", &r.coarse_goal)?;
             if let Some(t) = &r.text_feature {
                 let t: Vec<f64> = t.iter().map(|x| f64::from(*x)).collect();
                 finite("text_feature", &t)?;
             }
             if let Some(h) = &r.handoff {
                 finite("handoff", h)?;
+                in_range("handoff", h)?;
             }
             for (s, step) in r.stage2.iter().enumerate() {
                 if let Some(xy) = step {
                     finite(&format!("stage2[{s}]"), xy)?;
+                    in_range(&format!("stage2[{s}]"), xy)?;
                 }
             }
             if let Some(k) = r.object_scores.iter().position(|(_, s)| !s.is_finite()) {

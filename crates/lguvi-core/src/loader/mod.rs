@@ -376,8 +376,11 @@ pub(crate) struct Coord(pub f64);
 
 impl<'de> serde::Deserialize<'de> for Coord {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_any(FiniteVisitor(NOT_FINITE_COORD))
-            .map(Coord)
+        let v = d.deserialize_any(FiniteVisitor(NOT_FINITE_COORD))?;
+        match crate::model::coord_out_of_range(v) {
+            Some(why) => Err(de::Error::custom(why)),
+            None => Ok(Coord(v)),
+        }
     }
 }
 

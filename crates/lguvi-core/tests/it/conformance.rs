@@ -323,3 +323,22 @@ fn citynav_500_step_filter_and_goal_mismatch_count() {
     let err = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &opts).expect_err("missing");
     assert!(err.to_string().contains("1 of 3 episodes"), "{err}");
 }
+
+/// Points past `model::MAX_COORD_M` never reach the scorer through a reader; if one did, its
+/// figures would be infinite, and `first_non_finite` (which `score_split` refuses on) names the
+/// field rather than let a `null` into a result file.
+#[test]
+fn an_infinite_figure_is_named() {
+    let fine = score(
+        Profile::Hett2d,
+        vec![[0.0, 0.0, 50.0], [5.0, 0.0, 50.0]],
+        vec![],
+    );
+    assert_eq!(fine.first_non_finite(), None);
+    let wild = score(
+        Profile::Hett2d,
+        vec![[0.0, 0.0, 50.0], [1e300, -1e300, 50.0]],
+        vec![],
+    );
+    assert_eq!(wild.first_non_finite(), Some("ne_m"));
+}
