@@ -51,6 +51,10 @@ pub struct RuntimeArgs {
     pub perturb: String,
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub perturb_seed: u64,
+    /// Fly a bundle with a backbone other than the one its manifest says it was trained for
+    /// (refused otherwise); every result file then records the mismatch.
+    #[arg(long)]
+    pub allow_backbone_mismatch: bool,
 }
 
 #[derive(Args, Debug)]

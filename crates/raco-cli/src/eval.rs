@@ -107,6 +107,9 @@ struct EvalMeta<'a> {
     /// `--episodes` / `--limit`, when the split was cut.
     #[serde(skip_serializing_if = "Option::is_none")]
     selection: Option<&'a crate::episodes::Selection>,
+    /// The bundle was trained for another backbone (`--allow-backbone-mismatch`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backbone_mismatch: Option<&'a raco_runtime::session::BackboneMismatch>,
 }
 
 #[derive(Serialize)]
@@ -265,7 +268,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let (base, runs, records) = fly(&s, a, split, variant)?;
     let elapsed = t0.elapsed().as_secs_f64();
     if let Some(p) = &a.record_backbone {
-        let bytes = ReplayBackbone::to_jsonl(&records)?;
+        let bytes = ReplayBackbone::to_jsonl(Some(&s.backbone()?.identity()), &records)?;
         write_atomic(p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
         log::debug!("wrote {}", p.display());
     }
@@ -371,6 +374,7 @@ fn eval_out<'a>(
             random_seed: RANDOM_SEED,
             bootstrap: sc.boot,
             selection,
+            backbone_mismatch: s.session.backbone_mismatch.as_ref(),
         },
         coarse_modes: r.modes.clone(),
         claims: r.claims,
@@ -512,6 +516,8 @@ pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
         "data_hash": s.ds.data_hash,
         "bundle": s.bundle_note,
         "shadow_models": s.session.models.as_ref().map(LoadedModels::present).unwrap_or_default(),
+        "backbone_identity": s.session.backbone_identity,
+        "backbone_mismatch": s.session.backbone_mismatch,
         "image_dim": image_dim,
     });
     raco_runtime::offline::write_tables(&a.out, &tables, &sel, meta).map_err(anyhow::Error::msg)?;

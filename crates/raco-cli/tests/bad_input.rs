@@ -873,19 +873,23 @@ fn unknown_backbone() {
     );
 }
 
+/// The recorded replay file's lines: line 1 (index 0) is the `recorded_backbone` header, the
+/// records follow.
 fn replay_lines(c: &Case) -> (PathBuf, Vec<String>) {
     let p = c.replay_file();
     let t = std::fs::read_to_string(&p).unwrap();
-    (p, t.lines().map(String::from).collect())
+    let lines: Vec<String> = t.lines().map(String::from).collect();
+    assert!(lines[0].starts_with("{\"recorded_backbone\""), "{}", lines[0]);
+    (p, lines)
 }
 
 #[test]
 fn replay_text_feature_of_wrong_length() {
     let c = Case::new();
     let (p, mut lines) = replay_lines(&c);
-    let mut v: Value = serde_json::from_str(&lines[0]).unwrap();
+    let mut v: Value = serde_json::from_str(&lines[1]).unwrap();
     v["text_feature"] = serde_json::json!([0.1, 0.2, 0.3, 0.4, 0.5]);
-    lines[0] = v.to_string();
+    lines[1] = v.to_string();
     std::fs::write(&p, lines.join("\n")).unwrap();
     let spec = format!("replay:{}", p.display());
     refused(
@@ -900,8 +904,9 @@ fn replay_text_feature_of_wrong_length() {
 #[test]
 fn replay_record_missing() {
     let c = Case::new();
-    let (p, lines) = replay_lines(&c);
-    std::fs::write(&p, lines[1..].join("\n")).unwrap();
+    let (p, mut lines) = replay_lines(&c);
+    lines.remove(1);
+    std::fs::write(&p, lines.join("\n")).unwrap();
     let spec = format!("replay:{}", p.display());
     refused(
         c.eval(&["--backbone", &spec]),
@@ -917,14 +922,14 @@ fn replay_duplicate_key() {
     let c = Case::new();
     let (p, mut lines) = replay_lines(&c);
     let n = lines.len() + 1;
-    lines.push(lines[0].clone());
+    lines.push(lines[1].clone());
     std::fs::write(&p, lines.join("\n")).unwrap();
     let spec = format!("replay:{}", p.display());
     refused(
         c.eval(&["--backbone", &spec]),
         &[
             &format!("line {n}, field `key`: bad backbone record: duplicate episode key"),
-            "first at line 1",
+            "first at line 2",
             "backbone.jsonl",
         ],
     );

@@ -572,3 +572,118 @@ fn eval_full_with_the_committed_bundle() {
     assert!(out.contains("RACO (full)"), "{out}");
     assert!(out.contains("bundle"), "{out}");
 }
+
+/// A bundle runs only with the backbone its manifest says it was trained for: another one is
+/// refused with one line naming both; `--allow-backbone-mismatch` runs it and marks the result.
+/// A replay of the simulated backbone's outputs (its `recorded_backbone` header) is that
+/// backbone, so the committed bundle flies it without a flag.
+#[test]
+fn a_bundle_is_bound_to_the_backbone_it_was_trained_for() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let b = dir.path().join("bundle");
+    std::fs::create_dir(&b).expect("mkdir");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/embedded");
+    for e in std::fs::read_dir(&repo).expect("bundle") {
+        let p = e.expect("entry").path();
+        std::fs::copy(&p, b.join(p.file_name().expect("name"))).expect("copy");
+    }
+    let mpath = b.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&mpath).expect("read")).expect("json");
+    m["backbone"] = serde_json::json!({"kind": "python", "name": "my-vln", "sha256": null});
+    std::fs::write(&mpath, serde_json::to_vec(&m).expect("ser")).expect("write");
+    let json = dir.path().join("eval.json");
+    let base = [
+        "eval",
+        "--split",
+        "val_seen",
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "20",
+        "--bundle",
+        s(&b),
+        "--json",
+        s(&json),
+    ];
+    let out = run(&base, None);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("error"))
+        .expect("an error");
+    assert!(
+        line.contains("was trained for backbone my-vln (python, no fingerprint)")
+            && line.contains("this run flies simulated-hett (simulated, sha256 ")
+            && line.contains("--allow-backbone-mismatch")
+            && line.contains("manifest.json"),
+        "{err}"
+    );
+    assert!(!json.exists(), "no result file on a refusal");
+    let mut allowed = base.to_vec();
+    allowed.push("--allow-backbone-mismatch");
+    let out = run(&allowed, None);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&json).expect("result")).expect("json");
+    let mm = &v["meta"]["backbone_mismatch"];
+    assert_eq!(mm["trained_for"]["name"], "my-vln");
+    assert_eq!(mm["flown"]["name"], "simulated-hett");
+    // Replay of the simulated backbone: bound like the simulator itself.
+    let rec = dir.path().join("rec.jsonl");
+    ok(&[
+        "eval",
+        "--split",
+        "val_seen",
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "20",
+        "--variant",
+        "base",
+        "--no-bundle",
+        "--record-backbone",
+        s(&rec),
+    ]);
+    let head = std::fs::read_to_string(&rec).expect("rec");
+    assert!(
+        head.starts_with("{\"recorded_backbone\":{\"kind\":\"simulated\""),
+        "{head:.200}"
+    );
+    let spec = format!("replay:{}", s(&rec));
+    ok(&[
+        "eval",
+        "--split",
+        "val_seen",
+        "--embedded-scale",
+        "0.03",
+        "--bootstrap",
+        "20",
+        "--backbone",
+        &spec,
+    ]);
+    let out = run(
+        &[
+            "eval",
+            "--split",
+            "val_seen",
+            "--embedded-scale",
+            "0.03",
+            "--backbone",
+            &spec,
+            "--bundle",
+            s(&b),
+        ],
+        None,
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "the replay is the simulator: my-vln's bundle is refused"
+    );
+}

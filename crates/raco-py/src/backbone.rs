@@ -229,6 +229,8 @@ impl Drop for CallbackScope {
 pub struct PyBackbone {
     obj: Py<PyAny>,
     name: String,
+    /// The object's `fingerprint` (a str: a checkpoint hash, a version), when it has one.
+    fingerprint: Option<String>,
     has_text: bool,
     /// One `SceneInfo` per map, made on first use.
     scenes: Mutex<HashMap<String, Py<SceneInfo>>>,
@@ -263,13 +265,41 @@ impl PyBackbone {
             .getattr("text_feature")
             .map(|a| a.is_callable())
             .unwrap_or(false);
+        let fingerprint = match obj.getattr("fingerprint") {
+            Err(_) => None,
+            Ok(f) if f.is_none() => None,
+            Ok(f) => Some(f.extract::<String>().map_err(|_| {
+                Error::input(format!(
+                    "backbone {name}: `fingerprint` must be a str (what fixes its behaviour: a checkpoint hash, a version), got {}",
+                    f.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+                ))
+            })?),
+        };
         Ok(PyBackbone {
             obj: obj.clone().unbind(),
             name,
+            fingerprint,
             has_text,
             scenes: Mutex::new(HashMap::new()),
             failure: Mutex::new(None),
         })
+    }
+
+    /// `python` / its name / sha256 of its `fingerprint` (none without one: a bundle is then
+    /// bound to the name alone).
+    pub fn identity(&self) -> raco_runtime::backbone::BackboneIdentity {
+        match &self.fingerprint {
+            Some(f) => raco_runtime::backbone::BackboneIdentity::fingerprinted(
+                "python",
+                &self.name,
+                f.as_bytes(),
+            ),
+            None => raco_runtime::backbone::BackboneIdentity {
+                kind: "python".to_string(),
+                name: self.name.clone(),
+                sha256: None,
+            },
+        }
     }
 
     pub fn object<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {

@@ -167,10 +167,11 @@ impl From<raco_runtime::session::SessionError> for Error {
             )),
             S::Run(r) => r.into(),
             e @ S::NoBackbone(_) => Error::runtime(e.to_string()),
-            e
-            @ (S::Perturbation(_) | S::WorldFiles(_) | S::Replay(_) | S::PartialBundle { .. }) => {
-                Error::Input(e.to_string())
-            }
+            e @ (S::Perturbation(_)
+            | S::WorldFiles(_)
+            | S::Replay(_)
+            | S::PartialBundle { .. }
+            | S::BackboneMismatch { .. }) => Error::Input(e.to_string()),
         }
     }
 }

@@ -63,7 +63,9 @@ const RUN_CHUNK: usize = 32;
 
 /// The RACO runtime on a dataset with a backbone and an optional model bundle:
 /// `Runtime(dataset, bundle=None, backbone=None, sim_seed=0, perturb="none", perturb_seed=0,
-/// require_all_models=False, threads=None)`.
+/// require_all_models=False, threads=None, allow_backbone_mismatch=False)`. A bundle runs only
+/// with the backbone it was trained for (its manifest's `backbone`); `allow_backbone_mismatch`
+/// runs it anyway and records the mismatch in every result's `meta`.
 ///
 /// ```python
 /// >>> import raco_py
@@ -194,6 +196,8 @@ impl PyRuntime {
             "bundle_provenance": self.session.models.as_ref().map(|m| m.bundle.provenance()),
             "thresholds": self.session.models.as_ref().map(|m| m.thresholds),
             "perturbation": self.session.perturbation,
+            "backbone_identity": self.session.backbone_identity,
+            "backbone_mismatch": self.session.backbone_mismatch,
         })
     }
 
@@ -284,7 +288,7 @@ impl PyRuntime {
     /// `position=5`, `category=0.2`, comma-separated). `threads` sizes a pool of its own
     /// (default: rayon's global pool); results do not depend on it.
     #[new]
-    #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None))]
+    #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None, allow_backbone_mismatch = false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -296,6 +300,7 @@ impl PyRuntime {
         perturb_seed: u64,
         require_all_models: bool,
         threads: Option<usize>,
+        allow_backbone_mismatch: bool,
     ) -> Result<PyRuntime> {
         let ds = dataset.get();
         let (spec, python) = match backbone {
@@ -312,7 +317,8 @@ impl PyRuntime {
                 Err(_) => {
                     let b = PyBackbone::new(obj)?;
                     let label = format!("python ({})", b.name());
-                    (BackboneSpec::External { label }, Some(b))
+                    let identity = b.identity();
+                    (BackboneSpec::External { label, identity }, Some(b))
                 }
             },
         };
@@ -339,6 +345,7 @@ impl PyRuntime {
                 label: d.display().to_string(),
             }),
             require_all_models,
+            allow_backbone_mismatch,
         };
         let session = py.detach(|| {
             Session::open(
@@ -375,6 +382,24 @@ impl PyRuntime {
     #[getter]
     fn backbone_object<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyAny>> {
         self.python.as_ref().map(|b| b.object(py))
+    }
+
+    /// Who the backbone is, `{"kind", "name", "sha256"}`: what a bundle trained with this
+    /// runtime records (`raco_training`) and what a bundle is checked against.
+    #[getter]
+    fn backbone_identity<'py>(&self, py: Python<'py>) -> Result<Bound<'py, PyAny>> {
+        to_py(py, &self.session.backbone_identity)
+    }
+
+    /// The bundle was trained for another backbone and `allow_backbone_mismatch` let it run:
+    /// `{"trained_for", "flown"}`, else None.
+    #[getter]
+    fn backbone_mismatch<'py>(&self, py: Python<'py>) -> Result<Option<Bound<'py, PyAny>>> {
+        self.session
+            .backbone_mismatch
+            .as_ref()
+            .map(|m| to_py(py, m))
+            .transpose()
     }
 
     /// The bundle folder, or None.

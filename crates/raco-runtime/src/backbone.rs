@@ -66,8 +66,65 @@ pub enum Stage2Action {
     Stop,
 }
 
+/// Who a backbone is: what a bundle records as the backbone it was trained for, and what a run
+/// is checked against (`session::Session::open`). Two identities are the same backbone when
+/// their names agree and, where both carry one, their `sha256` too; the kind is not compared, so
+/// a replay of the simulated backbone's outputs is that backbone.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BackboneIdentity {
+    /// `simulated`, `python`, `replay` (a recording that does not say whose it is), `external`.
+    pub kind: String,
+    /// The backbone's name, e.g. `simulated-hett`, a Python backbone's `name`.
+    pub name: String,
+    /// sha256 of what fixes its behaviour: the simulator's parameters, a Python backbone's
+    /// `fingerprint`, an anonymous recording's bytes. `None` where nothing is known.
+    #[serde(default)]
+    pub sha256: Option<String>,
+}
+
+impl BackboneIdentity {
+    /// An identity whose `sha256` is that of `fingerprint` (parameters, weights, a version).
+    pub fn fingerprinted(kind: &str, name: &str, fingerprint: &[u8]) -> Self {
+        BackboneIdentity {
+            kind: kind.to_string(),
+            name: name.to_string(),
+            sha256: Some(crate::bundle::sha256_hex(fingerprint)),
+        }
+    }
+
+    /// Whether `self` and `other` are the same backbone (see the type's docs).
+    pub fn same_backbone(&self, other: &BackboneIdentity) -> bool {
+        self.name == other.name
+            && match (&self.sha256, &other.sha256) {
+                (Some(a), Some(b)) => a == b,
+                _ => true,
+            }
+    }
+
+    /// `name (sha256 12 hex)` for messages.
+    pub fn describe(&self) -> String {
+        match &self.sha256 {
+            Some(h) => format!(
+                "{} ({}, sha256 {})",
+                self.name,
+                self.kind,
+                &h[..h.len().min(12)]
+            ),
+            None => format!("{} ({}, no fingerprint)", self.name, self.kind),
+        }
+    }
+}
+
 pub trait Backbone: Send + Sync {
     fn name(&self) -> &str;
+    /// The identity a bundle is bound to; by default the name alone.
+    fn identity(&self) -> BackboneIdentity {
+        BackboneIdentity {
+            kind: "external".to_string(),
+            name: self.name().to_string(),
+            sha256: None,
+        }
+    }
     fn coarse_goal(
         &self,
         ep: &RuntimeEpisode,
@@ -135,6 +192,10 @@ impl Backbone for Recorder<'_> {
         self.inner.name()
     }
 
+    fn identity(&self) -> BackboneIdentity {
+        self.inner.identity()
+    }
+
     fn coarse_goal(
         &self,
         ep: &RuntimeEpisode,
@@ -191,6 +252,16 @@ pub struct ReplayBackbone {
     records: BTreeMap<String, BackboneRecord>,
     /// `replay (FILE)` when read from a file, so that errors name it.
     label: String,
+    /// Whose outputs these are: the file's `recorded_backbone` header, else an anonymous
+    /// recording identified by the sha256 of its bytes.
+    recorded: Option<BackboneIdentity>,
+}
+
+/// The optional first line of a replay file: the identity of the backbone it recorded.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReplayHeader {
+    recorded_backbone: BackboneIdentity,
 }
 
 impl ReplayBackbone {
@@ -198,6 +269,7 @@ impl ReplayBackbone {
         ReplayBackbone {
             records: records.into_iter().map(|r| (r.key.clone(), r)).collect(),
             label: "replay".to_string(),
+            recorded: None,
         }
     }
 
@@ -219,15 +291,38 @@ impl ReplayBackbone {
                 path.display()
             )
         })?;
-        Self::from_jsonl_text(text, &path.display().to_string())
+        let mut r = Self::from_jsonl_text(text, &path.display().to_string())?;
+        if r.recorded.is_none() {
+            r.recorded = Some(BackboneIdentity {
+                kind: "replay".to_string(),
+                name: "anonymous recording".to_string(),
+                sha256: Some(crate::bundle::sha256_hex(&bytes)),
+            });
+        }
+        Ok(r)
     }
 
     /// [`ReplayBackbone::from_jsonl`] after reading the file; `file` names it in messages.
     pub fn from_jsonl_text(text: &str, file: &str) -> Result<Self, String> {
         let mut out: Vec<BackboneRecord> = Vec::new();
         let mut first: BTreeMap<String, usize> = BTreeMap::new();
+        let mut recorded = None;
         for (i, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
+                continue;
+            }
+            // The first record may be the header naming the recorded backbone.
+            if out.is_empty() && recorded.is_none() && line.contains("\"recorded_backbone\"") {
+                let h: ReplayHeader =
+                    crate::view::from_json_at(line.as_bytes()).map_err(|(field, msg)| {
+                        format!(
+                            "line {}, field `{}`: bad replay header: {}: {file}",
+                            i + 1,
+                            lguvi_core::model::one_line(&field),
+                            lguvi_core::model::one_line(&msg)
+                        )
+                    })?;
+                recorded = Some(h.recorded_backbone);
                 continue;
             }
             let bad = |field: &str, msg: &str| {
@@ -287,6 +382,7 @@ impl ReplayBackbone {
         }
         let mut replay = Self::new(out);
         replay.label = format!("replay ({file})");
+        replay.recorded = recorded;
         Ok(replay)
     }
 
@@ -295,8 +391,22 @@ impl ReplayBackbone {
         &self.records
     }
 
-    pub fn to_jsonl(records: &[BackboneRecord]) -> Result<Vec<u8>, serde_json::Error> {
+    /// The replay format, after a `recorded_backbone` header line naming whose outputs these
+    /// are (when known), so a bundle trained on them is bound to that backbone.
+    pub fn to_jsonl(
+        recorded: Option<&BackboneIdentity>,
+        records: &[BackboneRecord],
+    ) -> Result<Vec<u8>, serde_json::Error> {
         let mut out = Vec::new();
+        if let Some(id) = recorded {
+            serde_json::to_writer(
+                &mut out,
+                &ReplayHeader {
+                    recorded_backbone: id.clone(),
+                },
+            )?;
+            out.push(b'\n');
+        }
         for r in records {
             serde_json::to_writer(&mut out, r)?;
             out.push(b'\n');
@@ -313,6 +423,15 @@ impl ReplayBackbone {
 }
 
 impl Backbone for ReplayBackbone {
+    /// The recorded backbone's identity (its header), else the recording's own.
+    fn identity(&self) -> BackboneIdentity {
+        self.recorded.clone().unwrap_or_else(|| BackboneIdentity {
+            kind: "replay".to_string(),
+            name: "anonymous recording".to_string(),
+            sha256: None,
+        })
+    }
+
     fn name(&self) -> &str {
         if self.label.is_empty() {
             "replay"

@@ -19,6 +19,9 @@
 //!   "thresholds": { "<name>": 0.55 },       // optional; numbers only
 //!   "provenance": {                         // required; any JSON object, typically
 //!     "data_hash": "...", "seed": 17, "code_revision": "...", "created_by": "..."
+//!   },
+//!   "backbone": {                           // optional: the backbone it was trained for
+//!     "kind": "simulated", "name": "simulated-hett", "sha256": "<64 hex>" | null
 //!   }
 //! }
 //! ```
@@ -64,7 +67,7 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
+pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     hex(&Sha256::digest(bytes))
 }
 
@@ -173,9 +176,10 @@ pub struct Bundle {
     thresholds: BTreeMap<String, f64>,
     provenance: Value,
     manifest_sha256: String,
+    backbone: Option<crate::backbone::BackboneIdentity>,
 }
 
-const TOP_KEYS: [&str; 4] = ["format", "models", "thresholds", "provenance"];
+const TOP_KEYS: [&str; 5] = ["format", "models", "thresholds", "provenance", "backbone"];
 const MODEL_KEYS: [&str; 6] = [
     "file",
     "kind",
@@ -476,6 +480,14 @@ impl Bundle {
 
         let provenance = fields.get(top, "provenance", "")?;
         fields.object(provenance, "provenance")?;
+        let backbone = match top.get("backbone") {
+            None => None,
+            Some(v) => Some(
+                serde_json::from_value::<crate::backbone::BackboneIdentity>(v.clone()).map_err(
+                    |e| fields.error("backbone", format!("not a backbone identity ({e})")),
+                )?,
+            ),
+        };
 
         for want in expected {
             let Some(spec) = models.get(want.name) else {
@@ -535,6 +547,7 @@ impl Bundle {
             thresholds,
             provenance: provenance.clone(),
             manifest_sha256: sha256_hex(text.as_bytes()),
+            backbone,
         })
     }
 
@@ -573,6 +586,25 @@ impl Bundle {
 
     pub fn thresholds(&self) -> &BTreeMap<String, f64> {
         &self.thresholds
+    }
+
+    /// The backbone the bundle was trained for: the manifest's `backbone` block; for a bundle
+    /// written before there was one, its `provenance.backbone` label (`simulated-hett (seed 0)`
+    /// names `simulated-hett`), without a fingerprint. `None` when the bundle says neither.
+    pub fn trained_for(&self) -> Option<crate::backbone::BackboneIdentity> {
+        if let Some(b) = &self.backbone {
+            return Some(b.clone());
+        }
+        let label = self.provenance.get("backbone")?.as_str()?;
+        let name = match label.rsplit_once(" (seed ") {
+            Some((name, rest)) if rest.ends_with(')') => name,
+            _ => label,
+        };
+        Some(crate::backbone::BackboneIdentity {
+            kind: "legacy".to_string(),
+            name: name.to_string(),
+            sha256: None,
+        })
     }
 
     /// The manifest's `provenance` object, to copy into result files.

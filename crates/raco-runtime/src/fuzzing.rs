@@ -101,7 +101,7 @@ pub fn backbone_jsonl(data: &[u8]) {
                 assert!(r.handoff.iter().flatten().all(|v| v.is_finite()));
                 assert!(r.stage2.iter().flatten().flatten().all(|v| v.is_finite()));
             }
-            let bytes = ReplayBackbone::to_jsonl(&records).expect("records serialise");
+            let bytes = ReplayBackbone::to_jsonl(None, &records).expect("records serialise");
             let text = String::from_utf8(bytes).expect("JSON is UTF-8");
             let again = ReplayBackbone::from_jsonl_text(&text, "again.jsonl")
                 .unwrap_or_else(|e| panic!("written records do not parse again: {e}"));

@@ -20,7 +20,7 @@ use lguvi_core::lguvi::PreparedScenes;
 use lguvi_core::model::{Dataset, Episode, EpisodeId, Split};
 use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, score_split};
 
-use crate::backbone::{Backbone, ReplayBackbone};
+use crate::backbone::{Backbone, BackboneIdentity, ReplayBackbone};
 use crate::eval::{Perturbation, run_episodes, runtime_scenes, trajectories};
 use crate::runner::{
     EpisodeRun, LoadedModels, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
@@ -39,8 +39,11 @@ pub enum BackboneSpec {
     /// Recorded backbone outputs (JSONL, `raco-cli eval --record-backbone`).
     Replay(PathBuf),
     /// A backbone the front end owns (a Python object) and passes to every run; `label` is
-    /// how results describe it.
-    External { label: String },
+    /// how results describe it, `identity` what a bundle is checked against.
+    External {
+        label: String,
+        identity: BackboneIdentity,
+    },
 }
 
 impl BackboneSpec {
@@ -73,6 +76,19 @@ pub struct SessionOptions {
     pub bundle: Option<BundleSource>,
     /// Refuse a partial bundle at load time (results); feature tables load partial ones.
     pub require_all_models: bool,
+    /// Run a bundle with a backbone other than the one it was trained for (marked in every
+    /// result through [`Session::backbone_mismatch`]) instead of refusing.
+    pub allow_backbone_mismatch: bool,
+}
+
+/// A bundle flown with a backbone it was not trained for (`allow_backbone_mismatch`): every
+/// result file carries this.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct BackboneMismatch {
+    /// What the bundle says it was trained for (`None`: it does not say).
+    pub trained_for: Option<BackboneIdentity>,
+    /// The backbone this session flies.
+    pub flown: BackboneIdentity,
 }
 
 /// Which models a run consults.
@@ -140,11 +156,68 @@ pub enum SessionError {
         missing: Vec<&'static str>,
         bundle: String,
     },
+    /// The bundle was trained for another backbone (or does not say which).
+    #[error(
+        "the {bundle} was trained for backbone {trained_for}, and this run flies {flown}: train a bundle for this backbone (python -m raco_training fit --backbone ...), or accept the mismatch explicitly (--allow-backbone-mismatch; raco_py: allow_backbone_mismatch=True), which marks every result file: {manifest}"
+    )]
+    BackboneMismatch {
+        bundle: String,
+        trained_for: String,
+        flown: String,
+        manifest: String,
+    },
     /// An external backbone was named at open and not passed to the run.
     #[error("the session's backbone ({0}) is external and this run was given none")]
     NoBackbone(String),
     #[error(transparent)]
     Run(#[from] RunError),
+}
+
+/// An owned backbone is never `External`; the label stands in should that change.
+fn unreachable_identity(label: &str) -> BackboneIdentity {
+    BackboneIdentity {
+        kind: "external".to_string(),
+        name: label.to_string(),
+        sha256: None,
+    }
+}
+
+/// A bundle runs only with the backbone it was trained for, unless the mismatch is allowed;
+/// then the mismatch is returned, for every result file to carry.
+fn check_backbone(
+    models: &LoadedModels,
+    source: &BundleSource,
+    flown: &BackboneIdentity,
+    allow: bool,
+) -> Result<Option<BackboneMismatch>, SessionError> {
+    let trained_for = models.bundle.trained_for();
+    if trained_for.as_ref().is_some_and(|t| t.same_backbone(flown)) {
+        return Ok(None);
+    }
+    if allow {
+        log::warn!(
+            "the bundle {} was trained for {}; flying {} as asked (--allow-backbone-mismatch), and every result says so",
+            source.label,
+            trained_for.as_ref().map_or(
+                "an unnamed backbone".to_string(),
+                BackboneIdentity::describe
+            ),
+            flown.describe()
+        );
+        return Ok(Some(BackboneMismatch {
+            trained_for,
+            flown: flown.clone(),
+        }));
+    }
+    Err(SessionError::BackboneMismatch {
+        bundle: format!("bundle {}", source.label),
+        trained_for: trained_for
+            .map_or("(none: its manifest names no backbone)".to_string(), |t| {
+                t.describe()
+            }),
+        flown: flown.describe(),
+        manifest: models.bundle.manifest_path().display().to_string(),
+    })
 }
 
 enum OwnedBackbone {
@@ -166,6 +239,10 @@ pub struct Session {
     pub backbone_label: String,
     /// The width of the map's image features (the selector's token width follows it).
     pub image_dim: usize,
+    /// Who the backbone is (what the bundle was checked against).
+    pub backbone_identity: BackboneIdentity,
+    /// Set when the bundle was trained for another backbone and the mismatch was allowed.
+    pub backbone_mismatch: Option<BackboneMismatch>,
     backbone: OwnedBackbone,
 }
 
@@ -201,7 +278,13 @@ impl Session {
                 OwnedBackbone::Replay(ReplayBackbone::from_jsonl(f).map_err(SessionError::Replay)?),
                 format!("replay ({})", f.display()),
             ),
-            BackboneSpec::External { label } => (OwnedBackbone::External, label.clone()),
+            BackboneSpec::External { label, .. } => (OwnedBackbone::External, label.clone()),
+        };
+        let backbone_identity = match (&options.backbone, &backbone) {
+            (BackboneSpec::External { identity, .. }, _) => identity.clone(),
+            (_, OwnedBackbone::Simulated(b)) => b.identity(),
+            (_, OwnedBackbone::Replay(b)) => b.identity(),
+            (_, OwnedBackbone::External) => unreachable_identity(&backbone_label),
         };
         let models = match &options.bundle {
             Some(b) => Some(LoadedModels::open(
@@ -211,6 +294,12 @@ impl Session {
             )?),
             None => None,
         };
+        let backbone_mismatch = match (&models, &options.bundle) {
+            (Some(m), Some(b)) => {
+                check_backbone(m, b, &backbone_identity, options.allow_backbone_mismatch)?
+            }
+            _ => None,
+        };
         Ok(Self {
             world,
             maps,
@@ -219,6 +308,8 @@ impl Session {
             options,
             backbone_label,
             image_dim,
+            backbone_identity,
+            backbone_mismatch,
             backbone,
         })
     }

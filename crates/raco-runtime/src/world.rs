@@ -93,7 +93,7 @@ struct Truth {
 }
 
 /// Difficulty knobs, seen maps first, unseen second.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct SimParams {
     pub p_far: [f64; 2],
     pub drift_base: f64,
@@ -470,6 +470,19 @@ impl SimulatedBackbone {
 impl Backbone for SimulatedBackbone {
     fn name(&self) -> &str {
         "simulated-hett"
+    }
+
+    /// Named `simulated-hett`, fingerprinted by its parameters ([`SimParams`] as JSON), not its noise
+    /// seed: a bundle trained with one seed's flights serves the simulator under any seed, as
+    /// a learned backbone's bundle serves it whatever its sampling seed.
+    fn identity(&self) -> crate::backbone::BackboneIdentity {
+        crate::backbone::BackboneIdentity {
+            kind: "simulated".to_string(),
+            name: self.name().to_string(),
+            sha256: Some(crate::bundle::sha256_hex(
+                &serde_json::to_vec(&self.params).unwrap_or_default(),
+            )),
+        }
     }
 
     fn coarse_goal(

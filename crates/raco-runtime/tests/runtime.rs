@@ -198,10 +198,25 @@ fn replay_round_trips_through_jsonl() {
     let records = rec.into_records();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bb.jsonl");
-    std::fs::write(&p, ReplayBackbone::to_jsonl(&records).unwrap()).unwrap();
+    let id = w.sim.identity();
+    std::fs::write(&p, ReplayBackbone::to_jsonl(Some(&id), &records).unwrap()).unwrap();
     let replay = ReplayBackbone::from_jsonl(&p).unwrap();
     let b = run(&w, &w.ds, Split::ValSeen, &replay, None, Variant::Base);
     assert_eq!(bytes(&a), bytes(&b));
+    // The header names the recorded backbone: the replay is that backbone for a bundle.
+    assert_eq!(replay.identity(), id);
+    assert!(replay.identity().same_backbone(&w.sim.identity()));
+    // Without the header the recording is anonymous, identified by its own bytes.
+    std::fs::write(&p, ReplayBackbone::to_jsonl(None, &records).unwrap()).unwrap();
+    let anon = ReplayBackbone::from_jsonl(&p).unwrap();
+    assert_eq!(anon.identity().kind, "replay");
+    assert!(!anon.identity().same_backbone(&id));
+    std::fs::write(&p, "{\"recorded_backbone\": {\"kind\": \"x\"}}\n").unwrap();
+    let e = ReplayBackbone::from_jsonl(&p).unwrap_err();
+    assert!(
+        e.contains("line 1") && e.contains("bad replay header"),
+        "{e}"
+    );
     std::fs::write(&p, "{\"key\": 3}\n").unwrap();
     let e = ReplayBackbone::from_jsonl(&p).unwrap_err();
     assert!(e.contains("line 1") && e.contains("bb.jsonl"), "{e}");
