@@ -16,6 +16,14 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--embedded-scale", type=float, metavar="S", help="scale of the embedded dataset (raco-cli's default 0.1)")
     f.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (raco-cli's default 0)")
     f.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
+    f.add_argument(
+        "--backbone",
+        default="simulated",
+        metavar="B",
+        help="the frozen backbone to train for: simulated (default) or replay:FILE (its recorded outputs on train_seen, "
+        "raco-cli eval --split train_seen --variant base --no-bundle --record-backbone FILE); a Python backbone: "
+        "raco_training.fit.fit(..., backbone=obj)",
+    )
     f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
     f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
     f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
@@ -30,7 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     from .fit import MissingExtra, fit
     from .tables import DataArgs
 
-    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed)
+    if args.backbone != "simulated" and not args.backbone.startswith("replay:"):
+        print(f"error: unknown backbone `{args.backbone}` (simulated, or replay:FILE)", file=sys.stderr)
+        return 1
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
     try:
         fit(args.out, data, seed=args.seed, work=args.work, quick=args.quick)
     except (ValueError, OSError, MissingExtra) as e:  # raco_py.InputError is a ValueError

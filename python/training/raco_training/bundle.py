@@ -69,7 +69,10 @@ def write_json(path: Path, doc: object) -> None:
     os.replace(tmp, path)
 
 
-def write_manifest(folder: Path, models: dict, thresholds: dict, provenance: dict) -> Path:
+def write_manifest(folder: Path, models: dict, thresholds: dict, provenance: dict, backbone: dict | None = None) -> Path:
+    """``manifest.json`` of a bundle; ``backbone`` is the identity of the backbone it was
+    trained for (``raco_py.Runtime.backbone_identity``), which the runtime checks every run
+    against."""
     for name, value in thresholds.items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ValueError(f"threshold {name} is not a number: {value!r}")
@@ -79,6 +82,8 @@ def write_manifest(folder: Path, models: dict, thresholds: dict, provenance: dic
         "thresholds": {k: float(v) for k, v in thresholds.items()},
         "provenance": provenance,
     }
+    if backbone is not None:
+        manifest["backbone"] = {"kind": str(backbone["kind"]), "name": str(backbone["name"]), "sha256": backbone.get("sha256")}
     path = Path(folder) / "manifest.json"
     write_json(path, manifest)
     return path

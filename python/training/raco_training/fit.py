@@ -30,6 +30,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -331,7 +332,12 @@ def fit(
     seed: int = 17,
     work: Path | None = None,
     quick: bool = False,
+    backbone: Any = None,
 ) -> dict:
+    """Trains the bundle for ``data``'s backbone (``backbone``, when given, replaces it: a
+    Python object following ``raco_py.Backbone``, ``"replay:FILE"`` or ``"simulated"``)."""
+    if backbone is not None:
+        data = replace(data, backbone=backbone)
     require_selector_extra()
     out = Path(out)
     own_work = work is None
@@ -374,6 +380,11 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
             "see docs/tasks/real-citynav.md"
         )
 
+    # The backbone every later table is flown with, recorded in every manifest (the partial
+    # ones included: the runtime checks each against the backbone it flies).
+    backbone = a.meta.get("backbone_identity")
+    if not backbone:
+        raise ValueError("raco_py did not report the backbone's identity (meta.backbone_identity)")
     partial = _fresh(work / "partial")
     revision = code_revision(REPO_ROOT)
     lib = versions()
@@ -405,7 +416,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
         shutil.copyfile(partial / MODEL_FILES[name], probe / MODEL_FILES[name])
     # All three at 0 accept everything: ρ and u are probabilities, and the margin u1 − u2 of the
     # ranker's two best anchors is never negative (the runtime refuses thresholds outside [0, 1]).
-    write_manifest(probe, models, {"pre_gate": 0.0, "pre_rank": 0.0, "pre_margin": 0.0}, provenance)
+    write_manifest(probe, models, {"pre_gate": 0.0, "pre_rank": 0.0, "pre_margin": 0.0}, provenance, backbone)
     pr = compute_tables(data, probe, "pre-only")
     rho, summary, s0_cal = pre["sweep_inputs"]
     measured = dict(summary, ok_top=pr["s0"][cal].astype(bool))
@@ -420,7 +431,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
         f"{c['accepted']} accepted, {c['proxy_rescues']} rescues, {c['proxy_hurts']} hurts, "
         f"SR {c['proxy_success_rate']:.3f}, no-harm {c['no_harm']:.4f}"
     )
-    write_manifest(partial, models, thresholds, provenance)
+    write_manifest(partial, models, thresholds, provenance, backbone)
     b = compute_tables(data, partial, "pre-only")
     if b.episode_ids != a.episode_ids:
         raise ValueError(f"{b.folder}: the Stage-B episodes differ from Stage A")
@@ -441,7 +452,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
         shutil.copyfile(staging / MODEL_FILES[name], partial_c / MODEL_FILES[name])
     models_c = dict(models)
     models_c["boundary_gate"] = model_entry(partial_c, MODEL_FILES["boundary_gate"], "classifier", b.features["boundary_gate"])
-    write_manifest(partial_c, models_c, {**thresholds, "boundary_gate": boundary["threshold"]}, provenance)
+    write_manifest(partial_c, models_c, {**thresholds, "boundary_gate": boundary["threshold"]}, provenance, backbone)
     c_tables = compute_tables(data, partial_c, "pre+boundary")
     if c_tables.episode_ids != a.episode_ids:
         raise ValueError(f"{c_tables.folder}: the Stage-C episodes differ from Stage A")
@@ -518,7 +529,7 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
         "training_rows": rows,
         "parity_max_abs_diff": parity,
     }
-    write_manifest(staging, models, thresholds, provenance)
+    write_manifest(staging, models, thresholds, provenance, backbone)
     # 10. Online check on the calibration episodes (report only; the bundle is final).
     from .online import online_check
 

@@ -8,15 +8,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .tables import DataArgs, open_dataset
+from .tables import DataArgs, runtime
 
 VARIANTS = ("pre-only", "boundary-only", "full")
 
 
 def online_check(bundle: Path, data: DataArgs, calibration_ids: set[str]) -> dict:
-    import raco_py
-
-    rt = raco_py.Runtime(open_dataset(data), bundle=str(bundle), sim_seed=int(data.sim_seed))
+    rt = runtime(data, bundle)
     result: dict = {"split": "train_seen", "episodes": len(calibration_ids), "variants": {}}
     for variant in VARIANTS:
         doc = rt.evaluate("train_seen", variant, bootstrap=1)

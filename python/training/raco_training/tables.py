@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,18 +26,22 @@ FEATURE_TABLES = ("pre_gate", "pre_ranker", "boundary_gate", "terminal", "select
 
 @dataclass(frozen=True)
 class DataArgs:
-    """Which dataset and backbone noise the runtime runs on.
+    """Which dataset and backbone the runtime runs on. ``backbone`` is what ``raco_py.Runtime``
+    takes: ``"simulated"`` (seeded by ``sim_seed``), ``"replay:FILE"`` (recorded outputs of
+    Train Seen flights) or a Python object following ``raco_py.Backbone``; the bundle is
+    trained for, and bound to, that backbone.
 
     >>> DataArgs(embedded_scale=0.03).cli_args()  # the same data for raco-cli
     ['--embedded-scale', '0.03', '--sim-seed', '0']
-    >>> DataArgs(data="citynav", sim_seed=3).cli_args()
-    ['--data', 'citynav', '--sim-seed', '3']
+    >>> DataArgs(data="citynav", sim_seed=3, backbone="replay:bb.jsonl").cli_args()
+    ['--data', 'citynav', '--sim-seed', '3', '--backbone', 'replay:bb.jsonl']
     """
 
     data: str | None = None
     embedded_scale: float | None = None
     embedded_seed: int | None = None
     sim_seed: int = 0
+    backbone: Any = "simulated"
 
     def cli_args(self) -> list[str]:
         args: list[str] = []
@@ -47,6 +52,8 @@ class DataArgs:
         if self.embedded_seed is not None:
             args += ["--embedded-seed", str(int(self.embedded_seed))]
         args += ["--sim-seed", str(int(self.sim_seed))]
+        if isinstance(self.backbone, str) and self.backbone != "simulated":
+            args += ["--backbone", self.backbone]
         return args
 
 
@@ -100,7 +107,7 @@ def compute_tables(data: DataArgs, bundle: Path | None, variant: str = "base") -
     """
     import raco_py
 
-    rt = raco_py.Runtime(open_dataset(data), bundle=None if bundle is None else str(bundle), sim_seed=int(data.sim_seed))
+    rt = runtime(data, bundle)
     d = rt.feature_tables("train_seen", variant)
     features = {name: list(d["features"][name]) for name in FEATURE_TABLES}
     for name, feats in features.items():
@@ -113,6 +120,18 @@ def compute_tables(data: DataArgs, bundle: Path | None, variant: str = "base") -
         arrays[name] = d[name]
     label = f"raco_py:{variant}" + ("" if bundle is None else f":{bundle}")
     return Tables(folder=Path(label), meta=dict(d["meta"]), episode_ids=list(d["episode_ids"]), features=features, arrays=arrays)
+
+
+def runtime(data: DataArgs, bundle: Path | None):
+    """The ``raco_py.Runtime`` of ``data``'s dataset and backbone, with ``bundle`` (or none)."""
+    import raco_py
+
+    return raco_py.Runtime(
+        open_dataset(data),
+        bundle=None if bundle is None else str(bundle),
+        backbone=data.backbone,
+        sim_seed=int(data.sim_seed),
+    )
 
 
 def calibration_mask(episode_ids: list[str], seed: int, fraction: float = 0.2) -> np.ndarray:

@@ -362,3 +362,98 @@ def test_fit_refuses_bad_data_and_leaves_nothing(tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert str(missing) in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+# --- a bundle for any backbone ---------------------------------------------------------------
+
+class ReplayInPython:
+    """A Python backbone (the ``raco_py.Backbone`` protocol) that replays recorded outputs: it
+    reads only the episode's key and its own state, like any backbone a user brings."""
+
+    name = "python-replay"
+
+    def __init__(self, path: Path) -> None:
+        import hashlib
+
+        lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        self.records = {r["key"]: r for r in lines if "key" in r}
+        self.fingerprint = hashlib.sha256(path.read_bytes()).hexdigest()
+
+    def coarse_goal(self, episode, scene):
+        r = self.records[episode["key"]]
+        return {"coarse_goal": r["coarse_goal"], "object_scores": [tuple(x) for x in r["object_scores"]]}
+
+    def text_feature(self, episode):
+        return self.records[episode["key"]]["text_feature"]
+
+    def stage2_action(self, episode, state):
+        r = self.records[episode["key"]]
+        k = state["step"]
+        if r["handoff"] is None or k >= len(r["stage2"]) or r["stage2"][k] is None:
+            return None
+        # Relative to where Stage 2 began, as the Rust replay does.
+        dx = state["handoff"][0] - r["handoff"][0]
+        dy = state["handoff"][1] - r["handoff"][1]
+        x, y = r["stage2"][k]
+        return [x + dx, y + dy]
+
+
+def _record(raco_cli, split: str, path: Path) -> None:
+    proc = subprocess.run(
+        [raco_cli, "eval", "--split", split, "--variant", "base", "--no-bundle", "--embedded-scale", SCALE,
+         "--bootstrap", "1", "--record-backbone", str(path)],
+        capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+
+
+def test_fit_for_a_replay_and_a_python_backbone_binds_each_bundle_to_its_backbone(tmp_path, raco_cli):
+    """`fit --backbone replay:FILE` trains on the recorded backbone's flights; the manifest names
+    the recorded backbone (the header), so the bundle flies the simulator and replays of it. A
+    Python backbone gets a bundle of its own (`fit(..., backbone=obj)`), bound to its name and
+    fingerprint: the runtime refuses it with the simulator, and the simulator's with it."""
+    import raco_py
+    from raco_training.fit import fit
+    from raco_training.tables import DataArgs
+
+    rec = tmp_path / "train_seen.jsonl"
+    _record(raco_cli, "train_seen", rec)
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    out = tmp_path / "replay-bundle"
+    proc = subprocess.run(
+        [sys.executable, "-m", "raco_training", "fit", "--out", str(out), "--embedded-scale", SCALE, "--quick",
+         "--backbone", f"replay:{rec}"],
+        env=env, capture_output=True, text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    manifest = json.loads((out / "manifest.json").read_text())
+    ds = raco_py.Dataset.embedded(scale=float(SCALE))
+    sim = raco_py.Runtime(ds).backbone_identity
+    assert manifest["backbone"] == sim and sim["kind"] == "simulated" and len(sim["sha256"]) == 64
+    assert manifest["provenance"]["backbone"] == f"replay ({rec})"
+    val = tmp_path / "val_seen.jsonl"
+    _record(raco_cli, "val_seen", val)
+    ev = raco_py.Runtime(ds, bundle=str(out), backbone=f"replay:{val}").evaluate("val_seen", "full", bootstrap=20)
+    assert ev["meta"]["backbone_mismatch"] is None and len(ev["scores"]["variant"]["episodes"]) == 74
+
+    # A Python backbone: its own bundle, bound to it.
+    py_bundle = tmp_path / "python-bundle"
+    both = tmp_path / "both.jsonl"
+    both.write_text(rec.read_text() + val.read_text())
+    backbone = ReplayInPython(both)
+    fit(py_bundle, DataArgs(embedded_scale=float(SCALE)), quick=True, backbone=backbone)
+    m = json.loads((py_bundle / "manifest.json").read_text())
+    assert m["backbone"]["kind"] == "python" and m["backbone"]["name"] == "python-replay"
+    import hashlib
+
+    assert m["backbone"]["sha256"] == hashlib.sha256(backbone.fingerprint.encode()).hexdigest()
+    rt = raco_py.Runtime(ds, bundle=str(py_bundle), backbone=backbone)
+    ev = rt.evaluate("val_seen", "full", bootstrap=20)
+    assert ev["meta"]["backbone"] == "python (python-replay)" and ev["meta"]["backbone_mismatch"] is None
+    with pytest.raises(raco_py.InputError, match=r"trained for backbone python-replay \(python, sha256 .*this run flies simulated-hett"):
+        raco_py.Runtime(ds, bundle=str(py_bundle))
+    with pytest.raises(raco_py.InputError, match=r"trained for backbone simulated-hett .*this run flies python-replay"):
+        raco_py.Runtime(ds, bundle=str(REPO_ROOT / "models" / "embedded"), backbone=backbone)
+    allowed = raco_py.Runtime(ds, bundle=str(py_bundle), allow_backbone_mismatch=True)
+    assert allowed.backbone_mismatch["trained_for"]["name"] == "python-replay"
+    assert allowed.evaluate("val_seen", "full", bootstrap=20)["meta"]["backbone_mismatch"]["flown"]["name"] == "simulated-hett"

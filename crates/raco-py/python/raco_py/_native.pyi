@@ -160,12 +160,15 @@ class Runtime:
         perturb_seed: int = 0,
         require_all_models: bool = False,
         threads: Optional[int] = None,
+        allow_backbone_mismatch: bool = False,
     ) -> Runtime:
         """``backbone``: ``"simulated"`` (default), ``"replay:FILE"`` or a Python object
         (``Backbone``). ``bundle``: a model-bundle folder (``manifest.json`` + ONNX); partial
         bundles load unless ``require_all_models``. ``perturb``: RACO's runtime map only
         (``delete=0.1``, ``position=5``, ``category=0.2``). ``threads``: a pool of its own
-        (results do not depend on it)."""
+        (results do not depend on it). A bundle runs only with the backbone it was trained for
+        (its manifest's ``backbone``); ``allow_backbone_mismatch`` runs it anyway and records
+        the mismatch in every result's ``meta``."""
     @property
     def dataset(self) -> Dataset: ...
     @property
@@ -173,6 +176,12 @@ class Runtime:
         """Label, e.g. ``simulated-hett (seed 0)`` or ``python (NAME)``."""
     @property
     def backbone_object(self) -> Optional[Backbone]: ...
+    @property
+    def backbone_identity(self) -> dict[str, Optional[str]]:
+        """``{"kind", "name", "sha256"}``: what a bundle is checked against and records."""
+    @property
+    def backbone_mismatch(self) -> Optional[dict[str, Any]]:
+        """``{"trained_for", "flown"}`` when ``allow_backbone_mismatch`` let a mismatch run."""
     @property
     def bundle(self) -> Optional[str]: ...
     @property

@@ -28,7 +28,11 @@ class Backbone(Protocol):
 
     Optional members: ``text_feature(episode) -> Sequence[float] | None``, a text feature of
     the instruction in the map's image-feature space (length ``scene.image_dim``), used by
-    RACO's candidate selector; and ``name: str`` (default: the class name).
+    RACO's candidate selector; ``name: str`` (default: the class name); and
+    ``fingerprint: str``, what fixes the backbone's behaviour (a checkpoint's sha256, a
+    version). A bundle trained with the backbone (``raco_training.fit(..., backbone=obj)``)
+    records its name and the fingerprint's sha256, and a Runtime refuses that bundle with a
+    backbone whose name or fingerprint differs (without a fingerprint, the name alone binds).
     """
 
     def coarse_goal(
