@@ -154,6 +154,17 @@ fn decode<'a, T: Deserialize<'a>>(data: &'a [u8]) -> Result<T, (String, String)>
     })
 }
 
+/// Channels seen (topic → role, schema), the `raco.EpisodeInfo` messages (log time, index,
+/// bytes) and the trajectory messages by topic (log time, bytes), in file order.
+struct Collected {
+    channels: BTreeMap<String, (Option<String>, Option<String>)>,
+    infos: Vec<(u64, usize, Vec<u8>)>,
+    poses: BTreeMap<String, Vec<(u64, Vec<u8>)>>,
+}
+
+/// The episode, run info and message index of each `raco.EpisodeInfo`, by log time.
+type ByTime = BTreeMap<u64, (EpisodeId, RunInfo, usize)>;
+
 /// Reads the trajectories of one run from an MCAP recording. `topic` picks the channel;
 /// without it, the channel whose metadata says `role: variant` (the RACO variant's run).
 /// `file` names the input in errors. Every failure is one [`TrajectoryError`] naming the
@@ -167,72 +178,128 @@ pub fn parse_mcap_trajectories(
         path: file.to_string(),
         reason,
     };
-    // The streaming reader allocates what a chunk header declares: refuse absurd sizes first
-    // (a record scan without decompression), so a crafted file is an error, not an abort.
+    scan_records(bytes).map_err(format_err)?;
+    let c = collect(bytes).map_err(format_err)?;
+    let topic = pick_topic(&c.channels, topic).map_err(format_err)?;
+    let by_time = episodes_by_time(&c.infos, &topic, file)?;
+    let mut set = TrajectorySet {
+        format: "mcap",
+        source: file.to_string(),
+        ..Default::default()
+    };
+    for (k, (t, data)) in c.poses.get(&topic).into_iter().flatten().enumerate() {
+        let episode = by_time.get(t);
+        let what = match episode {
+            Some((id, _, _)) => format!("channel `{topic}` message {k} (episode {id})"),
+            None => format!("channel `{topic}` message {k}"),
+        };
+        let rec_err = |field: String, reason: String| TrajectoryError::Record {
+            path: file.to_string(),
+            what: what.clone(),
+            field,
+            reason,
+        };
+        let Some((id, info, _)) = episode else {
+            return Err(rec_err(
+                "(log time)".into(),
+                format!("no `{TOPIC_EPISODE}` message at log time {t} ns names its episode"),
+            ));
+        };
+        let traj = trajectory(data, info).map_err(|(f, r)| rec_err(f, r))?;
+        if set.by_episode.insert(id.clone(), traj).is_some() {
+            return Err(TrajectoryError::Duplicate {
+                path: file.to_string(),
+                what,
+                episode: id.to_string(),
+            });
+        }
+    }
+    if set.by_episode.is_empty() {
+        return Err(format_err(format!("channel `{topic}` has no messages")));
+    }
+    Ok(set)
+}
+
+/// The streaming reader allocates what a chunk header declares: refuse absurd sizes first (a
+/// record scan without decompression), so a crafted file is an error, not an abort; then
+/// every chunk is decompressed within its declared size and its CRC checked.
+fn scan_records(bytes: &[u8]) -> Result<(), String> {
     let records = mcap::read::LinearReader::new(bytes)
-        .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
+        .map_err(|e| format!("not a readable MCAP file ({e})"))?;
     for (k, r) in records.enumerate() {
         match r {
             Err(e) => {
-                return Err(format_err(format!(
+                return Err(format!(
                     "MCAP data is corrupt or truncated at record {k} ({e})"
-                )));
+                ));
             }
             Ok(mcap::records::Record::Chunk { header, .. })
                 if header.uncompressed_size > MAX_CHUNK_BYTES =>
             {
-                return Err(format_err(format!(
+                return Err(format!(
                     "record {k}: a chunk declares {} bytes uncompressed (at most {MAX_CHUNK_BYTES} are read)",
                     header.uncompressed_size
-                )));
+                ));
             }
             Ok(mcap::records::Record::Chunk { header, data }) => {
-                check_chunk(&header, &data).map_err(|e| format_err(format!("record {k}: {e}")))?;
+                check_chunk(&header, &data).map_err(|e| format!("record {k}: {e}"))?;
             }
             Ok(_) => {}
         }
     }
+    Ok(())
+}
+
+/// Every channel and the messages of interest, with at most [`MAX_RETAINED_BYTES`] kept.
+fn collect(bytes: &[u8]) -> Result<Collected, String> {
     // Chunk CRCs are checked: a damaged chunk is reported as such, not as bad JSON inside it.
     let stream =
         mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
-            .map_err(|e| format_err(format!("not a readable MCAP file ({e})")))?;
-    // Channels seen (topic → role, schema) and the messages of interest, in file order.
-    let mut channels: BTreeMap<String, (Option<String>, Option<String>)> = BTreeMap::new();
-    let mut infos: Vec<(u64, usize, Vec<u8>)> = Vec::new();
-    let mut poses: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();
+            .map_err(|e| format!("not a readable MCAP file ({e})"))?;
+    let mut c = Collected {
+        channels: BTreeMap::new(),
+        infos: Vec::new(),
+        poses: BTreeMap::new(),
+    };
     let mut retained: u64 = 0;
     for (read, m) in stream.enumerate() {
         let m = m.map_err(|e| {
-            format_err(format!(
-                "MCAP data is corrupt or truncated after {read} messages ({e})"
-            ))
+            format!("MCAP data is corrupt or truncated after {read} messages ({e})")
         })?;
         let ch = &m.channel;
-        channels.entry(ch.topic.clone()).or_insert_with(|| {
+        c.channels.entry(ch.topic.clone()).or_insert_with(|| {
             (
                 ch.metadata.get(ROLE_KEY).cloned(),
                 ch.schema.as_ref().map(|s| s.name.clone()),
             )
         });
-        let kept = ch.topic == TOPIC_EPISODE
-            || ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME);
-        if kept {
+        let is_poses = ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME);
+        if ch.topic == TOPIC_EPISODE || is_poses {
             retained += m.data.len() as u64;
             if retained > MAX_RETAINED_BYTES {
-                return Err(format_err(format!(
+                return Err(format!(
                     "more than {MAX_RETAINED_BYTES} bytes of episode and trajectory messages (message {read}): not read"
-                )));
+                ));
             }
         }
         if ch.topic == TOPIC_EPISODE {
-            infos.push((m.log_time, infos.len(), m.data.into_owned()));
-        } else if ch.schema.as_ref().is_some_and(|s| s.name == POSES_IN_FRAME) {
-            poses
+            c.infos
+                .push((m.log_time, c.infos.len(), m.data.into_owned()));
+        } else if is_poses {
+            c.poses
                 .entry(ch.topic.clone())
                 .or_default()
                 .push((m.log_time, m.data.into_owned()));
         }
     }
+    Ok(c)
+}
+
+/// The trajectory channel to read: `topic` when given, else the one with role `variant`.
+fn pick_topic(
+    channels: &BTreeMap<String, (Option<String>, Option<String>)>,
+    topic: Option<&str>,
+) -> Result<String, String> {
     let listing = || {
         channels
             .iter()
@@ -248,30 +315,34 @@ pub fn parse_mcap_trajectories(
             .find(|(_, (role, _))| role.as_deref() == Some("variant"))
             .map(|(t, _)| t.clone())
             .ok_or_else(|| {
-                format_err(format!(
+                format!(
                     "no trajectory channel with role `variant`; pick one of [{}] with --mcap-topic",
                     listing()
-                ))
+                )
             })?,
     };
     match channels.get(&topic) {
-        None => {
-            return Err(format_err(format!(
-                "no channel `{topic}` (trajectory channels: [{}])",
-                listing()
-            )));
-        }
-        Some((_, schema)) if schema.as_deref() != Some(POSES_IN_FRAME) => {
-            return Err(format_err(format!(
-                "channel `{topic}` has schema {}, not {POSES_IN_FRAME}",
-                schema.as_deref().unwrap_or("(none)")
-            )));
-        }
-        Some(_) => {}
+        None => Err(format!(
+            "no channel `{topic}` (trajectory channels: [{}])",
+            listing()
+        )),
+        Some((_, schema)) if schema.as_deref() != Some(POSES_IN_FRAME) => Err(format!(
+            "channel `{topic}` has schema {}, not {POSES_IN_FRAME}",
+            schema.as_deref().unwrap_or("(none)")
+        )),
+        Some(_) => Ok(topic),
     }
-    // Episodes by log time; each brings the stage boundaries of the chosen run.
-    let mut by_time: BTreeMap<u64, (EpisodeId, RunInfo, usize)> = BTreeMap::new();
-    for (t, k, data) in &infos {
+}
+
+/// Episodes by log time; each brings the stage boundaries, action ends and claim of the run
+/// on `topic`.
+fn episodes_by_time(
+    infos: &[(u64, usize, Vec<u8>)],
+    topic: &str,
+    file: &str,
+) -> Result<ByTime, TrajectoryError> {
+    let mut by_time: ByTime = BTreeMap::new();
+    for (t, k, data) in infos {
         let rec_err = |field: String, reason: String| TrajectoryError::Record {
             path: file.to_string(),
             what: format!("channel `{TOPIC_EPISODE}` message {k}"),
@@ -301,84 +372,49 @@ pub fn parse_mcap_trajectories(
             });
         }
     }
-    let mut set = TrajectorySet {
-        format: "mcap",
-        source: file.to_string(),
-        ..Default::default()
-    };
-    for (k, (t, data)) in poses.get(&topic).into_iter().flatten().enumerate() {
-        let episode = by_time.get(t);
-        let what = match episode {
-            Some((id, _, _)) => format!("channel `{topic}` message {k} (episode {id})"),
-            None => format!("channel `{topic}` message {k}"),
-        };
-        let rec_err = |field: String, reason: String| TrajectoryError::Record {
-            path: file.to_string(),
-            what: what.clone(),
-            field,
-            reason,
-        };
-        let Some((id, bounds, _)) = episode else {
-            return Err(rec_err(
-                "(log time)".into(),
-                format!("no `{TOPIC_EPISODE}` message at log time {t} ns names its episode"),
-            ));
-        };
-        let msg: PosesView = decode(data).map_err(|(f, r)| rec_err(f, r))?;
-        if msg.poses.is_empty() {
-            return Err(rec_err("poses".into(), "empty trajectory".into()));
-        }
-        let mut points = Vec::with_capacity(msg.poses.len());
-        for (i, p) in msg.poses.iter().enumerate() {
-            let xyz = [p.position.x, p.position.y, p.position.z];
-            if let Some(a) = xyz.iter().position(|v| !v.is_finite()) {
-                return Err(rec_err(
-                    format!("poses[{i}].position.{}", ["x", "y", "z"][a]),
-                    "coordinate is not a finite number".into(),
-                ));
-            }
-            if let Some((a, why)) = xyz
-                .iter()
-                .enumerate()
-                .find_map(|(a, v)| crate::model::coord_out_of_range(*v).map(|w| (a, w)))
-            {
-                return Err(rec_err(
-                    format!("poses[{i}].position.{}", ["x", "y", "z"][a]),
-                    why,
-                ));
-            }
-            points.push(xyz);
-        }
-        let (bounds, action_ends, predicted_object_id) = bounds;
-        if let Some(&b) = bounds.iter().find(|&&b| b > points.len()) {
-            return Err(rec_err(
-                "stage_boundaries".into(),
-                format!(
-                    "boundary {b} is past the end of the {} poses (raco.EpisodeInfo)",
-                    points.len()
-                ),
-            ));
-        }
-        crate::trajectories::check_action_ends(action_ends, points.len())
-            .map_err(|(f, r)| rec_err(f, format!("{r} (raco.EpisodeInfo)")))?;
-        let traj = MethodTrajectory {
-            points,
-            predicted_object_id: *predicted_object_id,
-            stage_boundaries: bounds.clone(),
-            action_ends: action_ends.clone(),
-        };
-        if set.by_episode.insert(id.clone(), traj).is_some() {
-            return Err(TrajectoryError::Duplicate {
-                path: file.to_string(),
-                what,
-                episode: id.to_string(),
-            });
-        }
+    Ok(by_time)
+}
+
+/// One trajectory message with its episode's run info; errors are (field, reason).
+fn trajectory(data: &[u8], info: &RunInfo) -> Result<MethodTrajectory, (String, String)> {
+    let msg: PosesView = decode(data)?;
+    if msg.poses.is_empty() {
+        return Err(("poses".into(), "empty trajectory".into()));
     }
-    if set.by_episode.is_empty() {
-        return Err(format_err(format!("channel `{topic}` has no messages")));
+    let mut points = Vec::with_capacity(msg.poses.len());
+    for (i, p) in msg.poses.iter().enumerate() {
+        let xyz = [p.position.x, p.position.y, p.position.z];
+        let field = |a: usize| format!("poses[{i}].position.{}", ["x", "y", "z"][a]);
+        if let Some(a) = xyz.iter().position(|v| !v.is_finite()) {
+            return Err((field(a), "coordinate is not a finite number".into()));
+        }
+        if let Some((a, why)) = xyz
+            .iter()
+            .enumerate()
+            .find_map(|(a, v)| crate::model::coord_out_of_range(*v).map(|w| (a, w)))
+        {
+            return Err((field(a), why));
+        }
+        points.push(xyz);
     }
-    Ok(set)
+    let (bounds, action_ends, predicted_object_id) = info;
+    if let Some(&b) = bounds.iter().find(|&&b| b > points.len()) {
+        return Err((
+            "stage_boundaries".into(),
+            format!(
+                "boundary {b} is past the end of the {} poses (raco.EpisodeInfo)",
+                points.len()
+            ),
+        ));
+    }
+    crate::trajectories::check_action_ends(action_ends, points.len())
+        .map_err(|(f, r)| (f, format!("{r} (raco.EpisodeInfo)")))?;
+    Ok(MethodTrajectory {
+        points,
+        predicted_object_id: *predicted_object_id,
+        stage_boundaries: bounds.clone(),
+        action_ends: action_ends.clone(),
+    })
 }
 
 #[cfg(test)]

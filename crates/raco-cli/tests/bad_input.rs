@@ -879,7 +879,11 @@ fn replay_lines(c: &Case) -> (PathBuf, Vec<String>) {
     let p = c.replay_file();
     let t = std::fs::read_to_string(&p).unwrap();
     let lines: Vec<String> = t.lines().map(String::from).collect();
-    assert!(lines[0].starts_with("{\"recorded_backbone\""), "{}", lines[0]);
+    assert!(
+        lines[0].starts_with("{\"recorded_backbone\""),
+        "{}",
+        lines[0]
+    );
     (p, lines)
 }
 
