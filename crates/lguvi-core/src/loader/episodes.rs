@@ -149,6 +149,37 @@ fn points(v: &[Vec<Coord>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
         .collect()
 }
 
+/// The episode's instruction: the record's `descriptions[0]`, or (legacy CityNav behaviour)
+/// objects.json's `descriptions[desc_id]` of the target object.
+fn instruction(
+    ctx: &Ctx<'_>,
+    descriptions: Option<&[String]>,
+    object: &crate::model::SceneObject,
+    (object_id, desc_id): (i64, i64),
+) -> Result<String, Problem> {
+    if ctx.opts.legacy_instruction {
+        let text = usize::try_from(desc_id)
+            .ok()
+            .and_then(|d| object.descriptions.get(d));
+        return match text {
+            Some(t) => Ok(t.clone()),
+            None => Err(Problem::new(
+                "ann_ids[0]",
+                format!(
+                    "description id {desc_id} out of range: object {object_id} has {} \
+                     descriptions in objects.json",
+                    object.descriptions.len()
+                ),
+            )),
+        };
+    }
+    match descriptions {
+        None => Err(Problem::new("descriptions", "missing field")),
+        Some([]) => Err(Problem::new("descriptions", "must not be empty")),
+        Some([first, ..]) => Ok(first.clone()),
+    }
+}
+
 fn parse_episode(
     ctx: &Ctx<'_>,
     index: usize,
@@ -207,30 +238,13 @@ fn parse_episode(
             format!("object id {object_id} not in objects.json for map {map_name}"),
         )));
     };
-    let instruction = if ctx.opts.legacy_instruction {
-        let text = usize::try_from(desc_id)
-            .ok()
-            .and_then(|d| object.descriptions.get(d));
-        match text {
-            Some(t) => t.clone(),
-            None => {
-                return Err(fail(Problem::new(
-                    "ann_ids[0]",
-                    format!(
-                        "description id {desc_id} out of range: object {object_id} has {} \
-                         descriptions in objects.json",
-                        object.descriptions.len()
-                    ),
-                )));
-            }
-        }
-    } else {
-        match raw.descriptions.as_deref() {
-            None => return Err(fail(Problem::new("descriptions", "missing field"))),
-            Some([]) => return Err(fail(Problem::new("descriptions", "must not be empty"))),
-            Some([first, ..]) => first.clone(),
-        }
-    };
+    let instruction = instruction(
+        ctx,
+        raw.descriptions.as_deref(),
+        object,
+        (object_id, desc_id),
+    )
+    .map_err(&fail)?;
     if raw.trajectory.is_empty() {
         return Err(fail(Problem::new("trajectory", "must not be empty")));
     }
