@@ -17,8 +17,9 @@ use lguvi_core::source::{MemSource, paths};
 use crate::backbone::ReplayBackbone;
 use crate::bundle::{Bundle, BundleError};
 use crate::eval::Perturbation;
-use crate::features::selector_features;
-use crate::runner::{THRESHOLD_NAMES, expected_models};
+use crate::models::THRESHOLD_NAMES;
+use crate::runner::expected_models;
+use crate::stages::selector_features;
 use crate::view::{SceneView, load_appearance, scene_views};
 use crate::world::load_world_files;
 

@@ -26,11 +26,15 @@ pub mod executor;
 pub mod features;
 #[doc(hidden)]
 pub mod fuzzing;
+pub mod models;
+pub mod names;
 pub mod offline;
 pub mod onnx;
 pub mod parser;
 pub mod record;
 pub mod runner;
+pub mod stages;
+pub mod variant;
 pub mod view;
 pub mod world;
 

@@ -23,8 +23,8 @@ use std::path::Path;
 use lguvi_core::model::{Episode, EpisodeId, xy_distance_m};
 use serde::Serialize;
 
-use crate::features;
 use crate::runner::EpisodeRun;
+use crate::stages::{BOUNDARY_GATE, PRE_GATE, PRE_RANKER, TERMINAL};
 
 pub const SUCCESS_M: f64 = 20.0;
 pub const BOUNDARY_LABEL_M: f64 = 25.0;
@@ -73,10 +73,10 @@ pub fn build_tables(
         selector_t: token_len,
         ..Tables::default()
     };
-    t.pre_gate.cols = features::PRE_GATE.len();
-    t.pre_ranker.cols = features::PRE_RANKER.len();
-    t.boundary_gate.cols = features::BOUNDARY_GATE.len();
-    t.terminal.cols = features::TERMINAL.len();
+    t.pre_gate.cols = PRE_GATE.len();
+    t.pre_ranker.cols = PRE_RANKER.len();
+    t.boundary_gate.cols = BOUNDARY_GATE.len();
+    t.terminal.cols = TERMINAL.len();
     for (gi, (id, run)) in runs.iter().enumerate() {
         let ep = truth
             .get(id)
@@ -280,30 +280,20 @@ pub fn write_tables(
     };
     let mut tables = BTreeMap::new();
     for (name, feats, rows, file) in [
-        (
-            "pre_gate",
-            names(features::PRE_GATE),
-            t.pre_gate.rows,
-            "pre_gate.npy",
-        ),
+        ("pre_gate", names(PRE_GATE), t.pre_gate.rows, "pre_gate.npy"),
         (
             "pre_ranker",
-            names(features::PRE_RANKER),
+            names(PRE_RANKER),
             t.pre_ranker.rows,
             "pre_ranker.npy",
         ),
         (
             "boundary_gate",
-            names(features::BOUNDARY_GATE),
+            names(BOUNDARY_GATE),
             t.boundary_gate.rows,
             "boundary_gate.npy",
         ),
-        (
-            "terminal",
-            names(features::TERMINAL),
-            t.terminal.rows,
-            "terminal.npy",
-        ),
+        ("terminal", names(TERMINAL), t.terminal.rows, "terminal.npy"),
     ] {
         let h = hash(&feats);
         let cols = feats.len();

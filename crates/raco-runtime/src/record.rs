@@ -25,7 +25,9 @@ use lguvi_core::score::ScoreFile;
 use serde::Serialize;
 use serde_json::{Value, json};
 
-use crate::runner::{EpisodeRun, RuntimeScene, TerminalMode, Variant};
+use crate::runner::{EpisodeRun, RuntimeScene};
+use crate::stages::terminal::TerminalMode;
+use crate::variant::Variant;
 use crate::view::SceneView;
 
 /// Time between two poses of a flight on the log timeline.
@@ -500,7 +502,7 @@ fn anchor_entity(
     variant: Variant,
 ) -> Entity<'static> {
     let z = map.view.flight_z;
-    let type_filter = variant.plan().3;
+    let type_filter = variant.plan().type_filter;
     let anchors = map
         .index
         .anchors(&map.view, [run.g0[0], run.g0[1]], run.cue, type_filter);
@@ -540,9 +542,9 @@ fn anchor_entity(
             .map(|i| map.view.objects[i].reference)
     };
     // Only the decisions the run's variant takes (shadow outputs of the others are not drawn).
-    let (pre_on, boundary_on, _, _, heuristic) = variant.plan();
+    let plan = variant.plan();
     let taken = |t: bool| if t { "" } else { " (not taken)" };
-    if let Some(p) = find(run.pre_anchor_id).filter(|_| pre_on || heuristic) {
+    if let Some(p) = find(run.pre_anchor_id).filter(|_| plan.pre_acts()) {
         mark(
             p,
             7.0,
@@ -550,7 +552,7 @@ fn anchor_entity(
             format!("{label}: a* (pre-stage){}", taken(run.pre.triggered)),
         );
     }
-    if let Some(p) = find(run.boundary_anchor_id).filter(|_| boundary_on) {
+    if let Some(p) = find(run.boundary_anchor_id).filter(|_| plan.boundary) {
         mark(
             p,
             7.0,
@@ -618,7 +620,7 @@ fn events(
     run: &EpisodeRun,
     start: u64,
 ) -> Vec<(u64, Value)> {
-    let (pre_on, boundary_on, terminal_mode, _, heuristic) = variant.plan();
+    let plan = variant.plan();
     let last = run.trajectory.len().saturating_sub(1);
     let ev = |kind: &str, pose: usize, acted: bool, summary: String, values: Value| {
         let t = start + pose as u64 * STEP_NS;
@@ -639,7 +641,7 @@ fn events(
             json!({"stage": name, "ordinal": k}),
         ));
     }
-    if pre_on || heuristic {
+    if plan.pre_acts() {
         let p = &run.pre;
         out.push(ev(
             "pre_stage",
@@ -659,7 +661,7 @@ fn events(
                    "stage1_goal_x": run.stage1_goal[0], "stage1_goal_y": run.stage1_goal[1]}),
         ));
     }
-    if boundary_on {
+    if plan.boundary {
         let b = &run.boundary;
         let pose = run.stage_boundaries.get(1).copied().unwrap_or(last);
         out.push(ev(
@@ -681,7 +683,7 @@ fn events(
         ));
     }
     if !matches!(
-        terminal_mode,
+        plan.terminal,
         TerminalMode::None | TerminalMode::ActionLen21
     ) {
         let t = &run.terminal;

@@ -1,0 +1,183 @@
+//! What the correction stages ask of RACO's learned models: their names ([`ModelName`]), the
+//! decision thresholds ([`Thresholds`], the paper's by default, a bundle's otherwise) and the
+//! handle one run calls them through ([`Models`]).
+//!
+//! Loading a bundle against the stages' feature lists is [`crate::runner::LoadedModels`]; this
+//! module sits below the stages, so every stage can name its model and read its threshold.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::Serialize;
+
+use crate::bundle::Bundle;
+use crate::names::{UnknownName, parse_name};
+use crate::onnx::ModelPool;
+
+/// The five models of a RACO bundle, by the name the manifest gives them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ModelName {
+    /// The pre-stage gate ρ_pre (one row per episode).
+    PreGate,
+    /// The pre-stage ranker u_j (one row per anchor).
+    PreRanker,
+    /// The boundary gate p_B (one row per episode).
+    BoundaryGate,
+    /// The terminal scorer (one row per scale action α).
+    Terminal,
+    /// The candidate selector (one token per anchor).
+    Selector,
+}
+
+impl ModelName {
+    /// Every model, in the manifest's order.
+    pub const ALL: [ModelName; 5] = [
+        ModelName::PreGate,
+        ModelName::PreRanker,
+        ModelName::BoundaryGate,
+        ModelName::Terminal,
+        ModelName::Selector,
+    ];
+
+    /// The model's name in the bundle manifest.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            ModelName::PreGate => "pre_gate",
+            ModelName::PreRanker => "pre_ranker",
+            ModelName::BoundaryGate => "boundary_gate",
+            ModelName::Terminal => "terminal",
+            ModelName::Selector => "selector",
+        }
+    }
+}
+
+impl fmt::Display for ModelName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for ModelName {
+    type Err = UnknownName;
+
+    fn from_str(s: &str) -> Result<ModelName, UnknownName> {
+        parse_name("model", s, &ModelName::ALL, ModelName::as_str)
+    }
+}
+
+/// The model names of a RACO bundle ([`ModelName::ALL`] as strings).
+pub const MODEL_NAMES: [&str; 5] = [
+    ModelName::PreGate.as_str(),
+    ModelName::PreRanker.as_str(),
+    ModelName::BoundaryGate.as_str(),
+    ModelName::Terminal.as_str(),
+    ModelName::Selector.as_str(),
+];
+
+/// The threshold names a bundle may set (a misspelt one would silently keep the default).
+pub const THRESHOLD_NAMES: [&str; 6] = [
+    "pre_gate",
+    "pre_rank",
+    "pre_margin",
+    "boundary_gate",
+    "terminal_prob",
+    "terminal_score",
+];
+
+/// The thresholds compared with a model's probability (the others, `terminal_score`, with a score).
+pub(crate) const PROBABILITY_THRESHOLDS: [&str; 5] = [
+    "pre_gate",
+    "pre_rank",
+    "pre_margin",
+    "boundary_gate",
+    "terminal_prob",
+];
+
+/// Decision thresholds; defaults are the paper's, a bundle overrides them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Thresholds {
+    /// ρ_pre ≥ this (pre-stage gate, paper 0.55).
+    pub pre_gate: f64,
+    /// u(a*) ≥ this (pre-stage ranker, paper 0.05).
+    pub pre_rank: f64,
+    /// Δu = u₍₁₎ − u₍₂₎ ≥ this (paper 0).
+    pub pre_margin: f64,
+    /// p_B > this (boundary gate, paper 0.7934).
+    pub boundary_gate: f64,
+    /// τ_T: the terminal score is logit(p) − logit(τ_T) (our reading, default 0.5).
+    pub terminal_prob: f64,
+    /// The terminal move applies when its score > this (paper 0).
+    pub terminal_score: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Thresholds {
+            pre_gate: 0.55,
+            pre_rank: 0.05,
+            pre_margin: 0.0,
+            boundary_gate: 0.7934106296,
+            terminal_prob: 0.5,
+            terminal_score: 0.0,
+        }
+    }
+}
+
+impl Thresholds {
+    pub fn from_bundle(b: &Bundle) -> Thresholds {
+        let d = Thresholds::default();
+        let g = |k: &str, v: f64| b.threshold(k).unwrap_or(v);
+        Thresholds {
+            pre_gate: g("pre_gate", d.pre_gate),
+            pre_rank: g("pre_rank", d.pre_rank),
+            pre_margin: g("pre_margin", d.pre_margin),
+            boundary_gate: g("boundary_gate", d.boundary_gate),
+            terminal_prob: g("terminal_prob", d.terminal_prob),
+            terminal_score: g("terminal_score", d.terminal_score),
+        }
+    }
+}
+
+/// The models a run may use, with their thresholds.
+pub struct Models<'a> {
+    pub pool: &'a ModelPool,
+    pub thresholds: Thresholds,
+    /// The names of the models present ([`MODEL_NAMES`] that the bundle has).
+    pub names: Vec<String>,
+}
+
+impl Models<'_> {
+    /// Whether the bundle has the model `name`.
+    pub fn has(&self, name: ModelName) -> bool {
+        self.names.iter().any(|n| n == name.as_str())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_names_round_trip_and_list_the_valid_ones() {
+        for m in ModelName::ALL {
+            assert_eq!(m.to_string().parse::<ModelName>(), Ok(m));
+        }
+        assert_eq!(MODEL_NAMES, ModelName::ALL.map(ModelName::as_str));
+        let e = "selektor".parse::<ModelName>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "unknown model `selektor` (pre_gate, pre_ranker, boundary_gate, terminal, selector)"
+        );
+    }
+
+    #[test]
+    fn every_threshold_is_named_once() {
+        let set: std::collections::BTreeSet<_> = THRESHOLD_NAMES.iter().collect();
+        assert_eq!(set.len(), THRESHOLD_NAMES.len());
+        assert!(
+            PROBABILITY_THRESHOLDS
+                .iter()
+                .all(|n| THRESHOLD_NAMES.contains(n))
+        );
+    }
+}
