@@ -29,7 +29,7 @@ use lguvi_core::model::ObjectType;
 use lguvi_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::anchors::{Anchor, AnchorIndex};
+use crate::anchors::AnchorIndex;
 use crate::backbone::{Backbone, BackboneError, Stage2Action, Stage2Context};
 use crate::bundle::{Bundle, ExpectedModel};
 use crate::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage};
@@ -37,7 +37,7 @@ use crate::models::PROBABILITY_THRESHOLDS;
 use crate::onnx::{ModelKind, ModelPool, OrtError};
 use crate::parser::{self, ParsedInstruction};
 use crate::stages::boundary::{self, BoundaryStage, BoundaryState};
-use crate::stages::context::{EpisodeContext, landmarks};
+use crate::stages::context::{AnchorSet, EpisodeContext, landmarks};
 use crate::stages::pre::{self, PreStage};
 use crate::stages::selector::{self, SelectorScores, selector_features};
 use crate::stages::terminal::{self, TerminalStage, TerminalState};
@@ -329,98 +329,43 @@ pub fn run_episode(
     models: Option<&Models<'_>>,
     opts: &RunOptions,
 ) -> Result<EpisodeRun, RunError> {
-    let plan = opts.variant.plan();
+    let (plan, log) = (opts.variant.plan(), opts.log_features);
     // 1. The type cue, the backbone's coarse goal g0 and the runtime anchors A_run(g0, ĉ).
     let parsed = parser::parse(&ep.instruction);
     let (ctx, g0) = episode_context(ep, world, map, backbone, &parsed)?;
-    let anchors = map
-        .index
-        .anchors(ctx.scene, ctx.g0, parsed.cue, plan.type_filter);
-    let st = ctx.anchor_stats(&anchors);
-    let at = |k: usize| ctx.reference(&anchors, k);
+    let set = AnchorSet::new(ctx, plan.type_filter);
+    let at = |k: usize| set.reference(k);
 
     // 2. Pre-stage: Stage 1 flies to p(a*) instead of g0 when Γ_pre accepts a*.
-    let pre = pre::decide(
-        &ctx,
-        &anchors,
-        &st,
-        models,
-        plan.nearest_type,
-        plan.pre_acts(),
-    )?;
-    let stage1_goal = pre.decision.acted().map_or(ctx.g0, at);
+    let pre = pre::decide(&set, models, plan.nearest_type, plan.pre_acts())?;
+    let stage1_goal = pre.decision.acted().map_or(set.ctx.g0, at);
 
     // 3. Stage 1: coarse steps toward the (corrected) goal until within 5 m.
-    let mut flight = Flight::new(ep.start_pose, ctx.scene.flight_z, plan.max_actions());
-    flight.begin(Stage::Stage1);
-    let stage1_from = flight.poses.len();
-    let s1 = flight.fly_to(stage1_goal, GOAL_TOLERANCE_M, usize::MAX);
-    let x1 = flight.xy();
+    let mut flight = Flight::new(ep.start_pose, map.view.flight_z, plan.max_actions());
+    let s1 = fly_stage1(&mut flight, stage1_goal);
 
     // 4. Boundary: selector scores and the gate p_B at x1; the bounded replan toward a_B*.
-    let sel = selector::score(&ctx, &anchors, &st, x1, models)?;
-    let state = BoundaryState {
-        flight: &flight,
-        stage1_from,
-        stage1_goal,
-        stage1_steps: s1.steps,
-        stage1_reached: s1.reached,
-        pre: &pre.decision,
-        sel: &sel.scores,
-    };
-    let mut boundary = boundary::decide(&ctx, &anchors, &st, &state, models)?;
+    let sel = selector::score(&set, s1.x1, models)?;
+    let state = s1.boundary_state(&flight, &pre.decision, &sel.scores);
+    let mut boundary = boundary::decide(&set, &state, models)?;
     if plan.boundary {
         boundary.decision.replan(&mut flight, at);
     }
 
-    // 5. Stage 2: the backbone from the handoff, toward p(a_B*) after a replan (S1.3).
+    // 5. Stage 2: the backbone's actions from the handoff, toward p(a_B*) after a replan.
     let stage2_goal = boundary.decision.acted().map_or(stage1_goal, at);
-    let goal = [stage2_goal[0], stage2_goal[1], ctx.scene.flight_z];
+    let goal = [stage2_goal[0], stage2_goal[1], map.view.flight_z];
     let s2 = fly_stage2(ep, world, backbone, &mut flight, goal, plan.max_actions())?;
 
-    // 6. Terminal: the move toward p(a_T) in the band, a_T the pre-stage anchor.
-    let x_t = flight.xy();
-    let terminal = match pre.decision.anchor {
-        Some(anchor) => {
-            let state = TerminalState {
-                flight: &flight,
-                stage2_from: s2.from,
-                stage2_steps: s2.steps,
-                x1,
-                stage1_goal,
-                pre: &pre.decision,
-                boundary: &boundary.decision,
-                sel: &sel.scores,
-                anchor,
-            };
-            let log = opts.log_features;
-            terminal::decide(&ctx, &anchors, &st, &state, plan.terminal, models, log)?
-        }
-        None => TerminalStage::default(),
-    };
-    terminal.apply(&mut flight);
-
-    let route = Route {
-        g0,
-        stage1_goal,
-        handoff: s2.handoff,
-        x_t,
-    };
-    let stages = Stages {
-        pre,
-        sel,
-        boundary,
-        terminal,
-    };
-    Ok(record(
-        ep,
-        &ctx,
-        &anchors,
-        route,
-        flight,
-        stages,
-        opts.log_features,
-    ))
+    // 6. Terminal: the move toward p(a_T) when d_T is in the band, a_T the pre-stage anchor.
+    let mut stages = Stages::new(pre, sel, boundary);
+    if let Some(a_t) = stages.pre.decision.anchor {
+        let state = terminal_state(&flight, &s1, &s2, &stages, a_t);
+        stages.terminal = terminal::decide(&set, &state, plan.terminal, models, log)?;
+    }
+    stages.terminal.apply(&mut flight);
+    let route = Route::new(g0, &s1, &s2);
+    Ok(record(ep, &set, route, flight, stages, log))
 }
 
 /// The episode's fixed context on RACO's runtime map: the backbone's coarse goal g0 (returned
@@ -470,12 +415,57 @@ fn episode_context<'a>(
     Ok((ctx, g0))
 }
 
-/// How Stage 2 went: where it began (pose index and handoff point) and how many actions the
-/// backbone took.
+/// How Stage 1 went: where it began (pose index), its goal, its coarse steps, whether it got
+/// within 5 m, and its endpoint x1.
+struct Stage1Run {
+    from: usize,
+    goal: [f64; 2],
+    steps: usize,
+    reached: bool,
+    x1: [f64; 2],
+}
+
+/// Stage 1: coarse steps toward `goal` until within 5 m.
+fn fly_stage1(flight: &mut Flight, goal: [f64; 2]) -> Stage1Run {
+    flight.begin(Stage::Stage1);
+    let from = flight.poses.len();
+    let r = flight.fly_to(goal, GOAL_TOLERANCE_M, usize::MAX);
+    Stage1Run {
+        from,
+        goal,
+        steps: r.steps,
+        reached: r.reached,
+        x1: flight.xy(),
+    }
+}
+
+impl Stage1Run {
+    /// What the boundary gate reads at x1.
+    fn boundary_state<'a>(
+        &self,
+        flight: &'a Flight,
+        pre: &'a PreDecision,
+        sel: &'a [f64],
+    ) -> BoundaryState<'a> {
+        BoundaryState {
+            flight,
+            stage1_from: self.from,
+            stage1_goal: self.goal,
+            stage1_steps: self.steps,
+            stage1_reached: self.reached,
+            pre,
+            sel,
+        }
+    }
+}
+
+/// How Stage 2 went: where it began (pose index and handoff point), how many actions the
+/// backbone took, and where it ended (x_T before any terminal move).
 struct Stage2Run {
     from: usize,
     handoff: [f64; 2],
     steps: usize,
+    x_t: [f64; 2],
 }
 
 /// Stage 2: the backbone's actions from the handoff toward `goal`, one coarse step each, until
@@ -518,7 +508,49 @@ fn fly_stage2(
         from,
         handoff,
         steps: step,
+        x_t: flight.xy(),
     })
+}
+
+/// What the stages decided, with the rows they read.
+struct Stages {
+    pre: PreStage,
+    sel: SelectorScores,
+    boundary: BoundaryStage,
+    terminal: TerminalStage,
+}
+
+impl Stages {
+    /// The stages up to Stage 2; the terminal decides later.
+    fn new(pre: PreStage, sel: SelectorScores, boundary: BoundaryStage) -> Stages {
+        Stages {
+            pre,
+            sel,
+            boundary,
+            terminal: TerminalStage::default(),
+        }
+    }
+}
+
+/// What the terminal scorer reads at x_T, with a_T the anchor `a_t`.
+fn terminal_state<'a>(
+    flight: &'a Flight,
+    s1: &Stage1Run,
+    s2: &Stage2Run,
+    stages: &'a Stages,
+    a_t: usize,
+) -> TerminalState<'a> {
+    TerminalState {
+        flight,
+        stage2_from: s2.from,
+        stage2_steps: s2.steps,
+        x1: s1.x1,
+        stage1_goal: s1.goal,
+        pre: &stages.pre.decision,
+        boundary: &stages.boundary.decision,
+        sel: &stages.sel.scores,
+        anchor: a_t,
+    }
 }
 
 /// The points of the route the run reports.
@@ -530,26 +562,30 @@ struct Route {
     x_t: [f64; 2],
 }
 
-/// What the stages decided, with the rows they read.
-struct Stages {
-    pre: PreStage,
-    sel: SelectorScores,
-    boundary: BoundaryStage,
-    terminal: TerminalStage,
+impl Route {
+    fn new(g0: [f64; 3], s1: &Stage1Run, s2: &Stage2Run) -> Route {
+        Route {
+            g0,
+            stage1_goal: s1.goal,
+            handoff: s2.handoff,
+            x_t: s2.x_t,
+        }
+    }
 }
 
 /// The run's record: the flight, the decisions, the claimed object and (with `log_features`)
 /// the feature rows.
 fn record(
     ep: &RuntimeEpisode,
-    ctx: &EpisodeContext<'_>,
-    anchors: &[Anchor],
+    set: &AnchorSet<'_>,
     route: Route,
     flight: Flight,
     stages: Stages,
     log_features: bool,
 ) -> EpisodeRun {
-    let ids: Vec<i64> = anchors
+    let ctx = &set.ctx;
+    let ids: Vec<i64> = set
+        .anchors
         .iter()
         .map(|a| ctx.scene.objects[a.index].id)
         .collect();
@@ -561,9 +597,7 @@ fn record(
     let (claim, claimed) = ClaimSource::of(&pre, &boundary, &terminal);
     let features = log_features.then(|| FeatureLog {
         anchor_ids: ids.clone(),
-        anchor_refs: (0..anchors.len())
-            .map(|k| ctx.reference(anchors, k))
-            .collect(),
+        anchor_refs: (0..set.anchors.len()).map(|k| set.reference(k)).collect(),
         pre_gate: stages.pre.gate_row,
         pre_ranker: stages.pre.ranker_rows,
         selector_tokens: stages.sel.tokens,

@@ -9,7 +9,9 @@
 use lguvi_core::model::ObjectType;
 use serde::{Deserialize, Serialize};
 
-use super::context::{AnchorStats, EpisodeContext, cue_onehot, mean_std, ranks, type_onehot};
+use super::context::{
+    AnchorSet, AnchorStats, EpisodeContext, cue_onehot, mean_std, ranks, type_onehot,
+};
 use super::pre::PreDecision;
 use super::row::{feature_row, flag};
 use crate::anchors::Anchor;
@@ -135,13 +137,11 @@ pub fn boundary_pick(scores: &[f64], distances_m: &[f64]) -> Option<usize> {
 /// The boundary gate p_B (whenever the bundle has it: shadow mode in variants that do not act)
 /// and, with selector scores, the picker's a_B*.
 pub fn decide(
-    ctx: &EpisodeContext<'_>,
-    anchors: &[Anchor],
-    st: &AnchorStats,
+    set: &AnchorSet<'_>,
     s: &BoundaryState<'_>,
     models: Option<&Models<'_>>,
 ) -> Result<BoundaryStage, OrtError> {
-    let row = ctx.boundary_gate(anchors, st, s);
+    let row = set.ctx.boundary_gate(&set.anchors, &set.stats, s);
     let mut decision = BoundaryDecision::default();
     if let Some(m) = models.filter(|m| m.has(ModelName::BoundaryGate)) {
         let p = m.pool.with(|w| {
@@ -151,8 +151,8 @@ pub fn decide(
         decision.fired = decision.prob > m.thresholds.boundary_gate;
         if !s.sel.is_empty() {
             let x1 = s.flight.xy();
-            let d: Vec<f64> = (0..anchors.len())
-                .map(|k| xy_dist(ctx.reference(anchors, k), x1))
+            let d: Vec<f64> = (0..set.anchors.len())
+                .map(|k| xy_dist(set.reference(k), x1))
                 .collect();
             decision.anchor = boundary_pick(s.sel, &d);
         }

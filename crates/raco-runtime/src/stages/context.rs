@@ -33,6 +33,33 @@ pub struct EpisodeContext<'a> {
     pub image_dim: usize,
 }
 
+/// The episode's runtime anchors A_run(g0, ĉ) with the context they were drawn in and the
+/// per-anchor statistics every stage shares: what each stage's `decide` reads.
+pub struct AnchorSet<'a> {
+    pub ctx: EpisodeContext<'a>,
+    pub anchors: Vec<Anchor>,
+    pub stats: AnchorStats,
+}
+
+impl<'a> AnchorSet<'a> {
+    /// The K = 32 anchors nearest to g0, type-compatible ones first when `type_filter` and a
+    /// cue exist ([`AnchorIndex::anchors`]).
+    pub fn new(ctx: EpisodeContext<'a>, type_filter: bool) -> AnchorSet<'a> {
+        let anchors = ctx.index.anchors(ctx.scene, ctx.g0, ctx.cue(), type_filter);
+        let stats = ctx.anchor_stats(&anchors);
+        AnchorSet {
+            ctx,
+            anchors,
+            stats,
+        }
+    }
+
+    /// p(a) of the anchor `k`.
+    pub fn reference(&self, k: usize) -> [f64; 2] {
+        self.ctx.reference(&self.anchors, k)
+    }
+}
+
 /// Per-anchor quantities shared by several groups.
 #[derive(Debug, Clone)]
 pub struct AnchorStats {

@@ -30,7 +30,7 @@ pub mod selector;
 pub mod terminal;
 
 pub use boundary::{BOUNDARY_GATE, BoundaryDecision, BoundaryState};
-pub use context::{AnchorStats, EpisodeContext};
+pub use context::{AnchorSet, AnchorStats, EpisodeContext};
 pub use pre::{PRE_GATE, PRE_RANKER, PreDecision};
 pub use selector::{SELECTOR_SCALARS, selector_features};
 pub use terminal::{ALPHAS, TERMINAL, TerminalDecision, TerminalMode, TerminalState};

@@ -9,7 +9,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::context::{AnchorStats, EpisodeContext, cue_onehot, mean_std, ranks, type_onehot};
+use super::context::{
+    AnchorSet, AnchorStats, EpisodeContext, cue_onehot, mean_std, ranks, type_onehot,
+};
 use super::row::{feature_row, flag};
 use crate::anchors::Anchor;
 use crate::executor::xy_dist;
@@ -132,15 +134,14 @@ pub fn pre_accept(rho: f64, u_top: f64, u_margin: f64, shift_m: f64, th: &Thresh
 /// bundle's thresholds). The models run whenever the bundle has both (shadow mode when the
 /// variant does not act); `acts` says whether an accepted a* becomes Stage 1's goal.
 pub fn decide(
-    ctx: &EpisodeContext<'_>,
-    anchors: &[Anchor],
-    st: &AnchorStats,
+    set: &AnchorSet<'_>,
     models: Option<&Models<'_>>,
     heuristic: bool,
     acts: bool,
 ) -> Result<PreStage, OrtError> {
-    let gate_row = ctx.pre_gate(anchors, st);
-    let ranker_rows = ctx.pre_ranker(anchors, st);
+    let (ctx, anchors) = (&set.ctx, set.anchors.as_slice());
+    let gate_row = ctx.pre_gate(anchors, &set.stats);
+    let ranker_rows = ctx.pre_ranker(anchors, &set.stats);
     let mut decision = PreDecision::default();
     if heuristic {
         decision = nearest_type(ctx, anchors);

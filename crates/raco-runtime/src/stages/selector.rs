@@ -8,7 +8,7 @@
 //! [`selector_features`] and the tokens both walk [`TokenPart::ALL`], so names and values
 //! share one order.
 
-use super::context::{AnchorStats, EpisodeContext, ranks, type_onehot};
+use super::context::{AnchorSet, AnchorStats, EpisodeContext, ranks, type_onehot};
 use super::row::{feature_row, flag};
 use crate::anchors::Anchor;
 use crate::executor::xy_dist;
@@ -110,13 +110,12 @@ pub struct SelectorScores {
 
 /// Scores the anchors around `query` (x1, the Stage-1 endpoint).
 pub fn score(
-    ctx: &EpisodeContext<'_>,
-    anchors: &[Anchor],
-    st: &AnchorStats,
+    set: &AnchorSet<'_>,
     query: [f64; 2],
     models: Option<&Models<'_>>,
 ) -> Result<SelectorScores, OrtError> {
-    let tokens = ctx.selector_tokens(anchors, st, query);
+    let anchors = set.anchors.as_slice();
+    let tokens = set.ctx.selector_tokens(anchors, &set.stats, query);
     let mut scores = Vec::new();
     if let Some(m) = models.filter(|m| m.has(ModelName::Selector))
         && !anchors.is_empty()

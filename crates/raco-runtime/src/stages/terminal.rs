@@ -16,7 +16,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use super::boundary::BoundaryDecision;
-use super::context::{AnchorStats, EpisodeContext};
+use super::context::{AnchorSet, AnchorStats, EpisodeContext};
 use super::pre::PreDecision;
 use super::row::{feature_row, flag};
 use crate::anchors::Anchor;
@@ -216,15 +216,13 @@ fn logit(p: f64) -> f64 {
 /// The terminal refinement at the end of Stage 2 (nothing outside the band). With
 /// `log_endpoints` the counterfactual endpoint of every α is kept for training.
 pub fn decide(
-    ctx: &EpisodeContext<'_>,
-    anchors: &[Anchor],
-    st: &AnchorStats,
+    set: &AnchorSet<'_>,
     s: &TerminalState<'_>,
     mode: TerminalMode,
     models: Option<&Models<'_>>,
     log_endpoints: bool,
 ) -> Result<TerminalStage, OrtError> {
-    let pa = ctx.reference(anchors, s.anchor);
+    let pa = set.reference(s.anchor);
     let xt = s.flight.xy();
     let d_t = xy_dist(xt, pa);
     let mut out = TerminalStage::default();
@@ -233,7 +231,7 @@ pub fn decide(
     if !out.decision.eligible {
         return Ok(out);
     }
-    out.rows = ctx.terminal(anchors, st, s);
+    out.rows = set.ctx.terminal(&set.anchors, &set.stats, s);
     let toward = |mv: f64| {
         if d_t > 0.0 {
             [
