@@ -723,53 +723,97 @@ pub fn bundle_provenance(b: &crate::bundle::Bundle) -> BTreeMap<String, String> 
     out
 }
 
-/// Writes the recording and returns the MCAP bytes.
-pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
-    for (i, a) in r.runs.iter().enumerate() {
-        if r.runs[..i].iter().any(|b| b.label == a.label) {
-            return Err(RecordError::DuplicateRun(a.label.to_string()));
+/// The MCAP writer with the recording's channels and the message sequence counter.
+struct Sink {
+    w: mcap::Writer<std::io::Cursor<Vec<u8>>>,
+    seq: u32,
+    info: u16,
+    scene: u16,
+    anchors: u16,
+    paths: u16,
+    events: u16,
+    /// One trajectory channel per run, in run order.
+    traj: Vec<u16>,
+}
+
+impl Sink {
+    /// Opens the writer and adds the schemas and channels, in the order the bytes depend on.
+    fn open(runs: &[RunRecording<'_>]) -> Result<Sink, RecordError> {
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("");
+        let mut w = opts.create(std::io::Cursor::new(Vec::new()))?;
+        let none = BTreeMap::new();
+        let s_scene = w.add_schema(SCENE_UPDATE, "jsonschema", SCENE_UPDATE_SCHEMA.as_bytes())?;
+        let s_poses = w.add_schema(
+            POSES_IN_FRAME,
+            "jsonschema",
+            POSES_IN_FRAME_SCHEMA.as_bytes(),
+        )?;
+        let s_info = w.add_schema(EPISODE_INFO, "jsonschema", EPISODE_INFO_SCHEMA.as_bytes())?;
+        let s_event = w.add_schema(EVENT, "jsonschema", EVENT_SCHEMA.as_bytes())?;
+        let info = w.add_channel(s_info, rec::TOPIC_EPISODE, "json", &none)?;
+        let scene = w.add_channel(s_scene, rec::TOPIC_SCENE, "json", &none)?;
+        let anchors = w.add_channel(s_scene, rec::TOPIC_ANCHORS, "json", &none)?;
+        let paths = w.add_channel(s_scene, TOPIC_PATHS, "json", &none)?;
+        let events = w.add_channel(s_event, rec::TOPIC_EVENTS, "json", &none)?;
+        let mut traj = Vec::new();
+        for run in runs {
+            let md = BTreeMap::from([
+                (ROLE_KEY.to_string(), run.role.to_string()),
+                ("variant".to_string(), run.variant.as_str().to_string()),
+                ("method".to_string(), run.method.to_string()),
+            ]);
+            traj.push(w.add_channel(s_poses, &rec::trajectory_topic(run.label), "json", &md)?);
         }
+        Ok(Sink {
+            w,
+            seq: 0,
+            info,
+            scene,
+            anchors,
+            paths,
+            events,
+            traj,
+        })
     }
-    let records = build_split(r.scenes, r.episodes, &r.build, true)?;
-    let timeline = Timeline::for_runs(&r.runs);
-    let w_ns = timeline.window_ns;
-    let opts = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
-        .profile("");
-    let mut w = opts.create(std::io::Cursor::new(Vec::new()))?;
-    let none = BTreeMap::new();
-    let s_scene = w.add_schema(SCENE_UPDATE, "jsonschema", SCENE_UPDATE_SCHEMA.as_bytes())?;
-    let s_poses = w.add_schema(
-        POSES_IN_FRAME,
-        "jsonschema",
-        POSES_IN_FRAME_SCHEMA.as_bytes(),
-    )?;
-    let s_info = w.add_schema(EPISODE_INFO, "jsonschema", EPISODE_INFO_SCHEMA.as_bytes())?;
-    let s_event = w.add_schema(EVENT, "jsonschema", EVENT_SCHEMA.as_bytes())?;
-    let c_info = w.add_channel(s_info, rec::TOPIC_EPISODE, "json", &none)?;
-    let c_scene = w.add_channel(s_scene, rec::TOPIC_SCENE, "json", &none)?;
-    let c_anchors = w.add_channel(s_scene, rec::TOPIC_ANCHORS, "json", &none)?;
-    let c_paths = w.add_channel(s_scene, TOPIC_PATHS, "json", &none)?;
-    let c_events = w.add_channel(s_event, rec::TOPIC_EVENTS, "json", &none)?;
-    let mut c_traj = Vec::new();
-    for run in &r.runs {
-        let md = BTreeMap::from([
-            (ROLE_KEY.to_string(), run.role.to_string()),
-            ("variant".to_string(), run.variant.as_str().to_string()),
-            ("method".to_string(), run.method.to_string()),
-        ]);
-        c_traj.push(w.add_channel(s_poses, &rec::trajectory_topic(run.label), "json", &md)?);
+
+    fn put(&mut self, ch: u16, t: u64, data: &[u8]) -> Result<(), RecordError> {
+        self.seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: self.seq,
+            log_time: t,
+            publish_time: t,
+        };
+        self.w
+            .write_to_known_channel(&header, data)
+            .map_err(RecordError::from)
     }
-    // Each run's episodes by id, and its metrics.
-    let by_id: Vec<BTreeMap<&EpisodeId, &EpisodeRun>> = r
-        .runs
-        .iter()
-        .map(|run| run.runs.iter().map(|(id, e)| (id, e)).collect())
-        .collect();
-    let metrics: Vec<BTreeMap<&EpisodeId, Value>> = r
-        .runs
-        .iter()
+
+    /// Writes the provenance metadata record and closes the file.
+    fn finish(mut self, r: &Recording<'_>, w_ns: u64) -> Result<Vec<u8>, RecordError> {
+        let mut provenance = r.provenance.clone();
+        provenance
+            .entry("writer".into())
+            .or_insert_with(|| format!("raco-runtime {}", env!("CARGO_PKG_VERSION")));
+        provenance.insert("split".into(), r.split.as_str().into());
+        provenance.insert("episodes".into(), r.episodes.len().to_string());
+        provenance.insert("episode_window_ns".into(), w_ns.to_string());
+        provenance.insert("pose_step_ns".into(), STEP_NS.to_string());
+        self.w.write_metadata(&mcap::records::Metadata {
+            name: rec::PROVENANCE.into(),
+            metadata: provenance,
+        })?;
+        self.w.finish()?;
+        Ok(self.w.into_inner().into_inner())
+    }
+}
+
+/// Each run's per-episode metrics (with its score file's profile); empty without scores.
+fn run_metrics<'a>(runs: &[RunRecording<'a>]) -> Vec<BTreeMap<&'a EpisodeId, Value>> {
+    runs.iter()
         .map(|run| {
             run.scores
                 .map(|f| {
@@ -786,132 +830,174 @@ pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
                 })
                 .unwrap_or_default()
         })
-        .collect();
-    let mut footprints: BTreeMap<&str, Vec<Line>> = BTreeMap::new();
-    let mut seq = 0u32;
-    let mut put = |w: &mut mcap::Writer<std::io::Cursor<Vec<u8>>>,
-                   ch: u16,
-                   t: u64,
-                   data: &[u8]|
-     -> Result<(), RecordError> {
-        seq += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: ch,
-            sequence: seq,
-            log_time: t,
-            publish_time: t,
-        };
-        w.write_to_known_channel(&header, data)
-            .map_err(RecordError::from)
-    };
-    for (k, (ep, lr)) in r.episodes.iter().zip(&records).enumerate() {
-        let id = ep.id.to_string();
+        .collect()
+}
+
+/// What every episode's messages read: the recording, each run's episodes by id and metrics,
+/// the timeline, and each map's footprints (built once per map).
+struct Episodes<'a> {
+    r: &'a Recording<'a>,
+    by_id: Vec<BTreeMap<&'a EpisodeId, &'a EpisodeRun>>,
+    metrics: Vec<BTreeMap<&'a EpisodeId, Value>>,
+    timeline: Timeline,
+    footprints: BTreeMap<&'a str, Vec<Line>>,
+}
+
+/// One episode of the recording with its world view, runtime map and every run's flight.
+struct EpisodeAt<'a> {
+    k: usize,
+    ep: &'a Episode,
+    lr: &'a LguviRecord,
+    view: &'a SceneView,
+    map: &'a RuntimeScene,
+    runs: Vec<&'a EpisodeRun>,
+}
+
+impl<'a> Episodes<'a> {
+    fn new(r: &'a Recording<'a>) -> Episodes<'a> {
+        Episodes {
+            r,
+            by_id: r
+                .runs
+                .iter()
+                .map(|run| run.runs.iter().map(|(id, e)| (id, e)).collect())
+                .collect(),
+            metrics: run_metrics(&r.runs),
+            timeline: Timeline::for_runs(&r.runs),
+            footprints: BTreeMap::new(),
+        }
+    }
+
+    /// Episode `k` with what it is drawn from, or which part is missing.
+    fn at(
+        &self,
+        k: usize,
+        ep: &'a Episode,
+        lr: &'a LguviRecord,
+    ) -> Result<EpisodeAt<'a>, RecordError> {
         let missing = |what: String| RecordError::Episode {
-            episode: id.clone(),
+            episode: ep.id.to_string(),
             what,
         };
-        let view = r
+        let name = &ep.id.map_name;
+        let view = self
+            .r
             .world
-            .get(&ep.id.map_name)
-            .ok_or_else(|| missing(format!("map `{}` has no world view", ep.id.map_name)))?;
-        let map = r
+            .get(name)
+            .ok_or_else(|| missing(format!("map `{name}` has no world view")))?;
+        let map = self
+            .r
             .maps
-            .get(&ep.id.map_name)
-            .ok_or_else(|| missing(format!("map `{}` has no runtime map", ep.id.map_name)))?;
-        let runs: Vec<&EpisodeRun> = by_id
+            .get(name)
+            .ok_or_else(|| missing(format!("map `{name}` has no runtime map")))?;
+        let runs = self
+            .by_id
             .iter()
-            .zip(&r.runs)
+            .zip(&self.r.runs)
             .map(|(m, run)| {
                 m.get(&ep.id)
                     .copied()
                     .ok_or_else(|| missing(format!("no run of {}", run.label)))
             })
             .collect::<Result<_, _>>()?;
-        let t0 = timeline.start(k);
-        let run_infos: Vec<Value> = r
-            .runs
-            .iter()
-            .zip(&runs)
-            .zip(&metrics)
-            .map(|((run, e), m)| {
-                json!({"label": run.label, "method": run.method,
-                       "trajectory_topic": rec::trajectory_topic(run.label),
-                       "poses": e.trajectory.len(), "stage_boundaries": e.stage_boundaries,
-                       "action_ends": e.action_ends,
-                       "predicted_object_id": e.predicted_object_id, "claim": e.claim,
-                       "association": "claim",
-                       "actions_used": e.actions_used, "path_length_m": e.path_length_m,
-                       "metrics": m.get(&ep.id).cloned().unwrap_or(Value::Null)})
-            })
+        Ok(EpisodeAt {
+            k,
+            ep,
+            lr,
+            view,
+            map,
+            runs,
+        })
+    }
+
+    /// The episode's messages: `/episode`, the scene, the anchors, the paths, one trajectory
+    /// per run, then the events in time order.
+    fn write(&mut self, sink: &mut Sink, e: &EpisodeAt<'a>) -> Result<(), RecordError> {
+        let (t0, w_ns) = (self.timeline.start(e.k), self.timeline.window_ns);
+        sink.put(sink.info, t0, &enc(&self.info(e, t0))?)?;
+        let ground_z = e.view.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
+        let footprints = self
+            .footprints
+            .entry(e.ep.id.map_name.as_str())
+            .or_insert_with(|| map_lines(e.view, ground_z));
+        let scene = scene_update(t0, w_ns, scene_entities(e.view, footprints, e.lr, ground_z));
+        sink.put(sink.scene, t0, &enc(&scene)?)?;
+        let runs = || self.r.runs.iter().zip(&e.runs);
+        let anchors: Vec<Entity> = runs()
+            .map(|(run, x)| anchor_entity(run.label, x, e.map, run.variant))
             .collect();
-        let info = json!({"timestamp": time(t0), "episode_id": id, "index": k,
-            "split": r.split.as_str(), "map_name": ep.id.map_name, "instruction": ep.instruction,
-            "object_type": lr.object_type.as_str(), "target_object_id": lr.object_id,
-            "target_xyz": lr.target_xyz, "start_xyz": lr.start_xyz,
-            "hard_distractors": lr.hard_distractors, "window_start": time(t0),
-            "window_end": time(t0 + w_ns), "runs": run_infos});
-        put(&mut w, c_info, t0, &enc(&info)?)?;
-        let ground_z = view.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
-        let footprints = footprints
-            .entry(ep.id.map_name.as_str())
-            .or_insert_with(|| map_lines(view, ground_z));
-        let scene = scene_update(t0, w_ns, scene_entities(view, footprints, lr, ground_z));
-        put(&mut w, c_scene, t0, &enc(&scene)?)?;
-        let anchors: Vec<Entity> = r
-            .runs
-            .iter()
-            .zip(&runs)
-            .map(|(run, e)| anchor_entity(run.label, e, map, run.variant))
-            .collect();
-        put(
-            &mut w,
-            c_anchors,
-            t0,
-            &enc(&scene_update(t0, w_ns, anchors))?,
-        )?;
-        let paths: Vec<Entity> = r
-            .runs
-            .iter()
-            .zip(&runs)
-            .map(|(run, e)| {
-                let c = if run.role == "base" {
-                    BASE_PATH
-                } else {
-                    VARIANT_PATH
-                };
-                let mut p = Entity::new(format!("path/{}", run.label)).meta("run", run.label);
-                p.push_line(line(LINE_STRIP, e.trajectory.iter().copied(), 3.0, c));
-                p
-            })
-            .collect();
-        put(&mut w, c_paths, t0, &enc(&scene_update(t0, w_ns, paths))?)?;
-        for (ch, e) in c_traj.iter().zip(&runs) {
-            put(&mut w, *ch, t0, &enc(&poses_in_frame(t0, &e.trajectory))?)?;
+        sink.put(sink.anchors, t0, &enc(&scene_update(t0, w_ns, anchors))?)?;
+        let paths: Vec<Entity> = runs().map(|(run, x)| path_entity(run, x)).collect();
+        sink.put(sink.paths, t0, &enc(&scene_update(t0, w_ns, paths))?)?;
+        for (k, x) in e.runs.iter().enumerate() {
+            sink.put(sink.traj[k], t0, &enc(&poses_in_frame(t0, &x.trajectory))?)?;
         }
-        let mut evs: Vec<(u64, Value)> = r
-            .runs
-            .iter()
-            .zip(&runs)
-            .flat_map(|(run, e)| events(&id, run.label, run.variant, e, t0))
+        let id = e.ep.id.to_string();
+        let mut evs: Vec<(u64, Value)> = runs()
+            .flat_map(|(run, x)| events(&id, run.label, run.variant, x, t0))
             .collect();
         // Stable: equal times keep run order, then event order.
         evs.sort_by_key(|(t, _)| *t);
         for (t, v) in &evs {
-            put(&mut w, c_events, *t, &enc(v)?)?;
+            sink.put(sink.events, *t, &enc(v)?)?;
+        }
+        Ok(())
+    }
+
+    /// The `/episode` message: the episode, its LG-UVI record and every run's summary.
+    fn info(&self, e: &EpisodeAt<'_>, t0: u64) -> Value {
+        let (ep, lr) = (e.ep, e.lr);
+        let run_infos: Vec<Value> = self
+            .r
+            .runs
+            .iter()
+            .zip(&e.runs)
+            .zip(&self.metrics)
+            .map(|((run, x), m)| {
+                json!({"label": run.label, "method": run.method,
+                       "trajectory_topic": rec::trajectory_topic(run.label),
+                       "poses": x.trajectory.len(), "stage_boundaries": x.stage_boundaries,
+                       "action_ends": x.action_ends,
+                       "predicted_object_id": x.predicted_object_id, "claim": x.claim,
+                       "association": "claim",
+                       "actions_used": x.actions_used, "path_length_m": x.path_length_m,
+                       "metrics": m.get(&ep.id).cloned().unwrap_or(Value::Null)})
+            })
+            .collect();
+        json!({"timestamp": time(t0), "episode_id": ep.id.to_string(), "index": e.k,
+            "split": self.r.split.as_str(), "map_name": ep.id.map_name, "instruction": ep.instruction,
+            "object_type": lr.object_type.as_str(), "target_object_id": lr.object_id,
+            "target_xyz": lr.target_xyz, "start_xyz": lr.start_xyz,
+            "hard_distractors": lr.hard_distractors, "window_start": time(t0),
+            "window_end": time(t0 + self.timeline.window_ns), "runs": run_infos})
+    }
+}
+
+/// A run's flown path (the base's in blue, the variant's in yellow).
+fn path_entity(run: &RunRecording<'_>, e: &EpisodeRun) -> Entity<'static> {
+    let c = if run.role == "base" {
+        BASE_PATH
+    } else {
+        VARIANT_PATH
+    };
+    let mut p = Entity::new(format!("path/{}", run.label)).meta("run", run.label);
+    p.push_line(line(LINE_STRIP, e.trajectory.iter().copied(), 3.0, c));
+    p
+}
+
+/// Writes the recording and returns the MCAP bytes.
+pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
+    for (i, a) in r.runs.iter().enumerate() {
+        if r.runs[..i].iter().any(|b| b.label == a.label) {
+            return Err(RecordError::DuplicateRun(a.label.to_string()));
         }
     }
-    let mut provenance = r.provenance.clone();
-    provenance
-        .entry("writer".into())
-        .or_insert_with(|| format!("raco-runtime {}", env!("CARGO_PKG_VERSION")));
-    provenance.insert("split".into(), r.split.as_str().into());
-    provenance.insert("episodes".into(), r.episodes.len().to_string());
-    provenance.insert("episode_window_ns".into(), w_ns.to_string());
-    provenance.insert("pose_step_ns".into(), STEP_NS.to_string());
-    w.write_metadata(&mcap::records::Metadata {
-        name: rec::PROVENANCE.into(),
-        metadata: provenance,
-    })?;
-    w.finish()?;
-    Ok(w.into_inner().into_inner())
+    let records = build_split(r.scenes, r.episodes, &r.build, true)?;
+    let mut episodes = Episodes::new(r);
+    let mut sink = Sink::open(&r.runs)?;
+    for (k, (ep, lr)) in r.episodes.iter().zip(&records).enumerate() {
+        let e = episodes.at(k, ep, lr)?;
+        episodes.write(&mut sink, &e)?;
+    }
+    sink.finish(r, episodes.timeline.window_ns)
 }
