@@ -1,6 +1,6 @@
 """Threshold calibration under no-harm constraints (paper S1.2–S1.4), in plain numpy.
 
-Every sweep reproduces the runtime's decision rule exactly (`crates/raco-runtime/src/runner.rs`):
+Every sweep reproduces the runtime's decision rules exactly (`crates/raco-runtime/src/stages/`):
 `pre_accept` (ρ ≥ τρ, u* ≥ τu, Δu ≥ τΔ, shift ≤ 80 m), the boundary gate's strict `p > τB`, and
 the terminal rule (argmax over the α rows, ties to the smaller α; applied when p > τT and α > 0).
 The probabilities fed in are the ONNX models' float32 outputs, as the runtime sees them. Ties
