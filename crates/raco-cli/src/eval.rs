@@ -391,31 +391,6 @@ pub fn pct(x: f64) -> String {
     format!("{:.1}%", 100.0 * x)
 }
 
-pub fn main_table(title: &str, rows: &[(String, &ScoreFile)], cols: &[&str]) -> String {
-    let mut out = String::new();
-    let _ = writeln!(out, "{title}");
-    let _ = write!(out, "{:<34}", "method");
-    for c in cols {
-        let h = if *c == "NE" {
-            "NE (m)".to_string()
-        } else {
-            format!("{c} (%)")
-        };
-        let _ = write!(out, " {h:>11}");
-    }
-    out.push('\n');
-    for (name, f) in rows {
-        let _ = write!(out, "{name:<34}");
-        for c in cols {
-            let v = f.aggregate.get(*c).map_or(f64::NAN, |s| s.mean);
-            let k = if *c == "NE" { 1.0 } else { 100.0 };
-            let _ = write!(out, " {:>11.2}", v * k);
-        }
-        out.push('\n');
-    }
-    out
-}
-
 pub fn diagnosis_text(name: &str, d: &Diagnosis) -> String {
     let mut out = String::new();
     let f = d.failures.max(1) as f64;
@@ -702,7 +677,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     outln!()?;
     out!(
         "{}",
-        main_table(
+        table::main_table(
             "Main results (paper Table 2, hett_2d)",
             &rows[..4],
             &METRICS[..4]
@@ -711,7 +686,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     outln!()?;
     out!(
         "{}",
-        main_table(
+        table::main_table(
             "Inspection diagnostics (paper Table 3; ô by RACO's claim, [rule]: by the post-hoc rule)",
             &rows[2..],
             &METRICS[4..]

@@ -21,7 +21,6 @@ mod paths;
 mod progress;
 mod provenance;
 mod record;
-mod report;
 mod reproduce;
 mod table;
 

@@ -269,7 +269,7 @@ const FEATURE_FILES: &[&str] = &[
 ];
 
 /// `reproduce`'s files: its inputs and the reports it writes into `--out`.
-pub fn check_reproduce(a: &crate::reproduce::ReproduceArgs) -> anyhow::Result<()> {
+pub fn check_reproduce(a: &crate::reproduce::args::ReproduceArgs) -> anyhow::Result<()> {
     let mut plan = runtime_inputs(&a.rt);
     out_files(
         &mut plan,

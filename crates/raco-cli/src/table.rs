@@ -1,10 +1,171 @@
-//! Plain-text tables for stdout.
+//! The one table model of the CLI and its three renderers: plain text (the stdout tables of
+//! `score`, `compare` and `eval`), Markdown and HTML (the `reproduce` report, `reproduce/`).
+//!
+//! A [`Table`] is a title, a header, rows of cells (already formatted strings) and a note. The
+//! plain-text layout (column widths, alignment, the gap before each column) travels with it
+//! but is not part of what `report.json` serialises.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
+
+use serde::Serialize;
 
 use lguvi_core::metrics::METRICS;
 use lguvi_core::score::ScoreFile;
 use lguvi_core::stats::PairedDelta;
+
+/// One table, as every renderer sees it.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Table {
+    /// Anchor id in the HTML and key in report.json (empty on stdout).
+    pub id: String,
+    pub title: String,
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+    /// One line under the table (what the numbers are, where they come from).
+    pub note: String,
+    /// Plain-text layout of the columns; a cell past the last column takes the last one's.
+    #[serde(skip)]
+    pub columns: Vec<Column>,
+}
+
+/// How a plain-text column is laid out: `gap` spaces before it, then the cell padded to
+/// `width` (0: not padded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Column {
+    pub gap: usize,
+    pub width: usize,
+    pub align: Align,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Align {
+    #[default]
+    Left,
+    Right,
+}
+
+impl Column {
+    pub const fn left(gap: usize, width: usize) -> Column {
+        Column {
+            gap,
+            width,
+            align: Align::Left,
+        }
+    }
+
+    pub const fn right(gap: usize, width: usize) -> Column {
+        Column {
+            gap,
+            width,
+            align: Align::Right,
+        }
+    }
+}
+
+impl Table {
+    pub fn new(id: &str, title: &str, header: &[&str], note: &str) -> Table {
+        Table {
+            id: id.to_string(),
+            title: title.to_string(),
+            header: header.iter().map(|h| h.to_string()).collect(),
+            note: note.to_string(),
+            ..Table::default()
+        }
+    }
+
+    /// A table for stdout: no id, no note, laid out by `columns`.
+    pub fn text(title: &str, header: Vec<String>, columns: &[Column]) -> Table {
+        Table {
+            title: title.to_string(),
+            header,
+            columns: columns.to_vec(),
+            ..Table::default()
+        }
+    }
+
+    pub fn push(&mut self, row: Vec<String>) {
+        self.rows.push(row);
+    }
+}
+
+/// Plain text: the title line (when there is one), the header, the rows, the note (when there
+/// is one).
+pub fn text(t: &Table) -> String {
+    let mut out = String::new();
+    if !t.title.is_empty() {
+        let _ = writeln!(out, "{}", t.title);
+    }
+    for cells in std::iter::once(&t.header).chain(&t.rows) {
+        for (i, c) in cells.iter().enumerate() {
+            let col = t.columns.get(i).or(t.columns.last()).copied();
+            let col = col.unwrap_or_default();
+            out.extend(std::iter::repeat_n(' ', col.gap));
+            let w = col.width;
+            let _ = match col.align {
+                Align::Left => write!(out, "{c:<w$}"),
+                Align::Right => write!(out, "{c:>w$}"),
+            };
+        }
+        out.push('\n');
+    }
+    if !t.note.is_empty() {
+        let _ = writeln!(out, "{}", t.note);
+    }
+    out
+}
+
+/// Markdown: a `###` heading, the pipe table (`|` in cells escaped), the note, a blank line.
+pub fn markdown(t: &Table) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "### {}\n", t.title);
+    let line = |out: &mut String, cells: &[String]| {
+        let cells: Vec<String> = cells.iter().map(|s| s.replace('|', "\\|")).collect();
+        let _ = writeln!(out, "| {} |", cells.join(" | "));
+    };
+    line(&mut out, &t.header);
+    let _ = writeln!(out, "|{}", "---|".repeat(t.header.len()));
+    for r in &t.rows {
+        line(&mut out, r);
+    }
+    if !t.note.is_empty() {
+        let _ = writeln!(out, "\n{}", t.note);
+    }
+    out.push('\n');
+    out
+}
+
+/// HTML: an `<h3>` with the table's id, the `<table>` (cells escaped), the note as
+/// `<p class="note">`.
+pub fn html(t: &Table) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "<h3 id=\"{}\">{}</h3>", t.id, esc(&t.title));
+    let _ = writeln!(out, "<table>\n<thead><tr>");
+    for h in &t.header {
+        let _ = write!(out, "<th>{}</th>", esc(h));
+    }
+    let _ = writeln!(out, "</tr></thead>\n<tbody>");
+    for r in &t.rows {
+        out.push_str("<tr>");
+        for c in r {
+            let _ = write!(out, "<td>{}</td>", esc(c));
+        }
+        out.push_str("</tr>\n");
+    }
+    out.push_str("</tbody>\n</table>\n");
+    if !t.note.is_empty() {
+        let _ = writeln!(out, "<p class=\"note\">{}</p>", esc(&t.note));
+    }
+    out
+}
+
+/// HTML (and SVG) text escaping.
+pub fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
 
 /// Rates print as percentages, NE in metres.
 fn scale(metric: &str) -> f64 {
@@ -19,6 +180,7 @@ fn label(metric: &str) -> String {
     }
 }
 
+/// `score`'s stdout: what was scored, each metric with its 95% interval, the means by type.
 pub fn score_table(f: &ScoreFile) -> String {
     let m = &f.meta;
     let mut out = String::new();
@@ -39,79 +201,125 @@ pub fn score_table(f: &ScoreFile) -> String {
         m.bad_records_skipped,
         m.missing_trajectories
     );
-    let _ = writeln!(out, "{:<12} {:>8}  {:<18}", "metric", "value", "95% CI");
+    // The interval column is not padded, but its header is (as it always was).
+    let header = vec!["metric".into(), "value".into(), format!("{:<18}", "95% CI")];
+    let columns = [Column::left(0, 12), Column::right(1, 8), Column::left(2, 0)];
+    let mut t = Table::text("", header, &columns);
     for metric in METRICS {
         if let Some(s) = f.aggregate.get(metric) {
             let k = scale(metric);
-            let _ = writeln!(
-                out,
-                "{:<12} {:>8.2}  [{:.2}, {:.2}]",
+            t.push(vec![
                 label(metric),
-                s.mean * k,
-                s.ci95[0] * k,
-                s.ci95[1] * k
-            );
+                format!("{:.2}", s.mean * k),
+                format!("[{:.2}, {:.2}]", s.ci95[0] * k, s.ci95[1] * k),
+            ]);
         }
     }
+    out.push_str(&text(&t));
     let cols: Vec<&str> = METRICS
         .iter()
         .copied()
         .filter(|c| f.aggregate.contains_key(*c))
         .collect();
-    let _ = write!(out, "\n{:<10} {:>8}", "type", "episodes");
-    for c in &cols {
-        let _ = write!(out, " {:>8}", c);
+    let mut header = vec!["type".to_string(), "episodes".to_string()];
+    header.extend(cols.iter().map(|c| c.to_string()));
+    let columns = [Column::left(0, 10), Column::right(1, 8)];
+    let mut t = Table::text("", header, &columns);
+    for (ty, b) in &f.per_type {
+        let mut row = vec![ty.to_string(), b.episodes.to_string()];
+        row.extend(cols.iter().map(|c| {
+            let v = b.means.get(*c).copied().unwrap_or(f64::NAN) * scale(c);
+            format!("{v:.2}")
+        }));
+        t.push(row);
     }
     out.push('\n');
-    for (t, b) in &f.per_type {
-        let _ = write!(out, "{:<10} {:>8}", t, b.episodes);
-        for c in &cols {
-            let v = b.means.get(*c).copied().unwrap_or(f64::NAN) * scale(c);
-            let _ = write!(out, " {:>8.2}", v);
-        }
-        out.push('\n');
-    }
+    out.push_str(&text(&t));
     out
 }
 
-pub fn compare_table(
-    a: &str,
-    b: &str,
-    n: usize,
-    rows: &std::collections::BTreeMap<String, PairedDelta>,
-) -> String {
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "paired comparison on {n} episodes: B = {b} vs A = {a} (delta = B - A)"
-    );
-    let _ = writeln!(
-        out,
-        "{:<12} {:>8} {:>8} {:>8}  {:<20} {:>7} {:>7} {:>10}",
-        "metric", "A", "B", "delta", "95% CI (paired)", "A only", "B only", "McNemar p"
-    );
+/// `compare`'s stdout (and eval's comparisons with the base): B − A per metric, paired.
+pub fn compare_table(a: &str, b: &str, n: usize, rows: &BTreeMap<String, PairedDelta>) -> String {
+    let title = format!("paired comparison on {n} episodes: B = {b} vs A = {a} (delta = B - A)");
+    let header = [
+        "metric",
+        "A",
+        "B",
+        "delta",
+        "95% CI (paired)",
+        "A only",
+        "B only",
+        "McNemar p",
+    ];
+    let columns = [
+        Column::left(0, 12),
+        Column::right(1, 8),
+        Column::right(1, 8),
+        Column::right(1, 8),
+        Column::left(2, 20),
+        Column::right(1, 7),
+        Column::right(1, 7),
+        Column::right(1, 10),
+    ];
+    let header = header.iter().map(|h| h.to_string()).collect();
+    let mut t = Table::text(&title, header, &columns);
+    let opt = |v: Option<usize>| v.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
     for metric in METRICS {
         if let Some(r) = rows.get(metric) {
             let k = scale(metric);
-            let ci = format!("[{:+.2}, {:+.2}]", r.ci95[0] * k, r.ci95[1] * k);
-            let opt = |v: Option<usize>| v.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-            let p = r
-                .mcnemar_p
-                .map(|p| format!("{p:.4}"))
-                .unwrap_or_else(|| "-".into());
-            let _ = writeln!(
-                out,
-                "{:<12} {:>8.2} {:>8.2} {:>+8.2}  {:<20} {:>7} {:>7} {:>10}",
+            t.push(vec![
                 label(metric),
-                r.a * k,
-                r.b * k,
-                r.delta * k,
-                ci,
+                format!("{:.2}", r.a * k),
+                format!("{:.2}", r.b * k),
+                format!("{:+.2}", r.delta * k),
+                format!("[{:+.2}, {:+.2}]", r.ci95[0] * k, r.ci95[1] * k),
                 opt(r.a_only),
                 opt(r.b_only),
-                p
-            );
+                r.mcnemar_p
+                    .map(|p| format!("{p:.4}"))
+                    .unwrap_or_else(|| "-".into()),
+            ]);
         }
     }
-    out
+    text(&t)
+}
+
+/// `eval`'s main tables: one row per method, the mean of each metric in `cols`.
+pub fn main_table(title: &str, rows: &[(String, &ScoreFile)], cols: &[&str]) -> String {
+    let mut header = vec!["method".to_string()];
+    header.extend(cols.iter().map(|c| label(c)));
+    let mut t = Table::text(title, header, &[Column::left(0, 34), Column::right(1, 11)]);
+    for (name, f) in rows {
+        let mut row = vec![name.clone()];
+        row.extend(cols.iter().map(|c| {
+            let v = f.aggregate.get(*c).map_or(f64::NAN, |s| s.mean);
+            format!("{:.2}", v * scale(c))
+        }));
+        t.push(row);
+    }
+    text(&t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn markdown_and_html_escape_cells() {
+        let mut t = Table::new("t", "T", &["a", "b|c"], "");
+        t.push(vec!["<x>".into(), "1".into()]);
+        assert!(markdown(&t).contains("b\\|c"));
+        assert!(html(&t).contains("&lt;x&gt;"));
+    }
+
+    #[test]
+    fn text_pads_by_column_and_repeats_the_last_layout() {
+        let mut t = Table::text(
+            "title",
+            vec!["a".into(), "b".into(), "c".into()],
+            &[Column::left(0, 3), Column::right(2, 4)],
+        );
+        t.push(vec!["x".into(), "1".into(), "22".into()]);
+        assert_eq!(text(&t), "title\na       b     c\nx       1    22\n");
+    }
 }

@@ -1,178 +1,9 @@
-//! The `reproduce` report: one table model rendered as Markdown and as self-contained HTML,
-//! and the figures as inline SVG (no scripts, no external URLs, so it opens offline).
+//! The report's figures as inline SVG text: the residual histogram of Fig. 1 and the
+//! top-down panel of Fig. 3.
 
 use std::fmt::Write as _;
 
-use serde::Serialize;
-
-/// One table of the report, as both renderers see it.
-#[derive(Debug, Clone, Serialize)]
-pub struct Table {
-    /// Anchor id in the HTML and key in report.json.
-    pub id: String,
-    pub title: String,
-    pub header: Vec<String>,
-    pub rows: Vec<Vec<String>>,
-    /// One line under the table (what the numbers are, where they come from).
-    pub note: String,
-}
-
-impl Table {
-    pub fn new(id: &str, title: &str, header: &[&str], note: &str) -> Table {
-        Table {
-            id: id.to_string(),
-            title: title.to_string(),
-            header: header.iter().map(|h| h.to_string()).collect(),
-            rows: Vec::new(),
-            note: note.to_string(),
-        }
-    }
-
-    pub fn push(&mut self, row: Vec<String>) {
-        self.rows.push(row);
-    }
-
-    pub fn markdown(&self) -> String {
-        let mut out = String::new();
-        let cell = |s: &str| s.replace('|', "\\|");
-        let _ = writeln!(
-            out,
-            "| {} |",
-            self.header
-                .iter()
-                .map(|h| cell(h))
-                .collect::<Vec<_>>()
-                .join(" | ")
-        );
-        let _ = writeln!(out, "|{}", "---|".repeat(self.header.len()));
-        for r in &self.rows {
-            let _ = writeln!(
-                out,
-                "| {} |",
-                r.iter().map(|c| cell(c)).collect::<Vec<_>>().join(" | ")
-            );
-        }
-        out
-    }
-
-    fn html(&self) -> String {
-        let mut out = String::new();
-        let _ = writeln!(out, "<table>\n<thead><tr>");
-        for h in &self.header {
-            let _ = write!(out, "<th>{}</th>", esc(h));
-        }
-        let _ = writeln!(out, "</tr></thead>\n<tbody>");
-        for r in &self.rows {
-            out.push_str("<tr>");
-            for c in r {
-                let _ = write!(out, "<td>{}</td>", esc(c));
-            }
-            out.push_str("</tr>\n");
-        }
-        out.push_str("</tbody>\n</table>\n");
-        out
-    }
-}
-
-/// A section of the report: tables, figures (file name + SVG text) and paragraphs.
-#[derive(Debug, Clone, Default)]
-pub struct Section {
-    pub id: String,
-    pub title: String,
-    pub text: Vec<String>,
-    pub tables: Vec<Table>,
-    pub figures: Vec<Figure>,
-}
-
-#[derive(Debug, Clone)]
-pub struct Figure {
-    pub file: String,
-    pub caption: String,
-    pub svg: String,
-}
-
-pub fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
-pub fn markdown(title: &str, header: &[String], sections: &[Section]) -> String {
-    let mut out = format!("# {title}\n\n");
-    for l in header {
-        let _ = writeln!(out, "{l}  ");
-    }
-    for s in sections {
-        let _ = writeln!(out, "\n## {}\n", s.title);
-        for t in &s.text {
-            let _ = writeln!(out, "{t}\n");
-        }
-        for t in &s.tables {
-            let _ = writeln!(out, "### {}\n", t.title);
-            out.push_str(&t.markdown());
-            if !t.note.is_empty() {
-                let _ = writeln!(out, "\n{}", t.note);
-            }
-            out.push('\n');
-        }
-        for f in &s.figures {
-            let _ = writeln!(out, "![{}](figures/{})\n", f.caption, f.file);
-        }
-    }
-    out
-}
-
-const CSS: &str = "body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:2em auto;max-width:1200px;color:#222;padding:0 1em}\
-h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}h3{font-size:1.05em}\
-table{border-collapse:collapse;margin:.5em 0 .3em;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}td{white-space:nowrap}\
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}p.note{font-size:.85em;color:#555;margin-top:.2em}\
-figure{margin:1em 0;display:inline-block;vertical-align:top}figcaption{font-size:.85em;color:#444;max-width:560px}\
-nav a{margin-right:1em}.meta{font-size:.9em;color:#444}";
-
-pub fn html(title: &str, header: &[String], sections: &[Section]) -> String {
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{CSS}</style>\n</head>\n<body>\n<h1>{}</h1>",
-        esc(title),
-        esc(title)
-    );
-    out.push_str("<div class=\"meta\">\n");
-    for l in header {
-        let _ = writeln!(out, "<p>{}</p>", esc(l));
-    }
-    out.push_str("</div>\n<nav>");
-    for s in sections {
-        let _ = write!(out, "<a href=\"#{}\">{}</a>", s.id, esc(&s.title));
-    }
-    out.push_str("</nav>\n");
-    for s in sections {
-        let _ = writeln!(out, "<section id=\"{}\">\n<h2>{}</h2>", s.id, esc(&s.title));
-        for t in &s.text {
-            let _ = writeln!(out, "<p>{}</p>", esc(t));
-        }
-        for t in &s.tables {
-            let _ = writeln!(out, "<h3 id=\"{}\">{}</h3>", t.id, esc(&t.title));
-            out.push_str(&t.html());
-            if !t.note.is_empty() {
-                let _ = writeln!(out, "<p class=\"note\">{}</p>", esc(&t.note));
-            }
-        }
-        for f in &s.figures {
-            let _ = writeln!(
-                out,
-                "<figure id=\"fig-{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>",
-                f.file.trim_end_matches(".svg"),
-                f.svg,
-                esc(&f.caption)
-            );
-        }
-        out.push_str("</section>\n");
-    }
-    out.push_str("</body>\n</html>\n");
-    out
-}
+use crate::table::esc;
 
 /// Histogram of final-to-target residuals (Fig. 1): one series per method, the 20–35 m band shaded.
 pub fn residual_histogram(series: &[(&str, &str, &[usize])], bin_m: f64) -> String {
@@ -259,12 +90,15 @@ pub fn residual_histogram(series: &[(&str, &str, &[usize])], bin_m: f64) -> Stri
     s
 }
 
+/// One object of a Fig. 3 panel: (footprint polygon or box corners, is_target,
+/// is_hard_distractor, is_anchor).
+pub type PanelObject = (Vec<[f64; 2]>, bool, bool, bool);
+
 /// Everything one top-down panel of Fig. 3 draws, in world metres.
 pub struct Panel<'a> {
     pub title: String,
     pub subtitle: String,
-    /// (footprint polygon or box corners, is_target, is_hard_distractor, is_anchor)
-    pub objects: Vec<(Vec<[f64; 2]>, bool, bool, bool)>,
+    pub objects: Vec<PanelObject>,
     pub target_xy: [f64; 2],
     /// Zone: a circle (centre, radius) or rings (contour buffer).
     pub zone_circle: Option<([f64; 2], f64)>,
@@ -275,33 +109,73 @@ pub struct Panel<'a> {
     pub stage1_goal: [f64; 2],
 }
 
-pub fn panel_svg(p: &Panel<'_>) -> String {
-    let (w, h) = (520.0f64, 520.0f64);
-    let mut pts: Vec<[f64; 2]> = vec![p.target_xy, p.g0, p.stage1_goal];
-    pts.extend(p.base.iter().map(|q| [q[0], q[1]]));
-    pts.extend(p.raco.iter().map(|q| [q[0], q[1]]));
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for q in &pts {
-        x0 = x0.min(q[0]);
-        y0 = y0.min(q[1]);
-        x1 = x1.max(q[0]);
-        y1 = y1.max(q[1]);
+/// The panel's square view of the world: `span` metres from (`ox`, `oy`), drawn `k` pixels a
+/// metre below a `top` band of text.
+struct Frame {
+    w: f64,
+    h: f64,
+    top: f64,
+    ox: f64,
+    oy: f64,
+    span: f64,
+    k: f64,
+}
+
+impl Frame {
+    /// The view that holds the target, both goals and both trajectories, with a margin.
+    fn new(p: &Panel<'_>) -> Frame {
+        let (w, h) = (520.0f64, 520.0f64);
+        let mut pts: Vec<[f64; 2]> = vec![p.target_xy, p.g0, p.stage1_goal];
+        pts.extend(p.base.iter().map(|q| [q[0], q[1]]));
+        pts.extend(p.raco.iter().map(|q| [q[0], q[1]]));
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for q in &pts {
+            x0 = x0.min(q[0]);
+            y0 = y0.min(q[1]);
+            x1 = x1.max(q[0]);
+            y1 = y1.max(q[1]);
+        }
+        let pad = 40.0;
+        let span = ((x1 - x0).max(y1 - y0) + 2.0 * pad).max(100.0);
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        Frame {
+            w,
+            h,
+            top: 34.0,
+            ox: cx - span / 2.0,
+            oy: cy - span / 2.0,
+            span,
+            k: (w - 10.0) / span,
+        }
     }
-    let pad = 40.0;
-    let span = ((x1 - x0).max(y1 - y0) + 2.0 * pad).max(100.0);
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let (ox, oy) = (cx - span / 2.0, cy - span / 2.0);
-    let top = 34.0;
-    let k = (w - 10.0) / span;
-    let sx = |x: f64| 5.0 + (x - ox) * k;
-    let sy = |y: f64| top + (h - top - 5.0) - (y - oy) * k * (h - top - 5.0) / (w - 10.0);
-    let inside = |q: &[f64; 2]| q[0] >= ox && q[0] <= ox + span && q[1] >= oy && q[1] <= oy + span;
-    let poly = |ring: &[[f64; 2]]| {
+
+    fn sx(&self, x: f64) -> f64 {
+        5.0 + (x - self.ox) * self.k
+    }
+
+    fn sy(&self, y: f64) -> f64 {
+        let (h, top, w) = (self.h, self.top, self.w);
+        top + (h - top - 5.0) - (y - self.oy) * self.k * (h - top - 5.0) / (w - 10.0)
+    }
+
+    fn inside(&self, q: &[f64; 2]) -> bool {
+        q[0] >= self.ox
+            && q[0] <= self.ox + self.span
+            && q[1] >= self.oy
+            && q[1] <= self.oy + self.span
+    }
+
+    fn points(&self, ring: &[[f64; 2]]) -> String {
         ring.iter()
-            .map(|q| format!("{:.1},{:.1}", sx(q[0]), sy(q[1])))
+            .map(|q| format!("{:.1},{:.1}", self.sx(q[0]), self.sy(q[1])))
             .collect::<Vec<_>>()
             .join(" ")
-    };
+    }
+}
+
+pub fn panel_svg(p: &Panel<'_>) -> String {
+    let f = Frame::new(p);
+    let (w, h, top) = (f.w, f.h, f.top);
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{}\" viewBox=\"0 0 {w} {}\" font-family=\"sans-serif\" font-size=\"10\">\n<rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{}\" fill=\"#fafafa\"/>\n<text x=\"5\" y=\"13\" font-size=\"12\">{}</text>\n<text x=\"5\" y=\"27\" font-size=\"11\">{}</text>\n",
         h + 40.0,
@@ -317,8 +191,20 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
         w - 10.0,
         h - top - 5.0
     );
-    for (ring, target, hard, anchor) in &p.objects {
-        if !ring.iter().any(inside) {
+    objects(&mut s, &f, &p.objects);
+    zone(&mut s, &f, p);
+    flights(&mut s, &f, p);
+    markers(&mut s, &f, p);
+    s.push_str("</g>\n");
+    legend(&mut s, &f);
+    s.push_str("</svg>");
+    s
+}
+
+/// The objects in view: target green, hard distractors red, anchors with a thick blue outline.
+fn objects(s: &mut String, f: &Frame, objects: &[PanelObject]) {
+    for (ring, target, hard, anchor) in objects {
+        if !ring.iter().any(|q| f.inside(q)) {
             continue;
         }
         let (fill, stroke) = match (target, hard, anchor) {
@@ -336,32 +222,40 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
         let _ = writeln!(
             s,
             "<polygon points=\"{}\" fill=\"{fill}\" stroke=\"{stroke}\" stroke-width=\"{sw}\" fill-opacity=\"0.8\"/>",
-            poly(ring)
+            f.points(ring)
         );
     }
+}
+
+/// The zone, dashed green: a circle or the contour and its buffer rings.
+fn zone(s: &mut String, f: &Frame, p: &Panel<'_>) {
     if let Some((c, r)) = p.zone_circle {
         let _ = writeln!(
             s,
             "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{:.1}\" fill=\"none\" stroke=\"#2ca02c\" stroke-dasharray=\"4 3\" stroke-width=\"1.5\"/>",
-            sx(c[0]),
-            sy(c[1]),
-            r * k
+            f.sx(c[0]),
+            f.sy(c[1]),
+            r * f.k
         );
     }
     for ring in &p.zone_rings {
         let _ = writeln!(
             s,
             "<polygon points=\"{}\" fill=\"none\" stroke=\"#2ca02c\" stroke-dasharray=\"4 3\" stroke-width=\"1.5\"/>",
-            poly(ring)
+            f.points(ring)
         );
     }
+}
+
+/// Both trajectories (base grey dashed, RACO red), each with a dot at its end.
+fn flights(s: &mut String, f: &Frame, p: &Panel<'_>) {
     for (traj, color, width, dash) in [
         (p.base, "#7f7f7f", 4.0, " stroke-dasharray=\"6 3\""),
         (p.raco, "#d62728", 1.8, ""),
     ] {
         let line = traj
             .iter()
-            .map(|q| format!("{:.1},{:.1}", sx(q[0]), sy(q[1])))
+            .map(|q| format!("{:.1},{:.1}", f.sx(q[0]), f.sy(q[1])))
             .collect::<Vec<_>>()
             .join(" ");
         let _ = writeln!(
@@ -372,13 +266,17 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
             let _ = writeln!(
                 s,
                 "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"4\" fill=\"{color}\"/>",
-                sx(e[0]),
-                sy(e[1])
+                f.sx(e[0]),
+                f.sy(e[1])
             );
         }
     }
+}
+
+/// The start, the coarse goal g0 and the stage-1 goal (crosses), the target (a ring).
+fn markers(s: &mut String, f: &Frame, p: &Panel<'_>) {
     let cross = |s: &mut String, q: [f64; 2], color: &str| {
-        let (x, y) = (sx(q[0]), sy(q[1]));
+        let (x, y) = (f.sx(q[0]), f.sy(q[1]));
         let _ = writeln!(
             s,
             "<path d=\"M{:.1},{:.1}L{:.1},{:.1}M{:.1},{:.1}L{:.1},{:.1}\" stroke=\"{color}\" stroke-width=\"2.5\"/>",
@@ -396,21 +294,25 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
         let _ = writeln!(
             s,
             "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"8\" height=\"8\" fill=\"#000\"/><text x=\"{:.1}\" y=\"{:.1}\">start</text>",
-            sx(q[0]) - 4.0,
-            sy(q[1]) - 4.0,
-            sx(q[0]) + 6.0,
-            sy(q[1]) - 6.0
+            f.sx(q[0]) - 4.0,
+            f.sy(q[1]) - 4.0,
+            f.sx(q[0]) + 6.0,
+            f.sy(q[1]) - 6.0
         );
     }
-    cross(&mut s, p.g0, "#ff7f0e");
-    cross(&mut s, p.stage1_goal, "#9467bd");
+    cross(s, p.g0, "#ff7f0e");
+    cross(s, p.stage1_goal, "#9467bd");
     let _ = writeln!(
         s,
         "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"5\" fill=\"none\" stroke=\"#145214\" stroke-width=\"2\"/>",
-        sx(p.target_xy[0]),
-        sy(p.target_xy[1])
+        f.sx(p.target_xy[0]),
+        f.sy(p.target_xy[1])
     );
-    s.push_str("</g>\n");
+}
+
+/// The legend under the panel and its scale.
+fn legend(s: &mut String, f: &Frame) {
+    let (w, h) = (f.w, f.h);
     let legend = [
         ("#2ca02c", "target (zone dashed)"),
         ("#f4a3a3", "hard distractor"),
@@ -435,23 +337,13 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
         "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{:.0} m across</text>",
         w - 5.0,
         h + 36.0,
-        span
+        f.span
     );
-    s.push_str("</svg>");
-    s
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn markdown_and_html_escape_cells() {
-        let mut t = Table::new("t", "T", &["a", "b|c"], "");
-        t.push(vec!["<x>".into(), "1".into()]);
-        assert!(t.markdown().contains("b\\|c"));
-        assert!(t.html().contains("&lt;x&gt;"));
-    }
 
     #[test]
     fn histogram_has_band_and_bars() {

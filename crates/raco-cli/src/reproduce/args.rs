@@ -1,0 +1,50 @@
+//! `reproduce`'s options and the fixed plan of its runs: the splits of the main results and of
+//! the ablations, and the map perturbations of Table S4.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use lguvi_core::model::Split;
+use lguvi_core::stats::Bootstrap;
+
+use crate::eval::RuntimeArgs;
+
+pub const MAIN_SPLITS: [Split; 3] = [Split::ValSeen, Split::ValUnseen, Split::TestUnseen];
+pub const ABLATION_SPLITS: [Split; 2] = [Split::ValSeen, Split::ValUnseen];
+/// (spec for `Perturbation::parse`, row name in Table S4).
+pub const PERTURBATIONS: [(&str, &str); 7] = [
+    ("delete=0.1", "Delete 10%"),
+    ("delete=0.2", "Delete 20%"),
+    ("delete=0.3", "Delete 30%"),
+    ("position=5", "Position noise 5 m"),
+    ("position=10", "Position noise 10 m"),
+    ("category=0.1", "Category noise 10%"),
+    ("category=0.2", "Category noise 20%"),
+];
+
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    #[command(flatten)]
+    pub rt: RuntimeArgs,
+    /// Output folder: report.md, report.json, report.html, figures/, cache/.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
+    pub bootstrap: usize,
+    #[arg(long, default_value_t = 0)]
+    pub bootstrap_seed: u64,
+    /// Recompute every run (the cache is rewritten).
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
+impl ReproduceArgs {
+    /// The paired bootstrap of every interval in the report.
+    pub fn boot(&self) -> Bootstrap {
+        Bootstrap {
+            samples: self.bootstrap.max(1),
+            seed: self.bootstrap_seed,
+        }
+    }
+}

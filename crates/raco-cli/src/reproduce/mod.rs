@@ -1,0 +1,196 @@
+//! `raco-cli reproduce`: every table and figure of the paper in one run, on the same episodes
+//! and seeds, as `OUT/report.{md,json,html}` and `OUT/figures/*.svg`.
+//!
+//! Each finished (split, variant, map perturbation) run is cached in `OUT/cache/<key>.json`
+//! (its scored episodes, trigger rates, and the decisions Fig. 3 draws); the key hashes
+//! everything the run depends on, so a rerun reuses it and writes byte-identical reports. The
+//! reports hold no measured time: the runs' compute time (from the cache when cached) and the
+//! wall time of this invocation go to stderr and `OUT/timing.json`, so two fresh runs write
+//! byte-identical reports.
+//!
+//! The modules: `args` (options and the plan of runs), `cache` (the run cache), `tables` (one
+//! function per paper table), `figures` (Figs. 1 and 3), `cells` (how a number is written in a
+//! cell), `svg` (the figures' drawing), `report` (the sections rendered and written); the table
+//! model and its renderers are `crate::table`.
+
+pub mod args;
+mod cache;
+mod cells;
+mod figures;
+mod report;
+mod svg;
+mod tables;
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+
+use lguvi_core::metrics::Association;
+use lguvi_core::model::Split;
+use lguvi_core::source::write_atomic;
+use lguvi_core::trajectories::teacher;
+use raco_runtime::runner::Variant;
+
+pub use args::ReproduceArgs;
+use args::{ABLATION_SPLITS, MAIN_SPLITS, PERTURBATIONS};
+use cache::{RunCache, bundle_sha};
+use report::Section;
+use tables::Reference;
+
+use crate::eval::{random_trajectories, setup};
+
+pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
+    crate::paths::check_reproduce(a)?;
+    let t_start = Instant::now();
+    if a.rt.perturb != "none" {
+        bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
+    }
+    log::info!("[1/5] setup: dataset, world, backbone, bundle");
+    let s = setup(&a.rt)?;
+    if s.models.is_none() {
+        bail!(
+            "reproduce needs a model bundle (--bundle DIR, or models/embedded in the current directory)"
+        );
+    }
+    for sp in MAIN_SPLITS {
+        // reproduce needs val_seen, val_unseen and test_unseen, each with episodes.
+        crate::data::split_episodes(&s.ds, sp, &a.rt.data)?;
+    }
+    let dir = a.out.join("cache");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(a.out.join("figures"))
+        .with_context(|| format!("cannot create {}", a.out.join("figures").display()))?;
+    let mut c = RunCache::new(a, s, dir);
+    run_all(&mut c)?;
+    log::info!("[5/5] tables, figures, report");
+    let mut reference = BTreeMap::new();
+    for sp in MAIN_SPLITS {
+        let eps = &c.s.ds.splits[&sp].episodes;
+        let random = random_trajectories(&c.s, sp, 0);
+        let r = c.score(sp, &random, "random", Association::Claim)?;
+        let t = c.score(sp, &teacher(eps), "teacher", Association::Claim)?;
+        reference.insert(sp, (r, t));
+    }
+    let sections = sections(&c, &reference)?;
+    let header = header(&c);
+    let n_figures = report::write(&a.out, &header, &sections, meta(&c), &c.s.ds.data_hash)?;
+
+    let compute_s: f64 = c.runs.values().map(|r| r.seconds).sum();
+    let wall = t_start.elapsed().as_secs_f64();
+    let timing = serde_json::json!({"wall_seconds": wall, "compute_seconds": compute_s, "runs": c.runs.len(), "cached": c.hits, "computed": c.computed});
+    let tp = a.out.join("timing.json");
+    write_atomic(&tp, timing.to_string().as_bytes())
+        .with_context(|| format!("cannot write {}", tp.display()))?;
+    outln!(
+        "wrote {}, report.json, report.html and {n_figures} figures to {}",
+        a.out.join("report.md").display(),
+        a.out.display()
+    )?;
+    log::info!(
+        "reproduce: {} runs ({} cached, {} computed), total time {wall:.2} s",
+        c.runs.len(),
+        c.hits,
+        c.computed
+    );
+    Ok(())
+}
+
+/// Every run the report needs, in the order the log announces them.
+fn run_all(c: &mut RunCache<'_>) -> anyhow::Result<()> {
+    log::info!("[2/5] main results and inspection diagnostics (Tables 2, 3, S5)");
+    for sp in MAIN_SPLITS {
+        c.run(sp, Variant::Base, "none")?;
+        c.run(sp, Variant::Full, "none")?;
+    }
+    log::info!("[3/5] module and terminal ablations (Table 5, S2)");
+    let ablation = [
+        Variant::PreOnly,
+        Variant::BoundaryOnly,
+        Variant::PreBoundary,
+        Variant::FullNoTypeFilter,
+        Variant::ActionLen21,
+        Variant::Fixed5m,
+    ];
+    for sp in ABLATION_SPLITS {
+        for v in ablation {
+            c.run(sp, v, "none")?;
+        }
+    }
+    log::info!("[4/5] map-aware heuristics (S3) and map perturbations (S4)");
+    for v in [Variant::NearestType, Variant::NearestTypeGeometryTerminal] {
+        c.run(Split::TestUnseen, v, "none")?;
+    }
+    for (p, _) in PERTURBATIONS {
+        c.run(Split::ValUnseen, Variant::Full, p)?;
+    }
+    Ok(())
+}
+
+/// The report's sections, in the paper's order.
+fn sections(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Vec<Section>> {
+    let cfg = crate::commands::build_config(&c.a.rt.build);
+    Ok(vec![
+        tables::table1(c, &cfg)?,
+        tables::table2(c, reference)?,
+        tables::table3(c)?,
+        tables::table5(c)?,
+        tables::table_s2(c)?,
+        tables::table_s3(c)?,
+        tables::table_s4(c)?,
+        tables::table_s5(c)?,
+        figures::fig1(c),
+        figures::fig3(c, &cfg)?,
+    ])
+}
+
+/// The lines under the report's title: what made it, the seeds, the runs.
+fn header(c: &RunCache<'_>) -> Vec<String> {
+    let (a, s) = (c.a, &c.s);
+    let bundle_sha = bundle_sha(s);
+    vec![
+        format!(
+            "Generated by `raco-cli reproduce` {} on {} (data hash {}), backbone {}, {} (manifest sha256 {}), profile hett_2d.",
+            env!("CARGO_PKG_VERSION"),
+            s.ds.source,
+            &s.ds.data_hash,
+            s.backbone_label,
+            s.bundle_note,
+            &bundle_sha[..16.min(bundle_sha.len())]
+        ),
+        format!(
+            "Seeds: simulated backbone {}, map perturbations {}, random flights 0, candidate pool {}; paired bootstrap of {} resamples (seed {}); every Δ is paired on the same episodes, with its 95% interval.",
+            a.rt.sim_seed,
+            a.rt.perturb_seed,
+            a.rt.build.pool_seed,
+            a.bootstrap.max(1),
+            a.bootstrap_seed
+        ),
+        // No time here: a measured figure would make two fresh runs differ (timing.json has it).
+        format!(
+            "Runs: {} (split × variant × map perturbation); their compute time and this invocation's wall time are in timing.json and on stderr, not in the reports, which are byte-identical across runs.",
+            c.runs.len()
+        ),
+    ]
+}
+
+/// report.json's `meta`.
+fn meta(c: &RunCache<'_>) -> serde_json::Value {
+    let (a, s) = (c.a, &c.s);
+    serde_json::json!({
+        "tool": "raco-cli",
+        "version": env!("CARGO_PKG_VERSION"),
+        "data": s.ds.source,
+        "data_hash": s.ds.data_hash,
+        "backbone": s.backbone_label,
+        "sim_seed": a.rt.sim_seed,
+        "perturb_seed": a.rt.perturb_seed,
+        "bundle": s.bundle_note,
+        "bundle_manifest_sha256": bundle_sha(s),
+        "bundle_provenance": s.models.as_ref().map(|m| m.bundle.provenance().clone()),
+        "thresholds": s.models.as_ref().map(|m| m.thresholds),
+        "bootstrap": a.boot(),
+        "profile": "hett_2d",
+        "runs": c.runs.len(),
+    })
+}
