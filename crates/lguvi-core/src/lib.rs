@@ -8,6 +8,7 @@
 //!   with per-record errors naming file, record and field.
 //! - [`synth`]: the embedded synthetic dataset, written in exactly the real layout.
 //! - [`geometry`] + [`lguvi`]: candidate pools, hard distractors, type-aware inspection zones.
+//! - [`hash`]: sha256 as hex, the one hash helper of the workspace.
 //! - [`trajectories`] + [`metrics`] + [`score`]: scoring any method's trajectories under a
 //!   named profile; [`stats`]: bootstrap intervals and paired comparisons; [`summary`]: Table 1.
 //!
@@ -17,6 +18,7 @@
 #[doc(hidden)]
 pub mod fuzzing;
 pub mod geometry;
+pub mod hash;
 pub mod jsonscan;
 pub mod lguvi;
 pub mod loader;

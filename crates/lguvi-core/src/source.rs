@@ -181,11 +181,10 @@ pub fn read_input(path: &Path, kind: InputKind) -> std::io::Result<Vec<u8>> {
 
 /// sha256 of an input file of `kind`, read in 1 MB pieces (a model is never held whole).
 pub fn sha256_input(path: &Path, kind: InputKind) -> std::io::Result<String> {
-    use sha2::Digest as _;
     use std::io::Read as _;
     let (mut f, _) = open_input(path, kind)?;
     let limit = kind.limit_bytes()?;
-    let mut h = sha2::Sha256::new();
+    let mut h = crate::hash::Sha256Hex::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut total = 0u64;
     loop {
@@ -199,7 +198,7 @@ pub fn sha256_input(path: &Path, kind: InputKind) -> std::io::Result<String> {
         }
         h.update(&buf[..n]);
     }
-    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(h.finish())
 }
 
 /// Files under a directory.

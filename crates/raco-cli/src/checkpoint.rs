@@ -21,8 +21,8 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
+use lguvi_core::hash::sha256_hex;
 use lguvi_core::model::{EpisodeId, Split};
 use raco_runtime::backbone::{Backbone, BackboneRecord, Recorder};
 use raco_runtime::eval::run_episodes;
@@ -58,13 +58,6 @@ pub struct Pair {
     pub base: Vec<(EpisodeId, EpisodeRun)>,
     pub variant: Vec<(EpisodeId, EpisodeRun)>,
     pub backbone: Vec<BackboneRecord>,
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
 }
 
 fn settings(

@@ -19,7 +19,7 @@ use lguvi_core::trajectories::{load_trajectories_from, teacher};
 
 use crate::episodes::{RowsFormat, SelectArgs};
 use crate::paths::Plan;
-use crate::provenance::{provenance, sha256_hex, stamp};
+use crate::provenance::{provenance, stamp};
 use crate::{BuildArgs, DataArgs, Format, data, table};
 
 pub fn build_config(b: &BuildArgs) -> BuildConfig {
@@ -464,7 +464,7 @@ pub fn compare(c: &CompareArgs) -> anyhow::Result<()> {
     };
     let rows = paired(&a.episodes, &b.episodes, boot);
     // The data of a comparison are the two result files.
-    let data_hash = sha256_hex(&[&bytes_a, &bytes_b]);
+    let data_hash = lguvi_core::hash::sha256_hex_parts(&[&bytes_a, &bytes_b]);
     let v = serde_json::json!({
             "meta": {"tool": "raco-cli", "version": env!("CARGO_PKG_VERSION"), "a": c.a.display().to_string(),
                      "b": c.b.display().to_string(), "a_method": a.meta.method, "b_method": b.meta.method,

@@ -23,7 +23,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use clap::{ArgAction, ArgMatches, Command};
 use lguvi_core::model::one_line;
-use sha2::{Digest, Sha256};
 
 /// Options that never change a result: where it is written, in which format, whether the
 /// cache is reused. They appear in `--show-config` but not in the config hash.
@@ -363,10 +362,7 @@ impl Effective {
 
     /// sha256 (hex) of the canonical configuration without the [`NOT_HASHED`] options.
     pub fn hash(&self) -> String {
-        Sha256::digest(self.render(true).as_bytes())
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect()
+        lguvi_core::hash::sha256_hex(self.render(true).as_bytes())
     }
 
     /// The seeds of the run: every `*-seed` option.

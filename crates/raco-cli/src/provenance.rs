@@ -17,7 +17,6 @@ use std::collections::BTreeMap;
 use std::sync::OnceLock;
 
 use serde::Serialize;
-use sha2::{Digest, Sha256};
 
 /// The commit the binary was built from, or `unknown`.
 pub const GIT_REVISION: &str = env!("RACO_GIT_REVISION");
@@ -92,17 +91,6 @@ pub fn jsonl_header(p: &Provenance) -> serde_json::Result<Vec<u8>> {
     Ok(line)
 }
 
-/// sha256 (hex) of the given byte strings, each length-prefixed so that the split between
-/// them counts.
-pub fn sha256_hex(parts: &[&[u8]]) -> String {
-    let mut h = Sha256::new();
-    for p in parts {
-        h.update((p.len() as u64).to_le_bytes());
-        h.update(p);
-    }
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,6 +106,5 @@ mod tests {
         assert!(v.contains("\"data_hash\":\"abc\"") && v.contains("\"random_seed\":0"));
         assert!(v.ends_with(",\"meta\":1}"), "{v}");
         assert!(!GIT_REVISION.is_empty());
-        assert_ne!(sha256_hex(&[b"ab", b"c"]), sha256_hex(&[b"a", b"bc"]));
     }
 }

@@ -36,9 +36,9 @@
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
+use lguvi_core::hash::sha256_hex;
 use lguvi_core::model::one_line;
 use serde_json::{Map, Value};
-use sha2::{Digest, Sha256};
 
 use crate::onnx::{ModelKind, ModelPool, OrtError, PoolModel};
 
@@ -57,15 +57,7 @@ pub const FEATURES_TAG: &str = "raco-features/1";
 /// ```
 pub fn schema_hash(features: &[&str]) -> String {
     let text = format!("{FEATURES_TAG}\n{}", features.join("\n"));
-    hex(&Sha256::digest(text.as_bytes()))[..16].to_string()
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
+    sha256_hex(text.as_bytes())[..16].to_string()
 }
 
 /// A model the runtime needs from a bundle, with the feature order its code produces.

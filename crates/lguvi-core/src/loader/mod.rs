@@ -17,7 +17,6 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 
 use serde::de::{self, Deserializer, Visitor};
-use sha2::{Digest, Sha256};
 
 use crate::model::{Dataset, RecordIssue, Split};
 use crate::source::{FileSource, paths};
@@ -190,19 +189,13 @@ fn read(src: &dyn FileSource, rel: &'static str) -> Result<Option<FileData>, Loa
 
 /// sha256 over each file's relative path, a 0 byte and its contents, in read order.
 fn hash_files(files: &[&FileData]) -> String {
-    let mut h = Sha256::new();
+    let mut h = crate::hash::Sha256Hex::new();
     for f in files {
         h.update(f.rel.as_bytes());
-        h.update([0u8]);
+        h.update(&[0u8]);
         h.update(&f.bytes);
     }
-    let digest = h.finalize();
-    let mut s = String::with_capacity(64);
-    for b in digest {
-        use std::fmt::Write;
-        let _ = write!(s, "{b:02x}");
-    }
-    s
+    h.finish()
 }
 
 /// Applies the policy to one issue: keep it (Skip) or make it the error (Refuse).

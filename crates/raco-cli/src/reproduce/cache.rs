@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
+use lguvi_core::hash::sha256_hex;
 use lguvi_core::metrics::{Association, EpisodeMetrics, Profile};
 use lguvi_core::model::{EpisodeId, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
@@ -73,13 +73,6 @@ pub struct RunCache<'a> {
     pub hits: usize,
     pub computed: usize,
     pub runs: BTreeMap<(Split, &'static str, &'static str), CachedRun>,
-}
-
-fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
 }
 
 /// sha256 of the bundle's manifest, `none` without one.
