@@ -344,12 +344,119 @@ pub fn score_episode(
     }
 }
 
-/// The metric columns every table and comparison uses, in order.
-pub const METRICS: [&str; 8] = ["NE", "SR", "OSR", "SPL", "Zone-SR", "OSA", "ISR", "FVR"];
+/// How a metric is shown: a rate in [0, 1] as a percentage (×100), or metres as they are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scale {
+    Percent,
+    Metres,
+}
 
-/// Whether a metric is a per-episode 0/1 indicator (McNemar applies).
+impl Scale {
+    /// What a value is multiplied by to be shown.
+    pub const fn factor(self) -> f64 {
+        match self {
+            Scale::Percent => 100.0,
+            Scale::Metres => 1.0,
+        }
+    }
+
+    pub const fn unit(self) -> &'static str {
+        match self {
+            Scale::Percent => "%",
+            Scale::Metres => "m",
+        }
+    }
+}
+
+/// Which way a metric improves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    HigherIsBetter,
+    LowerIsBetter,
+}
+
+/// One metric of the vocabulary: its name (the key in every result file), how it is shown,
+/// which way it improves, and whether it is a per-episode 0/1 indicator (McNemar applies).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Metric {
+    pub name: &'static str,
+    pub scale: Scale,
+    pub direction: Direction,
+    pub binary: bool,
+}
+
+impl Metric {
+    const fn new(name: &'static str, scale: Scale, direction: Direction, binary: bool) -> Metric {
+        Metric {
+            name,
+            scale,
+            direction,
+            binary,
+        }
+    }
+
+    /// The metric called `name`, if it is one.
+    pub fn by_name(name: &str) -> Option<&'static Metric> {
+        ALL_METRICS.iter().find(|m| m.name == name)
+    }
+
+    pub const fn unit(&self) -> &'static str {
+        self.scale.unit()
+    }
+
+    /// `value` as shown: ×100 for a rate, metres as they are.
+    pub fn shown(&self, value: f64) -> f64 {
+        value * self.scale.factor()
+    }
+
+    /// The name with its unit: `NE (m)`, `SR (%)`.
+    pub fn label(&self) -> String {
+        format!("{} ({})", self.name, self.unit())
+    }
+
+    /// The name with the arrow of its better direction: `NE↓`, `SR↑`.
+    pub fn arrow(&self) -> String {
+        let a = match self.direction {
+            Direction::HigherIsBetter => "↑",
+            Direction::LowerIsBetter => "↓",
+        };
+        format!("{}{a}", self.name)
+    }
+}
+
+pub const NE: Metric = Metric::new("NE", Scale::Metres, Direction::LowerIsBetter, false);
+pub const SR: Metric = Metric::new("SR", Scale::Percent, Direction::HigherIsBetter, true);
+pub const OSR: Metric = Metric::new("OSR", Scale::Percent, Direction::HigherIsBetter, true);
+pub const SPL: Metric = Metric::new("SPL", Scale::Percent, Direction::HigherIsBetter, false);
+pub const ZONE_SR: Metric = Metric::new("Zone-SR", Scale::Percent, Direction::HigherIsBetter, true);
+pub const OSA: Metric = Metric::new("OSA", Scale::Percent, Direction::HigherIsBetter, true);
+pub const ISR: Metric = Metric::new("ISR", Scale::Percent, Direction::HigherIsBetter, true);
+pub const FVR: Metric = Metric::new("FVR", Scale::Percent, Direction::LowerIsBetter, true);
+
+/// Every metric, in the order of every table and comparison: navigation, then inspection.
+pub const ALL_METRICS: [Metric; 8] = [NE, SR, OSR, SPL, ZONE_SR, OSA, ISR, FVR];
+
+/// The names of [`ALL_METRICS`], in order (the keys of result files).
+pub const METRICS: [&str; 8] = {
+    let mut names = [""; 8];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = ALL_METRICS[i].name;
+        i += 1;
+    }
+    names
+};
+
+/// How a metric named `name` is shown (×100 for a rate; a name outside the vocabulary as a
+/// rate).
+pub fn shown(name: &str, value: f64) -> f64 {
+    Metric::by_name(name).map_or(value * Scale::Percent.factor(), |m| m.shown(value))
+}
+
+/// Whether a metric is a per-episode 0/1 indicator (McNemar applies); a name outside the
+/// vocabulary counts as one.
 pub fn is_binary(metric: &str) -> bool {
-    !matches!(metric, "NE" | "SPL")
+    Metric::by_name(metric).is_none_or(|m| m.binary)
 }
 
 /// The per-episode value of a metric column, `None` when the profile does not define it.
@@ -371,6 +478,24 @@ pub fn value(m: &EpisodeMetrics, metric: &str) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vocabulary_shows_ne_in_metres_and_rates_in_percent() {
+        assert_eq!(
+            METRICS,
+            ["NE", "SR", "OSR", "SPL", "Zone-SR", "OSA", "ISR", "FVR"]
+        );
+        assert_eq!(NE.label(), "NE (m)");
+        assert_eq!(ZONE_SR.label(), "Zone-SR (%)");
+        assert_eq!(shown("NE", 7.5), 7.5);
+        assert_eq!(shown("SPL", 0.25), 25.0);
+        assert_eq!(
+            [NE.arrow(), FVR.arrow(), SR.arrow()],
+            ["NE↓", "FVR↓", "SR↑"]
+        );
+        let binary: Vec<&str> = METRICS.into_iter().filter(|m| is_binary(m)).collect();
+        assert_eq!(binary, ["SR", "OSR", "Zone-SR", "OSA", "ISR", "FVR"]);
+    }
     use crate::lguvi::{BuildConfig, PreparedScene, build_record};
     use crate::model::{Episode, Pose, Scene, SceneObject, Split};
 

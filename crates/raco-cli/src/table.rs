@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use lguvi_core::metrics::METRICS;
+use lguvi_core::metrics::{ALL_METRICS, METRICS, Metric, shown};
 use lguvi_core::score::ScoreFile;
 use lguvi_core::stats::PairedDelta;
 
@@ -167,17 +167,9 @@ pub fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-/// Rates print as percentages, NE in metres.
-fn scale(metric: &str) -> f64 {
-    if metric == "NE" { 1.0 } else { 100.0 }
-}
-
+/// A metric column's header: `NE (m)`, `SR (%)` (a name outside the vocabulary as a rate).
 fn label(metric: &str) -> String {
-    if metric == "NE" {
-        "NE (m)".into()
-    } else {
-        format!("{metric} (%)")
-    }
+    Metric::by_name(metric).map_or_else(|| format!("{metric} (%)"), Metric::label)
 }
 
 /// `score`'s stdout: what was scored, each metric with its 95% interval, the means by type.
@@ -205,13 +197,12 @@ pub fn score_table(f: &ScoreFile) -> String {
     let header = vec!["metric".into(), "value".into(), format!("{:<18}", "95% CI")];
     let columns = [Column::left(0, 12), Column::right(1, 8), Column::left(2, 0)];
     let mut t = Table::text("", header, &columns);
-    for metric in METRICS {
-        if let Some(s) = f.aggregate.get(metric) {
-            let k = scale(metric);
+    for m in ALL_METRICS {
+        if let Some(s) = f.aggregate.get(m.name) {
             t.push(vec![
-                label(metric),
-                format!("{:.2}", s.mean * k),
-                format!("[{:.2}, {:.2}]", s.ci95[0] * k, s.ci95[1] * k),
+                m.label(),
+                format!("{:.2}", m.shown(s.mean)),
+                format!("[{:.2}, {:.2}]", m.shown(s.ci95[0]), m.shown(s.ci95[1])),
             ]);
         }
     }
@@ -228,8 +219,8 @@ pub fn score_table(f: &ScoreFile) -> String {
     for (ty, b) in &f.per_type {
         let mut row = vec![ty.to_string(), b.episodes.to_string()];
         row.extend(cols.iter().map(|c| {
-            let v = b.means.get(*c).copied().unwrap_or(f64::NAN) * scale(c);
-            format!("{v:.2}")
+            let v = b.means.get(*c).copied().unwrap_or(f64::NAN);
+            format!("{:.2}", shown(c, v))
         }));
         t.push(row);
     }
@@ -264,15 +255,14 @@ pub fn compare_table(a: &str, b: &str, n: usize, rows: &BTreeMap<String, PairedD
     let header = header.iter().map(|h| h.to_string()).collect();
     let mut t = Table::text(&title, header, &columns);
     let opt = |v: Option<usize>| v.map(|x| x.to_string()).unwrap_or_else(|| "-".into());
-    for metric in METRICS {
-        if let Some(r) = rows.get(metric) {
-            let k = scale(metric);
+    for m in ALL_METRICS {
+        if let Some(r) = rows.get(m.name) {
             t.push(vec![
-                label(metric),
-                format!("{:.2}", r.a * k),
-                format!("{:.2}", r.b * k),
-                format!("{:+.2}", r.delta * k),
-                format!("[{:+.2}, {:+.2}]", r.ci95[0] * k, r.ci95[1] * k),
+                m.label(),
+                format!("{:.2}", m.shown(r.a)),
+                format!("{:.2}", m.shown(r.b)),
+                format!("{:+.2}", m.shown(r.delta)),
+                format!("[{:+.2}, {:+.2}]", m.shown(r.ci95[0]), m.shown(r.ci95[1])),
                 opt(r.a_only),
                 opt(r.b_only),
                 r.mcnemar_p
@@ -293,7 +283,7 @@ pub fn main_table(title: &str, rows: &[(String, &ScoreFile)], cols: &[&str]) -> 
         let mut row = vec![name.clone()];
         row.extend(cols.iter().map(|c| {
             let v = f.aggregate.get(*c).map_or(f64::NAN, |s| s.mean);
-            format!("{:.2}", v * scale(c))
+            format!("{:.2}", shown(c, v))
         }));
         t.push(row);
     }

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 use lguvi_core::lguvi::{BuildConfig, build_split};
-use lguvi_core::metrics::METRICS;
+use lguvi_core::metrics::{ALL_METRICS, FVR, ISR, Metric, NE, OSR, SPL, SR, ZONE_SR};
 use lguvi_core::model::{ObjectType, Split};
 use lguvi_core::score::ScoreFile;
 use lguvi_core::stats::{PairedDelta, paired};
@@ -14,7 +14,7 @@ use raco_runtime::runner::Variant;
 
 use super::args::{ABLATION_SPLITS, MAIN_SPLITS, PERTURBATIONS};
 use super::cache::RunCache;
-use super::cells::{arrow, delta, pct, val};
+use super::cells::{delta, pct, val};
 use super::report::Section;
 use crate::table::Table;
 
@@ -57,8 +57,8 @@ pub fn table1(c: &RunCache<'_>, cfg: &BuildConfig) -> anyhow::Result<Section> {
 pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section> {
     let mut head = vec!["Model".to_string()];
     for sp in MAIN_SPLITS {
-        for m in &METRICS[..4] {
-            head.push(format!("{sp} {}", arrow(m)));
+        for m in &ALL_METRICS[..4] {
+            head.push(format!("{sp} {}", m.arrow()));
         }
     }
     let head_ref: Vec<&str> = head.iter().map(String::as_str).collect();
@@ -82,14 +82,14 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
                 2 => &c.get(sp, Variant::Base, "none")?.score,
                 _ => &c.get(sp, Variant::Full, "none")?.score,
             };
-            for m in &METRICS[..4] {
+            for m in &ALL_METRICS[..4] {
                 row.push(val(f, m));
             }
         }
         t2.push(row);
     }
     let mut dh = vec!["Split".to_string()];
-    dh.extend(METRICS.iter().map(|m| format!("Δ{m}")));
+    dh.extend(ALL_METRICS.iter().map(|m| format!("Δ{}", m.name)));
     let dh_ref: Vec<&str> = dh.iter().map(String::as_str).collect();
     let mut t2d = Table::new(
         "main_deltas",
@@ -100,7 +100,7 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
     for sp in MAIN_SPLITS {
         let d = c.pair(sp, Variant::Full);
         let mut row = vec![sp.to_string()];
-        row.extend(METRICS.iter().map(|m| delta(&d, m)));
+        row.extend(ALL_METRICS.iter().map(|m| delta(&d, m)));
         t2d.push(row);
     }
     Ok(section("main", "Main results (Table 2)", vec![t2, t2d]))
@@ -138,9 +138,9 @@ pub fn table3(c: &RunCache<'_>) -> anyhow::Result<Section> {
             let r = c.get(sp, v, "none")?;
             let f = if k == 2 { &r.score_rule } else { &r.score };
             let mut row = vec![sp.to_string(), name.to_string()];
-            row.extend(METRICS[4..].iter().map(|m| val(f, m)));
+            row.extend(ALL_METRICS[4..].iter().map(|m| val(f, m)));
             row.extend(
-                METRICS[4..]
+                ALL_METRICS[4..]
                     .iter()
                     .map(|m| deltas.map_or_else(String::new, |d| delta(d, m))),
             );
@@ -185,11 +185,11 @@ pub const HEURISTICS: [(&str, Variant); 4] = [
 
 /// Table 5: the module ablation, and its paired differences to RACO-Base.
 pub fn table5(c: &RunCache<'_>) -> anyhow::Result<Section> {
-    let t5_metrics = ["SR", "OSR", "SPL", "NE", "Zone-SR", "FVR"];
+    let t5_metrics: [Metric; 6] = [SR, OSR, SPL, NE, ZONE_SR, FVR];
     let mut h5 = vec!["Variant".to_string()];
     for sp in ABLATION_SPLITS {
         for m in t5_metrics {
-            h5.push(format!("{sp} {}", arrow(m)));
+            h5.push(format!("{sp} {}", m.arrow()));
         }
     }
     let h5r: Vec<&str> = h5.iter().map(String::as_str).collect();
@@ -239,7 +239,7 @@ pub fn table5(c: &RunCache<'_>) -> anyhow::Result<Section> {
 
 /// Table S2: the terminal-refinement ablation.
 pub fn table_s2(c: &RunCache<'_>) -> anyhow::Result<Section> {
-    let s2_metrics = ["SR", "SPL", "NE", "Zone-SR", "ISR"];
+    let s2_metrics: [Metric; 5] = [SR, SPL, NE, ZONE_SR, ISR];
     let mut s2 = Table::new(
         "terminal",
         "Table S2: terminal-refinement ablation",
@@ -262,8 +262,8 @@ pub fn table_s2(c: &RunCache<'_>) -> anyhow::Result<Section> {
             let d = c.pair(sp, v);
             let mut row = vec![sp.to_string(), name.to_string()];
             row.extend(s2_metrics.iter().map(|m| val(f, m)));
-            row.push(delta(&d, "SR"));
-            row.push(delta(&d, "ISR"));
+            row.push(delta(&d, &SR));
+            row.push(delta(&d, &ISR));
             s2.push(row);
         }
     }
@@ -283,13 +283,13 @@ pub fn table_s3(c: &RunCache<'_>) -> anyhow::Result<Section> {
         let d = if v == Variant::Base {
             String::new()
         } else {
-            delta(&c.pair(Split::TestUnseen, v), "SR")
+            delta(&c.pair(Split::TestUnseen, v), &SR)
         };
         s3.push(vec![
             name.to_string(),
-            val(f, "SR"),
-            val(f, "OSR"),
-            val(f, "SPL"),
+            val(f, &SR),
+            val(f, &OSR),
+            val(f, &SPL),
             d,
         ]);
     }
@@ -309,9 +309,9 @@ pub fn table_s4(c: &RunCache<'_>) -> anyhow::Result<Section> {
     let f_clean = &c.get(Split::ValUnseen, Variant::Full, "none")?.score;
     s4.push(vec![
         "Clean map".into(),
-        val(f_clean, "SR"),
+        val(f_clean, &SR),
         String::new(),
-        delta(&c.pair(Split::ValUnseen, Variant::Full), "SR"),
+        delta(&c.pair(Split::ValUnseen, Variant::Full), &SR),
     ]);
     for (p, name) in PERTURBATIONS {
         let r = c.get(Split::ValUnseen, Variant::Full, p)?;
@@ -323,9 +323,9 @@ pub fn table_s4(c: &RunCache<'_>) -> anyhow::Result<Section> {
         );
         s4.push(vec![
             name.to_string(),
-            val(&r.score, "SR"),
-            delta(&dc, "SR"),
-            delta(&db, "SR"),
+            val(&r.score, &SR),
+            delta(&dc, &SR),
+            delta(&db, &SR),
         ]);
     }
     Ok(section("perturbations", "Map perturbations (S4)", vec![s4]))
