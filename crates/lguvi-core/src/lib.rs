@@ -7,7 +7,8 @@
 //! - [`source`] + [`jsonscan`] + [`loader`]: reading the real layout, dirty records included,
 //!   with per-record errors naming file, record and field.
 //! - [`synth`]: the embedded synthetic dataset, written in exactly the real layout.
-//! - [`geometry`] + [`lguvi`]: candidate pools, hard distractors, type-aware inspection zones.
+//! - [`geometry`]: the one 2-D geometry kit (contours and zone buffers, the generator's shapes).
+//! - [`lguvi`]: candidate pools, hard distractors, type-aware inspection zones.
 //! - [`hash`]: sha256 as hex, the one hash helper of the workspace.
 //! - [`trajectories`] + [`metrics`] + [`score`]: scoring any method's trajectories under a
 //!   named profile; [`stats`]: bootstrap intervals and paired comparisons; [`summary`]: Table 1.

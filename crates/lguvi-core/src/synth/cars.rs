@@ -7,9 +7,9 @@ use std::f64::consts::FRAC_PI_2;
 use crate::model::ObjectType;
 
 use super::appearance::{self as ap, Attrs};
-use super::geom::{self, P2};
 use super::layout::Builder;
 use super::sizes::BoxSize;
+use crate::geometry::{self as geom, P2};
 
 impl Builder {
     pub(super) fn place_lot(&mut self, respect_streets: bool, max_frac: f64) -> bool {

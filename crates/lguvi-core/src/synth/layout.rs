@@ -12,9 +12,9 @@ use crate::model::{MapMeta, ObjectType};
 use crate::rng::Rng;
 
 use super::appearance::{self as ap, Attrs};
-use super::geom::{self, Aabb, Grid, P2};
 use super::names::landmark_name;
 use super::sizes::{self, SizeTable};
+use crate::geometry::{self as geom, Aabb, Grid, P2};
 
 /// One placed object. Its index in [`MapLayout::objects`] is its CityRefer object id.
 #[derive(Debug, Clone)]
@@ -147,7 +147,8 @@ impl Builder {
         let bb = geom::aabb(poly);
         if kind != ObjectType::Car && respect_streets {
             for st in &self.streets {
-                if geom::aabb_gap(&bb, &st.aabb) < 0.5 && geom::poly_clearance(poly, &st.poly) < 0.5
+                if geom::aabb_gap(&bb, &st.aabb) < 0.5
+                    && geom::polygon_clearance(poly, &st.poly) < 0.5
                 {
                     return false;
                 }
@@ -163,7 +164,7 @@ impl Builder {
             }
             let o = &self.objs[id];
             let gap = min_gap(kind, o.kind);
-            geom::aabb_gap(&bb, &o.aabb) >= gap || geom::poly_clearance(poly, &o.poly) >= gap
+            geom::aabb_gap(&bb, &o.aabb) >= gap || geom::polygon_clearance(poly, &o.poly) >= gap
         });
         self.scratch = cand;
         ok
@@ -179,7 +180,7 @@ impl Builder {
         let aabb = geom::aabb(&poly);
         let id = self.objs.len();
         self.grid.insert(id as u32, &aabb);
-        let area = geom::signed_area(&poly);
+        let area = geom::shoelace(&poly);
         self.objs.push(LObj {
             kind,
             poly,
@@ -446,7 +447,7 @@ fn finish(mut b: Builder, map: &str, block: &str, meta: &MapMeta) -> MapLayout {
             *p = [round3(p[0]), round3(p[1])];
         }
         o.aabb = geom::aabb(&o.poly);
-        o.area = geom::signed_area(&o.poly);
+        o.area = geom::shoelace(&o.poly);
     }
     let rows = std::mem::take(&mut b.rows)
         .into_iter()

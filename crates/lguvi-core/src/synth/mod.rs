@@ -28,7 +28,6 @@
 pub mod appearance;
 mod cars;
 pub mod episodes;
-pub mod geom;
 pub mod layout;
 pub mod names;
 pub mod output;

@@ -4,8 +4,8 @@
 use crate::model::ObjectType;
 use crate::rng::Rng;
 
-use super::geom::P2;
 use super::layout::LObj;
+use crate::geometry::P2;
 
 /// Every word the generator uses for a category, as whole lowercase words. A description
 /// "mentions a category" when any of its words is one of these.

@@ -10,6 +10,7 @@ use serde_json::Value;
 use super::episodes::table1;
 use super::text::mentions_category;
 use super::*;
+use crate::geometry as geom;
 use crate::model::{ObjectType, SceneSplit, Split};
 use crate::source::FileSource;
 
@@ -212,8 +213,7 @@ fn objects_in_bounds_without_overlaps() {
                 "{map}/{key} open ring"
             );
             assert!(
-                geom::signed_area(&c.iter().map(|p| [f(&p[0]), f(&p[1])]).collect::<Vec<_>>())
-                    > 0.0,
+                geom::shoelace(&c.iter().map(|p| [f(&p[0]), f(&p[1])]).collect::<Vec<_>>()) > 0.0,
                 "ccw"
             );
             for p in c {

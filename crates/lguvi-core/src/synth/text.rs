@@ -5,9 +5,9 @@
 use crate::model::ObjectType;
 use crate::rng::Rng;
 
-use super::geom::P2;
 use super::layout::{LObj, MapLayout};
 use super::phrases::*;
+use crate::geometry::P2;
 
 pub use super::phrases::{CATEGORY_WORDS, mentions_category};
 

@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 
+use lguvi_core::geometry::box_corners;
 use lguvi_core::lguvi::{BuildConfig, LguviRecord, Zone, build_record};
 use lguvi_core::model::{Episode, Split};
 use raco_runtime::eval::{Diagnosis, HIST_BIN_M, diagnose};
@@ -200,20 +201,10 @@ fn panel_objects(
         .map(|o| {
             let ring = match &o.ring {
                 Some(r) => r.points.clone(),
-                None => {
-                    let (x, y, hx, hy) = (
-                        o.position[0],
-                        o.position[1],
-                        o.dimension[0] / 2.0,
-                        o.dimension[1] / 2.0,
-                    );
-                    vec![
-                        [x - hx, y - hy],
-                        [x + hx, y - hy],
-                        [x + hx, y + hy],
-                        [x - hx, y + hy],
-                    ]
-                }
+                None => box_corners(
+                    [o.position[0], o.position[1]],
+                    [o.dimension[0] / 2.0, o.dimension[1] / 2.0],
+                ),
             };
             (
                 ring,

@@ -1,5 +1,5 @@
 //! Footprint polygons: repair of invalid contours, exact point-to-polygon distance, and the
-//! 20 m contour-buffer zone geometry.
+//! 20 m contour-buffer zone geometry (geo's `buffer`, and geo's sweep for simplicity).
 //!
 //! Zone *membership* is decided by the exact distance (`distance_to_polygon_m(p) <= 20`), the
 //! mathematical definition of a 20 m buffer. The buffer polygon from geo's `buffer` is kept as
@@ -12,6 +12,8 @@ use geo::algorithm::buffer::{BufferStyle, LineJoin};
 use geo::algorithm::sweep::Cross;
 use geo::{Buffer, Coord, Intersections, Line, LineString, MultiPolygon, Polygon};
 use serde::Serialize;
+
+use super::prim::{P2, aabb, orient, point_in_polygon, segment_distance_sq, shoelace};
 
 /// How far inside the true 20 m offset the buffer polygon's arcs may lie. The round-join
 /// resolution we ask geo for is 0.01 m; the bound leaves room for its arc approximation.
@@ -53,19 +55,8 @@ pub struct Ring {
 
 impl Ring {
     fn new(points: Vec<[f64; 2]>) -> Ring {
-        let mut b = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
-        for p in &points {
-            b[0] = b[0].min(p[0]);
-            b[1] = b[1].min(p[1]);
-            b[2] = b[2].max(p[0]);
-            b[3] = b[3].max(p[1]);
-        }
-        Ring { points, bounds: b }
+        let bounds = aabb(&points);
+        Ring { points, bounds }
     }
 
     /// Even-odd point in polygon (boundary points may land either way; the distance rule
@@ -78,20 +69,7 @@ impl Ring {
         {
             return false;
         }
-        let pts = &self.points;
-        let mut inside = false;
-        let mut j = pts.len() - 1;
-        for i in 0..pts.len() {
-            let (a, b) = (pts[i], pts[j]);
-            if (a[1] > p[1]) != (b[1] > p[1]) {
-                let x = (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0];
-                if p[0] < x {
-                    inside = !inside;
-                }
-            }
-            j = i;
-        }
-        inside
+        point_in_polygon(p, &self.points)
     }
 
     /// Exact Euclidean distance from `p` to the polygon, 0 inside.
@@ -121,33 +99,6 @@ impl Ring {
             .collect();
         Polygon::new(LineString::new(coords), vec![])
     }
-}
-
-fn segment_distance_sq(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = dx * dx + dy * dy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let (cx, cy) = (a[0] + t * dx - p[0], a[1] + t * dy - p[1]);
-    cx * cx + cy * cy
-}
-
-/// Signed area (counter-clockwise positive).
-pub fn shoelace(points: &[[f64; 2]]) -> f64 {
-    let n = points.len();
-    let mut s = 0.0;
-    for i in 0..n {
-        let (a, b) = (points[i], points[(i + 1) % n]);
-        s += a[0] * b[1] - b[0] * a[1];
-    }
-    0.5 * s
-}
-
-fn orient(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> f64 {
-    (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 }
 
 /// Only the pairwise reference test uses it now.
@@ -270,16 +221,10 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
 }
 
 /// The footprint box: centred on the object's position, half sizes at least 0.5 m.
-pub fn footprint_box(center: [f64; 2], dimension: [f64; 3]) -> Vec<[f64; 2]> {
+pub fn footprint_box(center: P2, dimension: [f64; 3]) -> Vec<P2> {
     let hx = (dimension[0] / 2.0).max(0.5);
     let hy = (dimension[1] / 2.0).max(0.5);
-    let (x, y) = (center[0], center[1]);
-    vec![
-        [x - hx, y - hy],
-        [x + hx, y - hy],
-        [x + hx, y + hy],
-        [x - hx, y + hy],
-    ]
+    super::prim::box_corners(center, [hx, hy])
 }
 
 /// Turns a contour as read into a usable ring, saying what it had to do.
