@@ -110,7 +110,7 @@ pub fn doctor(a: &DoctorArgs) -> anyhow::Result<()> {
                     )),
                     Some(dim),
                 ),
-                Err(e) => (Err(e), None),
+                Err(e) => (Err(e.to_string()), None),
             }
         }
         Err(e) => (Err(format!("{e:#}")), None),

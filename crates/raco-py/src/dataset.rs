@@ -65,8 +65,8 @@ pub struct PyDataset {
 
 impl PyDataset {
     fn from_source(ds: Dataset, src: &dyn FileSource) -> Result<PyDataset> {
-        let appearance = load_appearance(src).map_err(Error::Input)?;
-        let world_files = load_world_files(src).map_err(Error::Input)?;
+        let appearance = load_appearance(src)?;
+        let world_files = load_world_files(src)?;
         let scenes = PreparedScenes::new(&ds);
         Ok(PyDataset {
             ds,

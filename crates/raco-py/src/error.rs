@@ -17,9 +17,13 @@ use lguvi_core::trajectories::TrajectoryError;
 use pyo3::PyErr;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use raco_runtime::backbone::ReplayError;
 use raco_runtime::bundle::BundleError;
+use raco_runtime::eval::PerturbationError;
+use raco_runtime::offline::TablesError;
 use raco_runtime::onnx::OrtError;
 use raco_runtime::runner::RunError;
+use raco_runtime::view::SynthFileError;
 
 create_exception!(
     raco_py,
@@ -128,6 +132,32 @@ impl From<TrajectoryError> for Error {
 impl From<BundleError> for Error {
     fn from(e: BundleError) -> Error {
         Error::Input(e.to_string())
+    }
+}
+
+impl From<PerturbationError> for Error {
+    fn from(e: PerturbationError) -> Error {
+        Error::Input(e.to_string())
+    }
+}
+
+impl From<ReplayError> for Error {
+    fn from(e: ReplayError) -> Error {
+        Error::Input(e.to_string())
+    }
+}
+
+impl From<SynthFileError> for Error {
+    fn from(e: SynthFileError) -> Error {
+        Error::Input(e.to_string())
+    }
+}
+
+/// The training tables of runs the bindings made themselves: a failure is theirs, not the
+/// caller's.
+impl From<TablesError> for Error {
+    fn from(e: TablesError) -> Error {
+        Error::runtime(e.to_string())
     }
 }
 

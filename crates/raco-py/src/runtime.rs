@@ -345,7 +345,7 @@ impl PyRuntime {
         threads: Option<usize>,
     ) -> Result<PyRuntime> {
         let ds = dataset.get();
-        let perturbation = Perturbation::parse(perturb, perturb_seed).map_err(Error::Input)?;
+        let perturbation = Perturbation::parse(perturb, perturb_seed)?;
         let simulated = || {
             (
                 BackboneKind::Simulated(SimulatedBackbone::new(
@@ -362,10 +362,7 @@ impl PyRuntime {
                 Ok(s) if s == "simulated" => simulated(),
                 Ok(s) => match s.strip_prefix("replay:") {
                     Some(f) => (
-                        BackboneKind::Replay(
-                            ReplayBackbone::from_jsonl(std::path::Path::new(f))
-                                .map_err(Error::Input)?,
-                        ),
+                        BackboneKind::Replay(ReplayBackbone::from_jsonl(std::path::Path::new(f))?),
                         format!("replay ({f})"),
                     ),
                     None => {
@@ -648,9 +645,7 @@ impl PyRuntime {
         let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
         let groups = feature_groups(self.image_dim);
         let token_len = groups.last().map_or(0, |g| g.1.len());
-        let t = py
-            .detach(|| build_tables(&runs, &truth, token_len))
-            .map_err(Error::runtime)?;
+        let t = py.detach(|| build_tables(&runs, &truth, token_len))?;
         let n = t.episode_ids.len();
         let d = PyDict::new(py);
         let table = |data: Vec<f32>, rows: usize, cols: usize| f32_array(py, data, &[rows, cols]);

@@ -44,10 +44,11 @@ fn main() -> Result<(), String> {
     let t = Instant::now();
     let src = generate(&SynthConfig { seed: 0, scale }).map_err(|e| e.to_string())?;
     let ds = load_dataset(&src, &LoadOptions::default()).map_err(|e| e.to_string())?;
-    let app = load_appearance(&src)?;
+    let app = load_appearance(&src).map_err(|e| e.to_string())?;
     let views = scene_views(&ds, app.as_ref());
     let maps = runtime_scenes(&views, &Perturbation::default());
-    let sim = SimulatedBackbone::new(&ds, load_world_files(&src)?, 0);
+    let world_files = load_world_files(&src).map_err(|e| e.to_string())?;
+    let sim = SimulatedBackbone::new(&ds, world_files, 0);
     let models = LoadedModels::open(&bundle, lguvi_core::synth::APPEARANCE_DIM, true)
         .map_err(|e| e.to_string())?;
     let split = Split::TestUnseen;

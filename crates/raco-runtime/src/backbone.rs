@@ -38,6 +38,29 @@ pub struct BackboneError {
     pub message: String,
 }
 
+/// Why replay records were refused; each message is one line naming the file and the line
+/// (record), and the field where there is one. (No `source()`: the message already holds the
+/// cause, so a chain printed with `{:#}` does not repeat it.)
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("cannot read backbone records: {error}: {file}")]
+    Read { file: String, error: std::io::Error },
+    #[error("line {line}: bad backbone record: invalid UTF-8 at byte {byte}: {file}")]
+    Utf8 {
+        line: usize,
+        byte: usize,
+        file: String,
+    },
+    /// `field` and `message` are already on one line.
+    #[error("line {line}, field `{field}`: bad backbone record: {message}: {file}")]
+    Record {
+        line: usize,
+        field: String,
+        message: String,
+        file: String,
+    },
+}
+
 /// What the backbone says before Stage 1.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CoarseOutput {
@@ -204,40 +227,41 @@ impl ReplayBackbone {
     /// Reads the JSONL replay format; errors name the file, line (record) and field. Non-finite
     /// numbers and a second record for the same episode key are refused: either would replay
     /// silently wrong flights.
-    pub fn from_jsonl(path: &std::path::Path) -> Result<Self, String> {
+    pub fn from_jsonl(path: &std::path::Path) -> Result<Self, ReplayError> {
         let bytes = lguvi_core::source::read_input(path, lguvi_core::source::InputKind::Replay)
-            .map_err(|e| format!("cannot read backbone records: {e}: {}", path.display()))?;
+            .map_err(|error| ReplayError::Read {
+                file: path.display().to_string(),
+                error,
+            })?;
         let text = std::str::from_utf8(&bytes).map_err(|e| {
             let line = bytes[..e.valid_up_to()]
                 .iter()
                 .filter(|b| **b == b'\n')
                 .count()
                 + 1;
-            format!(
-                "line {line}: bad backbone record: invalid UTF-8 at byte {}: {}",
-                e.valid_up_to(),
-                path.display()
-            )
+            ReplayError::Utf8 {
+                line,
+                byte: e.valid_up_to(),
+                file: path.display().to_string(),
+            }
         })?;
         Self::from_jsonl_text(text, &path.display().to_string())
     }
 
     /// [`ReplayBackbone::from_jsonl`] after reading the file; `file` names it in messages.
-    pub fn from_jsonl_text(text: &str, file: &str) -> Result<Self, String> {
+    pub fn from_jsonl_text(text: &str, file: &str) -> Result<Self, ReplayError> {
         let mut out: Vec<BackboneRecord> = Vec::new();
         let mut first: BTreeMap<String, usize> = BTreeMap::new();
         for (i, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
                 continue;
             }
-            let bad = |field: &str, msg: &str| {
-                // serde quotes unknown keys raw: keep the message on one line.
-                format!(
-                    "line {}, field `{}`: bad backbone record: {}: {file}",
-                    i + 1,
-                    lguvi_core::model::one_line(field),
-                    lguvi_core::model::one_line(msg)
-                )
+            // serde quotes unknown keys raw: keep the message on one line.
+            let bad = |field: &str, msg: &str| ReplayError::Record {
+                line: i + 1,
+                field: lguvi_core::model::one_line(field).to_string(),
+                message: lguvi_core::model::one_line(msg).to_string(),
+                file: file.to_string(),
             };
             let r: BackboneRecord = crate::view::from_json_at(line.as_bytes())
                 .map_err(|(field, msg)| bad(&field, &msg))?;

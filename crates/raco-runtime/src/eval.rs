@@ -33,6 +33,25 @@ pub struct Perturbation {
     pub seed: u64,
 }
 
+/// Why a `--perturb` spec was refused. `spec` (the offending `key=value` part) and `value` are
+/// quoted escaped, so that a control character or a newline in them cannot break the one-line
+/// message.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PerturbationError {
+    #[error("perturbation `{spec}`: expected key=value")]
+    NotKeyValue { spec: String },
+    #[error("perturbation `{spec}`: `{value}` is not a number")]
+    NotANumber { spec: String, value: String },
+    #[error("perturbation `{spec}`: must be a finite number ≥ 0")]
+    Negative { spec: String },
+    #[error("perturbation `{spec}`: σ must be ≤ {max} m", max = MAX_POSITION_SIGMA_M)]
+    SigmaTooLarge { spec: String },
+    #[error("perturbation `{spec}`: a fraction must be ≤ 1")]
+    FractionTooLarge { spec: String },
+    #[error("perturbation key `{key}`: expected delete, position or category")]
+    UnknownKey { key: String },
+}
+
 impl Perturbation {
     pub fn is_none(&self) -> bool {
         self.delete == 0.0 && self.position_sigma_m == 0.0 && self.category == 0.0
@@ -40,7 +59,7 @@ impl Perturbation {
 
     /// `delete=0.1`, `position=5`, `category=0.2` (comma-separated), or `none`. Fractions are in
     /// [0, 1], the position σ in [0, [`MAX_POSITION_SIGMA_M`]] metres.
-    pub fn parse(s: &str, seed: u64) -> Result<Perturbation, String> {
+    pub fn parse(s: &str, seed: u64) -> Result<Perturbation, PerturbationError> {
         let mut p = Perturbation {
             seed,
             ..Perturbation::default()
@@ -49,40 +68,33 @@ impl Perturbation {
             return Ok(p);
         }
         for part in s.split(',') {
-            // Messages quote the spec's text escaped, so that a control character or a newline
-            // in it cannot break the one-line error.
-            let shown = part.escape_debug();
+            // Messages quote the spec's text escaped (see [`PerturbationError`]).
+            let spec = || part.escape_debug().to_string();
             let (k, v) = part
                 .split_once('=')
-                .ok_or_else(|| format!("perturbation `{shown}`: expected key=value"))?;
-            let v: f64 = v.trim().parse().map_err(|_| {
-                format!(
-                    "perturbation `{shown}`: `{}` is not a number",
-                    v.escape_debug()
-                )
-            })?;
+                .ok_or_else(|| PerturbationError::NotKeyValue { spec: spec() })?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| PerturbationError::NotANumber {
+                    spec: spec(),
+                    value: v.escape_debug().to_string(),
+                })?;
             if !v.is_finite() || v < 0.0 {
-                return Err(format!(
-                    "perturbation `{shown}`: must be a finite number ≥ 0"
-                ));
+                return Err(PerturbationError::Negative { spec: spec() });
             }
             match k.trim() {
                 "delete" if v <= 1.0 => p.delete = v,
                 "category" if v <= 1.0 => p.category = v,
                 "position" if v <= MAX_POSITION_SIGMA_M => p.position_sigma_m = v,
-                "position" => {
-                    return Err(format!(
-                        "perturbation `{shown}`: σ must be ≤ {MAX_POSITION_SIGMA_M} m"
-                    ));
-                }
+                "position" => return Err(PerturbationError::SigmaTooLarge { spec: spec() }),
                 "delete" | "category" => {
-                    return Err(format!("perturbation `{shown}`: a fraction must be ≤ 1"));
+                    return Err(PerturbationError::FractionTooLarge { spec: spec() });
                 }
                 other => {
-                    return Err(format!(
-                        "perturbation key `{}`: expected delete, position or category",
-                        other.escape_debug()
-                    ));
+                    return Err(PerturbationError::UnknownKey {
+                        key: other.escape_debug().to_string(),
+                    });
                 }
             }
         }
@@ -372,12 +384,12 @@ mod tests {
     #[test]
     fn spec_errors_stay_on_one_line() {
         for spec in ["a\nb", "delete=\n1x", "x\r=1", "\u{0}"] {
-            let e = Perturbation::parse(spec, 0).unwrap_err();
+            let e = Perturbation::parse(spec, 0).unwrap_err().to_string();
             assert!(!e.contains('\n') && !e.contains('\r'), "{e:?}");
         }
         let e = Perturbation::parse("shift=1", 0).unwrap_err();
         assert_eq!(
-            e,
+            e.to_string(),
             "perturbation key `shift`: expected delete, position or category"
         );
     }
@@ -389,6 +401,6 @@ mod tests {
         let p = Perturbation::parse("position=10000", 0).unwrap();
         assert_eq!(p.position_sigma_m, MAX_POSITION_SIGMA_M);
         let e = Perturbation::parse("position=001e308", 0).unwrap_err();
-        assert!(e.contains("σ must be ≤ 10000 m"), "{e}");
+        assert!(e.to_string().contains("σ must be ≤ 10000 m"), "{e}");
     }
 }

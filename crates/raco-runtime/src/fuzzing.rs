@@ -111,7 +111,7 @@ pub fn backbone_jsonl(data: &[u8]) {
                 "records do not round-trip"
             );
         }
-        Err(e) => one_line(&e, "fuzz.jsonl"),
+        Err(e) => one_line(&e.to_string(), "fuzz.jsonl"),
     }
 }
 
@@ -170,7 +170,7 @@ pub fn perturb_spec(data: &[u8]) {
                 assert!(view_is_finite(&out), "perturbed map has a non-finite value");
             }
         }
-        Err(e) => one_line(&e, "perturbation"),
+        Err(e) => one_line(&e.to_string(), "perturbation"),
     }
 }
 
@@ -201,7 +201,7 @@ pub fn appearance(data: &[u8]) {
             let views = scene_views(ds, Some(&table));
             assert!(views.values().all(view_is_finite));
         }
-        Err(e) => one_line(&e, "fuzz:"),
+        Err(e) => one_line(&e.to_string(), "fuzz:"),
     }
     match load_world_files(&src) {
         Ok(world) => {
@@ -209,6 +209,6 @@ pub fn appearance(data: &[u8]) {
             assert_eq!(seed, 0);
             let _ = table.len();
         }
-        Err(e) => one_line(&e, "fuzz:"),
+        Err(e) => one_line(&e.to_string(), "fuzz:"),
     }
 }

@@ -17,7 +17,6 @@
 //! the features, their schema hashes and the shapes.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 
 use lguvi_core::model::{Episode, EpisodeId, xy_distance_m};
@@ -61,12 +60,35 @@ pub struct Tables {
     pub selector_t: usize,
 }
 
+/// Why the tables could not be built or written. (No `source()`: the message already holds
+/// the cause.)
+#[derive(Debug, thiserror::Error)]
+pub enum TablesError {
+    #[error("episode {0} has no ground truth")]
+    NoTruth(EpisodeId),
+    #[error("episode {0} was run without feature logging")]
+    NoFeatures(EpisodeId),
+    #[error("episode {id}: {values} selector values for {anchors} anchors of {token_len}")]
+    SelectorLength {
+        id: EpisodeId,
+        values: usize,
+        anchors: usize,
+        token_len: usize,
+    },
+    #[error("cannot create {dir}: {error}")]
+    CreateDir { dir: String, error: std::io::Error },
+    #[error("cannot write {file}: {error}")]
+    Write { file: String, error: std::io::Error },
+    #[error("{0}")]
+    Json(serde_json::Error),
+}
+
 /// Builds the tables from runs that logged features, in the given order.
 pub fn build_tables(
     runs: &[(EpisodeId, EpisodeRun)],
     truth: &BTreeMap<EpisodeId, &Episode>,
     token_len: usize,
-) -> Result<Tables, String> {
+) -> Result<Tables, TablesError> {
     let k_max = crate::anchors::MAX_ANCHORS;
     let mut t = Tables {
         selector_k: k_max,
@@ -80,11 +102,11 @@ pub fn build_tables(
     for (gi, (id, run)) in runs.iter().enumerate() {
         let ep = truth
             .get(id)
-            .ok_or_else(|| format!("episode {id} has no ground truth"))?;
+            .ok_or_else(|| TablesError::NoTruth(id.clone()))?;
         let log = run
             .features
             .as_ref()
-            .ok_or_else(|| format!("episode {id} was run without feature logging"))?;
+            .ok_or_else(|| TablesError::NoFeatures(id.clone()))?;
         let target = [ep.target_position[0], ep.target_position[1]];
         let xt = run.trajectory.last().map_or(target, |p| [p[0], p[1]]);
         let ne = xy_distance_m(xt, target);
@@ -147,10 +169,12 @@ pub fn build_tables(
         // Selector tokens, padded to K.
         let tok = &log.selector_tokens;
         if n > 0 && tok.len() != n * token_len {
-            return Err(format!(
-                "episode {id}: {} selector values for {n} anchors of {token_len}",
-                tok.len()
-            ));
+            return Err(TablesError::SelectorLength {
+                id: id.clone(),
+                values: tok.len(),
+                anchors: n,
+                token_len,
+            });
         }
         t.selector_tokens.extend_from_slice(tok);
         t.selector_tokens
@@ -217,12 +241,31 @@ pub fn write_tables(
     t: &Tables,
     selector_features: &[String],
     meta: serde_json::Value,
-) -> Result<(), String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+) -> Result<(), TablesError> {
+    std::fs::create_dir_all(dir).map_err(|error| TablesError::CreateDir {
+        dir: dir.display().to_string(),
+        error,
+    })?;
     let write = |name: &str, bytes: Vec<u8>| {
-        lguvi_core::source::write_atomic(&dir.join(name), &bytes)
-            .map_err(|e| format!("cannot write {}: {e}", dir.join(name).display()))
+        lguvi_core::source::write_atomic(&dir.join(name), &bytes).map_err(|error| {
+            TablesError::Write {
+                file: dir.join(name).display().to_string(),
+                error,
+            }
+        })
     };
+    write_arrays(t, &write)?;
+    let doc = tables_json(t, selector_features, meta);
+    let mut bytes = serde_json::to_vec_pretty(&doc).map_err(TablesError::Json)?;
+    bytes.push(b'\n');
+    write("tables.json", bytes)
+}
+
+/// Every table's `.npy` file, through `write`.
+fn write_arrays(
+    t: &Tables,
+    write: &dyn Fn(&str, Vec<u8>) -> Result<(), TablesError>,
+) -> Result<(), TablesError> {
     let ne = t.episode_ids.len();
     write(
         "pre_gate.npy",
@@ -273,6 +316,17 @@ pub fn write_tables(
         "terminal_outcome.npy",
         npy_i64(&[t.terminal_outcome.len()], &t.terminal_outcome),
     )?;
+    Ok(())
+}
+
+/// `tables.json`: the format, the episodes, each table's features, schema hash, shape and
+/// file, with `meta` merged in.
+fn tables_json(
+    t: &Tables,
+    selector_features: &[String],
+    meta: serde_json::Value,
+) -> serde_json::Value {
+    let ne = t.episode_ids.len();
     let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let hash = |v: &[String]| {
         let r: Vec<&str> = v.iter().map(String::as_str).collect();
@@ -337,9 +391,7 @@ pub fn write_tables(
             d.insert(k, v);
         }
     }
-    let mut bytes = serde_json::to_vec_pretty(&doc).map_err(|e| e.to_string())?;
-    bytes.write_all(b"\n").map_err(|e| e.to_string())?;
-    write("tables.json", bytes)
+    doc
 }
 
 #[cfg(test)]

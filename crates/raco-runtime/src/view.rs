@@ -185,6 +185,62 @@ pub struct SynthManifest {
     pub appearance_dim: usize,
 }
 
+/// Why the embedded generator's files (`lguvi_synth/manifest.json`,
+/// `lguvi_synth/object_appearance.json`) were refused: one line naming the file, and the field
+/// or record where there is one. (No `source()`: the message already holds the cause.)
+#[derive(Debug, thiserror::Error)]
+pub enum SynthFileError {
+    #[error("cannot read the generator manifest ({error}): {file}")]
+    ReadManifest { file: String, error: std::io::Error },
+    #[error("generator manifest, field `{field}`: {reason}: {file}")]
+    BadManifest {
+        field: String,
+        reason: String,
+        file: String,
+    },
+    #[error(
+        "generator manifest, field `generator`: {found:?}, this runtime reads {want:?}: {file}"
+    )]
+    Generator {
+        found: String,
+        want: &'static str,
+        file: String,
+    },
+    #[error("cannot read appearance file: {error}: {file}")]
+    ReadAppearance { file: String, error: std::io::Error },
+    #[error("bad appearance file, field `{field}`: {reason}: {file}")]
+    BadAppearance {
+        field: String,
+        reason: String,
+        file: String,
+    },
+    /// `map` and `key` are already on one line.
+    #[error("bad appearance file: map `{map}`, key `{key}` is not an object id: {file}")]
+    ObjectId {
+        map: String,
+        key: String,
+        file: String,
+    },
+    /// `map` and `key` are already on one line; `from` says where `expected` comes from.
+    #[error(
+        "appearance file: record `{map}/{key}`, field `appearance`: {found} values, expected {expected} ({from}): {file}"
+    )]
+    Dimension {
+        map: String,
+        key: String,
+        found: usize,
+        expected: usize,
+        from: &'static str,
+        file: String,
+    },
+    /// The attributes' reader (`world::load_world_files`).
+    #[error("cannot read {file}: {error}")]
+    Read { file: String, error: std::io::Error },
+    /// The attributes' reader: `reason` is serde's message.
+    #[error("bad appearance file: {reason}: {file}")]
+    BadAttributes { reason: String, file: String },
+}
+
 /// Parses JSON keeping the path of the field that failed: `Err((field, reason))`, the reason
 /// without serde's "at line L column C" (the callers name the record themselves).
 pub(crate) fn from_json_at<T: serde::de::DeserializeOwned>(
@@ -201,23 +257,30 @@ pub(crate) fn from_json_at<T: serde::de::DeserializeOwned>(
 
 /// Reads and checks the embedded generator's manifest when the dataset has one: a generator
 /// other than [`lguvi_core::synth::GENERATOR_VERSION`] wrote files this runtime may misread.
-pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>, String> {
+pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>, SynthFileError> {
     let file = src.display(paths::SYNTH_MANIFEST);
-    let Some(bytes) = src
-        .read(paths::SYNTH_MANIFEST)
-        .map_err(|e| format!("cannot read the generator manifest ({e}): {file}"))?
+    let Some(bytes) =
+        src.read(paths::SYNTH_MANIFEST)
+            .map_err(|error| SynthFileError::ReadManifest {
+                file: file.clone(),
+                error,
+            })?
     else {
         return Ok(None);
     };
-    let m: SynthManifest = from_json_at(&bytes).map_err(|(field, inner)| {
-        format!("generator manifest, field `{field}`: {inner}: {file}")
-    })?;
+    let m: SynthManifest =
+        from_json_at(&bytes).map_err(|(field, reason)| SynthFileError::BadManifest {
+            field,
+            reason,
+            file: file.clone(),
+        })?;
     let want = lguvi_core::synth::GENERATOR_VERSION;
     if m.generator != want {
-        return Err(format!(
-            "generator manifest, field `generator`: {:?}, this runtime reads {want:?}: {file}",
-            m.generator
-        ));
+        return Err(SynthFileError::Generator {
+            found: m.generator,
+            want,
+            file,
+        });
     }
     Ok(Some(m))
 }
@@ -227,11 +290,14 @@ pub fn load_synth_manifest(src: &dyn FileSource) -> Result<Option<SynthManifest>
 /// Every vector must be as long as the manifest's `appearance_dim` (or, without a
 /// manifest, as the first one): a short vector would silently shift the selector's features.
 /// (A value beyond f32's range is refused by the parser, and JSON has no NaN.)
-pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, String> {
+pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, SynthFileError> {
     let file = src.display(paths::APPEARANCE);
-    let Some(bytes) = src
-        .read(paths::APPEARANCE)
-        .map_err(|e| format!("cannot read appearance file: {e}: {file}"))?
+    let Some(bytes) =
+        src.read(paths::APPEARANCE)
+            .map_err(|error| SynthFileError::ReadAppearance {
+                file: file.clone(),
+                error,
+            })?
     else {
         return Ok(None);
     };
@@ -241,29 +307,32 @@ pub fn load_appearance(src: &dyn FileSource) -> Result<Option<AppearanceTable>, 
         appearance: Vec<f32>,
     }
     let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
-        from_json_at(&bytes).map_err(|(field, inner)| {
-            format!("bad appearance file, field `{field}`: {inner}: {file}")
+        from_json_at(&bytes).map_err(|(field, reason)| SynthFileError::BadAppearance {
+            field,
+            reason,
+            file: file.clone(),
         })?;
     let mut want = manifest.map(|m| (m.appearance_dim, "the manifest's appearance_dim"));
     let mut out = AppearanceTable::new();
     for (map, objs) in parsed {
         let mut m = BTreeMap::new();
         for (id, e) in objs {
-            let id_num: i64 = id.parse().map_err(|_| {
-                format!(
-                    "bad appearance file: map `{}`, key `{}` is not an object id: {file}",
-                    lguvi_core::model::one_line(&map),
-                    lguvi_core::model::one_line(&id),
-                )
+            let id_num: i64 = id.parse().map_err(|_| SynthFileError::ObjectId {
+                map: lguvi_core::model::one_line(&map).into_owned(),
+                key: lguvi_core::model::one_line(&id).into_owned(),
+                file: file.clone(),
             })?;
             let n = e.appearance.len();
             match want {
                 Some((dim, from)) if dim != n => {
-                    return Err(format!(
-                        "appearance file: record `{}/{}`, field `appearance`: {n} values, expected {dim} ({from}): {file}",
-                        lguvi_core::model::one_line(&map),
-                        lguvi_core::model::one_line(&id),
-                    ));
+                    return Err(SynthFileError::Dimension {
+                        map: lguvi_core::model::one_line(&map).into_owned(),
+                        key: lguvi_core::model::one_line(&id).into_owned(),
+                        found: n,
+                        expected: dim,
+                        from,
+                        file,
+                    });
                 }
                 None => want = Some((n, "the first vector's length")),
                 _ => {}

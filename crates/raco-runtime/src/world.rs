@@ -41,7 +41,7 @@ use lguvi_core::synth::appearance::Directions;
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::parser;
-use crate::view::{RuntimeEpisode, SceneView, runtime_key};
+use crate::view::{RuntimeEpisode, SceneView, SynthFileError, runtime_key};
 
 pub const CAMERA_RADIUS_M: f64 = 45.0;
 pub const LOOKALIKE_RADIUS_M: f64 = 60.0;
@@ -51,10 +51,14 @@ pub type AttributeTable = BTreeMap<String, BTreeMap<i64, BTreeMap<String, String
 
 /// Reads the attributes and the generator seed of the embedded dataset (`Ok(None)` when the
 /// dataset has no appearance file, e.g. real CityNav data).
-pub fn load_world_files(src: &dyn FileSource) -> Result<Option<(AttributeTable, u64)>, String> {
+pub fn load_world_files(
+    src: &dyn FileSource,
+) -> Result<Option<(AttributeTable, u64)>, SynthFileError> {
     let read = |p: &str| {
-        src.read(p)
-            .map_err(|e| format!("cannot read {}: {e}", src.display(p)))
+        src.read(p).map_err(|error| SynthFileError::Read {
+            file: src.display(p),
+            error,
+        })
     };
     let (Some(app), Some(man)) = (
         read(paths::APPEARANCE)?,
@@ -67,11 +71,9 @@ pub fn load_world_files(src: &dyn FileSource) -> Result<Option<(AttributeTable, 
         attributes: BTreeMap<String, String>,
     }
     let parsed: BTreeMap<String, BTreeMap<String, Entry>> =
-        serde_json::from_slice(&app).map_err(|e| {
-            format!(
-                "bad appearance file: {e}: {}",
-                src.display(paths::APPEARANCE)
-            )
+        serde_json::from_slice(&app).map_err(|e| SynthFileError::BadAttributes {
+            reason: e.to_string(),
+            file: src.display(paths::APPEARANCE),
         })?;
     let mut out = AttributeTable::new();
     for (map, objs) in parsed {

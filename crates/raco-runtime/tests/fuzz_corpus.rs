@@ -43,7 +43,7 @@ fn appearance_key_errors_stay_on_one_line() {
     };
     let e = raco_runtime::view::load_appearance(&src).unwrap_err();
     assert_eq!(
-        e,
+        e.to_string(),
         "bad appearance file: map `m\\n`, key `x\\u{0}` is not an object id: \
          d:lguvi_synth/object_appearance.json"
     );

@@ -203,7 +203,7 @@ fn replay_round_trips_through_jsonl() {
     let b = run(&w, &w.ds, Split::ValSeen, &replay, None, Variant::Base);
     assert_eq!(bytes(&a), bytes(&b));
     std::fs::write(&p, "{\"key\": 3}\n").unwrap();
-    let e = ReplayBackbone::from_jsonl(&p).unwrap_err();
+    let e = ReplayBackbone::from_jsonl(&p).unwrap_err().to_string();
     assert!(e.contains("line 1") && e.contains("bb.jsonl"), "{e}");
 }
 
