@@ -262,10 +262,10 @@ pub fn write_tables(
 }
 
 /// Every table's `.npy` file, through `write`.
-fn write_arrays(
-    t: &Tables,
-    write: &dyn Fn(&str, Vec<u8>) -> Result<(), TablesError>,
-) -> Result<(), TablesError> {
+fn write_arrays<W>(t: &Tables, write: &W) -> Result<(), TablesError>
+where
+    W: Fn(&str, Vec<u8>) -> Result<(), TablesError>,
+{
     let ne = t.episode_ids.len();
     write(
         "pre_gate.npy",
