@@ -22,7 +22,6 @@ mod paths;
 mod progress;
 mod provenance;
 mod record;
-mod report;
 mod reproduce;
 mod setup;
 mod table;

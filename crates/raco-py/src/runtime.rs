@@ -607,9 +607,7 @@ impl PyRuntime {
         let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
         let groups = feature_groups(self.session.image_dim);
         let token_len = groups.last().map_or(0, |g| g.1.len());
-        let t = py
-            .detach(|| build_tables(&runs, &truth, token_len))
-            .map_err(Error::runtime)?;
+        let t = py.detach(|| build_tables(&runs, &truth, token_len))?;
         let n = t.episode_ids.len();
         let d = PyDict::new(py);
         let table = |data: Vec<f32>, rows: usize, cols: usize| f32_array(py, data, &[rows, cols]);

@@ -132,14 +132,14 @@ impl<'a> RunRequest<'a> {
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
     /// The perturbation spec does not parse.
-    #[error("{0}")]
-    Perturbation(String),
+    #[error(transparent)]
+    Perturbation(#[from] crate::eval::PerturbationError),
     /// The simulated backbone's world file is unreadable.
-    #[error("{0}")]
-    WorldFiles(String),
+    #[error(transparent)]
+    WorldFiles(#[from] crate::view::SynthFileError),
     /// The replay file is unreadable.
-    #[error("{0}")]
-    Replay(String),
+    #[error(transparent)]
+    Replay(#[from] crate::backbone::ReplayError),
     #[error(transparent)]
     Models(#[from] ModelsError),
     /// The variant acts on models and no bundle is loaded: the front end words the refusal
@@ -253,17 +253,16 @@ impl Session {
     pub fn open(
         ds: &Dataset,
         appearance: Option<&AppearanceTable>,
-        world_files: impl FnOnce() -> Result<WorldFiles, String>,
+        world_files: impl FnOnce() -> Result<WorldFiles, crate::view::SynthFileError>,
         options: SessionOptions,
     ) -> Result<Self, SessionError> {
-        let perturbation = Perturbation::parse(&options.perturb, options.perturb_seed)
-            .map_err(SessionError::Perturbation)?;
+        let perturbation = Perturbation::parse(&options.perturb, options.perturb_seed)?;
         let world = scene_views(ds, appearance);
         let maps = runtime_scenes(&world, &perturbation);
         let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
         let (backbone, backbone_label) = match &options.backbone {
             BackboneSpec::Simulated { seed } => {
-                let files = world_files().map_err(SessionError::WorldFiles)?;
+                let files = world_files()?;
                 if files.is_none() {
                     log::info!(
                         "note: the dataset has no lguvi_synth appearance file; the simulated backbone perceives by geometry only"
@@ -275,7 +274,7 @@ impl Session {
                 )
             }
             BackboneSpec::Replay(f) => (
-                OwnedBackbone::Replay(ReplayBackbone::from_jsonl(f).map_err(SessionError::Replay)?),
+                OwnedBackbone::Replay(ReplayBackbone::from_jsonl(f)?),
                 format!("replay ({})", f.display()),
             ),
             BackboneSpec::External { label, .. } => (OwnedBackbone::External, label.clone()),
