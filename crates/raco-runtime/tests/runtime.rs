@@ -212,7 +212,7 @@ fn replay_round_trips_through_jsonl() {
     assert_eq!(anon.identity().kind, "replay");
     assert!(!anon.identity().same_backbone(&id));
     std::fs::write(&p, "{\"recorded_backbone\": {\"kind\": \"x\"}}\n").unwrap();
-    let e = ReplayBackbone::from_jsonl(&p).unwrap_err();
+    let e = ReplayBackbone::from_jsonl(&p).unwrap_err().to_string();
     assert!(
         e.contains("line 1") && e.contains("bad replay header"),
         "{e}"
