@@ -373,6 +373,18 @@ pub fn xyz_distance_m(a: [f64; 3], b: [f64; 3]) -> f64 {
     (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
 }
 
+/// The largest coordinate magnitude the tools accept, in metres: 10,000 km from a scene's
+/// origin (a UTM northing is below 1e7 m; CityNav's map metadata stays within about 2.2 km).
+/// A larger value is an input error, not a figure: squared distances of such points overflow to
+/// infinity, and a result file could not carry them (JSON has no infinity).
+pub const MAX_COORD_M: f64 = 1.0e7;
+
+/// Why a finite coordinate is refused, or `None` when it is within [`MAX_COORD_M`].
+pub fn coord_out_of_range(v: f64) -> Option<String> {
+    (v.abs() > MAX_COORD_M)
+        .then(|| format!("coordinate {v:e} is beyond ±1e7 m (10,000 km from the scene origin)"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -418,16 +430,4 @@ mod tests {
         assert_eq!(EpisodeId::parse_tuple_repr("('', 1, 2)"), None);
         assert_eq!(EpisodeId::parse_tuple_repr("('m', a, 2)"), None);
     }
-}
-
-/// The largest coordinate magnitude the tools accept, in metres: 10,000 km from a scene's
-/// origin (a UTM northing is below 1e7 m; CityNav's map metadata stays within about 2.2 km).
-/// A larger value is an input error, not a figure: squared distances of such points overflow to
-/// infinity, and a result file could not carry them (JSON has no infinity).
-pub const MAX_COORD_M: f64 = 1.0e7;
-
-/// Why a finite coordinate is refused, or `None` when it is within [`MAX_COORD_M`].
-pub fn coord_out_of_range(v: f64) -> Option<String> {
-    (v.abs() > MAX_COORD_M)
-        .then(|| format!("coordinate {v:e} is beyond ±1e7 m (10,000 km from the scene origin)"))
 }
