@@ -270,12 +270,12 @@ const FEATURE_FILES: &[&str] = &[
     "terminal_outcome.npy",
 ];
 
-/// `reproduce`'s files: its inputs and the reports it writes into `--out`.
-pub fn check_reproduce(a: &crate::reproduce::args::ReproduceArgs) -> anyhow::Result<()> {
-    let mut plan = runtime_inputs(&a.rt);
+/// `reproduce`'s files: its inputs (`rt`) and the reports it writes into `out`.
+pub fn check_reproduce(rt: &crate::args::RuntimeArgs, out: &Path) -> anyhow::Result<()> {
+    let mut plan = runtime_inputs(rt);
     out_files(
         &mut plan,
-        &a.out,
+        out,
         &["report.md", "report.json", "report.html", "timing.json"],
     );
     plan.check()

@@ -41,7 +41,7 @@ use tables::Reference;
 use crate::setup::{random_trajectories, setup};
 
 pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
-    crate::paths::check_reproduce(a)?;
+    crate::paths::check_reproduce(&a.rt, &a.out)?;
     let t_start = Instant::now();
     if a.rt.perturb != "none" {
         bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
