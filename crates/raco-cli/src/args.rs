@@ -19,10 +19,8 @@ pub fn parse_split(s: &str) -> Result<Split, String> {
 }
 
 pub fn parse_variant(s: &str) -> Result<Variant, String> {
-    Variant::parse(s).ok_or_else(|| {
-        let all: Vec<&str> = Variant::ALL.iter().map(|v| v.as_str()).collect();
-        format!("unknown variant `{s}` ({})", all.join(", "))
-    })
+    s.parse()
+        .map_err(|e: raco_runtime::names::UnknownName| e.to_string())
 }
 
 /// What every runtime command shares: data, backbone, bundle, map perturbation.

@@ -23,7 +23,7 @@ use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 
 use crate::args::{EvalArgs, FeaturesArgs};
 use crate::setup::{
-    CoarseModes, Setup, coarse_modes, needs_bundle_error, random_trajectories, run_variant, score,
+    CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score, session_error,
     setup, setup_with,
 };
 use crate::{data, table};
@@ -236,9 +236,9 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;
     // A variant that cannot run is refused, never replaced by another.
     let variant = a.variant;
-    if s.session.models.is_none() && variant.needs_models() {
-        return Err(needs_bundle_error(variant, a.rt.no_bundle));
-    }
+    s.session
+        .check(variant, false)
+        .map_err(|e| session_error(e, a.rt.no_bundle))?;
     let t0 = std::time::Instant::now();
     let (base, runs, records) = fly(&s, a, split, variant)?;
     let elapsed = t0.elapsed().as_secs_f64();

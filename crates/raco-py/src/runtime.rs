@@ -34,10 +34,8 @@ use crate::dataset::PyDataset;
 use crate::error::{Error, Result};
 
 fn parse_variant(s: &str) -> Result<Variant> {
-    Variant::parse(s).ok_or_else(|| {
-        let all: Vec<&str> = Variant::ALL.iter().map(|v| v.as_str()).collect();
-        Error::input(format!("unknown variant `{s}` ({})", all.join(", ")))
-    })
+    s.parse()
+        .map_err(|e: raco_runtime::names::UnknownName| Error::input(e.to_string()))
 }
 
 /// The five feature groups: (table name, feature names).

@@ -325,15 +325,7 @@ impl ReplayBackbone {
                 file: path.display().to_string(),
             }
         })?;
-        let mut r = Self::from_jsonl_text(text, &path.display().to_string())?;
-        if r.recorded.is_none() {
-            r.recorded = Some(BackboneIdentity {
-                kind: "replay".to_string(),
-                name: "anonymous recording".to_string(),
-                sha256: Some(lguvi_core::hash::sha256_hex(&bytes)),
-            });
-        }
-        Ok(r)
+        Self::from_jsonl_text(text, &path.display().to_string())
     }
 
     /// [`ReplayBackbone::from_jsonl`] after reading the file; `file` names it in messages.
@@ -414,7 +406,12 @@ impl ReplayBackbone {
         }
         let mut replay = Self::new(out);
         replay.label = format!("replay ({file})");
-        replay.recorded = recorded;
+        // Without a header the recording is anonymous, identified by its own bytes.
+        replay.recorded = Some(recorded.unwrap_or_else(|| BackboneIdentity {
+            kind: "replay".to_string(),
+            name: "anonymous recording".to_string(),
+            sha256: Some(lguvi_core::hash::sha256_hex(text.as_bytes())),
+        }));
         Ok(replay)
     }
 
@@ -455,11 +452,12 @@ impl ReplayBackbone {
 }
 
 impl Backbone for ReplayBackbone {
-    /// The recorded backbone's identity (its header), else the recording's own.
+    /// The recorded backbone's identity (its header), else the recording's own (by its
+    /// bytes); records built in memory (`ReplayBackbone::new`) have only their name.
     fn identity(&self) -> BackboneIdentity {
         self.recorded.clone().unwrap_or_else(|| BackboneIdentity {
             kind: "replay".to_string(),
-            name: "anonymous recording".to_string(),
+            name: "records in memory".to_string(),
             sha256: None,
         })
     }

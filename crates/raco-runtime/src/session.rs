@@ -173,15 +173,6 @@ pub enum SessionError {
     Run(#[from] RunError),
 }
 
-/// An owned backbone is never `External`; the label stands in should that change.
-fn unreachable_identity(label: &str) -> BackboneIdentity {
-    BackboneIdentity {
-        kind: "external".to_string(),
-        name: label.to_string(),
-        sha256: None,
-    }
-}
-
 /// A bundle runs only with the backbone it was trained for, unless the mismatch is allowed;
 /// then the mismatch is returned, for every result file to carry.
 fn check_backbone(
@@ -260,7 +251,7 @@ impl Session {
         let world = scene_views(ds, appearance);
         let maps = runtime_scenes(&world, &perturbation);
         let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
-        let (backbone, backbone_label) = match &options.backbone {
+        let (backbone, backbone_label, backbone_identity) = match &options.backbone {
             BackboneSpec::Simulated { seed } => {
                 let files = world_files()?;
                 if files.is_none() {
@@ -268,22 +259,26 @@ impl Session {
                         "note: the dataset has no lguvi_synth appearance file; the simulated backbone perceives by geometry only"
                     );
                 }
+                let sim = SimulatedBackbone::new(ds, files, *seed);
+                let identity = sim.identity();
                 (
-                    OwnedBackbone::Simulated(SimulatedBackbone::new(ds, files, *seed)),
+                    OwnedBackbone::Simulated(sim),
                     format!("simulated-hett (seed {seed})"),
+                    identity,
                 )
             }
-            BackboneSpec::Replay(f) => (
-                OwnedBackbone::Replay(ReplayBackbone::from_jsonl(f)?),
-                format!("replay ({})", f.display()),
-            ),
-            BackboneSpec::External { label, .. } => (OwnedBackbone::External, label.clone()),
-        };
-        let backbone_identity = match (&options.backbone, &backbone) {
-            (BackboneSpec::External { identity, .. }, _) => identity.clone(),
-            (_, OwnedBackbone::Simulated(b)) => b.identity(),
-            (_, OwnedBackbone::Replay(b)) => b.identity(),
-            (_, OwnedBackbone::External) => unreachable_identity(&backbone_label),
+            BackboneSpec::Replay(f) => {
+                let replay = ReplayBackbone::from_jsonl(f)?;
+                let identity = replay.identity();
+                (
+                    OwnedBackbone::Replay(replay),
+                    format!("replay ({})", f.display()),
+                    identity,
+                )
+            }
+            BackboneSpec::External { label, identity } => {
+                (OwnedBackbone::External, label.clone(), identity.clone())
+            }
         };
         let models = match &options.bundle {
             Some(b) => Some(LoadedModels::open(
