@@ -10,6 +10,7 @@
 mod out;
 
 mod args;
+mod calibrate;
 mod checkpoint;
 mod commands;
 mod config;
@@ -167,6 +168,9 @@ enum Command {
     Features(args::FeaturesArgs),
     /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
     Reproduce(reproduce::ReproduceArgs),
+    /// Set the simulated backbone's fitted parameters from Train Seen and the published figures;
+    /// write the parameter file (docs/raco.md, How the simulator was set).
+    CalibrateSim(calibrate::CalibrateArgs),
     /// Check that eval can run here: ONNX Runtime, the model bundle, the dataset, the threads.
     Doctor(doctor::DoctorArgs),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell) on stdout.
@@ -197,6 +201,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::eval(&args),
         Command::Features(args) => eval::features(&args),
         Command::Reproduce(args) => reproduce::reproduce(&args),
+        Command::CalibrateSim(args) => calibrate::calibrate(&args),
         Command::Doctor(args) => doctor::doctor(&args),
         Command::Completions { shell } => {
             let mut out = Vec::new();

@@ -208,7 +208,7 @@ impl Plan {
 }
 
 /// The inputs of the runtime commands (`eval`, `features`, `reproduce`): the dataset, the
-/// bundle (the default one when it is used), a `replay:FILE` backbone.
+/// bundle (the default one when it is used), a `replay:FILE` backbone, `--sim-params`.
 pub fn runtime_inputs(rt: &crate::args::RuntimeArgs) -> Plan {
     let mut plan = Plan::new();
     plan.dataset(rt.data.data.as_deref());
@@ -226,6 +226,9 @@ pub fn runtime_inputs(rt: &crate::args::RuntimeArgs) -> Plan {
     }
     if let Some(f) = rt.backbone.strip_prefix("replay:") {
         plan.input("--backbone replay:", Path::new(f));
+    }
+    if let Some(f) = &rt.sim_params {
+        plan.input("--sim-params", f);
     }
     plan
 }

@@ -101,12 +101,21 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     let (ds, src) = data::open_with_source(&a.data)?;
     let src: &dyn lguvi_core::source::FileSource = src.as_ref();
     let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
-    let Some(backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {
+    let Some(mut backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {
         bail!(
             "unknown backbone `{}` (simulated, or replay:FILE)",
             a.backbone
         );
     };
+    match (&mut backbone, &a.sim_params) {
+        (BackboneSpec::Simulated { params, .. }, Some(f)) => *params = Some(f.clone()),
+        (_, Some(f)) => bail!(
+            "--sim-params {} sets the simulated backbone's parameters, and this run flies --backbone {}",
+            f.display(),
+            a.backbone
+        ),
+        _ => {}
+    }
     let bundle = match (&a.bundle, a.no_bundle) {
         (_, true) => None,
         (Some(d), _) => Some((d.clone(), d.display().to_string())),

@@ -302,7 +302,13 @@ impl PyRuntime {
     ) -> Result<PyRuntime> {
         let ds = dataset.get();
         let (spec, python) = match backbone {
-            None => (BackboneSpec::Simulated { seed: sim_seed }, None),
+            None => (
+                BackboneSpec::Simulated {
+                    seed: sim_seed,
+                    params: None,
+                },
+                None,
+            ),
             Some(obj) => match obj.extract::<String>() {
                 Ok(s) => match BackboneSpec::parse(&s, sim_seed) {
                     Some(spec) => (spec, None),

@@ -26,7 +26,7 @@ use crate::runner::{
     EpisodeRun, LoadedModels, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
 };
 use crate::view::{AppearanceTable, SceneView, scene_views};
-use crate::world::{AttributeTable, SimulatedBackbone};
+use crate::world::{AttributeTable, SimParams, SimParamsError, SimulatedBackbone};
 
 /// The simulated backbone's attribute file, as `world::load_world_files` reads it.
 pub type WorldFiles = Option<(AttributeTable, u64)>;
@@ -34,8 +34,9 @@ pub type WorldFiles = Option<(AttributeTable, u64)>;
 /// Which backbone the session flies.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum BackboneSpec {
-    /// The embedded dataset's HETT-like simulated backbone, with the seed of its noise.
-    Simulated { seed: u64 },
+    /// The embedded dataset's HETT-like simulated backbone, with the seed of its noise and its
+    /// parameter file (`None`: the compiled-in `sim_hett.toml`).
+    Simulated { seed: u64, params: Option<PathBuf> },
     /// Recorded backbone outputs (JSONL, `raco-cli eval --record-backbone`).
     Replay(PathBuf),
     /// A backbone the front end owns (a Python object) and passes to every run; `label` is
@@ -51,7 +52,10 @@ impl BackboneSpec {
     /// accepts in its own words).
     pub fn parse(s: &str, sim_seed: u64) -> Option<Self> {
         if s == "simulated" {
-            Some(Self::Simulated { seed: sim_seed })
+            Some(Self::Simulated {
+                seed: sim_seed,
+                params: None,
+            })
         } else {
             s.strip_prefix("replay:")
                 .map(|f| Self::Replay(PathBuf::from(f)))
@@ -137,6 +141,9 @@ pub enum SessionError {
     /// The simulated backbone's world file is unreadable.
     #[error(transparent)]
     WorldFiles(#[from] crate::view::SynthFileError),
+    /// The simulator's parameter file is unreadable or invalid.
+    #[error(transparent)]
+    SimParams(#[from] SimParamsError),
     /// The replay file is unreadable.
     #[error(transparent)]
     Replay(#[from] crate::backbone::ReplayError),
@@ -252,14 +259,18 @@ impl Session {
         let maps = runtime_scenes(&world, &perturbation);
         let image_dim = maps.values().map(|m| m.image_dim).max().unwrap_or(0);
         let (backbone, backbone_label, backbone_identity) = match &options.backbone {
-            BackboneSpec::Simulated { seed } => {
+            BackboneSpec::Simulated { seed, params } => {
                 let files = world_files()?;
                 if files.is_none() {
                     log::info!(
                         "note: the dataset has no lguvi_synth appearance file; the simulated backbone perceives by geometry only"
                     );
                 }
-                let sim = SimulatedBackbone::new(ds, files, *seed);
+                let mut sim = SimulatedBackbone::new(ds, files, *seed);
+                if let Some(f) = params {
+                    let (p, sha) = SimParams::from_file(f)?;
+                    sim = sim.with_params(p, sha);
+                }
                 let identity = sim.identity();
                 (
                     OwnedBackbone::Simulated(sim),

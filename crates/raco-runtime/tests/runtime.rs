@@ -146,6 +146,54 @@ fn leakage_case(variant: Variant, models: Option<&Models<'_>>) {
     assert!(triggered > 0, "no correction triggered in {variant:?}");
 }
 
+/// Only what a real backbone could not know replaced: the target's id (another object of the
+/// map) and position. The rest of the episode is untouched.
+fn scramble_target(ds: &Dataset) -> Dataset {
+    let mut out = ds.clone();
+    for (split, eps) in out.splits.iter_mut() {
+        for e in eps.episodes.iter_mut() {
+            let mut rng = Rng::derive(77, &format!("scramble-target/{split}/{}", e.record_index));
+            let scene = &ds.scenes[&e.id.map_name];
+            let other = rng.pick(&scene.objects).unwrap();
+            e.id.object_id = other.id;
+            e.target_position = other.position;
+        }
+    }
+    out
+}
+
+/// The target's id and position reach RACO only through the backbone's outputs: a simulator
+/// that perceives another target flies differently, and RACO fed those recorded outputs over
+/// the *original* ground truth decides and flies exactly as with the scrambled world.
+fn target_only_case(variant: Variant, models: Option<&Models<'_>>) {
+    let w = world();
+    let split = Split::ValUnseen;
+    let original = run(&w, &w.ds, split, &w.sim, models, variant);
+    let scrambled = scramble_target(&w.ds);
+    let sim_b = SimulatedBackbone::new(&scrambled, w.world_files.clone(), 3);
+    let rec = Recorder::new(&sim_b);
+    let moved = run(&w, &scrambled, split, &rec, models, variant);
+    assert_ne!(
+        bytes(&original),
+        bytes(&moved),
+        "the target reaches the backbone"
+    );
+    let replay = ReplayBackbone::new(rec.into_records());
+    let replayed = run(&w, &w.ds, split, &replay, models, variant);
+    assert_eq!(bytes(&moved), bytes(&replayed), "and RACO only through it");
+}
+
+#[test]
+fn the_target_reaches_raco_only_through_the_backbone_heuristic() {
+    target_only_case(Variant::NearestTypeGeometryTerminal, None);
+}
+
+#[test]
+fn the_target_reaches_raco_only_through_the_backbone_full() {
+    let m = bundle().expect("models/embedded is part of the repository");
+    target_only_case(Variant::Full, Some(&m.models()));
+}
+
 #[test]
 fn scrambled_ground_truth_gives_identical_decisions_heuristic() {
     leakage_case(Variant::NearestTypeGeometryTerminal, None);

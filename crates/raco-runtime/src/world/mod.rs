@@ -2,33 +2,51 @@
 //!
 //! It stands for a real two-stage model that looks at images: like such a model it may read
 //! the world (the target, object attributes, image features) to produce *noisy* predictions.
-//! It knows nothing of RACO and sits behind the same [`Backbone`] trait as any other backbone.
-//! RACO's own modules never see this type's data; they see only its outputs.
+//! It knows nothing of RACO: it does not call RACO's instruction parser, anchors, features or
+//! stages (a test reads this module's imports), and it sits behind the same [`Backbone`] trait
+//! as any other backbone. RACO's own modules never see this type's data, only its outputs.
 //!
-//! # Error structure (calibrated to the paper's diagnosis, Fig. 1)
-//! Coarse goal g0, per episode (stream `sim-coarse/{key}` of the backbone seed):
-//! - *far-off* (p = 0.15 seen, 0.22 unseen): near a wrong landmark, an object 80–250 m away;
-//! - *drift* to a same-category look-alike within 60 m of the target: one sharing every
-//!   attribute the instruction describes. With `n` look-alikes, p = min(0.65, (0.10 + 0.07 n)
-//!   × (1 + 0.6 u)) where u = 1 on unseen maps; nearer look-alikes are likelier;
-//! - otherwise *near-correct*: the target's centre plus Gaussian noise, σ = 10 m seen, 16 m
-//!   unseen, per axis.
+//! Its parameters live in one data file, `crates/raco-runtime/data/sim_hett.toml`
+//! ([`params`]), each with its source; results name the file by its sha256. Pairs are
+//! `[seen maps, unseen maps]`; the values below are the parameters' names.
 //!
-//! The object scores it reports are its noisy image–text match for the objects of the cue's
-//! type within 50 m of g0.
+//! # Reading the instruction ([`language`])
+//! A bag of words with attention exp(−i / `word_decay`) along the sentence. The text feature is
+//! the unit sum of the world's feature directions the words name (attribute values, category
+//! nouns). The instruction *describes* the target with those of the target's attribute values
+//! whose words it contains.
 //!
-//! Stage 2, from the handoff h (perception noise from stream `sim-stage2/{key}/{h}`: the same
-//! handoff sees the same images): it perceives the objects of the cue's type (any type without a cue) within
-//! the 45 m camera footprint, each through its image feature plus observation noise (σ = 0.25
-//! seen, 0.35 unseen, of a unit vector's norm), scores cos(observation, text) − 0.35 · d/45 m
-//! and flies toward the best; it stops (stream `sim-stop/{key}/{object}`: the same choice stops
-//! the same way from any handoff) at a residual from that object: within |N(0, 8 m)|
-//! (capped at 19 m) with p = 0.58 seen / 0.47 unseen; otherwise a near-miss, uniform in
-//! 18–40 m, with p = 0.3; otherwise it wanders off, 40–80 m away; always on the side it came
-//! from (± N(0, 40°)). Nothing perceived: it stops where it is.
+//! # Coarse goal g0 (stream `sim-coarse/{key}` of the backbone seed)
+//! One noise model for every mode: g0 = the chosen object's centre + N(0, `goal_sigma_m`²)
+//! per axis, where the object is
+//! - *far-off* (p = `p_far`): a wrong object `far_band_m` from the target;
+//! - *drift* to a look-alike: a same-type object within `lookalike_radius_m` of the target
+//!   sharing every described attribute. With `n` look-alikes, p = min(`drift_max`,
+//!   (`drift_base` + `drift_per_lookalike` n)(1 + `drift_unseen_factor` u)), u = 1 on unseen
+//!   maps; nearer ones likelier (weight 1 / (1 + d / `drift_distance_scale_m`));
+//! - otherwise *near-correct*: the target.
 //!
-//! The text feature is a CLIP-like encoding: the unit sum of the world's directions of the
-//! attribute values the instruction's target phrase names, and of its type cue.
+//! Stage 1 also reports scores: its noisy (σ = `score_noise`) image–text match for every
+//! object within `score_radius_m` of g0.
+//!
+//! # Stage 2, from the handoff h (perception noise from stream `sim-stage2/{key}/{h}`)
+//! It perceives every object within the camera footprint (`camera_radius_m`) through its image
+//! feature plus observation noise (σ = `obs_noise`), scores cos(observation, text) −
+//! `distance_penalty` · d / radius (+ N(0, `choice_noise`²)) and flies toward the best. Its stop
+//! (stream `sim-stop/{key}/{object}`: the same choice stops the same way from any handoff) is
+//! defined against the *true object*, on the side it came from (± N(0, `approach_sigma_deg`²)):
+//! - with p = `p_close_stop`, within |N(0, `close_sigma_m`²)| (capped at `close_cap_m`) of its
+//!   centre;
+//! - otherwise with p = `p_near_miss`, `near_miss_m` from it;
+//! - otherwise it wanders off, `wander_m` from it;
+//!
+//! where "from it" is from its centre, or, with `stops_from_footprint`, from its footprint for
+//! region types (the centre for cars).
+//!
+//! Nothing perceived: it stops where it is.
+
+pub mod language;
+pub mod params;
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -40,11 +58,10 @@ use lguvi_core::synth::appearance::Directions;
 
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
-use crate::parser;
-use crate::view::{RuntimeEpisode, SceneView, SynthFileError, runtime_key};
+use crate::view::{MapObject, RuntimeEpisode, SceneView, SynthFileError, runtime_key};
 
-pub const CAMERA_RADIUS_M: f64 = 45.0;
-pub const LOOKALIKE_RADIUS_M: f64 = 60.0;
+use language::Lexicon;
+pub use params::{SimParamFile, SimParams, SimParamsError};
 
 /// Object attributes per map and id, from the appearance file.
 pub type AttributeTable = BTreeMap<String, BTreeMap<i64, BTreeMap<String, String>>>;
@@ -94,46 +111,6 @@ struct Truth {
     unseen: bool,
 }
 
-/// Difficulty knobs, seen maps first, unseen second.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct SimParams {
-    pub p_far: [f64; 2],
-    pub drift_base: f64,
-    pub drift_per_lookalike: f64,
-    pub drift_unseen_factor: f64,
-    pub drift_max: f64,
-    pub goal_sigma_m: [f64; 2],
-    pub obs_noise: [f64; 2],
-    pub distance_penalty: f64,
-    pub p_close_stop: [f64; 2],
-    pub close_sigma_m: f64,
-    /// Probability of a near-miss stop (uniform in `near_miss_m`) when not close; the rest
-    /// wander off (uniform in `wander_m`).
-    pub p_near_miss: [f64; 2],
-    pub near_miss_m: [f64; 2],
-    pub wander_m: [f64; 2],
-}
-
-impl Default for SimParams {
-    fn default() -> Self {
-        SimParams {
-            p_far: [0.15, 0.22],
-            drift_base: 0.10,
-            drift_per_lookalike: 0.07,
-            drift_unseen_factor: 0.6,
-            drift_max: 0.65,
-            goal_sigma_m: [10.0, 16.0],
-            obs_noise: [0.25, 0.35],
-            distance_penalty: 0.35,
-            p_close_stop: [0.58, 0.47],
-            close_sigma_m: 8.0,
-            p_near_miss: [0.3, 0.3],
-            near_miss_m: [18.0, 40.0],
-            wander_m: [40.0, 80.0],
-        }
-    }
-}
-
 /// How the coarse goal of an episode was produced (for the Fig. 1 diagnosis).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -148,11 +125,11 @@ pub struct SimulatedBackbone {
     instance: u64,
     seed: u64,
     params: SimParams,
+    /// The sha256 of the parameter file's bytes (the backbone's identity).
+    params_sha256: String,
     truth: HashMap<String, Truth>,
     attrs: Option<AttributeTable>,
-    /// (word, direction) of every attribute value, and the type directions.
-    vocab: Vec<(Vec<String>, String, [f64; APPEARANCE_DIM])>,
-    type_dirs: BTreeMap<ObjectType, [f64; APPEARANCE_DIM]>,
+    lexicon: Lexicon,
 }
 
 fn next_instance() -> u64 {
@@ -172,25 +149,50 @@ thread_local! {
         const { std::cell::RefCell::new(None) };
 }
 
-fn surface_words(name: &str, value: &str) -> Vec<String> {
-    let v = value.to_lowercase();
-    let w: Vec<&str> = match (name, v.as_str()) {
-        ("size", "medium") => vec!["medium-sized", "medium"],
-        ("cover", "open") => vec!["open-air"],
-        ("kind", "pitch") => vec!["pitch", "playing"],
-        ("kind", "square") => vec!["square"],
-        _ => vec![],
-    };
-    if w.is_empty() {
-        vec![v]
-    } else {
-        w.into_iter().map(str::to_string).collect()
+/// An object's true centre (its `position`), not a runtime anchor.
+fn centre(o: &MapObject) -> [f64; 2] {
+    [o.position[0], o.position[1]]
+}
+
+/// 2-D distance from `p` to the object's geometry: its footprint (0 inside) for region types,
+/// its centre for cars.
+fn geometry_distance(o: &MapObject, p: [f64; 2]) -> f64 {
+    match &o.ring {
+        Some(r) => r.distance_m(p),
+        None => xy_dist(centre(o), p),
     }
+}
+
+/// The point on the ray from the object's centre along unit `u` that lies `r` m from its
+/// geometry (r > 0; beyond the footprint for region types).
+fn point_at_distance(o: &MapObject, u: [f64; 2], r: f64) -> [f64; 2] {
+    let c = centre(o);
+    let at = |t: f64| [c[0] + t * u[0], c[1] + t * u[1]];
+    if o.ring.is_none() {
+        return at(r);
+    }
+    // Step out until the point is at least r away, then bisect: the distance grows along the
+    // ray once it has left the footprint.
+    let (mut lo, mut hi) = (0.0, r);
+    while geometry_distance(o, at(hi)) < r && hi < 5_000.0 {
+        lo = hi;
+        hi += r.max(1.0);
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if geometry_distance(o, at(mid)) < r {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    at(hi)
 }
 
 impl SimulatedBackbone {
     /// `world`: the attribute table and generator seed ([`load_world_files`]); without it the
     /// backbone perceives by geometry only (no image features, no look-alike attributes).
+    /// Parameters: the compiled-in file ([`SimulatedBackbone::with_params`] for another).
     pub fn new(dataset: &Dataset, world: Option<(AttributeTable, u64)>, seed: u64) -> Self {
         let mut truth = HashMap::new();
         for (split, eps) in &dataset.splits {
@@ -209,8 +211,7 @@ impl SimulatedBackbone {
                 );
             }
         }
-        let mut vocab = Vec::new();
-        let mut type_dirs = BTreeMap::new();
+        let mut lexicon = Lexicon::default();
         let attrs = world.map(|(table, gen_seed)| {
             let mut dirs = Directions::new(gen_seed);
             let mut seen = std::collections::BTreeSet::new();
@@ -221,30 +222,41 @@ impl SimulatedBackbone {
                     }
                 }
             }
-            for (k, v) in seen {
-                let d = dirs.direction(&format!("{k}={v}"));
-                vocab.push((surface_words(&k, &v), format!("{k}={v}"), d));
-            }
-            for t in ObjectType::ALL {
-                type_dirs.insert(t, dirs.direction(&format!("type={}", t.as_str())));
-            }
+            let attributes: Vec<(String, String, [f64; APPEARANCE_DIM])> = seen
+                .into_iter()
+                .map(|(k, v)| {
+                    let d = dirs.direction(&format!("{k}={v}"));
+                    (k, v, d)
+                })
+                .collect();
+            let types: BTreeMap<ObjectType, [f64; APPEARANCE_DIM]> = ObjectType::ALL
+                .into_iter()
+                .map(|t| (t, dirs.direction(&format!("type={}", t.as_str()))))
+                .collect();
+            lexicon = Lexicon::new(&attributes, &types);
             table
         });
         SimulatedBackbone {
             instance: next_instance(),
             seed,
             params: SimParams::default(),
+            params_sha256: SimParamFile::sha256(params::DEFAULT_FILE_TEXT),
             truth,
             attrs,
-            vocab,
-            type_dirs,
+            lexicon,
         }
     }
 
-    pub fn with_params(mut self, params: SimParams) -> Self {
+    /// Flies with `params`, identified by `sha256` (of the file they were read from).
+    pub fn with_params(mut self, params: SimParams, sha256: String) -> Self {
         self.params = params;
+        self.params_sha256 = sha256;
         self.instance = next_instance();
         self
+    }
+
+    pub fn params(&self) -> &SimParams {
+        &self.params
     }
 
     fn truth(&self, ep: &RuntimeEpisode) -> Result<&Truth, BackboneError> {
@@ -261,30 +273,36 @@ impl SimulatedBackbone {
         self.attrs.as_ref()?.get(map)?.get(&id)
     }
 
-    /// The attribute values the instruction's target phrase names.
-    fn described(&self, words: &[String]) -> Vec<&str> {
-        self.vocab
-            .iter()
-            .filter(|(w, _, _)| w.iter().any(|x| words.iter().any(|t| t == x)))
-            .map(|(_, kv, _)| kv.as_str())
+    /// The target's attribute values (`name=value`) whose words the instruction contains.
+    fn described(&self, scene: &SceneView, t: &Truth, instruction: &str) -> Vec<(String, String)> {
+        let Some(a) = self.attrs_of(&scene.map_name, t.target_id) else {
+            return Vec::new();
+        };
+        let ws = language::words(instruction);
+        a.iter()
+            .filter(|(k, v)| {
+                language::surface_words(k, v)
+                    .iter()
+                    .any(|s| ws.iter().any(|w| w == s))
+            })
+            .map(|(k, v)| (k.clone(), v.clone()))
             .collect()
     }
 
-    /// Same-type objects within 60 m of the target that share every described attribute.
-    fn lookalikes(&self, scene: &SceneView, t: &Truth, words: &[String]) -> Vec<usize> {
+    /// Same-type objects near the target that share every described attribute.
+    fn lookalikes(&self, scene: &SceneView, t: &Truth, instruction: &str) -> Vec<usize> {
         let Some(ti) = scene.index_of(t.target_id) else {
             return Vec::new();
         };
         let ty = scene.objects[ti].object_type;
-        let described = self.described(words);
+        let described = self.described(scene, t, instruction);
         let matches = |j: usize| -> bool {
             let Some(a) = self.attrs_of(&scene.map_name, scene.objects[j].id) else {
                 return true;
             };
-            described.iter().all(|kv| {
-                kv.split_once('=')
-                    .is_some_and(|(k, v)| a.get(k).is_some_and(|x| x == v))
-            })
+            described
+                .iter()
+                .all(|(k, v)| a.get(k).is_some_and(|x| x == v))
         };
         scene
             .objects
@@ -293,7 +311,7 @@ impl SimulatedBackbone {
             .filter(|(j, o)| {
                 *j != ti
                     && o.object_type == ty
-                    && xy_dist(o.reference, t.target_xy) <= LOOKALIKE_RADIUS_M
+                    && xy_dist(centre(o), t.target_xy) <= self.params.lookalike_radius_m
             })
             .map(|(j, _)| j)
             .filter(|&j| matches(j))
@@ -310,8 +328,7 @@ impl SimulatedBackbone {
         let u = usize::from(t.unseen);
         let p = &self.params;
         let mut rng = Rng::derive(self.seed, &format!("sim-coarse/{}", ep.key()));
-        let words = parser::parse(&ep.instruction).target_words;
-        let looks = self.lookalikes(scene, t, &words);
+        let looks = self.lookalikes(scene, t, &ep.instruction);
         let n = looks.len() as f64;
         let p_drift = if looks.is_empty() {
             0.0
@@ -320,36 +337,34 @@ impl SimulatedBackbone {
                 .min(p.drift_max)
         };
         let r = rng.f64();
-        if r < p.p_far[u] {
+        let (mode, base) = if r < p.p_far[u] {
             let far: Vec<usize> = scene
                 .objects
                 .iter()
                 .enumerate()
                 .filter(|(_, o)| {
-                    let d = xy_dist(o.reference, t.target_xy);
-                    (80.0..=250.0).contains(&d)
+                    let d = xy_dist(centre(o), t.target_xy);
+                    (p.far_band_m[0]..=p.far_band_m[1]).contains(&d)
                 })
                 .map(|(j, _)| j)
                 .collect();
             let base = match rng.pick(&far) {
-                Some(&j) => scene.objects[j].reference,
+                Some(&j) => centre(&scene.objects[j]),
                 None => {
                     let a = rng.range(0.0, std::f64::consts::TAU);
-                    [
-                        t.target_xy[0] + 150.0 * a.cos(),
-                        t.target_xy[1] + 150.0 * a.sin(),
-                    ]
+                    let d = 0.5 * (p.far_band_m[0] + p.far_band_m[1]);
+                    [t.target_xy[0] + d * a.cos(), t.target_xy[1] + d * a.sin()]
                 }
             };
-            return Ok((
-                CoarseMode::FarOff,
-                [base[0] + 8.0 * rng.normal(), base[1] + 8.0 * rng.normal()],
-            ));
-        }
-        if r < p.p_far[u] + p_drift {
+            (CoarseMode::FarOff, base)
+        } else if r < p.p_far[u] + p_drift {
             let w: Vec<f64> = looks
                 .iter()
-                .map(|&j| 1.0 / (1.0 + xy_dist(scene.objects[j].reference, t.target_xy) / 20.0))
+                .map(|&j| {
+                    1.0 / (1.0
+                        + xy_dist(centre(&scene.objects[j]), t.target_xy)
+                            / p.drift_distance_scale_m)
+                })
                 .collect();
             let total: f64 = w.iter().sum();
             let mut x = rng.f64() * total;
@@ -361,43 +376,22 @@ impl SimulatedBackbone {
                 }
                 x -= wk;
             }
-            let b = scene.objects[pick].reference;
-            return Ok((
-                CoarseMode::Drift,
-                [b[0] + 4.0 * rng.normal(), b[1] + 4.0 * rng.normal()],
-            ));
-        }
+            (CoarseMode::Drift, centre(&scene.objects[pick]))
+        } else {
+            (CoarseMode::NearCorrect, t.target_xy)
+        };
         let s = p.goal_sigma_m[u];
         Ok((
-            CoarseMode::NearCorrect,
-            [
-                t.target_xy[0] + s * rng.normal(),
-                t.target_xy[1] + s * rng.normal(),
-            ],
+            mode,
+            [base[0] + s * rng.normal(), base[1] + s * rng.normal()],
         ))
     }
 
     fn text(&self, instruction: &str) -> Option<[f64; APPEARANCE_DIM]> {
-        if self.vocab.is_empty() {
+        if self.lexicon.is_empty() {
             return None;
         }
-        let parsed = parser::parse(instruction);
-        let mut s = [0.0; APPEARANCE_DIM];
-        if let Some(d) = parsed.cue.and_then(|c| self.type_dirs.get(&c)) {
-            s.iter_mut().zip(d).for_each(|(a, b)| *a += b);
-        }
-        let described = self.described(&parsed.target_words);
-        for (_, kv, d) in &self.vocab {
-            if described.contains(&kv.as_str()) {
-                s.iter_mut().zip(d).for_each(|(a, b)| *a += b);
-            }
-        }
-        let n = s.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if n < 1e-12 {
-            return None;
-        }
-        s.iter_mut().for_each(|x| *x /= n);
-        Some(s)
+        self.lexicon.encode(instruction, self.params.word_decay)
     }
 
     /// Stage 2's decision from handoff `h`: the waypoint it stops at and the object it chose.
@@ -414,15 +408,11 @@ impl SimulatedBackbone {
             self.seed,
             &format!("sim-stage2/{}/{:.3},{:.3}", ep.key(), h[0], h[1]),
         );
-        let cue = parser::parse(&ep.instruction).cue;
         let text = self.text(&ep.instruction);
         let mut best: Option<(f64, usize)> = None;
         for (j, o) in scene.objects.iter().enumerate() {
-            if cue.is_some_and(|c| o.object_type != c) {
-                continue;
-            }
-            let d = xy_dist(o.reference, h);
-            if d > CAMERA_RADIUS_M {
+            let d = xy_dist(centre(o), h);
+            if d > p.camera_radius_m {
                 continue;
             }
             let sim = match (&text, &o.appearance) {
@@ -437,7 +427,8 @@ impl SimulatedBackbone {
                 }
                 _ => 0.0,
             };
-            let score = sim - p.distance_penalty * d / CAMERA_RADIUS_M + 0.02 * rng.normal();
+            let score =
+                sim - p.distance_penalty * d / p.camera_radius_m + p.choice_noise * rng.normal();
             if best.is_none_or(|b| score > b.0) {
                 best = Some((score, j));
             }
@@ -445,15 +436,23 @@ impl SimulatedBackbone {
         let Some((_, j)) = best else {
             return Ok(None);
         };
-        // How the local policy stops at an object is a property of (episode, object), not of
-        // the exact handoff: the same choice gives the same stop wherever Stage 2 began.
-        let mut rng = Rng::derive(
-            self.seed,
-            &format!("sim-stop/{}/{}", ep.key(), scene.objects[j].id),
-        );
-        let c = scene.objects[j].reference;
-        let r = if rng.bernoulli(p.p_close_stop[u]) {
-            (p.close_sigma_m * rng.normal()).abs().min(19.0)
+        Ok(Some((self.stop_at(ep, &scene.objects[j], h), j)))
+    }
+
+    /// Where the local policy stops at object `o`, approached from `h`: a property of
+    /// (episode, object), not of the exact handoff, so the same choice gives the same stop
+    /// wherever Stage 2 began (up to the side it came from).
+    fn stop_at(&self, ep: &RuntimeEpisode, o: &MapObject, h: [f64; 2]) -> [f64; 2] {
+        let p = &self.params;
+        let u = self
+            .truth
+            .get(ep.key())
+            .map_or(0, |t| usize::from(t.unseen));
+        let mut rng = Rng::derive(self.seed, &format!("sim-stop/{}/{}", ep.key(), o.id));
+        let c = centre(o);
+        let close = rng.bernoulli(p.p_close_stop[u]);
+        let r = if close {
+            (p.close_sigma_m * rng.normal()).abs().min(p.close_cap_m)
         } else if rng.bernoulli(p.p_near_miss[u]) {
             rng.range(p.near_miss_m[0], p.near_miss_m[1])
         } else {
@@ -463,9 +462,14 @@ impl SimulatedBackbone {
         let a = if xy_dist(h, c) < 1e-6 {
             rng.range(0.0, std::f64::consts::TAU)
         } else {
-            back + 40f64.to_radians() * rng.normal()
+            back + p.approach_sigma_deg.to_radians() * rng.normal()
         };
-        Ok(Some(([c[0] + r * a.cos(), c[1] + r * a.sin()], j)))
+        let dir = [a.cos(), a.sin()];
+        if close || !p.stops_from_footprint {
+            [c[0] + r * dir[0], c[1] + r * dir[1]]
+        } else {
+            point_at_distance(o, dir, r)
+        }
     }
 }
 
@@ -474,16 +478,14 @@ impl Backbone for SimulatedBackbone {
         "simulated-hett"
     }
 
-    /// Named `simulated-hett`, fingerprinted by its parameters ([`SimParams`] as JSON), not its noise
-    /// seed: a bundle trained with one seed's flights serves the simulator under any seed, as
-    /// a learned backbone's bundle serves it whatever its sampling seed.
+    /// Named `simulated-hett`, fingerprinted by its parameter file (the sha256 of its bytes), not
+    /// its noise seed: a bundle trained with one seed's flights serves the simulator under any
+    /// seed, as a learned backbone's bundle serves it whatever its sampling seed.
     fn identity(&self) -> crate::backbone::BackboneIdentity {
         crate::backbone::BackboneIdentity {
             kind: "simulated".to_string(),
             name: self.name().to_string(),
-            sha256: Some(lguvi_core::hash::sha256_hex(
-                &serde_json::to_vec(&self.params).unwrap_or_default(),
-            )),
+            sha256: Some(self.params_sha256.clone()),
         }
     }
 
@@ -494,11 +496,10 @@ impl Backbone for SimulatedBackbone {
     ) -> Result<CoarseOutput, BackboneError> {
         let (_, g) = self.coarse(ep, scene)?;
         let mut rng = Rng::derive(self.seed, &format!("sim-scores/{}", ep.key()));
-        let cue = parser::parse(&ep.instruction).cue;
         let text = self.text(&ep.instruction);
         let mut object_scores = Vec::new();
         for o in &scene.objects {
-            if cue.is_some_and(|c| o.object_type != c) || xy_dist(o.reference, g) > 50.0 {
+            if xy_dist(centre(o), g) > self.params.score_radius_m {
                 continue;
             }
             let sim = match (&text, &o.appearance) {
@@ -509,7 +510,7 @@ impl Backbone for SimulatedBackbone {
                     .sum::<f64>(),
                 _ => 0.0,
             };
-            object_scores.push((o.id, (sim + 0.15 * rng.normal()) as f32));
+            object_scores.push((o.id, (sim + self.params.score_noise * rng.normal()) as f32));
         }
         Ok(CoarseOutput {
             coarse_goal: [g[0], g[1], scene.flight_z],
