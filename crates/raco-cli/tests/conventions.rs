@@ -2,10 +2,13 @@
 //! `-v`, `--threads`, the config file and `--show-config`, provenance in every result file,
 //! and snapshots of the help and of the table and JSON output.
 //!
-//! Snapshots live in `tests/snapshots/*.snap`; after an intended change of the output, rewrite
-//! them with `UPDATE_SNAPSHOTS=1 cargo test --release -p raco-cli --test conventions` and review
-//! the diff. Volatile fields (version, git revision, paths) are redacted, and the per-episode
-//! lists of the JSON are cut to their first two records (the aggregates cover them).
+//! The snapshots are insta's, in `tests/snapshots/conventions__*.snap`. A drifted snapshot fails
+//! the test (outside CI insta also leaves the new output beside it as `*.snap.new`); after an
+//! intended change of the output, accept it with
+//! `INSTA_UPDATE=always cargo test --release -p raco-cli --test conventions` (or `cargo insta
+//! review`, if the optional cargo-insta is installed) and review the diff. Volatile fields
+//! (version, git revision, paths) are redacted, and the per-episode lists of the JSON are cut to
+//! their first two records (the aggregates cover them).
 #![allow(clippy::expect_used, clippy::unwrap_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
@@ -81,34 +84,16 @@ fn read_json(p: &Path) -> Value {
 
 // ---------------------------------------------------------------- snapshots
 
+/// Checks `actual` against the snapshot `name` (insta's file `conventions__{name}.snap`).
+///
+/// Insta compares with trailing whitespace trimmed; every output here ends in exactly one
+/// newline, and that is checked too, so the text is pinned byte for byte.
 fn assert_snapshot(name: &str, actual: &str) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/snapshots")
-        .join(format!("{name}.snap"));
-    if std::env::var_os("UPDATE_SNAPSHOTS").is_some_and(|v| v == "1") {
-        std::fs::create_dir_all(path.parent().expect("folder")).expect("mkdir");
-        std::fs::write(&path, actual).expect("write snapshot");
-        return;
-    }
-    let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| {
-        panic!(
-            "no snapshot {} (create it with UPDATE_SNAPSHOTS=1)",
-            path.display()
-        )
-    });
-    if expected != actual {
-        let (i, (e, a)) = expected
-            .lines()
-            .chain(std::iter::repeat("<end>"))
-            .zip(actual.lines().chain(std::iter::repeat("<end>")))
-            .enumerate()
-            .find(|(_, (e, a))| e != a)
-            .unwrap_or((0, ("", "")));
-        panic!(
-            "snapshot {name} differs at line {}:\n  expected: {e}\n  actual:   {a}\n(rewrite with UPDATE_SNAPSHOTS=1 if the change is intended)\n--- actual ---\n{actual}",
-            i + 1
-        );
-    }
+    assert!(
+        actual.ends_with('\n') && !actual.ends_with("\n\n"),
+        "{name}: the output does not end in exactly one newline: {actual:?}"
+    );
+    insta::assert_snapshot!(name, actual);
 }
 
 /// Replaces what changes from build to build and cuts per-episode lists.
