@@ -34,5 +34,6 @@ pub mod stats;
 pub mod summary;
 pub mod synth;
 pub mod trajectories;
+mod trajectory_set;
 
 pub use model::*;

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::lguvi::{LguviRecord, PreparedScene, Zone};
 use crate::model::{EpisodeId, ObjectType, xy_distance_m, xyz_distance_m};
-use crate::trajectories::MethodTrajectory;
+use crate::trajectory_set::MethodTrajectory;
 
 /// Success radius of every profile, metres.
 pub const SUCCESS_RADIUS_M: f64 = 20.0;

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 
 use crate::model::{EpisodeId, one_line};
-use crate::trajectories::{MethodTrajectory, TrajectoryError, TrajectorySet};
+use crate::trajectory_set::{MethodTrajectory, TrajectoryError, TrajectorySet, check_action_ends};
 
 /// Foxglove's JSON Schemas (copied from the Foxglove SDK) and the project's own.
 pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
@@ -407,7 +407,7 @@ fn trajectory(data: &[u8], info: &RunInfo) -> Result<MethodTrajectory, (String, 
             ),
         ));
     }
-    crate::trajectories::check_action_ends(action_ends, points.len())
+    check_action_ends(action_ends, points.len())
         .map_err(|(f, r)| (f, format!("{r} (raco.EpisodeInfo)")))?;
     Ok(MethodTrajectory {
         points,

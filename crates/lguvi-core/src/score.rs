@@ -11,7 +11,7 @@ use crate::lguvi::{BuildConfig, BuildError, PreparedScenes, build_split};
 use crate::metrics::{Association, Conventions, EpisodeMetrics, Profile, score_episode};
 use crate::model::{Dataset, Split};
 use crate::stats::{Bootstrap, Summary, TypeBreakdown, aggregate, per_type};
-use crate::trajectories::TrajectorySet;
+use crate::trajectory_set::TrajectorySet;
 
 /// A record's `target_positions` and the object's `position` farther apart than this (3-D,
 /// metres) are counted in [`ScoreMeta::goal_position_mismatches`] and warned about.

@@ -9,7 +9,9 @@
 //! (yaw, pitch) are ignored by the metrics.
 //!
 //! MCAP recordings (`raco-cli eval --record`, detected by the magic bytes or a `.mcap` name)
-//! are read by [`crate::recording::parse_mcap_trajectories`].
+//! are read by [`crate::recording::parse_mcap_trajectories`]. The types both readers build
+//! ([`TrajectorySet`], [`MethodTrajectory`], [`TrajectoryError`]) live in a module of their own,
+//! re-exported here, so that `recording` does not import this file back.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -18,108 +20,11 @@ use serde::Deserialize;
 use serde_json::Value;
 
 use crate::jsonscan;
-use crate::model::{Episode, EpisodeId, one_line};
-
-/// A method's flight for one episode.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MethodTrajectory {
-    /// At least one point; the last is the terminal state x_T.
-    pub points: Vec<[f64; 3]>,
-    /// The method's explicit object choice, when it makes one.
-    pub predicted_object_id: Option<i64>,
-    pub stage_boundaries: Vec<usize>,
-    /// Index of the point where each action step ended, non-decreasing and `< points.len()`;
-    /// empty when the trajectory is logged once per action step already (or has no steps).
-    pub action_ends: Vec<usize>,
-}
-
-impl MethodTrajectory {
-    /// A trajectory logged as it is scored (no finer poses to sample).
-    pub fn new(points: Vec<[f64; 3]>, predicted_object_id: Option<i64>) -> MethodTrajectory {
-        MethodTrajectory {
-            points,
-            predicted_object_id,
-            stage_boundaries: Vec::new(),
-            action_ends: Vec::new(),
-        }
-    }
-
-    /// The points an evaluator that logs one pose per action step sees: the first point, the
-    /// point at the end of each action step (repeats dropped), and the last point. Without
-    /// `action_ends` (or with `per_action_step` false) every point as logged.
-    pub fn scored_points(&self, per_action_step: bool) -> std::borrow::Cow<'_, [[f64; 3]]> {
-        if !per_action_step || self.action_ends.is_empty() {
-            return std::borrow::Cow::Borrowed(&self.points);
-        }
-        let last = self.points.len() - 1;
-        let mut idx: Vec<usize> = Vec::with_capacity(self.action_ends.len() + 2);
-        idx.push(0);
-        for &e in self.action_ends.iter().chain(std::iter::once(&last)) {
-            let e = e.min(last);
-            if idx.last() != Some(&e) {
-                idx.push(e);
-            }
-        }
-        std::borrow::Cow::Owned(idx.into_iter().map(|i| self.points[i]).collect())
-    }
-}
-
-/// Checks `action_ends` against a trajectory of `n` points: (field, reason) on error.
-pub fn check_action_ends(ends: &[usize], n: usize) -> Result<(), (String, String)> {
-    for (i, &e) in ends.iter().enumerate() {
-        if e >= n {
-            return Err((
-                format!("action_ends[{i}]"),
-                format!("index {e} is past the last of the {n} points"),
-            ));
-        }
-        if i > 0 && e < ends[i - 1] {
-            return Err((
-                format!("action_ends[{i}]"),
-                format!("index {e} is before the previous one ({})", ends[i - 1]),
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// Trajectories keyed by episode.
-#[derive(Debug, Clone, Default)]
-pub struct TrajectorySet {
-    pub by_episode: BTreeMap<EpisodeId, MethodTrajectory>,
-    /// `native_jsonl`, `citynav_result_json` or `teacher`.
-    pub format: &'static str,
-    pub source: String,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum TrajectoryError {
-    /// The reason is in the message, not a `source`: `{:#}` chains would print it twice.
-    #[error("cannot read trajectories: {error}: {path}")]
-    Io { path: String, error: std::io::Error },
-    #[error("{}, field `{}`: {}: {path}", one_line(.what), one_line(.field), one_line(.reason))]
-    Record {
-        path: String,
-        /// "line 12" or "record `('m', 1, 0)`"
-        what: String,
-        field: String,
-        reason: String,
-    },
-    #[error("{}: duplicate trajectory for episode {}: {path}", one_line(.what), one_line(.episode))]
-    Duplicate {
-        path: String,
-        what: String,
-        episode: String,
-    },
-    #[error(
-        "not a trajectory file (expected JSONL lines or a CityNav result JSON with `trajectory_logs`): {}: {path}",
-        one_line(.reason)
-    )]
-    Format { path: String, reason: String },
-    /// `reason` may quote the file's own strings (topics, episode ids): kept on one line.
-    #[error("bad MCAP recording: {}: {path}", one_line(.reason))]
-    Mcap { path: String, reason: String },
-}
+use crate::model::{Episode, EpisodeId};
+use crate::recording::{is_mcap, parse_mcap_trajectories};
+pub use crate::trajectory_set::{
+    MethodTrajectory, TrajectoryError, TrajectorySet, check_action_ends,
+};
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -224,7 +129,7 @@ pub fn load_trajectories_from(
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     if mcap_ext {
-        return crate::recording::parse_mcap_trajectories(&bytes, mcap_topic, &p);
+        return parse_mcap_trajectories(&bytes, mcap_topic, &p);
     }
     parse_trajectories_from(&bytes, &p, mcap_topic)
 }
@@ -241,8 +146,8 @@ pub fn parse_trajectories_from(
     path: &str,
     mcap_topic: Option<&str>,
 ) -> Result<TrajectorySet, TrajectoryError> {
-    if crate::recording::is_mcap(bytes) {
-        return crate::recording::parse_mcap_trajectories(bytes, mcap_topic, path);
+    if is_mcap(bytes) {
+        return parse_mcap_trajectories(bytes, mcap_topic, path);
     }
     if let Some(t) = mcap_topic {
         return Err(TrajectoryError::Format {
