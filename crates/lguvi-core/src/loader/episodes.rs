@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::Deserialize;
 use serde::de::{self, Deserializer, Visitor};
 
-use super::{
+use super::records::{
     Coord, FileData, Finite, LoadError, LoadOptions, Problem, parse_object_record, report, xyz,
 };
 use crate::jsonscan;

@@ -7,7 +7,7 @@ use std::ops::Range;
 use rayon::prelude::*;
 use serde::Deserialize;
 
-use super::{
+use super::records::{
     BadRecordPolicy, Coord, FileData, LoadError, Problem, parse_object_record, parse_record,
     report, xyz,
 };

@@ -25,7 +25,8 @@ use std::collections::BTreeMap;
 use crate::model::ObjectType;
 use crate::rng::Rng;
 
-use super::APPEARANCE_DIM;
+/// The length of an appearance vector (re-exported as `synth::APPEARANCE_DIM`).
+pub const APPEARANCE_DIM: usize = 32;
 
 pub type Attrs = BTreeMap<&'static str, &'static str>;
 

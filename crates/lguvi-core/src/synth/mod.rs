@@ -49,6 +49,7 @@ use crate::model::{ObjectType, Split};
 use crate::rng::Rng;
 use crate::source::{MemSource, paths, write_atomic};
 
+pub use appearance::APPEARANCE_DIM;
 use episodes::EpSpec;
 use layout::MapLayout;
 use output::*;
@@ -58,7 +59,6 @@ use text::{Desc, MapText};
 pub const DEFAULT_SEED: u64 = 0;
 pub const DEFAULT_SCALE: f64 = 0.1;
 pub const GENERATOR_VERSION: &str = "lguvi-synth/1";
-pub const APPEARANCE_DIM: usize = 32;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SynthConfig {
