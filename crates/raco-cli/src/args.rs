@@ -1,16 +1,71 @@
-//! The flags of the runtime commands (`eval`, `features`, `reproduce`, `doctor`): what
-//! `setup.rs` turns into a [`crate::setup::Setup`], and what `eval.rs`, `checkpoint.rs` and
-//! `record.rs` read. Kept apart so that those modules depend on it and on `setup.rs`, never
-//! on each other in a cycle.
+//! The flags the subcommands share: the output format, the dataset and builder flags (every
+//! LG-UVI command), and those of the runtime commands (`eval`, `features`, `reproduce`,
+//! `doctor`): what `setup.rs` turns into a [`crate::setup::Setup`], and what `eval.rs`,
+//! `checkpoint.rs` and `record.rs` read. Kept apart from `main.rs` and the commands so that
+//! they all depend on it, never on each other in a cycle.
 
 use std::path::PathBuf;
 
-use clap::Args;
+use clap::{Args, ValueEnum};
 
+use lguvi_core::lguvi::BuildConfig;
 use lguvi_core::model::Split;
 use raco_runtime::runner::Variant;
 
-use crate::{BuildArgs, DataArgs};
+/// How results are printed on stdout.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Format {
+    /// Aligned text tables for people.
+    #[default]
+    Table,
+    /// The result file's JSON (with its provenance), for machines.
+    Json,
+}
+
+/// Where the dataset comes from and how dirty records are treated.
+#[derive(Args, Clone, Debug)]
+pub struct DataArgs {
+    /// Dataset root in the CityNav/CityRefer layout (cityrefer/objects.json, citynav/citynav_{split}.json).
+    /// Without it, the embedded synthetic dataset is generated in memory.
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Seed of the embedded dataset (only without --data).
+    #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SEED, value_name = "N")]
+    pub embedded_seed: u64,
+    /// Scale of the embedded dataset (only without --data).
+    #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SCALE, value_name = "S")]
+    pub embedded_scale: f64,
+    /// Report malformed records and go on, instead of refusing the dataset at the first one.
+    #[arg(long)]
+    pub skip_bad_records: bool,
+    /// Keep episodes whose marker is more than 30 m from the target (CityNav drops them).
+    #[arg(long)]
+    pub no_marker_filter: bool,
+    /// Take the instruction from objects.json `descriptions[desc_id]` (legacy CityNav behaviour)
+    /// instead of the episode record's `descriptions[0]`.
+    #[arg(long)]
+    pub legacy_instruction: bool,
+}
+
+/// LG-UVI builder parameters.
+#[derive(Args, Clone, Debug)]
+pub struct BuildArgs {
+    /// Seed of the candidate-pool order.
+    #[arg(long = "pool-seed", default_value_t = 0, value_name = "N")]
+    pub pool_seed: u64,
+    /// Maximum number of hard distractors per episode.
+    #[arg(long, default_value_t = 15, value_name = "N")]
+    pub max_hard_distractors: usize,
+}
+
+/// The LG-UVI builder configuration the flags ask for.
+pub fn build_config(b: &BuildArgs) -> BuildConfig {
+    BuildConfig {
+        seed: b.pool_seed,
+        max_hard_distractors: b.max_hard_distractors,
+        ..BuildConfig::default()
+    }
+}
 
 pub fn parse_split(s: &str) -> Result<Split, String> {
     Split::parse(s).ok_or_else(|| {

@@ -17,18 +17,11 @@ use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
 use lguvi_core::trajectories::{load_trajectories_from, teacher};
 
+use crate::args::{BuildArgs, DataArgs, Format, build_config};
 use crate::episodes::{RowsFormat, SelectArgs};
 use crate::paths::Plan;
 use crate::provenance::{provenance, stamp};
-use crate::{BuildArgs, DataArgs, Format, data, table};
-
-pub fn build_config(b: &BuildArgs) -> BuildConfig {
-    BuildConfig {
-        seed: b.pool_seed,
-        max_hard_distractors: b.max_hard_distractors,
-        ..BuildConfig::default()
-    }
-}
+use crate::{data, table};
 
 fn parse_split(s: &str) -> Result<Split, String> {
     Split::parse(s).ok_or_else(|| {

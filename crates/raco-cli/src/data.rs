@@ -5,7 +5,7 @@ use lguvi_core::model::{Dataset, Split, SplitEpisodes};
 use lguvi_core::source::{DirSource, FileSource, paths};
 use lguvi_core::synth::{SynthConfig, generate};
 
-use crate::DataArgs;
+use crate::args::DataArgs;
 
 pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
     open_with_source(args).map(|(d, _)| d)

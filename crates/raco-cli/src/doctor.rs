@@ -17,7 +17,7 @@ use raco_runtime::eval::{Perturbation, runtime_scenes};
 use raco_runtime::runner::LoadedModels;
 use raco_runtime::view::{load_appearance, scene_views};
 
-use crate::DataArgs;
+use crate::args::DataArgs;
 use crate::setup::{BUNDLE_ENV, default_bundle};
 
 #[derive(Args, Debug)]

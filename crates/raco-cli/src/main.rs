@@ -32,7 +32,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
+
+use args::{BuildArgs, DataArgs, Format};
 
 #[derive(Parser)]
 #[command(
@@ -68,52 +70,6 @@ struct GlobalArgs {
     /// included) and exit without running it.
     #[arg(long, global = true)]
     show_config: bool,
-}
-
-/// How results are printed on stdout.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Format {
-    /// Aligned text tables for people.
-    #[default]
-    Table,
-    /// The result file's JSON (with its provenance), for machines.
-    Json,
-}
-
-/// Where the dataset comes from and how dirty records are treated.
-#[derive(Args, Clone, Debug)]
-pub struct DataArgs {
-    /// Dataset root in the CityNav/CityRefer layout (cityrefer/objects.json, citynav/citynav_{split}.json).
-    /// Without it, the embedded synthetic dataset is generated in memory.
-    #[arg(long, value_name = "DIR")]
-    pub data: Option<PathBuf>,
-    /// Seed of the embedded dataset (only without --data).
-    #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SEED, value_name = "N")]
-    pub embedded_seed: u64,
-    /// Scale of the embedded dataset (only without --data).
-    #[arg(long, default_value_t = lguvi_core::synth::DEFAULT_SCALE, value_name = "S")]
-    pub embedded_scale: f64,
-    /// Report malformed records and go on, instead of refusing the dataset at the first one.
-    #[arg(long)]
-    pub skip_bad_records: bool,
-    /// Keep episodes whose marker is more than 30 m from the target (CityNav drops them).
-    #[arg(long)]
-    pub no_marker_filter: bool,
-    /// Take the instruction from objects.json `descriptions[desc_id]` (legacy CityNav behaviour)
-    /// instead of the episode record's `descriptions[0]`.
-    #[arg(long)]
-    pub legacy_instruction: bool,
-}
-
-/// LG-UVI builder parameters.
-#[derive(Args, Clone, Debug)]
-pub struct BuildArgs {
-    /// Seed of the candidate-pool order.
-    #[arg(long = "pool-seed", default_value_t = 0, value_name = "N")]
-    pub pool_seed: u64,
-    /// Maximum number of hard distractors per episode.
-    #[arg(long, default_value_t = 15, value_name = "N")]
-    pub max_hard_distractors: usize,
 }
 
 #[derive(Subcommand)]

@@ -107,7 +107,7 @@ pub fn write_recording(
         split: r.split,
         episodes: eps,
         scenes: &s.scenes,
-        build: crate::commands::build_config(&a.rt.build),
+        build: crate::args::build_config(&a.rt.build),
         world: &s.session.world,
         maps: &s.session.maps,
         runs,

@@ -207,7 +207,7 @@ pub fn score(
 ) -> anyhow::Result<ScoreFile> {
     let opts = ScoreOptions {
         profile: Profile::Hett2d,
-        build: crate::commands::build_config(&a.rt.build),
+        build: crate::args::build_config(&a.rt.build),
         bootstrap: Bootstrap {
             samples: a.bootstrap.max(1),
             seed: a.bootstrap_seed,

@@ -101,7 +101,7 @@ impl<'a> RunCache<'a> {
             a.rt.perturb_seed,
             a.bootstrap.max(1),
             a.bootstrap_seed,
-            crate::commands::build_config(&a.rt.build),
+            crate::args::build_config(&a.rt.build),
         );
         RunCache {
             a,
@@ -124,7 +124,7 @@ impl<'a> RunCache<'a> {
     ) -> anyhow::Result<ScoreFile> {
         let opts = ScoreOptions {
             profile: Profile::Hett2d,
-            build: crate::commands::build_config(&self.a.rt.build),
+            build: crate::args::build_config(&self.a.rt.build),
             bootstrap: self.a.boot(),
             allow_missing: false,
             association,

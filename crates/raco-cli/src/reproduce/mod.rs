@@ -129,7 +129,7 @@ fn run_all(c: &mut RunCache<'_>) -> anyhow::Result<()> {
 
 /// The report's sections, in the paper's order.
 fn sections(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Vec<Section>> {
-    let cfg = crate::commands::build_config(&c.a.rt.build);
+    let cfg = crate::args::build_config(&c.a.rt.build);
     Ok(vec![
         tables::table1(c, &cfg)?,
         tables::table2(c, reference)?,
