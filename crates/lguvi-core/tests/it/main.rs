@@ -3,6 +3,7 @@
 
 mod conformance;
 mod fuzz_corpus;
+mod import_cycles;
 mod loader;
 mod properties;
 mod zones;
