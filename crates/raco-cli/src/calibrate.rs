@@ -32,7 +32,7 @@ use raco_runtime::variant::Variant;
 use raco_runtime::view::load_appearance;
 use raco_runtime::world::{SimParamFile, SimParams, SimulatedBackbone, load_world_files};
 
-use crate::DataArgs;
+use crate::args::DataArgs;
 
 /// HETT SR in % (paper Table 2): Val Seen, Val Unseen, Test Unseen.
 pub const HETT_SR_PCT: [f64; 3] = [29.92, 18.06, 25.73];
