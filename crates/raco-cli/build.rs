@@ -74,12 +74,13 @@ fn main() {
 }
 
 /// The binary's sources: this crate's and the two library crates' code and embedded data.
-const SOURCES: [&str; 5] = [
+const SOURCES: [&str; 6] = [
     "src",
     "../lguvi-core/src",
     "../lguvi-core/data",
     "../lguvi-core/schemas",
     "../raco-runtime/src",
+    "../raco-runtime/data",
 ];
 
 /// FNV-1a (64 bit) over the sources' relative paths and bytes, in sorted order: the reproduce

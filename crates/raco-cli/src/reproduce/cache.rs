@@ -91,12 +91,13 @@ impl<'a> RunCache<'a> {
         // sources from build.rs), and deliberately not the git revision: with it, every
         // commit, docs-only ones too, would recompute every run (docs/cli.md, "Provenance").
         let key_base = format!(
-            "raco-cli {} source {}\ndata={}\nbundle={}\nbackbone={}\nsim_seed={}\nperturb_seed={}\nbootstrap={}/{}\nbuild={:?}",
+            "raco-cli {} source {}\ndata={}\nbundle={}\nbackbone={} {}\nsim_seed={}\nperturb_seed={}\nbootstrap={}/{}\nbuild={:?}",
             env!("CARGO_PKG_VERSION"),
             env!("RACO_SOURCE_HASH"),
             s.ds.data_hash,
             bundle_sha(&s),
             s.session.backbone_label,
+            s.session.backbone_identity.describe(),
             a.rt.sim_seed,
             a.rt.perturb_seed,
             a.bootstrap.max(1),
