@@ -1,6 +1,11 @@
 //! Split aggregates with 95% bootstrap intervals, per-type breakdowns, and the paired
-//! comparison of two runs on the same episodes (paired bootstrap of the difference, McNemar's
-//! exact test on the discordant pairs).
+//! comparison of two runs on the same episodes (paired bootstrap of the difference, a
+//! map-cluster bootstrap of it, McNemar's exact test on the discordant pairs).
+//!
+//! The map-cluster interval resamples *maps* with replacement and keeps each map's episodes
+//! together (the replicate is the mean difference over the episodes of the drawn maps): episodes
+//! share maps and repeated targets, so the episode bootstrap understates the uncertainty of a
+//! claim about new maps. With few maps (test_unseen has 6) it rests on few clusters.
 //!
 //! Bootstrap replicates are drawn in parallel, each from its own generator seeded by
 //! `(seed, replicate index)`, and reduced in replicate order: the same seed gives the same
@@ -94,6 +99,47 @@ fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Map-cluster bootstrap means of several columns: `groups` holds, per map, the indices of its
+/// episodes; each replicate draws as many maps as there are, with replacement, and takes the
+/// mean over all their episodes. Seeded apart from the episode bootstrap.
+fn cluster_bootstrap_means(cols: &[&[f64]], groups: &[Vec<usize>], b: Bootstrap) -> Vec<Vec<f64>> {
+    // Per map: the sum of each column and the episode count.
+    let sums: Vec<(Vec<f64>, usize)> = groups
+        .iter()
+        .map(|g| {
+            let s = cols.iter().map(|c| g.iter().map(|&i| c[i]).sum()).collect();
+            (s, g.len())
+        })
+        .collect();
+    let g = groups.len();
+    let reps: Vec<Vec<f64>> = (0..b.samples)
+        .into_par_iter()
+        .map(|r| {
+            let mut rng = replicate_rng(b.seed ^ 0x6d61_702d_636c_7573, r);
+            let mut total = vec![0.0; cols.len()];
+            let mut n = 0usize;
+            for _ in 0..g {
+                let (s, k) = &sums[rng.below(g)];
+                total.iter_mut().zip(s).for_each(|(t, x)| *t += x);
+                n += k;
+            }
+            total.into_iter().map(|t| t / n.max(1) as f64).collect()
+        })
+        .collect();
+    (0..cols.len())
+        .map(|k| reps.iter().map(|r| r[k]).collect())
+        .collect()
+}
+
+/// The episodes of each map, maps in name order.
+fn map_groups(eps: &[EpisodeMetrics]) -> Vec<Vec<usize>> {
+    let mut by: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    for (i, e) in eps.iter().enumerate() {
+        by.entry(e.episode_id.map_name.as_str()).or_default().push(i);
+    }
+    by.into_values().collect()
+}
+
 /// Aggregates with intervals, keyed by metric column name. Metrics the profile lacks are absent.
 pub fn aggregate(eps: &[EpisodeMetrics], b: Bootstrap) -> BTreeMap<String, Summary> {
     let cols = columns(eps);
@@ -157,7 +203,11 @@ pub struct PairedDelta {
     pub a: f64,
     pub b: f64,
     pub delta: f64,
+    /// Paired bootstrap over episodes.
     pub ci95: [f64; 2],
+    /// Paired bootstrap over maps (each map's episodes kept together), and the map count.
+    pub ci95_maps: [f64; 2],
+    pub maps: usize,
     /// Indicator metrics only: episodes where A succeeded and B failed, and the reverse.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub a_only: Option<usize>,
@@ -216,7 +266,13 @@ pub fn paired(
     } else {
         bootstrap_means(&slices, n, boot)
     };
-    for ((m, (xa, xb)), r) in names.iter().zip(pairs).zip(reps) {
+    let groups = map_groups(a);
+    let cluster_reps = if n == 0 {
+        vec![vec![]; slices.len()]
+    } else {
+        cluster_bootstrap_means(&slices, &groups, boot)
+    };
+    for (((m, (xa, xb)), r), rc) in names.iter().zip(pairs).zip(reps).zip(cluster_reps) {
         let (ma, mb) = (mean(xa), mean(xb));
         let (a_only, b_only, p) = if is_binary(m) {
             let ao = xa
@@ -240,6 +296,8 @@ pub fn paired(
                 b: mb,
                 delta: mb - ma,
                 ci95: percentile_interval(r),
+                ci95_maps: percentile_interval(rc),
+                maps: groups.len(),
                 a_only,
                 b_only,
                 mcnemar_p: p,
@@ -263,6 +321,20 @@ mod tests {
         assert_eq!(mcnemar_exact_p(0, 0), 1.0);
         let big = mcnemar_exact_p(4000, 4300);
         assert!(big > 0.0 && big < 0.05, "{big}");
+    }
+
+    #[test]
+    fn the_map_cluster_interval_keeps_a_maps_episodes_together() {
+        // Two maps: every episode of one gains 1, of the other 0. Resampling episodes gives a
+        // tight interval around 0.5; resampling maps sees only 0, 0.5 or 1.
+        let cols: Vec<f64> = (0..100).map(|i| if i < 50 { 1.0 } else { 0.0 }).collect();
+        let groups = vec![(0..50).collect::<Vec<_>>(), (50..100).collect()];
+        let b = Bootstrap::default();
+        let reps = cluster_bootstrap_means(&[&cols], &groups, b).remove(0);
+        assert!(reps.iter().all(|r| [0.0, 0.5, 1.0].contains(r)), "{reps:?}");
+        assert_eq!(percentile_interval(reps), [0.0, 1.0]);
+        let ep = percentile_interval(bootstrap_means(&[&cols], 100, b).remove(0));
+        assert!(ep[0] > 0.3 && ep[1] < 0.7, "{ep:?}");
     }
 
     #[test]

@@ -231,13 +231,17 @@ pub fn score_table(f: &ScoreFile) -> String {
 
 /// `compare`'s stdout (and eval's comparisons with the base): B − A per metric, paired.
 pub fn compare_table(a: &str, b: &str, n: usize, rows: &BTreeMap<String, PairedDelta>) -> String {
-    let title = format!("paired comparison on {n} episodes: B = {b} vs A = {a} (delta = B - A)");
+    let maps = rows.values().next().map_or(0, |r| r.maps);
+    let title = format!(
+        "paired comparison on {n} episodes of {maps} maps: B = {b} vs A = {a} (delta = B - A; maps: resampled by map)"
+    );
     let header = [
         "metric",
         "A",
         "B",
         "delta",
         "95% CI (paired)",
+        "95% CI (maps)",
         "A only",
         "B only",
         "McNemar p",
@@ -247,6 +251,7 @@ pub fn compare_table(a: &str, b: &str, n: usize, rows: &BTreeMap<String, PairedD
         Column::right(1, 8),
         Column::right(1, 8),
         Column::right(1, 8),
+        Column::left(2, 20),
         Column::left(2, 20),
         Column::right(1, 7),
         Column::right(1, 7),
@@ -263,6 +268,11 @@ pub fn compare_table(a: &str, b: &str, n: usize, rows: &BTreeMap<String, PairedD
                 format!("{:.2}", m.shown(r.b)),
                 format!("{:+.2}", m.shown(r.delta)),
                 format!("[{:+.2}, {:+.2}]", m.shown(r.ci95[0]), m.shown(r.ci95[1])),
+                format!(
+                    "[{:+.2}, {:+.2}]",
+                    m.shown(r.ci95_maps[0]),
+                    m.shown(r.ci95_maps[1])
+                ),
                 opt(r.a_only),
                 opt(r.b_only),
                 r.mcnemar_p

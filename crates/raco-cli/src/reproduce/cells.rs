@@ -14,14 +14,17 @@ pub fn val(f: &ScoreFile, m: &Metric) -> String {
     format!("{:.2}", m.shown(mean))
 }
 
-/// The paired difference of `m` with its 95% interval, `–` when there is none.
+/// The paired difference of `m` with its 95% intervals, over episodes `[..]` and over maps
+/// `{..}`; `–` when there is none.
 pub fn delta(d: &BTreeMap<String, PairedDelta>, m: &Metric) -> String {
     match d.get(m.name) {
         Some(x) => format!(
-            "{:+.2} [{:+.2}, {:+.2}]",
+            "{:+.2} [{:+.2}, {:+.2}] {{{:+.2}, {:+.2}}}",
             m.shown(x.delta),
             m.shown(x.ci95[0]),
-            m.shown(x.ci95[1])
+            m.shown(x.ci95[1]),
+            m.shown(x.ci95_maps[0]),
+            m.shown(x.ci95_maps[1])
         ),
         None => "–".into(),
     }
