@@ -159,7 +159,7 @@ fn header(c: &RunCache<'_>) -> Vec<String> {
             &bundle_sha[..16.min(bundle_sha.len())]
         ),
         format!(
-            "Seeds: simulated backbone {}, map perturbations {}, random flights 0, candidate pool {}; paired bootstrap of {} resamples (seed {}); every Δ is paired on the same episodes, with its 95% interval.",
+            "Seeds: simulated backbone {}, map perturbations {}, random flights 0, candidate pool {}; paired bootstrap of {} resamples (seed {}); every Δ is paired on the same episodes, with its 95% intervals over episodes [..] and over maps {{..}}.",
             a.rt.sim_seed,
             a.rt.perturb_seed,
             a.rt.build.pool_seed,

@@ -95,7 +95,7 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
         "main_deltas",
         "Paired differences RACO (full) − RACO-Base [95% CI]",
         &dh_ref,
-        "Paired bootstrap over episodes; NE in metres, the rest in points. OSA, ISR and FVR by RACO's claim (Table 3 gives them by the rule too).",
+        "Paired bootstrap 95% intervals: [..] over episodes, {..} over maps (each map's episodes resampled together); NE in metres, the rest in points. OSA, ISR and FVR by RACO's claim (Table 3 gives them by the rule too).",
     );
     for sp in MAIN_SPLITS {
         let d = c.pair(sp, Variant::Full);
@@ -123,7 +123,7 @@ pub fn table3(c: &RunCache<'_>) -> anyhow::Result<Section> {
             "ΔISR vs base",
             "ΔFVR vs base",
         ],
-        "In %; Δ paired against RACO-Base with the 95% interval. ô: [claim] RACO's predicted_object_id where it names one (the paper's protocol; elsewhere the rule), [rule] the post-hoc same-type rule for every episode. RACO-Base names no object, so its ô is the rule's under both.",
+        "In %; Δ paired against RACO-Base with its 95% intervals, [..] over episodes and {..} over maps. ô: [claim] RACO's predicted_object_id where it names one (the paper's protocol; elsewhere the rule), [rule] the post-hoc same-type rule for every episode. RACO-Base names no object, so its ô is the rule's under both.",
     );
     for sp in MAIN_SPLITS {
         let d = c.pair(sp, Variant::Full);
