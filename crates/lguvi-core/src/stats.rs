@@ -135,7 +135,9 @@ fn cluster_bootstrap_means(cols: &[&[f64]], groups: &[Vec<usize>], b: Bootstrap)
 fn map_groups(eps: &[EpisodeMetrics]) -> Vec<Vec<usize>> {
     let mut by: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
     for (i, e) in eps.iter().enumerate() {
-        by.entry(e.episode_id.map_name.as_str()).or_default().push(i);
+        by.entry(e.episode_id.map_name.as_str())
+            .or_default()
+            .push(i);
     }
     by.into_values().collect()
 }

@@ -219,7 +219,7 @@ fn check_backbone(
 }
 
 enum OwnedBackbone {
-    Simulated(SimulatedBackbone),
+    Simulated(Box<SimulatedBackbone>),
     Replay(ReplayBackbone),
     External,
 }
@@ -273,7 +273,7 @@ impl Session {
                 }
                 let identity = sim.identity();
                 (
-                    OwnedBackbone::Simulated(sim),
+                    OwnedBackbone::Simulated(Box::new(sim)),
                     format!("simulated-hett (seed {seed})"),
                     identity,
                 )
@@ -322,7 +322,7 @@ impl Session {
     /// The session's own backbone; `None` for an external one.
     pub fn backbone(&self) -> Option<&dyn Backbone> {
         match &self.backbone {
-            OwnedBackbone::Simulated(s) => Some(s),
+            OwnedBackbone::Simulated(s) => Some(s.as_ref()),
             OwnedBackbone::Replay(r) => Some(r),
             OwnedBackbone::External => None,
         }

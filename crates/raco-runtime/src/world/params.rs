@@ -185,11 +185,15 @@ impl SimParamFile {
     }
 
     /// The compiled-in default.
-    pub fn default_file() -> SimParamFile {
-        // The compiled-in file is checked by the test suite; a broken one is a build error
-        // in spirit, so it panics here rather than at every caller.
-        Self::parse(DEFAULT_FILE_TEXT, DEFAULT_FILE_NAME)
-            .expect("the compiled-in sim_hett.toml parses (tested)")
+    pub fn default_file() -> &'static SimParamFile {
+        static FILE: std::sync::OnceLock<SimParamFile> = std::sync::OnceLock::new();
+        FILE.get_or_init(|| {
+            // The file is compiled in and checked by this module's tests and
+            // `tests/simulator.rs`; a parse failure here is a build defect, not an input error.
+            #[allow(clippy::expect_used)]
+            Self::parse(DEFAULT_FILE_TEXT, DEFAULT_FILE_NAME)
+                .expect("the compiled-in sim_hett.toml parses")
+        })
     }
 
     pub fn to_toml(&self) -> String {
@@ -322,12 +326,12 @@ mod tests {
     fn a_file_round_trips_through_toml() {
         let f = SimParamFile::default_file();
         let again = SimParamFile::parse(&f.to_toml(), "round-trip").unwrap();
-        assert_eq!(f, again);
+        assert_eq!(*f, again);
     }
 
     #[test]
     fn bad_files_are_refused_naming_the_parameter() {
-        let f = SimParamFile::default_file();
+        let f = SimParamFile::default_file().clone();
         let mut bad = f.clone();
         bad.params.p_close_stop.value = [1.5, 0.4];
         let e = SimParamFile::parse(&bad.to_toml(), "x.toml")
