@@ -48,10 +48,10 @@ pub struct CalibrateArgs {
     /// Seed of the simulated backbone's noise during the fit.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub sim_seed: u64,
-    /// The parameter file to start from (its sources and free values are kept). Default: the
-    /// compiled-in crates/raco-runtime/data/sim_hett.toml.
+    /// The simulated backbone's parameter file to start from (its sources and free values are
+    /// kept). Default: the compiled-in crates/raco-runtime/data/sim_hett.toml.
     #[arg(long, value_name = "FILE")]
-    pub params: Option<PathBuf>,
+    pub sim_params: Option<PathBuf>,
     /// Where to write the calibrated file.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -164,11 +164,11 @@ fn set_close(p: &mut SimParams, x: f64) {
 pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
     let mut plan = crate::paths::Plan::new();
     plan.dataset(a.data.data.as_deref()).output("--out", &a.out);
-    if let Some(f) = &a.params {
-        plan.input("--params", f);
+    if let Some(f) = &a.sim_params {
+        plan.input("--sim-params", f);
     }
     plan.check()?;
-    let (template_text, template_name) = match &a.params {
+    let (template_text, template_name) = match &a.sim_params {
         Some(f) => (
             std::fs::read_to_string(f).with_context(|| format!("cannot read {}", f.display()))?,
             f.display().to_string(),

@@ -687,3 +687,89 @@ fn a_bundle_is_bound_to_the_backbone_it_was_trained_for() {
         "the replay is the simulator: my-vln's bundle is refused"
     );
 }
+
+/// calibrate-sim reads Train Seen only, fits p_close_stop to the published SR, keeps every
+/// source, refuses a target out of reach with nothing written, and the file it writes is a
+/// simulator of its own: `--sim-params` flies it under another identity, which the committed
+/// bundle (trained for the compiled-in file) refuses.
+#[test]
+fn calibrate_sim_writes_a_parameter_file_that_names_a_new_simulator() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("sim.toml");
+    let line = ok(&[
+        "-q",
+        "calibrate-sim",
+        "--embedded-scale",
+        "0.03",
+        "--out",
+        s(&out),
+    ]);
+    assert!(
+        line.contains("calibrated on ") && line.contains("train_seen episodes"),
+        "{line}"
+    );
+    let text = std::fs::read_to_string(&out).expect("written");
+    let f = raco_runtime::world::SimParamFile::parse(&text, "sim.toml").expect("parses");
+    let reached = f.calibration.as_ref().expect("calibration").targets["train_seen_sr"];
+    assert!((reached[1] - 0.423).abs() < 0.02, "{reached:?}");
+    assert!(text.contains("scale=0.03) train_seen"), "{text}");
+    let default = raco_runtime::world::SimParamFile::default_file();
+    assert_eq!(f.params.sources(), default.params.sources());
+    // A template whose other parameters rule the target out is refused, nothing written.
+    let hard = tmp.path().join("hard.toml");
+    let mut h = default.clone();
+    h.params.p_far.value = [1.0, 1.0];
+    std::fs::write(&hard, h.to_toml()).expect("write");
+    let bad_out = tmp.path().join("bad.toml");
+    let o = run(
+        &[
+            "-q",
+            "calibrate-sim",
+            "--embedded-scale",
+            "0.03",
+            "--sim-params",
+            s(&hard),
+            "--out",
+            s(&bad_out),
+        ],
+        None,
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("p_close_stop") && err.contains("out of reach"),
+        "{err}"
+    );
+    assert!(!bad_out.exists());
+    // The written file flies as another simulator: the committed bundle refuses it.
+    let o = run(
+        &[
+            "-q",
+            "eval",
+            "--embedded-scale",
+            "0.03",
+            "--split",
+            "val_seen",
+            "--sim-params",
+            s(&out),
+        ],
+        None,
+    );
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("trained for backbone simulated-hett"), "{err}");
+    let base = ok(&[
+        "-q",
+        "eval",
+        "--embedded-scale",
+        "0.03",
+        "--split",
+        "val_seen",
+        "--variant",
+        "base",
+        "--no-bundle",
+        "--sim-params",
+        s(&out),
+    ]);
+    assert!(base.contains("RACO-Base"), "{base}");
+}
