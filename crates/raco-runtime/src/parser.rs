@@ -335,25 +335,43 @@ impl Tok {
 
 type Sentence = Vec<Tok>;
 
+/// How many instructions each thread's parse cache holds: more than a chunk of episodes
+/// ([`crate::eval::DEFAULT_CHUNK`]), whose phases read each instruction again and again.
+const PARSE_CACHE_ENTRIES: usize = 256;
+
+/// The instructions a thread parsed last and their results, first-in first-out.
+#[derive(Default)]
+struct ParseCache {
+    entries: std::collections::HashMap<String, ParsedInstruction>,
+    order: std::collections::VecDeque<String>,
+}
+
 thread_local! {
-    /// The last instruction parsed on this thread and its result: an episode's instruction is
-    /// read by the runner and, at every step, by the simulated backbone.
-    static LAST_PARSE: std::cell::RefCell<Option<(String, ParsedInstruction)>> =
-        const { std::cell::RefCell::new(None) };
+    /// A run reads an episode's instruction in the runner and, at several points, in the
+    /// simulated backbone; a chunk's episodes go through the stages in lock step, so the
+    /// instructions of a whole chunk are read in turn.
+    static PARSE_CACHE: std::cell::RefCell<ParseCache> = std::cell::RefCell::default();
 }
 
 /// Parses one instruction. Never panics; text with no recognisable structure gives `cue: None`.
-/// The result depends on the text alone; a repeat of the thread's previous instruction is
-/// answered from a one-entry cache.
+/// The result depends on the text alone; a repeat of one of the thread's last
+/// [`PARSE_CACHE_ENTRIES`] instructions is answered from a cache.
 pub fn parse(instruction: &str) -> ParsedInstruction {
-    LAST_PARSE.with(|cell| {
-        if let Some((text, parsed)) = cell.borrow().as_ref()
-            && text == instruction
-        {
+    PARSE_CACHE.with(|cell| {
+        if let Some(parsed) = cell.borrow().entries.get(instruction) {
             return parsed.clone();
         }
         let parsed = parse_uncached(instruction);
-        *cell.borrow_mut() = Some((instruction.to_string(), parsed.clone()));
+        let mut cache = cell.borrow_mut();
+        if cache.order.len() >= PARSE_CACHE_ENTRIES
+            && let Some(oldest) = cache.order.pop_front()
+        {
+            cache.entries.remove(&oldest);
+        }
+        cache.order.push_back(instruction.to_string());
+        cache
+            .entries
+            .insert(instruction.to_string(), parsed.clone());
         parsed
     })
 }
@@ -410,22 +428,46 @@ fn word_key(lower: &str) -> String {
 }
 
 fn lookup(phrase: &str) -> Option<(&'static str, ObjectType)> {
-    let exact = |p: &str| ALIASES.iter().find(|(a, _)| *a == p).copied();
-    let spaced = phrase.replace('-', " ");
-    for p in [phrase, spaced.as_str()] {
-        if let Some(hit) = exact(p) {
+    let spaced;
+    let forms: &[&str] = if phrase.contains('-') {
+        spaced = phrase.replace('-', " ");
+        &[phrase, spaced.as_str()]
+    } else {
+        // Without a hyphen the spaced form is the phrase itself: one pass answers for both.
+        &[phrase]
+    };
+    for &p in forms {
+        if let Some(hit) = alias(p) {
             return Some(hit);
         }
-        let singulars = [
-            p.strip_suffix("ies").map(|s| format!("{s}y")),
-            p.strip_suffix("es").map(str::to_string),
-            p.strip_suffix('s').map(str::to_string),
-        ];
-        if let Some(hit) = singulars.iter().flatten().find_map(|s| exact(s)) {
-            return Some(hit);
+        let ies = p.strip_suffix("ies").and_then(|s| {
+            let mut y = String::with_capacity(s.len() + 1);
+            y.push_str(s);
+            y.push('y');
+            alias(&y)
+        });
+        let hit = ies
+            .or_else(|| p.strip_suffix("es").and_then(alias))
+            .or_else(|| p.strip_suffix('s').and_then(alias));
+        if hit.is_some() {
+            return hit;
         }
     }
     None
+}
+
+/// The entry of [`ALIASES`] spelt exactly `p` (the first, were one spelt twice).
+fn alias(p: &str) -> Option<(&'static str, ObjectType)> {
+    static TABLE: std::sync::OnceLock<std::collections::HashMap<&'static str, ObjectType>> =
+        std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let mut t = std::collections::HashMap::with_capacity(ALIASES.len());
+        for &(a, ty) in ALIASES {
+            t.entry(a).or_insert(ty);
+        }
+        t
+    });
+    table.get_key_value(p).map(|(a, ty)| (*a, *ty))
 }
 
 fn tokenize(text: &str) -> Vec<Sentence> {
@@ -502,9 +544,21 @@ fn push_word(cur: &mut Sentence, text: &str, start: usize, end: usize) {
     cur.push(Tok::word(word_key(&lower), start, end, cap));
 }
 
-/// Whether `key` is one of the space-separated words of `set`.
+/// Whether `key` is one of the space-separated words of `set`: an occurrence of `key` with
+/// whitespace (or an end of `set`) on both sides. (A rejected occurrence cannot hide a word: a
+/// word starts after whitespace, which a key has none of.)
 fn has(set: &str, key: &str) -> bool {
-    set.split_whitespace().any(|w| w == key)
+    if key.is_empty() || key.contains(char::is_whitespace) {
+        return false;
+    }
+    set.match_indices(key).any(|(i, _)| {
+        let before = set[..i].chars().next_back().is_none_or(char::is_whitespace);
+        let after = set[i + key.len()..]
+            .chars()
+            .next()
+            .is_none_or(char::is_whitespace);
+        before && after
+    })
 }
 
 fn compass(key: &str) -> Option<&'static str> {
@@ -1013,13 +1067,96 @@ mod tests {
     }
 
     #[test]
-    fn the_one_entry_cache_answers_as_a_fresh_parse() {
+    fn the_cache_answers_as_a_fresh_parse() {
         let a = "The target is the red car parked next to the Old Library.";
         let b = "Find the parking lot south of the tower.";
         for text in [a, a, b, a, b, b] {
             assert_eq!(parse(text), parse_uncached(text), "{text}");
         }
         assert_ne!(parse(a), parse(b));
+        // Past its capacity the cache drops the oldest entries and still answers right.
+        let many: Vec<String> = (0..PARSE_CACHE_ENTRIES + 10)
+            .map(|i| format!("Find the car number {i} near the tower."))
+            .collect();
+        for text in many.iter().chain(&many) {
+            assert_eq!(parse(text), parse_uncached(text), "{text}");
+        }
+        PARSE_CACHE.with(|c| assert!(c.borrow().entries.len() <= PARSE_CACHE_ENTRIES));
+        assert_eq!(parse(a), parse_uncached(a));
+    }
+
+    /// `has` and `lookup` answer as their plain definitions (split the set at whitespace; scan
+    /// [`ALIASES`] with the folded forms in order) for every word of every set, every alias and
+    /// its inflections, and near misses.
+    #[test]
+    fn fast_word_sets_and_alias_lookup_answer_as_the_plain_ones() {
+        let sets = [
+            HEAD_ONLY,
+            DETERMINERS,
+            VERBS,
+            LEAD_PREPS,
+            LEAD_INS,
+            RELATIONS,
+            CONNECTORS,
+            CLAUSE_WORDS,
+            PARTITIVES,
+            ROOF_WORDS,
+            ABBREVIATIONS,
+            CONTRACTED,
+            NAME_JOINERS,
+            ADJECTIVES,
+            TARGET_NOUNS,
+        ];
+        let plain_has = |set: &str, key: &str| set.split_whitespace().any(|w| w == key);
+        let plain_lookup = |phrase: &str| {
+            let exact = |p: &str| ALIASES.iter().find(|(a, _)| *a == p).copied();
+            let spaced = phrase.replace('-', " ");
+            for p in [phrase, spaced.as_str()] {
+                if let Some(hit) = exact(p) {
+                    return Some(hit);
+                }
+                let singulars = [
+                    p.strip_suffix("ies").map(|s| format!("{s}y")),
+                    p.strip_suffix("es").map(str::to_string),
+                    p.strip_suffix('s').map(str::to_string),
+                ];
+                if let Some(hit) = singulars.iter().flatten().find_map(|s| exact(s)) {
+                    return Some(hit);
+                }
+            }
+            None
+        };
+        let mut keys: Vec<String> = vec![String::new(), " ".into(), "a b".into()];
+        for set in sets {
+            for w in set.split_whitespace() {
+                for k in [
+                    w.to_string(),
+                    format!("{w}s"),
+                    w[1..].to_string(),
+                    w[..w.len() - 1].to_string(),
+                ] {
+                    keys.push(k);
+                }
+            }
+        }
+        for (a, _) in ALIASES {
+            for k in [
+                a.to_string(),
+                format!("{a}s"),
+                format!("{a}es"),
+                a.replace(' ', "-"),
+                format!("{}ies", a.trim_end_matches('y')),
+                format!("{a}x"),
+            ] {
+                keys.push(k);
+            }
+        }
+        for key in &keys {
+            for set in sets {
+                assert_eq!(has(set, key), plain_has(set, key), "{key:?} in {set:?}");
+            }
+            assert_eq!(lookup(key), plain_lookup(key), "{key:?}");
+        }
     }
 
     #[test]
