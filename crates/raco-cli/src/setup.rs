@@ -119,6 +119,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
         bundle: bundle.map(|(dir, label)| BundleSource { dir, label }),
         require_all_models,
         allow_backbone_mismatch: a.allow_backbone_mismatch,
+        chunk: raco_runtime::eval::DEFAULT_CHUNK,
     };
     let session = Session::open(&ds, appearance.as_ref(), || load_world_files(src), options)
         .map_err(|e| session_error(e, a.no_bundle))?;

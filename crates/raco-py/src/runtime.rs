@@ -344,6 +344,13 @@ impl PyRuntime {
             }),
             require_all_models,
             allow_backbone_mismatch,
+            // A Python backbone sees one episode's calls at a time, start to finish (the
+            // protocol's promise to a stateful policy): chunks of one.
+            chunk: if python.is_some() {
+                1
+            } else {
+                raco_runtime::eval::DEFAULT_CHUNK
+            },
         };
         let session = py.detach(|| {
             Session::open(

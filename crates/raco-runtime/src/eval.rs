@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::backbone::Backbone;
-use crate::runner::{EpisodeRun, Models, RunError, RunOptions, RuntimeScene, run_episode};
+use crate::runner::{EpisodeRun, Job, Models, RunError, RunOptions, RuntimeScene, run_chunk};
 use crate::view::{RuntimeEpisode, SceneView};
 
 /// The largest `position=` σ accepted (metres): 10 km is far beyond any map, and a bound keeps
@@ -189,8 +189,15 @@ pub fn run_split(
     run_episodes(&eps.episodes, world, maps, backbone, models, opts, tick)
 }
 
-/// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order.
-/// Each episode's run depends only on that episode, so chunks give the same runs as the whole.
+/// How many episodes run in lock step by default ([`crate::runner::run_chunk`]): each model
+/// is then called once per phase for that many episodes. Measured on 2 cores at scale 1
+/// (`docs/performance.md`): the gain levels off past 32; 64 keeps a chunk's tokens about 1 MB
+/// and leaves enough chunks to share among the workers.
+pub const DEFAULT_CHUNK: usize = 64;
+
+/// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order,
+/// `opts.chunk` episodes at a time in lock step on each worker. Each episode's run depends only
+/// on that episode, so any chunking gives the same runs as the whole.
 pub fn run_episodes(
     episodes: &[lguvi_core::model::Episode],
     world: &BTreeMap<String, SceneView>,
@@ -200,27 +207,33 @@ pub fn run_episodes(
     opts: &RunOptions,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
-    episodes
-        .par_iter()
-        .map(|e| {
-            let w = world
-                .get(&e.id.map_name)
-                .ok_or_else(|| RunError::UnknownMap(e.id.map_name.clone()))?;
-            let m = maps
-                .get(&e.id.map_name)
-                .ok_or_else(|| RunError::UnknownMap(e.id.map_name.clone()))?;
-            let r = run_episode(
-                &RuntimeEpisode::from_episode(e),
-                w,
-                m,
-                backbone,
-                models,
-                opts,
-            );
-            tick();
-            r.map(|r| (e.id.clone(), r))
+    let chunks = episodes
+        .par_chunks(opts.chunk.max(1))
+        .map(|chunk| {
+            let told: Vec<RuntimeEpisode> =
+                chunk.iter().map(RuntimeEpisode::from_episode).collect();
+            let jobs = chunk
+                .iter()
+                .zip(&told)
+                .map(|(e, ep)| {
+                    let unknown = || RunError::UnknownMap(e.id.map_name.clone());
+                    Ok(Job {
+                        ep,
+                        world: world.get(&e.id.map_name).ok_or_else(unknown)?,
+                        map: maps.get(&e.id.map_name).ok_or_else(unknown)?,
+                    })
+                })
+                .collect::<Result<Vec<_>, RunError>>()?;
+            let runs = run_chunk(&jobs, backbone, models, opts);
+            chunk.iter().for_each(|_| tick());
+            Ok(chunk
+                .iter()
+                .map(|e| e.id.clone())
+                .zip(runs?)
+                .collect::<Vec<_>>())
         })
-        .collect()
+        .collect::<Result<Vec<_>, RunError>>()?;
+    Ok(chunks.into_iter().flatten().collect())
 }
 
 /// The runs as trajectories for lguvi-core's scorer: every 5 m pose with the action-step ends

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use crate::bundle::Bundle;
 use crate::names::{UnknownName, parse_name};
-use crate::onnx::ModelPool;
+use crate::onnx::{ModelPool, OrtError};
 
 /// The five models of a RACO bundle, by the name the manifest gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -146,10 +146,78 @@ pub struct Models<'a> {
     pub names: Vec<String>,
 }
 
+/// The selector scores the episodes of a chunk whose anchor sets have the same size `k` in
+/// one call when `k` is a multiple of this; any other episode alone. ONNX Runtime's output for
+/// an episode is then bit-identical to a call of its own (measured on the committed selector,
+/// every `k` and batch size: `docs/performance.md`): its reductions over the `k` axis (the
+/// scores' centring) vectorise by the alignment of each episode's row, which is that of a
+/// call of its own only when `k` floats fill whole 64-byte lines. Padding a batch to one `k`
+/// changes the softmax and the centring sums, so episodes of different `k` never share a call.
+pub const SELECTOR_BATCH_MULTIPLE: usize = 16;
+
 impl Models<'_> {
     /// Whether the bundle has the model `name`.
     pub fn has(&self, name: ModelName) -> bool {
         self.names.iter().any(|n| n == name.as_str())
+    }
+
+    /// P(class 1) of the classifier `name` for the rows of every episode of a chunk, in one
+    /// call: `rows[i]` holds episode i's rows (row-major, `d` values each; empty when it asks
+    /// for none) and the result its probabilities. A tree ensemble scores each row on its own
+    /// (one intra-op thread), so the values are those of one call per episode.
+    pub fn predict_chunk(
+        &self,
+        name: ModelName,
+        rows: &[&[f32]],
+        d: usize,
+    ) -> Result<Vec<Vec<f32>>, OrtError> {
+        let all = rows.concat();
+        let p = self
+            .pool
+            .with(|w| w.predict_proba(name.as_str(), &all, d))?;
+        let mut rest = p.as_slice();
+        Ok(rows
+            .iter()
+            .map(|r| {
+                let (mine, tail) = rest.split_at((r.len() / d.max(1)).min(rest.len()));
+                rest = tail;
+                mine.to_vec()
+            })
+            .collect())
+    }
+
+    /// The selector's scores for every episode of a chunk: `sets[i]` is episode i's tokens
+    /// (`k` tokens, row-major) and `k` (0: no call). Episodes of one `k` that is a multiple of
+    /// [`SELECTOR_BATCH_MULTIPLE`] (and one token width) share a call; the others are scored
+    /// alone.
+    pub fn score_chunk(&self, sets: &[(&[f32], usize)]) -> Result<Vec<Vec<f32>>, OrtError> {
+        let mut out = vec![Vec::new(); sets.len()];
+        // Calls in the order of their first episode: ((k, t), the episodes it scores).
+        let mut calls: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+        for (i, &(tokens, k)) in sets.iter().enumerate() {
+            if k == 0 {
+                continue;
+            }
+            let shape = (k, tokens.len() / k);
+            let shared = k.is_multiple_of(SELECTOR_BATCH_MULTIPLE);
+            match calls.iter_mut().find(|(s, _)| shared && *s == shape) {
+                Some((_, eps)) => eps.push(i),
+                None => calls.push((shape, vec![i])),
+            }
+        }
+        let name = ModelName::Selector.as_str();
+        self.pool.with(|w| {
+            for ((k, t), eps) in &calls {
+                let tokens: Vec<f32> = eps.iter().flat_map(|&i| sets[i].0).copied().collect();
+                let mask = vec![true; eps.len() * k];
+                let scores = w.score_tokens(name, &tokens, &mask, eps.len(), *k, *t)?;
+                for (&i, s) in eps.iter().zip(scores.chunks_exact(*k)) {
+                    out[i] = s.to_vec();
+                }
+            }
+            Ok(())
+        })?;
+        Ok(out)
     }
 }
 

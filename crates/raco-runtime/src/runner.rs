@@ -290,6 +290,21 @@ pub enum RunError {
 pub struct RunOptions {
     pub variant: Variant,
     pub log_features: bool,
+    /// How many episodes [`crate::eval::run_episodes`] runs in lock step ([`run_chunk`]); the
+    /// runs do not depend on it.
+    pub chunk: usize,
+}
+
+impl RunOptions {
+    /// `variant`, with feature rows kept when `log_features`, in chunks of
+    /// [`crate::eval::DEFAULT_CHUNK`].
+    pub fn new(variant: Variant, log_features: bool) -> RunOptions {
+        RunOptions {
+            variant,
+            log_features,
+            chunk: crate::eval::DEFAULT_CHUNK,
+        }
+    }
 }
 
 /// Everything about a scene the runtime prepares once.
@@ -319,8 +334,17 @@ pub fn appearance_dim(view: &SceneView) -> usize {
         .unwrap_or(0)
 }
 
-/// Runs one episode. `world` is the map the backbone sees (the clean one); `map` is RACO's
-/// (possibly perturbed) runtime map.
+/// One episode to run: what the agent is told, the map the backbone sees (the clean one) and
+/// RACO's (possibly perturbed) runtime map.
+#[derive(Clone, Copy)]
+pub struct Job<'a> {
+    pub ep: &'a RuntimeEpisode,
+    pub world: &'a SceneView,
+    pub map: &'a RuntimeScene,
+}
+
+/// Runs one episode: [`run_chunk`] with a chunk of one. `world` is the map the backbone sees
+/// (the clean one); `map` is RACO's (possibly perturbed) runtime map.
 pub fn run_episode(
     ep: &RuntimeEpisode,
     world: &SceneView,
@@ -329,57 +353,191 @@ pub fn run_episode(
     models: Option<&Models<'_>>,
     opts: &RunOptions,
 ) -> Result<EpisodeRun, RunError> {
+    let mut runs = run_chunk(&[Job { ep, world, map }], backbone, models, opts)?;
+    Ok(runs.remove(0))
+}
+
+/// Runs the episodes of a chunk through the paper's algorithm in lock step, phase by phase, so
+/// that each model runs once per phase over the rows of every episode of the chunk (the
+/// selector once per group of equally many anchors, [`Models::score_chunk`]). An episode's run
+/// depends only on that episode: any chunk gives the runs of one episode at a time, byte for
+/// byte, in the order of `jobs`.
+pub fn run_chunk(
+    jobs: &[Job<'_>],
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+) -> Result<Vec<EpisodeRun>, RunError> {
     let (plan, log) = (opts.variant.plan(), opts.log_features);
     // 1. The type cue, the backbone's coarse goal g0 and the runtime anchors A_run(g0, ĉ).
-    let parsed = parser::parse(&ep.instruction);
-    let (ctx, g0) = episode_context(ep, world, map, backbone, &parsed)?;
-    let set = AnchorSet::new(ctx, plan.type_filter);
-    let at = |k: usize| set.reference(k);
+    let parsed: Vec<ParsedInstruction> = jobs
+        .iter()
+        .map(|j| parser::parse(&j.ep.instruction))
+        .collect();
+    let mut eps = (jobs.iter().zip(&parsed))
+        .map(|(job, parsed)| InFlight::open(*job, parsed, backbone, plan))
+        .collect::<Result<Vec<_>, _>>()?;
 
     // 2. Pre-stage: Stage 1 flies to p(a*) instead of g0 when Γ_pre accepts a*.
-    let pre = pre::decide(&set, models, plan.nearest_type, plan.pre_acts())?;
-    let stage1_goal = pre.decision.acted().map_or(set.ctx.g0, at);
+    let sets: Vec<_> = eps.iter().map(|e| &e.set).collect();
+    let pre = pre::decide_chunk(&sets, models, plan.nearest_type, plan.pre_acts())?;
 
     // 3. Stage 1: coarse steps toward the (corrected) goal until within 5 m.
-    let mut flight = Flight::new(ep.start_pose, map.view.flight_z, plan.max_actions());
-    let s1 = fly_stage1(&mut flight, stage1_goal);
+    for (e, pre) in eps.iter_mut().zip(pre) {
+        e.fly_stage1(pre);
+    }
 
     // 4. Boundary: selector scores and the gate p_B at x1; the bounded replan toward a_B*.
-    let sel = selector::score(&set, s1.x1, models)?;
-    let state = s1.boundary_state(&flight, &pre.decision, &sel.scores);
-    let mut boundary = boundary::decide(&set, &state, models)?;
-    if plan.boundary {
-        boundary.decision.replan(&mut flight, at);
+    let queries: Vec<_> = eps.iter().map(|e| (&e.set, e.s1.x1)).collect();
+    let sel = selector::score_chunk(&queries, models)?;
+    for (e, sel) in eps.iter_mut().zip(sel) {
+        e.stages.sel = sel;
+    }
+    let states: Vec<_> = eps.iter().map(|e| (&e.set, e.boundary_state())).collect();
+    let boundary = boundary::decide_chunk(&states, models)?;
+    for (e, boundary) in eps.iter_mut().zip(boundary) {
+        e.replan(boundary, plan.boundary);
     }
 
     // 5. Stage 2: the backbone's actions from the handoff, toward p(a_B*) after a replan.
-    let stage2_goal = boundary.decision.acted().map_or(stage1_goal, at);
-    let goal = [stage2_goal[0], stage2_goal[1], map.view.flight_z];
-    let s2 = fly_stage2(ep, world, backbone, &mut flight, goal, plan.max_actions())?;
+    for e in &mut eps {
+        e.fly_stage2(backbone, plan.max_actions())?;
+    }
 
     // 6. Terminal: the move toward p(a_T) when d_T is in the band, a_T the pre-stage anchor.
-    let mut stages = Stages::new(pre, sel, boundary);
-    if let Some(a_t) = stages.pre.decision.anchor {
-        let state = terminal_state(&flight, &s1, &s2, &stages, a_t);
-        stages.terminal = terminal::decide(&set, &state, plan.terminal, models, log)?;
+    let states: Vec<_> = eps.iter().map(|e| e.terminal_state()).collect();
+    let terminal = terminal::decide_chunk(&states, plan.terminal, models, log)?;
+    Ok(eps
+        .into_iter()
+        .zip(terminal)
+        .map(|(e, t)| e.finish(t, log))
+        .collect())
+}
+
+/// One episode of a chunk between the phases of [`run_chunk`]: its anchors, its flight and
+/// what the stages decided so far (default until they have).
+struct InFlight<'a> {
+    job: Job<'a>,
+    set: AnchorSet<'a>,
+    g0: [f64; 3],
+    flight: Flight,
+    s1: Stage1Run,
+    s2: Stage2Run,
+    stages: Stages,
+}
+
+impl<'a> InFlight<'a> {
+    fn open(
+        job: Job<'a>,
+        parsed: &'a ParsedInstruction,
+        backbone: &dyn Backbone,
+        plan: Plan,
+    ) -> Result<Self, RunError> {
+        let (ctx, g0) = episode_context(job, backbone, parsed)?;
+        Ok(InFlight {
+            job,
+            set: AnchorSet::new(ctx, plan.type_filter),
+            g0,
+            flight: Flight::new(job.ep.start_pose, job.map.view.flight_z, plan.max_actions()),
+            s1: Stage1Run::default(),
+            s2: Stage2Run::default(),
+            stages: Stages::default(),
+        })
     }
-    stages.terminal.apply(&mut flight);
-    let route = Route::new(g0, &s1, &s2);
-    Ok(record(ep, &set, route, flight, stages, log))
+
+    /// Stage 1 toward p(a*) when the pre-stage acted, else toward g0.
+    fn fly_stage1(&mut self, pre: PreStage) {
+        let goal = pre
+            .decision
+            .acted()
+            .map_or(self.set.ctx.g0, |k| self.set.reference(k));
+        self.stages.pre = pre;
+        self.s1 = fly_stage1(&mut self.flight, goal);
+    }
+
+    /// What the boundary gate reads at x1.
+    fn boundary_state(&self) -> BoundaryState<'_> {
+        BoundaryState {
+            flight: &self.flight,
+            stage1_from: self.s1.from,
+            stage1_goal: self.s1.goal,
+            stage1_steps: self.s1.steps,
+            stage1_reached: self.s1.reached,
+            pre: &self.stages.pre.decision,
+            sel: &self.stages.sel.scores,
+        }
+    }
+
+    /// The bounded replan toward a_B*, when the variant acts on the boundary.
+    fn replan(&mut self, mut boundary: BoundaryStage, acts: bool) {
+        if acts {
+            let set = &self.set;
+            boundary
+                .decision
+                .replan(&mut self.flight, |k| set.reference(k));
+        }
+        self.stages.boundary = boundary;
+    }
+
+    /// Stage 2 toward Stage 1's goal, or p(a_B*) after a replan.
+    fn fly_stage2(&mut self, backbone: &dyn Backbone, max_actions: usize) -> Result<(), RunError> {
+        let at = |k: usize| self.set.reference(k);
+        let g = self
+            .stages
+            .boundary
+            .decision
+            .acted()
+            .map_or(self.s1.goal, at);
+        let goal = [g[0], g[1], self.job.map.view.flight_z];
+        let (ep, world) = (self.job.ep, self.job.world);
+        self.s2 = fly_stage2(ep, world, backbone, &mut self.flight, goal, max_actions)?;
+        Ok(())
+    }
+
+    /// What the terminal scorer reads at x_T, a_T the pre-stage anchor (none without one).
+    fn terminal_state(&self) -> Option<(&AnchorSet<'a>, TerminalState<'_>)> {
+        let a_t = self.stages.pre.decision.anchor?;
+        let state = TerminalState {
+            flight: &self.flight,
+            stage2_from: self.s2.from,
+            stage2_steps: self.s2.steps,
+            x1: self.s1.x1,
+            stage1_goal: self.s1.goal,
+            pre: &self.stages.pre.decision,
+            boundary: &self.stages.boundary.decision,
+            sel: &self.stages.sel.scores,
+            anchor: a_t,
+        };
+        Some((&self.set, state))
+    }
+
+    /// The terminal move, if any, and the run's record.
+    fn finish(mut self, terminal: TerminalStage, log_features: bool) -> EpisodeRun {
+        terminal.apply(&mut self.flight);
+        self.stages.terminal = terminal;
+        let route = Route::new(self.g0, &self.s1, &self.s2);
+        record(
+            self.job.ep,
+            &self.set,
+            route,
+            self.flight,
+            self.stages,
+            log_features,
+        )
+    }
 }
 
 /// The episode's fixed context on RACO's runtime map: the backbone's coarse goal g0 (returned
 /// too, with its height), object scores and text feature, and the landmarks the instruction
 /// names.
 fn episode_context<'a>(
-    ep: &RuntimeEpisode,
-    world: &SceneView,
-    map: &'a RuntimeScene,
+    job: Job<'a>,
     backbone: &dyn Backbone,
     parsed: &'a ParsedInstruction,
 ) -> Result<(EpisodeContext<'a>, [f64; 3]), RunError> {
+    let (ep, map) = (job.ep, job.map);
     let scene = &map.view;
-    let coarse = backbone.coarse_goal(ep, world)?;
+    let coarse = backbone.coarse_goal(ep, job.world)?;
     let g0 = coarse.coarse_goal;
     let object_scores: HashMap<usize, f32> = coarse
         .object_scores
@@ -417,6 +575,7 @@ fn episode_context<'a>(
 
 /// How Stage 1 went: where it began (pose index), its goal, its coarse steps, whether it got
 /// within 5 m, and its endpoint x1.
+#[derive(Default)]
 struct Stage1Run {
     from: usize,
     goal: [f64; 2],
@@ -439,28 +598,9 @@ fn fly_stage1(flight: &mut Flight, goal: [f64; 2]) -> Stage1Run {
     }
 }
 
-impl Stage1Run {
-    /// What the boundary gate reads at x1.
-    fn boundary_state<'a>(
-        &self,
-        flight: &'a Flight,
-        pre: &'a PreDecision,
-        sel: &'a [f64],
-    ) -> BoundaryState<'a> {
-        BoundaryState {
-            flight,
-            stage1_from: self.from,
-            stage1_goal: self.goal,
-            stage1_steps: self.steps,
-            stage1_reached: self.reached,
-            pre,
-            sel,
-        }
-    }
-}
-
 /// How Stage 2 went: where it began (pose index and handoff point), how many actions the
 /// backbone took, and where it ended (x_T before any terminal move).
+#[derive(Default)]
 struct Stage2Run {
     from: usize,
     handoff: [f64; 2],
@@ -513,44 +653,12 @@ fn fly_stage2(
 }
 
 /// What the stages decided, with the rows they read.
+#[derive(Default)]
 struct Stages {
     pre: PreStage,
     sel: SelectorScores,
     boundary: BoundaryStage,
     terminal: TerminalStage,
-}
-
-impl Stages {
-    /// The stages up to Stage 2; the terminal decides later.
-    fn new(pre: PreStage, sel: SelectorScores, boundary: BoundaryStage) -> Stages {
-        Stages {
-            pre,
-            sel,
-            boundary,
-            terminal: TerminalStage::default(),
-        }
-    }
-}
-
-/// What the terminal scorer reads at x_T, with a_T the anchor `a_t`.
-fn terminal_state<'a>(
-    flight: &'a Flight,
-    s1: &Stage1Run,
-    s2: &Stage2Run,
-    stages: &'a Stages,
-    a_t: usize,
-) -> TerminalState<'a> {
-    TerminalState {
-        flight,
-        stage2_from: s2.from,
-        stage2_steps: s2.steps,
-        x1: s1.x1,
-        stage1_goal: s1.goal,
-        pre: &stages.pre.decision,
-        boundary: &stages.boundary.decision,
-        sel: &stages.sel.scores,
-        anchor: a_t,
-    }
 }
 
 /// The points of the route the run reports.

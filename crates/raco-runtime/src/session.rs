@@ -79,6 +79,11 @@ pub struct SessionOptions {
     /// Run a bundle with a backbone other than the one it was trained for (marked in every
     /// result through [`Session::backbone_mismatch`]) instead of refusing.
     pub allow_backbone_mismatch: bool,
+    /// How many episodes run in lock step, phase by phase, so that each model is called once
+    /// per phase for all of them ([`crate::runner::run_chunk`]; default
+    /// [`crate::eval::DEFAULT_CHUNK`]). The runs do not depend on it. 1 runs each episode start
+    /// to finish before the next, so a backbone sees one episode's calls at a time.
+    pub chunk: usize,
 }
 
 /// A bundle flown with a backbone it was not trained for (`allow_backbone_mismatch`): every
@@ -379,6 +384,7 @@ impl Session {
         let opts = RunOptions {
             variant: req.variant,
             log_features: req.log_features,
+            chunk: self.options.chunk,
         };
         let maps = req.maps.unwrap_or(&self.maps);
         Ok(run_episodes(

@@ -51,10 +51,7 @@ fn world() -> World {
 }
 
 fn run(w: &World, variant: Variant) -> Vec<(EpisodeId, EpisodeRun)> {
-    let opts = RunOptions {
-        variant,
-        log_features: false,
-    };
+    let opts = RunOptions::new(variant, false);
     run_split(&w.ds, SPLIT, &w.views, &w.maps, &w.sim, None, &opts, &|| {}).unwrap()
 }
 

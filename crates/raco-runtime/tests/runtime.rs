@@ -73,10 +73,7 @@ fn run(
         &w.maps,
         b,
         models,
-        &RunOptions {
-            variant,
-            log_features: false,
-        },
+        &RunOptions::new(variant, false),
         &|| {},
     )
     .unwrap()
@@ -190,6 +187,82 @@ fn same_bytes_at_any_thread_count() {
     }
 }
 
+/// A chunk's episodes run in lock step, each model called once per phase for all of them (the
+/// selector once per group of equally many anchors): the runs, feature rows included, are the
+/// same bytes at any chunk size and thread count. Over the clean maps nearly every anchor set
+/// has 32 anchors (one selector call per chunk for those); over maps thinned to a tenth they
+/// have many sizes, most not a multiple of 16, so a chunk mixes shared and single calls.
+#[test]
+fn same_bytes_at_any_chunk_size_and_thread_count() {
+    let w = world();
+    let Some(m) = bundle() else {
+        return;
+    };
+    let models = m.models();
+    let thinned = runtime_scenes(&w.views, &Perturbation::parse("delete=0.9", 1).unwrap());
+    for (what, maps) in [("clean", &w.maps), ("thinned", &thinned)] {
+        let run_at = |chunk: usize, threads: usize| {
+            let opts = RunOptions {
+                chunk,
+                ..RunOptions::new(Variant::Full, true)
+            };
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    let split = Split::TestUnseen;
+                    run_split(
+                        &w.ds,
+                        split,
+                        &w.views,
+                        maps,
+                        &w.sim,
+                        Some(&models),
+                        &opts,
+                        &|| {},
+                    )
+                    .unwrap()
+                })
+        };
+        let text = |runs: &[(EpisodeId, EpisodeRun)]| -> String {
+            runs.iter()
+                .map(|(id, r)| {
+                    format!(
+                        "{id} {} {:?}\n",
+                        serde_json::to_string(r).unwrap(),
+                        r.features
+                    )
+                })
+                .collect()
+        };
+        let one = run_at(1, 1);
+        let sizes: std::collections::BTreeSet<usize> = one
+            .iter()
+            .map(|(_, r)| r.features.as_ref().unwrap().anchor_ids.len())
+            .collect();
+        if what == "clean" {
+            // 32 anchors where the map has that many objects (a small map has fewer).
+            assert!(sizes.contains(&32), "{what}: anchor-set sizes {sizes:?}");
+        } else {
+            assert!(
+                sizes.len() > 3 && sizes.iter().any(|k| k % 16 != 0),
+                "{what}: anchor-set sizes {sizes:?}"
+            );
+        }
+        let reference = text(&one);
+        for chunk in [1, 7, 64] {
+            for threads in [1, 2] {
+                let got = text(&run_at(chunk, threads));
+                assert!(
+                    got == reference,
+                    "{what}: chunk {chunk}, {threads} threads differ from one episode at a time"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn replay_round_trips_through_jsonl() {
     let w = world();
@@ -273,10 +346,7 @@ fn a_text_feature_of_the_wrong_length_is_an_error() {
         &w.maps,
         &replay,
         None,
-        &RunOptions {
-            variant: Variant::Base,
-            log_features: false,
-        },
+        &RunOptions::new(Variant::Base, false),
         &|| {},
     )
     .unwrap_err()

@@ -134,30 +134,50 @@ pub fn boundary_pick(scores: &[f64], distances_m: &[f64]) -> Option<usize> {
     best
 }
 
-/// The boundary gate p_B (whenever the bundle has it: shadow mode in variants that do not act)
-/// and, with selector scores, the picker's a_B*.
-pub fn decide(
-    set: &AnchorSet<'_>,
-    s: &BoundaryState<'_>,
+/// The boundary gate p_B of every episode of a chunk, in one call (whenever the bundle has it:
+/// shadow mode in variants that do not act) and, with selector scores, the picker's a_B*.
+pub fn decide_chunk(
+    states: &[(&AnchorSet<'_>, BoundaryState<'_>)],
     models: Option<&Models<'_>>,
-) -> Result<BoundaryStage, OrtError> {
-    let row = set.ctx.boundary_gate(&set.anchors, &set.stats, s);
-    let mut decision = BoundaryDecision::default();
-    if let Some(m) = models.filter(|m| m.has(ModelName::BoundaryGate)) {
-        let p = m.pool.with(|w| {
-            w.predict_proba(ModelName::BoundaryGate.as_str(), &row, BOUNDARY_GATE.len())
-        })?;
-        decision.prob = p.first().copied().map_or(0.0, f64::from);
-        decision.fired = decision.prob > m.thresholds.boundary_gate;
-        if !s.sel.is_empty() {
-            let x1 = s.flight.xy();
-            let d: Vec<f64> = (0..set.anchors.len())
-                .map(|k| xy_dist(set.reference(k), x1))
-                .collect();
-            decision.anchor = boundary_pick(s.sel, &d);
+) -> Result<Vec<BoundaryStage>, OrtError> {
+    let rows: Vec<Vec<f32>> = states
+        .iter()
+        .map(|(set, s)| set.ctx.boundary_gate(&set.anchors, &set.stats, s))
+        .collect();
+    let gate = match models.filter(|m| m.has(ModelName::BoundaryGate)) {
+        Some(m) => {
+            let rows: Vec<&[f32]> = rows.iter().map(Vec::as_slice).collect();
+            let p = m.predict_chunk(ModelName::BoundaryGate, &rows, BOUNDARY_GATE.len())?;
+            Some((m.thresholds.boundary_gate, p))
         }
+        None => None,
+    };
+    Ok(rows
+        .into_iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let mut decision = BoundaryDecision::default();
+            if let Some((threshold, p)) = &gate {
+                let (set, s) = &states[i];
+                decision.prob = p[i].first().copied().map_or(0.0, f64::from);
+                decision.fired = decision.prob > *threshold;
+                decision.anchor = pick(set, s);
+            }
+            BoundaryStage { decision, row }
+        })
+        .collect())
+}
+
+/// The `top_score` picker's a_B* around x1 (none without selector scores).
+fn pick(set: &AnchorSet<'_>, s: &BoundaryState<'_>) -> Option<usize> {
+    if s.sel.is_empty() {
+        return None;
     }
-    Ok(BoundaryStage { decision, row })
+    let x1 = s.flight.xy();
+    let d: Vec<f64> = (0..set.anchors.len())
+        .map(|k| xy_dist(set.reference(k), x1))
+        .collect();
+    boundary_pick(s.sel, &d)
 }
 
 fn softmax_entropy(v: &[f64]) -> f64 {

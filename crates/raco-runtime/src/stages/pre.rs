@@ -130,51 +130,71 @@ pub fn pre_accept(rho: f64, u_top: f64, u_margin: f64, shift_m: f64, th: &Thresh
         && shift_m <= PRE_MAX_SHIFT_M
 }
 
-/// The pre-stage: the rows, then the heuristic's or the models' a* and Γ_pre (with the
-/// bundle's thresholds). The models run whenever the bundle has both (shadow mode when the
-/// variant does not act); `acts` says whether an accepted a* becomes Stage 1's goal.
-pub fn decide(
-    set: &AnchorSet<'_>,
+/// The pre-stage of every episode of a chunk: the rows, then the heuristic's or the models' a*
+/// and Γ_pre (with the bundle's thresholds). The models run whenever the bundle has both
+/// (shadow mode when the variant does not act), one gate call and one ranker call for the whole
+/// chunk; `acts` says whether an accepted a* becomes Stage 1's goal.
+pub fn decide_chunk(
+    sets: &[&AnchorSet<'_>],
     models: Option<&Models<'_>>,
     heuristic: bool,
     acts: bool,
-) -> Result<PreStage, OrtError> {
-    let (ctx, anchors) = (&set.ctx, set.anchors.as_slice());
-    let gate_row = ctx.pre_gate(anchors, &set.stats);
-    let ranker_rows = ctx.pre_ranker(anchors, &set.stats);
-    let mut decision = PreDecision::default();
-    if heuristic {
-        decision = nearest_type(ctx, anchors);
-    } else if let Some(m) =
-        models.filter(|m| m.has(ModelName::PreGate) && m.has(ModelName::PreRanker))
-        && !anchors.is_empty()
-    {
-        let (rho, u) = m.pool.with(|w| {
-            let rho = w.predict_proba(ModelName::PreGate.as_str(), &gate_row, PRE_GATE.len())?;
-            let u = w.predict_proba(
-                ModelName::PreRanker.as_str(),
-                &ranker_rows,
-                PRE_RANKER.len(),
-            )?;
-            Ok((rho, u))
-        })?;
-        let u: Vec<f64> = u.into_iter().map(f64::from).collect();
-        decision.rho = rho.first().copied().map_or(0.0, f64::from);
-        if let Some((k, top, margin)) = argmax_margin(&u) {
-            decision.anchor = Some(k);
-            decision.u_top = top;
-            decision.u_margin = margin;
-            decision.shift_m = anchors[k].distance_m;
-            decision.accepted =
-                pre_accept(decision.rho, top, margin, decision.shift_m, &m.thresholds);
+) -> Result<Vec<PreStage>, OrtError> {
+    let mut stages: Vec<PreStage> = sets
+        .iter()
+        .map(|set| PreStage {
+            decision: PreDecision::default(),
+            gate_row: set.ctx.pre_gate(&set.anchors, &set.stats),
+            ranker_rows: set.ctx.pre_ranker(&set.anchors, &set.stats),
+        })
+        .collect();
+    let learned =
+        models.filter(|m| !heuristic && m.has(ModelName::PreGate) && m.has(ModelName::PreRanker));
+    if let Some(m) = learned {
+        // An episode without anchors asks nothing (no rows).
+        let asks = |set: &&AnchorSet<'_>| !set.anchors.is_empty();
+        let pick = |row: fn(&PreStage) -> &[f32]| -> Vec<&[f32]> {
+            sets.iter()
+                .zip(&stages)
+                .map(|(set, st)| if asks(set) { row(st) } else { &[] })
+                .collect()
+        };
+        let rho = m.predict_chunk(ModelName::PreGate, &pick(|s| &s.gate_row), PRE_GATE.len())?;
+        let u = m.predict_chunk(
+            ModelName::PreRanker,
+            &pick(|s| &s.ranker_rows),
+            PRE_RANKER.len(),
+        )?;
+        for ((st, set), (rho, u)) in stages.iter_mut().zip(sets).zip(rho.iter().zip(&u)) {
+            if asks(set) {
+                st.decision = learned_decision(set, rho, u, m);
+            }
         }
     }
-    decision.triggered = decision.accepted && acts;
-    Ok(PreStage {
-        decision,
-        gate_row,
-        ranker_rows,
-    })
+    for (st, set) in stages.iter_mut().zip(sets) {
+        if heuristic {
+            st.decision = nearest_type(&set.ctx, &set.anchors);
+        }
+        st.decision.triggered = st.decision.accepted && acts;
+    }
+    Ok(stages)
+}
+
+/// a* = argmax u and Γ_pre from the gate's ρ_pre and the ranker's u of one episode.
+fn learned_decision(set: &AnchorSet<'_>, rho: &[f32], u: &[f32], m: &Models<'_>) -> PreDecision {
+    let u: Vec<f64> = u.iter().copied().map(f64::from).collect();
+    let mut decision = PreDecision {
+        rho: rho.first().copied().map_or(0.0, f64::from),
+        ..PreDecision::default()
+    };
+    if let Some((k, top, margin)) = argmax_margin(&u) {
+        decision.anchor = Some(k);
+        decision.u_top = top;
+        decision.u_margin = margin;
+        decision.shift_m = set.anchors[k].distance_m;
+        decision.accepted = pre_accept(decision.rho, top, margin, decision.shift_m, &m.thresholds);
+    }
+    decision
 }
 
 /// The nearest-type heuristic: the nearest type-compatible anchor to g0 (ties → first),

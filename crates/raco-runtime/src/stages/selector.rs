@@ -108,37 +108,41 @@ pub struct SelectorScores {
     pub tokens: Vec<f32>,
 }
 
-/// Scores the anchors around `query` (x1, the Stage-1 endpoint).
-pub fn score(
-    set: &AnchorSet<'_>,
-    query: [f64; 2],
+/// Scores the anchors of every episode of a chunk around its `query` (x1, the Stage-1
+/// endpoint): one selector call per group of episodes with equally many anchors
+/// ([`Models::score_chunk`]).
+pub fn score_chunk(
+    queries: &[(&AnchorSet<'_>, [f64; 2])],
     models: Option<&Models<'_>>,
-) -> Result<SelectorScores, OrtError> {
-    let anchors = set.anchors.as_slice();
-    let tokens = set.ctx.selector_tokens(anchors, &set.stats, query);
-    let mut scores = Vec::new();
-    if let Some(m) = models.filter(|m| m.has(ModelName::Selector))
-        && !anchors.is_empty()
-    {
-        let t = tokens.len() / anchors.len();
-        let mask = vec![true; anchors.len()];
-        scores = m
-            .pool
-            .with(|w| {
-                w.score_tokens(
-                    ModelName::Selector.as_str(),
-                    &tokens,
-                    &mask,
-                    1,
-                    anchors.len(),
-                    t,
-                )
-            })?
-            .into_iter()
-            .map(f64::from)
-            .collect();
-    }
-    Ok(SelectorScores { scores, tokens })
+) -> Result<Vec<SelectorScores>, OrtError> {
+    let tokens: Vec<Vec<f32>> = queries
+        .iter()
+        .map(|(set, q)| set.ctx.selector_tokens(&set.anchors, &set.stats, *q))
+        .collect();
+    let scores = match models.filter(|m| m.has(ModelName::Selector)) {
+        Some(m) => {
+            let sets: Vec<(&[f32], usize)> = tokens
+                .iter()
+                .zip(queries)
+                .map(|(t, (set, _))| (t.as_slice(), set.anchors.len()))
+                .collect();
+            m.score_chunk(&sets)?
+        }
+        None => vec![Vec::new(); queries.len()],
+    };
+    Ok(tokens
+        .into_iter()
+        .zip(scores)
+        .map(|(tokens, s)| SelectorScores {
+            scores: s.into_iter().map(f64::from).collect(),
+            tokens,
+        })
+        .collect())
+}
+
+/// The values of one token for image features of `dim` values.
+fn token_len(dim: usize) -> usize {
+    SELECTOR_SCALARS.len() + TokenPart::ALL.len() * dim
 }
 
 impl EpisodeContext<'_> {
@@ -157,7 +161,7 @@ impl EpisodeContext<'_> {
         let dq_rank = ranks(&dq, false);
         let lm = self.landmark_mentioned();
         let text = self.text.as_deref();
-        let mut out = Vec::new();
+        let mut out = Vec::with_capacity(anchors.len() * token_len(dim));
         for (k, a) in anchors.iter().enumerate() {
             let o = &self.scene.objects[a.index];
             let t = type_onehot(o.object_type);

@@ -213,26 +213,54 @@ fn logit(p: f64) -> f64 {
     (p / (1.0 - p)).ln()
 }
 
-/// The terminal refinement at the end of Stage 2 (nothing outside the band). With
-/// `log_endpoints` the counterfactual endpoint of every α is kept for training.
-pub fn decide(
-    set: &AnchorSet<'_>,
-    s: &TerminalState<'_>,
+/// The terminal refinement of every episode of a chunk at the end of Stage 2 (nothing outside
+/// the band): `states[i]` is `None` for an episode without a_T. The scorer runs once for the
+/// rows of every episode in the band. With `log_endpoints` the counterfactual endpoint of
+/// every α is kept for training.
+pub fn decide_chunk(
+    states: &[Option<(&AnchorSet<'_>, TerminalState<'_>)>],
     mode: TerminalMode,
     models: Option<&Models<'_>>,
     log_endpoints: bool,
-) -> Result<TerminalStage, OrtError> {
-    let pa = set.reference(s.anchor);
-    let xt = s.flight.xy();
-    let d_t = xy_dist(xt, pa);
-    let mut out = TerminalStage::default();
-    out.decision.d_t_m = d_t;
-    out.decision.eligible = terminal_eligible(d_t);
-    if !out.decision.eligible {
-        return Ok(out);
+) -> Result<Vec<TerminalStage>, OrtError> {
+    let mut out: Vec<(TerminalStage, Toward)> = states
+        .iter()
+        .map(|st| match st {
+            Some((set, s)) => prepare(set, s, log_endpoints),
+            None => (TerminalStage::default(), Toward::default()),
+        })
+        .collect();
+    // The scorer runs only for the scale-adaptive mode (and only when the bundle has it).
+    let scorer =
+        models.filter(|m| mode == TerminalMode::ScaleAdaptive && m.has(ModelName::Terminal));
+    let p = match scorer {
+        Some(m) => {
+            let rows: Vec<&[f32]> = out.iter().map(|(st, _)| st.rows.as_slice()).collect();
+            m.predict_chunk(ModelName::Terminal, &rows, TERMINAL.len())?
+        }
+        None => vec![Vec::new(); out.len()],
+    };
+    for ((st, toward), p) in out.iter_mut().zip(&p) {
+        if st.decision.eligible {
+            act(&mut st.decision, mode, choose(mode, p, scorer));
+            st.target = st.decision.applied.then(|| toward.at(st.decision.move_m));
+        }
     }
-    out.rows = set.ctx.terminal(&set.anchors, &set.stats, s);
-    let toward = |mv: f64| {
+    Ok(out.into_iter().map(|(st, _)| st).collect())
+}
+
+/// Moves from x_T toward p(a_T).
+#[derive(Default)]
+struct Toward {
+    xt: [f64; 2],
+    pa: [f64; 2],
+    d_t: f64,
+}
+
+impl Toward {
+    /// The point `mv` metres from x_T toward p(a_T) (x_T itself when they coincide).
+    fn at(&self, mv: f64) -> [f64; 2] {
+        let (xt, pa, d_t) = (self.xt, self.pa, self.d_t);
         if d_t > 0.0 {
             [
                 xt[0] + mv * (pa[0] - xt[0]) / d_t,
@@ -241,46 +269,59 @@ pub fn decide(
         } else {
             xt
         }
-    };
-    if log_endpoints {
-        out.endpoints = ALPHAS
-            .iter()
-            .map(|&a| toward(terminal_move(d_t, a)))
-            .collect();
     }
-    let choice = choose(mode, &out.rows, models)?;
-    act(&mut out.decision, mode, choice);
-    out.target = out.decision.applied.then(|| toward(out.decision.move_m));
-    Ok(out)
 }
 
-/// The α the mode picks: (index into [`ALPHAS`], score, whether to apply it). The scorer runs
-/// only for the scale-adaptive mode (and only when the bundle has it), against the bundle's
-/// `terminal_prob` and `terminal_score`.
+/// d_T and the band; in the band, the rows (and with `log_endpoints` the endpoint of each α).
+fn prepare(
+    set: &AnchorSet<'_>,
+    s: &TerminalState<'_>,
+    log_endpoints: bool,
+) -> (TerminalStage, Toward) {
+    let pa = set.reference(s.anchor);
+    let xt = s.flight.xy();
+    let toward = Toward {
+        xt,
+        pa,
+        d_t: xy_dist(xt, pa),
+    };
+    let d_t = toward.d_t;
+    let mut out = TerminalStage::default();
+    out.decision.d_t_m = d_t;
+    out.decision.eligible = terminal_eligible(d_t);
+    if out.decision.eligible {
+        out.rows = set.ctx.terminal(&set.anchors, &set.stats, s);
+        if log_endpoints {
+            out.endpoints = ALPHAS
+                .iter()
+                .map(|&a| toward.at(terminal_move(d_t, a)))
+                .collect();
+        }
+    }
+    (out, toward)
+}
+
+/// The α the mode picks: (index into [`ALPHAS`], score, whether to apply it), from the
+/// scorer's probabilities `p` (one per α) against the bundle's `terminal_prob` and
+/// `terminal_score` for the scale-adaptive mode.
 fn choose(
     mode: TerminalMode,
-    rows: &[f32],
-    models: Option<&Models<'_>>,
-) -> Result<Option<(usize, f64, bool)>, OrtError> {
-    Ok(match mode {
-        TerminalMode::ScaleAdaptive => match models.filter(|m| m.has(ModelName::Terminal)) {
-            Some(m) => {
-                let p = m.pool.with(|w| {
-                    w.predict_proba(ModelName::Terminal.as_str(), rows, TERMINAL.len())
-                })?;
-                let th = &m.thresholds;
-                let scores: Vec<f64> = p
-                    .iter()
-                    .map(|&x| logit(f64::from(x)) - logit(th.terminal_prob))
-                    .collect();
-                let (b, apply) = terminal_choose(&scores, th.terminal_score);
-                Some((b, scores.get(b).copied().unwrap_or(0.0), apply))
-            }
-            None => None,
-        },
+    p: &[f32],
+    scorer: Option<&Models<'_>>,
+) -> Option<(usize, f64, bool)> {
+    match mode {
+        TerminalMode::ScaleAdaptive => scorer.map(|m| {
+            let th = &m.thresholds;
+            let scores: Vec<f64> = p
+                .iter()
+                .map(|&x| logit(f64::from(x)) - logit(th.terminal_prob))
+                .collect();
+            let (b, apply) = terminal_choose(&scores, th.terminal_score);
+            (b, scores.get(b).copied().unwrap_or(0.0), apply)
+        }),
         TerminalMode::Geometry => Some((GEOMETRY_ALPHA, 0.0, true)),
         _ => None,
-    })
+    }
 }
 
 /// The move of the mode's choice at d_T (`d.d_t_m`).
