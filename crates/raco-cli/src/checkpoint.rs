@@ -267,7 +267,11 @@ pub fn run_resumable(
         );
     }
     let left = eps.len() - (done.len() * CHUNK_EPISODES).min(eps.len());
-    let pb = progress(2 * left, &format!("{split} base+{}", variant.as_str()));
+    let flights = if variant == Variant::Base { 1 } else { 2 };
+    let pb = progress(
+        flights * left,
+        &format!("{split} base+{}", variant.as_str()),
+    );
     let tick = || pb.inc(1);
     let backbone: &dyn Backbone = s.backbone()?;
     for (i, chunk_eps) in eps.chunks(CHUNK_EPISODES).enumerate() {
@@ -281,15 +285,21 @@ pub fn run_resumable(
             }
             continue;
         }
-        let base = s.run(chunk_eps, &request(Variant::Base, backbone), &tick)?;
-        let (runs, records) = if a.record_backbone.is_some() {
-            let rec = Recorder::new(backbone);
-            let runs = s.run(chunk_eps, &request(variant, &rec), &tick)?;
-            (runs, rec.into_records())
+        let rec = Recorder::new(backbone);
+        let recorded: &dyn Backbone = if a.record_backbone.is_some() {
+            &rec
         } else {
-            let runs = s.run(chunk_eps, &request(variant, backbone), &tick)?;
-            (runs, Vec::new())
+            backbone
         };
+        let (base, runs) = if variant == Variant::Base {
+            // The variant is the base: one flight serves both.
+            let base = s.run(chunk_eps, &request(Variant::Base, recorded), &tick)?;
+            (base.clone(), base)
+        } else {
+            let base = s.run(chunk_eps, &request(Variant::Base, backbone), &tick)?;
+            (base, s.run(chunk_eps, &request(variant, recorded), &tick)?)
+        };
+        let records = rec.into_records();
         let chunk = Chunk {
             chunk: i,
             episodes: ids,

@@ -14,7 +14,7 @@ use lguvi_core::score::ScoreFile;
 use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, PairedDelta, paired};
 use lguvi_core::trajectories::teacher;
-use raco_runtime::backbone::{BackboneRecord, Recorder, ReplayBackbone};
+use raco_runtime::backbone::{Backbone, BackboneRecord, Recorder, ReplayBackbone};
 use raco_runtime::eval::{
     ClaimCounts, Diagnosis, PathChange, Perturbation, TriggerRates, claim_counts, diagnose,
     path_change, trajectories, trigger_rates,
@@ -157,15 +157,19 @@ fn fly(s: &Setup, a: &EvalArgs, split: Split, variant: Variant) -> anyhow::Resul
         return Ok((p.base, p.variant, p.backbone));
     }
     let backbone = s.backbone()?;
-    let base = run_variant(s, split, Variant::Base, false, backbone)?;
     let rec = Recorder::new(backbone);
-    let runs = if a.record_backbone.is_some() {
-        run_variant(s, split, variant, false, &rec)?
-    } else if variant == Variant::Base {
-        // The variant is the base: its flights are the ones just flown.
-        base.clone()
+    let recorded: &dyn Backbone = if a.record_backbone.is_some() {
+        &rec
     } else {
-        run_variant(s, split, variant, false, backbone)?
+        backbone
+    };
+    let (base, runs) = if variant == Variant::Base {
+        // The variant is the base: one flight serves both.
+        let base = run_variant(s, split, Variant::Base, false, recorded)?;
+        (base.clone(), base)
+    } else {
+        let base = run_variant(s, split, Variant::Base, false, backbone)?;
+        (base, run_variant(s, split, variant, false, recorded)?)
     };
     Ok((base, runs, rec.into_records()))
 }

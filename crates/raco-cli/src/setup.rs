@@ -257,12 +257,20 @@ pub struct CoarseModes {
 }
 
 pub fn coarse_modes(s: &Setup, split: Split) -> Option<CoarseModes> {
+    use rayon::prelude::*;
     let sim = s.session.simulated()?;
     let eps = s.ds.splits.get(&split)?;
+    let modes: Vec<CoarseMode> = eps
+        .episodes
+        .par_iter()
+        .map(|e| {
+            let v = s.session.world.get(&e.id.map_name)?;
+            Some(sim.coarse(&RuntimeEpisode::from_episode(e), v).ok()?.0)
+        })
+        .collect::<Option<_>>()?;
     let mut m = CoarseModes::default();
-    for e in &eps.episodes {
-        let v = s.session.world.get(&e.id.map_name)?;
-        match sim.coarse(&RuntimeEpisode::from_episode(e), v).ok()?.0 {
+    for mode in modes {
+        match mode {
             CoarseMode::NearCorrect => m.near_correct += 1,
             CoarseMode::Drift => m.drift += 1,
             CoarseMode::FarOff => m.far_off += 1,
