@@ -207,6 +207,7 @@ pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
             bundle: None,
             require_all_models: false,
             allow_backbone_mismatch: false,
+            chunk: raco_runtime::eval::DEFAULT_CHUNK,
         },
     )?;
     let mut fit = Fit {
