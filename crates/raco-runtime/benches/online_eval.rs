@@ -90,6 +90,7 @@ fn main() -> Result<(), String> {
             &RunOptions {
                 variant,
                 log_features: false,
+                chunk: raco_runtime::eval::DEFAULT_CHUNK,
             },
             &|| {},
         )
