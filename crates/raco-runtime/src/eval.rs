@@ -189,11 +189,8 @@ pub fn run_split(
     run_episodes(&eps.episodes, world, maps, backbone, models, opts, tick)
 }
 
-/// How many episodes run in lock step by default ([`crate::runner::run_chunk`]): each model
-/// is then called once per phase for that many episodes. Measured on 2 cores at scale 1
-/// (`docs/performance.md`): the gain levels off past 32; 64 keeps a chunk's tokens about 1 MB
-/// and leaves enough chunks to share among the workers.
-pub const DEFAULT_CHUNK: usize = 64;
+/// The default chunk size, defined beside the runner that uses it.
+pub use crate::runner::DEFAULT_CHUNK;
 
 /// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order,
 /// `opts.chunk` episodes at a time in lock step on each worker. Each episode's run depends only

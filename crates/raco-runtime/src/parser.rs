@@ -336,7 +336,7 @@ impl Tok {
 type Sentence = Vec<Tok>;
 
 /// How many instructions each thread's parse cache holds: more than a chunk of episodes
-/// ([`crate::eval::DEFAULT_CHUNK`]), whose phases read each instruction again and again.
+/// ([`crate::runner::DEFAULT_CHUNK`]), whose phases read each instruction again and again.
 const PARSE_CACHE_ENTRIES: usize = 256;
 
 /// The instructions a thread parsed last and their results, first-in first-out.

@@ -285,6 +285,12 @@ pub enum RunError {
     UnknownMap(String),
 }
 
+/// How many episodes run in lock step by default ([`run_chunk`]): each model is then called
+/// once per phase for that many episodes. The runs do not depend on it. 64 is the batching
+/// work's choice (issue 18): a chunk's selector tokens stay about 1 MB and there are enough
+/// chunks to share among the workers; its timing study is not written up yet.
+pub const DEFAULT_CHUNK: usize = 64;
+
 /// Per-run options.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOptions {
@@ -297,12 +303,12 @@ pub struct RunOptions {
 
 impl RunOptions {
     /// `variant`, with feature rows kept when `log_features`, in chunks of
-    /// [`crate::eval::DEFAULT_CHUNK`].
+    /// [`DEFAULT_CHUNK`].
     pub fn new(variant: Variant, log_features: bool) -> RunOptions {
         RunOptions {
             variant,
             log_features,
-            chunk: crate::eval::DEFAULT_CHUNK,
+            chunk: DEFAULT_CHUNK,
         }
     }
 }

@@ -85,7 +85,7 @@ pub struct SessionOptions {
     pub allow_backbone_mismatch: bool,
     /// How many episodes run in lock step, phase by phase, so that each model is called once
     /// per phase for all of them ([`crate::runner::run_chunk`]; default
-    /// [`crate::eval::DEFAULT_CHUNK`]). The runs do not depend on it. 1 runs each episode start
+    /// [`crate::runner::DEFAULT_CHUNK`]). The runs do not depend on it. 1 runs each episode start
     /// to finish before the next, so a backbone sees one episode's calls at a time.
     pub chunk: usize,
 }
