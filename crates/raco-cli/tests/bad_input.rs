@@ -1186,7 +1186,10 @@ fn threshold_not_finite() {
     let c = Case::new();
     let p = c.bundle().join("manifest.json");
     let t = std::fs::read_to_string(&p).unwrap();
-    let t = t.replacen("\"pre_gate\": 0.35", "\"pre_gate\": 1e999", 1);
+    // The first `"pre_gate": <number>` is the thresholds block's (whatever the bundle's value).
+    let m: Value = serde_json::from_str(&t).unwrap();
+    let v = m["thresholds"]["pre_gate"].to_string();
+    let t = t.replacen(&format!("\"pre_gate\": {v}"), "\"pre_gate\": 1e999", 1);
     assert!(t.contains("1e999"));
     std::fs::write(&p, t).unwrap();
     refused(
