@@ -503,7 +503,7 @@ impl PyRuntime {
     /// >>> rt = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03))  # no bundle: base runs
     /// >>> first = rt.run("val_seen", "base")[0]
     /// >>> first["episode_id"], len(first["trajectory"][0]), first["stage_boundaries"]
-    /// ("('cambridge_block_9', 260, 0)", 3, [1, 10])
+    /// ("('cambridge_block_9', 260, 0)", 3, [1, 11])
     ///
     /// ```
     #[pyo3(signature = (split, variant = "full"))]
