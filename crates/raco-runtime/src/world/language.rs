@@ -80,8 +80,6 @@ pub fn surface_words(name: &str, value: &str) -> Vec<String> {
 pub struct Lexicon {
     /// word → the directions it names (an attribute value's, a type's).
     by_word: BTreeMap<String, Vec<[f64; APPEARANCE_DIM]>>,
-    /// `name=value` → its surface words.
-    pub attribute_words: BTreeMap<String, Vec<String>>,
 }
 
 impl Lexicon {
@@ -91,11 +89,9 @@ impl Lexicon {
     ) -> Self {
         let mut lex = Lexicon::default();
         for (name, value, d) in attributes {
-            let ws = surface_words(name, value);
-            for w in &ws {
-                lex.by_word.entry(w.clone()).or_default().push(*d);
+            for w in surface_words(name, value) {
+                lex.by_word.entry(w).or_default().push(*d);
             }
-            lex.attribute_words.insert(format!("{name}={value}"), ws);
         }
         for (t, ws) in TYPE_WORDS {
             if let Some(d) = types.get(&t) {

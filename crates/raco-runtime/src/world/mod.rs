@@ -436,18 +436,15 @@ impl SimulatedBackbone {
         let Some((_, j)) = best else {
             return Ok(None);
         };
-        Ok(Some((self.stop_at(ep, &scene.objects[j], h), j)))
+        Ok(Some((self.stop_at(ep, &scene.objects[j], h, u), j)))
     }
 
     /// Where the local policy stops at object `o`, approached from `h`: a property of
     /// (episode, object), not of the exact handoff, so the same choice gives the same stop
     /// wherever Stage 2 began (up to the side it came from).
-    fn stop_at(&self, ep: &RuntimeEpisode, o: &MapObject, h: [f64; 2]) -> [f64; 2] {
+    /// `u`: 1 on unseen maps.
+    fn stop_at(&self, ep: &RuntimeEpisode, o: &MapObject, h: [f64; 2], u: usize) -> [f64; 2] {
         let p = &self.params;
-        let u = self
-            .truth
-            .get(ep.key())
-            .map_or(0, |t| usize::from(t.unseen));
         let mut rng = Rng::derive(self.seed, &format!("sim-stop/{}/{}", ep.key(), o.id));
         let c = centre(o);
         let close = rng.bernoulli(p.p_close_stop[u]);
