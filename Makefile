@@ -61,9 +61,9 @@ test-types: ## raco_py's stubs against the installed module (stubtest) and mypy 
 	$(PYTHON) -m mypy --strict --cache-dir target/mypy -p raco_py
 	$(PYTHON) -m mypy --strict --cache-dir target/mypy tests/python/typing_usage.py
 
-bench: setup ## LG-UVI build + score at --scale 1 vs the Python reference; RACO online eval of test_unseen at --scale 1
-	cargo bench --locked -p lguvi-core --bench build_score
-	cargo bench --locked -p raco-runtime --bench online_eval
+# BENCH_ARGS passes options to the script (--repeats, --reproduce-repeats 0, --scale, --threads).
+bench: setup ## End-to-end eval/score/build/reproduce at --scale 1, the Python reference, the runtime loop: out/bench/bench.json
+	PYTHON=$(PYTHON) $(PYTHON) python/tools/bench_report.py --out $(OUT)/bench $(BENCH_ARGS)
 
 FUZZ_SECONDS ?= 60
 fuzz: ## Fuzz every input parser for FUZZ_SECONDS each, one core (nightly + cargo-fuzz; docs/fuzzing.md)

@@ -4,7 +4,9 @@
 //!
 //! `cargo bench -p lguvi-core --bench build_score` (or `make bench`). Environment:
 //! `BENCH_SCALE` (default 1), `BENCH_REPEATS` (default 5; the median is reported),
-//! `BENCH_PYTHON` (default `python3`), `BENCH_SKIP_REFERENCE=1` to time Rust alone.
+//! `BENCH_PYTHON` (default `python3`), `BENCH_SKIP_REFERENCE=1` to time Rust alone,
+//! `BENCH_JSON=FILE` to write every run's time (and min/median/max) as JSON (`make bench` reads
+//! it: python/tools/bench_report.py).
 //! Timings are wall-clock medians; the ratio is what to compare across machines.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -25,6 +27,19 @@ use rayon::prelude::*;
 fn median(mut v: Vec<Duration>) -> Duration {
     v.sort();
     v[v.len() / 2]
+}
+
+/// Every run in seconds, with min, median and max.
+fn spread(v: &[Duration]) -> serde_json::Value {
+    let mut s: Vec<f64> = v.iter().map(Duration::as_secs_f64).collect();
+    let runs = s.clone();
+    s.sort_by(f64::total_cmp);
+    serde_json::json!({
+        "runs_s": runs,
+        "min_s": s[0],
+        "median_s": s[s.len() / 2],
+        "max_s": s[s.len() - 1],
+    })
 }
 
 /// Phase times of one pass over every split.
@@ -105,6 +120,17 @@ fn main() {
         episodes = n;
         work.push(ph);
     }
+    let totals: Vec<Duration> = work.iter().map(Phases::total).collect();
+    let with_parse: Vec<Duration> = parse.iter().zip(&totals).map(|(p, w)| *p + *w).collect();
+    let mut report = serde_json::json!({
+        "scale": scale,
+        "episodes": 0,
+        "threads": rayon::current_num_threads(),
+        "repeats": repeats,
+        "parse": spread(&parse),
+        "build_score": spread(&totals),
+        "parse_build_score": spread(&with_parse),
+    });
     work.sort_by_key(Phases::total);
     let phases = work[work.len() / 2];
     let (parse, work) = (median(parse), phases.total());
@@ -134,38 +160,62 @@ fn main() {
         (parse + work).as_secs_f64()
     );
 
+    report["episodes"] = episodes.into();
+    report["phases_median_s"] = serde_json::json!({
+        "prepare": phases.prepare.as_secs_f64(),
+        "build": phases.build.as_secs_f64(),
+        "trajectories": phases.trajectories.as_secs_f64(),
+        "score": phases.score.as_secs_f64(),
+    });
+    let write_report = |report: &serde_json::Value| {
+        if let Ok(path) = std::env::var("BENCH_JSON") {
+            let text = serde_json::to_string_pretty(report).expect("serialises");
+            std::fs::write(&path, text + "\n").expect("writes BENCH_JSON");
+        }
+    };
     if std::env::var("BENCH_SKIP_REFERENCE").is_ok_and(|v| v == "1") {
+        write_report(&report);
         return;
     }
     let reference =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/lguvi_reference.py");
-    let t = Instant::now();
-    for split in Split::ALL {
-        let out = dir.join(format!("reference_{split}.json"));
-        let status = Command::new(&python)
-            .arg(&reference)
-            .args([
-                "--data",
-                dir.to_str().expect("utf-8"),
-                "--split",
-                split.as_str(),
-                "--method",
-                "teacher",
-                "--out",
-            ])
-            .arg(&out)
-            .status()
-            .expect("python runs");
-        assert!(status.success(), "reference failed on {split}");
+    let mut reference_runs = Vec::new();
+    for _ in 0..repeats {
+        let t = Instant::now();
+        for split in Split::ALL {
+            let out = dir.join(format!("reference_{split}.json"));
+            let status = Command::new(&python)
+                .arg(&reference)
+                .args([
+                    "--data",
+                    dir.to_str().expect("utf-8"),
+                    "--split",
+                    split.as_str(),
+                    "--method",
+                    "teacher",
+                    "--out",
+                ])
+                .arg(&out)
+                .status()
+                .expect("python runs");
+            assert!(status.success(), "reference failed on {split}");
+        }
+        reference_runs.push(t.elapsed());
     }
-    let py = t.elapsed();
+    report["python_reference"] = spread(&reference_runs);
+    let py = median(reference_runs);
+    let total = median(with_parse);
+    report["ratio_reference_over_parse_build_score"] =
+        (py.as_secs_f64() / total.as_secs_f64()).into();
+    report["ratio_reference_over_build_score"] = (py.as_secs_f64() / work.as_secs_f64()).into();
+    write_report(&report);
     println!(
-        "python reference (parse + build + score, 4 processes): {:>9.3} s",
+        "python reference (parse + build + score, 4 processes, median of {repeats}): {:>9.3} s",
         py.as_secs_f64()
     );
     println!(
         "ratio reference / rust total:        {:>9.1}x",
-        py.as_secs_f64() / (parse + work).as_secs_f64()
+        py.as_secs_f64() / total.as_secs_f64()
     );
     println!(
         "ratio reference / rust build+score:  {:>9.1}x",

@@ -2,8 +2,9 @@
 //! models, and where the time goes.
 //!
 //! `cargo bench -p raco-runtime --bench online_eval` (or `make bench`). Environment:
-//! `BENCH_SCALE` (default 1), `BENCH_REPEATS` (default 3; medians), `BENCH_BUNDLE` (default
-//! `models/embedded`). Phases, each over the whole split on all cores:
+//! `BENCH_SCALE` (default 1), `BENCH_REPEATS` (default 5; medians), `BENCH_BUNDLE` (default
+//! `models/embedded`), `BENCH_JSON=FILE` (every run, min/median/max, as JSON; `make bench`
+//! reads it). Phases, each over the whole split on all cores:
 //! - backbone: the simulated backbone's coarse goal and Stage-2 decision alone;
 //! - runtime without models: backbone + executor + every feature group (variant base);
 //! - full: the same with all five ONNX models evaluated and acting (variant full).
@@ -23,9 +24,23 @@ use raco_runtime::view::{RuntimeEpisode, load_appearance, scene_views};
 use raco_runtime::world::{SimulatedBackbone, load_world_files};
 use rayon::prelude::*;
 
-fn median(mut v: Vec<Duration>) -> Duration {
+fn median(v: &[Duration]) -> Duration {
+    let mut v = v.to_vec();
     v.sort();
     v[v.len() / 2]
+}
+
+/// Every run in seconds, with min, median and max.
+fn spread(v: &[Duration]) -> serde_json::Value {
+    let mut s: Vec<f64> = v.iter().map(Duration::as_secs_f64).collect();
+    let runs = s.clone();
+    s.sort_by(f64::total_cmp);
+    serde_json::json!({
+        "runs_s": runs,
+        "min_s": s[0],
+        "median_s": s[s.len() / 2],
+        "max_s": s[s.len() - 1],
+    })
 }
 
 fn main() -> Result<(), String> {
@@ -36,7 +51,8 @@ fn main() -> Result<(), String> {
     let repeats: usize = std::env::var("BENCH_REPEATS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(3);
+        .unwrap_or(5)
+        .max(1);
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let bundle = std::env::var("BENCH_BUNDLE")
         .map(PathBuf::from)
@@ -60,16 +76,16 @@ fn main() -> Result<(), String> {
         bundle.display(),
         t.elapsed().as_secs_f64()
     );
-    let time = |f: &dyn Fn() -> Result<(), String>| -> Result<Duration, String> {
+    let time = |f: &dyn Fn() -> Result<(), String>| -> Result<Vec<Duration>, String> {
         let mut v = Vec::new();
         for _ in 0..repeats {
             let t = Instant::now();
             f()?;
             v.push(t.elapsed());
         }
-        Ok(median(v))
+        Ok(v)
     };
-    let backbone = time(&|| {
+    let backbone_runs = time(&|| {
         eps.par_iter().try_for_each(|e| {
             let ep = RuntimeEpisode::from_episode(e);
             let v = &views[&e.id.map_name];
@@ -97,9 +113,29 @@ fn main() -> Result<(), String> {
         .map(|_| ())
         .map_err(|e| e.to_string())
     };
-    let plain = time(&|| run(Variant::Base, false))?;
-    let full = time(&|| run(Variant::Full, true))?;
+    let plain_runs = time(&|| run(Variant::Base, false))?;
+    let full_runs = time(&|| run(Variant::Full, true))?;
+    let (backbone, plain, full) = (
+        median(&backbone_runs),
+        median(&plain_runs),
+        median(&full_runs),
+    );
     let n = eps.len() as f64;
+    if let Ok(path) = std::env::var("BENCH_JSON") {
+        let report = serde_json::json!({
+            "split": "test_unseen",
+            "episodes": eps.len(),
+            "scale": scale,
+            "threads": rayon::current_num_threads(),
+            "repeats": repeats,
+            "backbone": spread(&backbone_runs),
+            "runtime_without_models": spread(&plain_runs),
+            "full": spread(&full_runs),
+            "full_episodes_per_s": n / full.as_secs_f64().max(1e-12),
+        });
+        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        std::fs::write(&path, text + "\n").map_err(|e| format!("{path}: {e}"))?;
+    }
     let per = |d: Duration| d.as_secs_f64() * 1e6 / n;
     println!(
         "{:<38} {:>9} {:>12} {:>9}",

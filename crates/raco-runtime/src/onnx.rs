@@ -18,7 +18,7 @@ use std::sync::{Mutex, OnceLock};
 
 use ort::environment::Environment;
 use ort::session::Session;
-use ort::session::builder::SessionBuilder;
+use ort::session::builder::{GraphOptimizationLevel, SessionBuilder};
 use ort::value::{Outlet, TensorElementType, TensorRef, ValueType};
 use serde::{Deserialize, Serialize};
 
@@ -88,19 +88,25 @@ impl std::fmt::Display for ModelKind {
 
 const NO_WHEEL_HINT: &str = "pip install onnxruntime, or set ORT_DYLIB_PATH to libonnxruntime.so";
 
-/// Exit status of [`FIND_LIBRARY_PY`] when `import onnxruntime` fails.
+/// Exit status of [`FIND_LIBRARY_PY`] when there is no `onnxruntime` package to find.
 const IMPORT_FAILED: i32 = 3;
 
 /// Prints the wheel's `capi` folder, then the first sorted `libonnxruntime.so*` in it (or an
-/// empty line). The wheel ships only the versioned name, so the glob is needed.
+/// empty line). The wheel ships only the versioned name, so the glob is needed. The package is
+/// found, not imported: `import onnxruntime` loads numpy and the library itself, which cost
+/// 0.2–0.3 s of every `eval` on a 2-core machine; the runtime loads the library on its own.
 const FIND_LIBRARY_PY: &str = "\
 import glob, os, sys
+from importlib.util import find_spec
 try:
-    import onnxruntime
+    spec = find_spec('onnxruntime')
 except Exception as e:
     print(repr(e), file=sys.stderr)
     sys.exit(3)
-capi = os.path.join(os.path.dirname(onnxruntime.__file__), 'capi')
+if spec is None or not spec.submodule_search_locations:
+    print(\"ModuleNotFoundError: No module named 'onnxruntime'\", file=sys.stderr)
+    sys.exit(3)
+capi = os.path.join(list(spec.submodule_search_locations)[0], 'capi')
 found = sorted(glob.glob(os.path.join(capi, 'libonnxruntime.so*')))
 print(capi)
 print(found[0] if found else '')
@@ -390,14 +396,23 @@ impl Model {
     }
 }
 
-/// A session builder with one intra- and one inter-op thread and no spinning: parallelism
-/// comes from running episodes on rayon workers, and spinning threads would fight them.
+/// The session options, chosen once for every model (docs/raco.md, "ONNX Runtime sessions"):
+/// - one intra- and one inter-op thread and no spinning: parallelism comes from running chunks
+///   of episodes on rayon workers, and ONNX Runtime's own pools (or spinning threads) would
+///   fight them for the same cores;
+/// - every graph optimisation (`Level3`, ONNX Runtime's own default, stated so that a change of
+///   default cannot change results unnoticed);
+/// - no memory pattern: a chunk's batch has a different number of rows at each call (the
+///   episodes still running at that phase; the selector's padded token count), and a pattern
+///   planned for one shape is thrown away at the next.
 fn single_threaded(env: &Environment) -> Result<SessionBuilder, ort::Error> {
     Ok(Session::builder(env)?
         .with_intra_threads(1)?
         .with_inter_threads(1)?
         .with_intra_op_spinning(false)?
-        .with_inter_op_spinning(false)?)
+        .with_inter_op_spinning(false)?
+        .with_optimization_level(GraphOptimizationLevel::Level3)?
+        .with_memory_pattern(false)?)
 }
 
 fn run_error(path: &Path, e: impl std::fmt::Display) -> OrtError {

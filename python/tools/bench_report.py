@@ -1,0 +1,157 @@
+"""`make bench`: the commands a user waits for, end to end, beside the Python reference and the
+runtime-only loop, in one run on this machine; written to OUT/bench.json and printed.
+
+What is timed (each `--repeats` times, default 5; min / median / max reported):
+- `raco-cli eval --split test_unseen` (variant full, the committed bundle) and `--variant base`
+  on the `--scale` dataset (default 1: the paper's 21,878 / 2,470 / 2,697 / 5,281 episodes),
+  `raco-cli score --split test_unseen --method teacher`, and `raco-cli build` of all splits;
+- the in-process LG-UVI phases and the plain-Python reference on the same files
+  (`cargo bench -p lguvi-core --bench build_score`, which writes its own JSON);
+- the runtime-only loop of test_unseen (`cargo bench -p raco-runtime --bench online_eval`);
+- `raco-cli reproduce --embedded-scale S --no-cache` (cold), `--reproduce-repeats` times
+  (default 1: one cold run takes minutes; 0 skips it).
+
+Every command's peak RSS comes from its own `wait4` rusage. Ratios are of medians measured in
+this same invocation, so they compare across machines; absolute seconds do not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_once(argv: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """Wall seconds and peak RSS (MiB) of one run; stdout discarded, stderr kept on failure."""
+    t = time.perf_counter()
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            err.seek(0)
+            tail = err.read().decode("utf-8", "replace").strip().splitlines()[-5:]
+            sys.exit(f"bench: `{shlex.join(argv)}` failed (exit {proc.returncode}):\n" + "\n".join(tail))
+    return wall, usage.ru_maxrss / 1024.0
+
+
+def spread(runs: list[float]) -> dict:
+    s = sorted(runs)
+    return {"runs_s": runs, "min_s": s[0], "median_s": statistics.median(s), "max_s": s[-1]}
+
+
+def timed(name: str, argv: list[str], repeats: int, env: dict[str, str]) -> dict:
+    walls, rss = [], []
+    for _ in range(repeats):
+        w, r = run_once(argv, env)
+        walls.append(round(w, 4))
+        rss.append(round(r, 1))
+    row = {"argv": argv, **spread(walls), "peak_rss_mib": max(rss)}
+    print(f"  {name:<34} median {row['median_s']:8.3f} s  (min {row['min_s']:.3f}, max {row['max_s']:.3f}; "
+          f"peak RSS {row['peak_rss_mib']:.0f} MiB)", flush=True)
+    return row
+
+
+def cargo_bench(bench: str, package: str, json_path: Path, env: dict[str, str]) -> dict:
+    env = {**env, "BENCH_JSON": str(json_path)}
+    subprocess.run(["cargo", "bench", "--locked", "-p", package, "--bench", bench], check=True, env=env, cwd=ROOT)
+    return json.loads(json_path.read_text())
+
+
+def machine() -> dict:
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpus": os.cpu_count(), "cpu_model": model, "system": platform.platform(), "python": platform.python_version()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cli", type=Path, default=ROOT / "target/release/raco-cli")
+    ap.add_argument("--out", type=Path, default=ROOT / "out/bench")
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--reproduce-repeats", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=None, help="RAYON_NUM_THREADS for every command (default: all cores)")
+    args = ap.parse_args()
+    if args.repeats < 1 or args.reproduce_repeats < 0:
+        sys.exit("bench: --repeats must be >= 1 and --reproduce-repeats >= 0")
+    if not args.cli.is_file():
+        sys.exit(f"bench: {args.cli} not found (make cli)")
+    env = dict(os.environ)
+    if args.threads is not None:
+        env["RAYON_NUM_THREADS"] = str(args.threads)
+    env.setdefault("BENCH_REPEATS", str(args.repeats))
+    env.setdefault("BENCH_SCALE", str(args.scale))
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    data = out / f"data-scale-{args.scale:g}"
+    cli = str(args.cli)
+    print(f"bench: scale {args.scale:g}, {args.repeats} runs each, {os.cpu_count()} cores", flush=True)
+    subprocess.run([cli, "-q", "synth", "--force", "--embedded-scale", f"{args.scale:g}", "--out", str(data)], check=True, env=env)
+
+    with tempfile.TemporaryDirectory(dir=out) as tmp:
+        t = Path(tmp)
+        d = ["--data", str(data)]
+        commands = {
+            "eval test_unseen (full)": [cli, "-q", "eval", *d, "--split", "test_unseen", "--json", str(t / "e.json")],
+            "eval test_unseen (base)": [cli, "-q", "eval", *d, "--split", "test_unseen", "--variant", "base",
+                                        "--json", str(t / "b.json")],
+            "score test_unseen (teacher)": [cli, "-q", "score", *d, "--split", "test_unseen", "--method", "teacher",
+                                            "--json", str(t / "s.json")],
+            "build (all splits)": [cli, "-q", "build", *d, "--out", str(t / "lguvi")],
+        }
+        rows = {name: timed(name, argv, args.repeats, env) for name, argv in commands.items()}
+        repro = None
+        if args.reproduce_repeats:
+            argv = [cli, "-q", "reproduce", "--embedded-scale", f"{args.scale:g}", "--no-cache", "--out", str(t / "repro")]
+            repro = timed("reproduce (cold)", argv, args.reproduce_repeats, env)
+        lguvi = cargo_bench("build_score", "lguvi-core", t / "lguvi.json", env)
+        online = cargo_bench("online_eval", "raco-runtime", t / "online.json", env)
+
+    med = {k: v["median_s"] for k, v in rows.items()}
+    ratios = {
+        "eval_full_over_score_teacher": med["eval test_unseen (full)"] / med["score test_unseen (teacher)"],
+        "eval_base_over_score_teacher": med["eval test_unseen (base)"] / med["score test_unseen (teacher)"],
+        "eval_full_over_runtime_loop": med["eval test_unseen (full)"] / online["full"]["median_s"],
+        "lguvi_reference_over_parse_build_score": lguvi.get("ratio_reference_over_parse_build_score"),
+        "lguvi_reference_over_build_score": lguvi.get("ratio_reference_over_build_score"),
+    }
+    report = {
+        "machine": machine(),
+        "scale": args.scale,
+        "repeats": args.repeats,
+        "threads": args.threads,
+        "commands": rows,
+        "reproduce_cold": repro,
+        "lguvi_in_process": lguvi,
+        "runtime_loop": online,
+        "ratios": ratios,
+    }
+    path = out / "bench.json"
+    path.write_text(json.dumps(report, indent=2) + "\n")
+    print("\nratios (medians of this run):")
+    for k, v in ratios.items():
+        print(f"  {k:<42} {v:8.2f}x" if v is not None else f"  {k:<42} (reference skipped)")
+    print(f"\nwrote {path}")
+
+
+if __name__ == "__main__":
+    main()
