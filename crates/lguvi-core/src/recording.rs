@@ -6,6 +6,8 @@
 //! - [`TOPIC_SCENE`] `foxglove.SceneUpdate`: map footprints, target, hard distractors, zone;
 //! - [`TOPIC_ANCHORS`] `foxglove.SceneUpdate`: RACO's runtime anchors, g0 and the goals;
 //! - `/trajectory/<run>` `foxglove.PosesInFrame`: one message per episode with the whole flight;
+//! - `/uav/<run>/pose` `foxglove.PoseInFrame`: one message per pose of the flight, at its time;
+//! - [`TOPIC_TF`] `foxglove.FrameTransform`: `map` → `uav_<run>` at every pose of every run;
 //! - [`TOPIC_EPISODE`] `raco.EpisodeInfo`: episode id, window, runs and their metrics;
 //! - [`TOPIC_EVENTS`] `raco.Event`: stage boundaries and correction decisions.
 //!
@@ -22,11 +24,15 @@ use crate::trajectory_set::{MethodTrajectory, TrajectoryError, TrajectorySet, ch
 /// Foxglove's JSON Schemas (copied from the Foxglove SDK) and the project's own.
 pub const SCENE_UPDATE_SCHEMA: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
 pub const POSES_IN_FRAME_SCHEMA: &str = include_str!("../schemas/foxglove/PosesInFrame.json");
+pub const POSE_IN_FRAME_SCHEMA: &str = include_str!("../schemas/foxglove/PoseInFrame.json");
+pub const FRAME_TRANSFORM_SCHEMA: &str = include_str!("../schemas/foxglove/FrameTransform.json");
 pub const EPISODE_INFO_SCHEMA: &str = include_str!("../schemas/raco/EpisodeInfo.json");
 pub const EVENT_SCHEMA: &str = include_str!("../schemas/raco/Event.json");
 
 pub const SCENE_UPDATE: &str = "foxglove.SceneUpdate";
 pub const POSES_IN_FRAME: &str = "foxglove.PosesInFrame";
+pub const POSE_IN_FRAME: &str = "foxglove.PoseInFrame";
+pub const FRAME_TRANSFORM: &str = "foxglove.FrameTransform";
 pub const EPISODE_INFO: &str = "raco.EpisodeInfo";
 pub const EVENT: &str = "raco.Event";
 
@@ -34,10 +40,16 @@ pub const TOPIC_SCENE: &str = "/lguvi/scene";
 pub const TOPIC_ANCHORS: &str = "/raco/anchors";
 pub const TOPIC_EPISODE: &str = "/episode";
 pub const TOPIC_EVENTS: &str = "/events";
+/// Every run's `map` → `uav_<run>` transforms (Foxglove's 3D panel reads transforms from any
+/// topic; `/tf` is the conventional one).
+pub const TOPIC_TF: &str = "/tf";
 /// The frame of every position: map-local metres, as in the dataset.
 pub const FRAME_ID: &str = "map";
 /// Name of the MCAP metadata record with the provenance of the run.
 pub const PROVENANCE: &str = "raco.provenance";
+/// Name of the MCAP metadata record indexing the episodes: episode id → its window on the
+/// log timeline (`{"index":k,"start_ns":..,"end_ns":..}`, end exclusive).
+pub const EPISODE_INDEX: &str = "raco.episodes";
 /// Channel metadata key saying which run a trajectory channel holds (`base` or `variant`).
 pub const ROLE_KEY: &str = "role";
 
@@ -54,6 +66,16 @@ pub const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 pub fn trajectory_topic(run_label: &str) -> String {
     format!("/trajectory/{run_label}")
+}
+
+/// The per-pose topic of a run: one `foxglove.PoseInFrame` per pose of its flights.
+pub fn pose_topic(run_label: &str) -> String {
+    format!("/uav/{run_label}/pose")
+}
+
+/// The frame that follows a run's drone (child of `map` in the `/tf` transforms).
+pub fn uav_frame(run_label: &str) -> String {
+    format!("uav_{run_label}")
 }
 
 pub fn is_mcap(bytes: &[u8]) -> bool {
