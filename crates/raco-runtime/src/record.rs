@@ -18,7 +18,8 @@ use std::f64::consts::TAU;
 use lguvi_core::lguvi::{BuildConfig, LguviRecord, PreparedScenes, Zone, build_split};
 use lguvi_core::model::{Episode, EpisodeId, Split};
 use lguvi_core::recording::{
-    self as rec, EPISODE_INFO, EPISODE_INFO_SCHEMA, EVENT, EVENT_SCHEMA, FRAME_ID, POSES_IN_FRAME,
+    self as rec, EPISODE_INFO, EPISODE_INFO_SCHEMA, EVENT, EVENT_SCHEMA, FRAME_ID, FRAME_TRANSFORM,
+    FRAME_TRANSFORM_SCHEMA, POSE_IN_FRAME, POSE_IN_FRAME_SCHEMA, POSES_IN_FRAME,
     POSES_IN_FRAME_SCHEMA, ROLE_KEY, SCENE_UPDATE, SCENE_UPDATE_SCHEMA,
 };
 use lguvi_core::score::ScoreFile;
@@ -28,7 +29,9 @@ use serde_json::{Value, json};
 use crate::runner::{EpisodeRun, RuntimeScene};
 use crate::stages::terminal::TerminalMode;
 use crate::variant::Variant;
-use crate::view::SceneView;
+use crate::view::{MapObject, SceneView};
+
+mod earcut;
 
 /// Time between two poses of a flight on the log timeline.
 pub const STEP_NS: u64 = 100_000_000;
@@ -158,6 +161,22 @@ struct Line {
     indices: Vec<u32>,
 }
 
+#[derive(Serialize, Clone)]
+struct TriangleList {
+    pose: Pose,
+    points: Vec<Vec3>,
+    color: Color,
+    colors: [Color; 0],
+    indices: Vec<u32>,
+}
+
+#[derive(Serialize, Clone)]
+struct Cube {
+    pose: Pose,
+    size: Vec3,
+    color: Color,
+}
+
 #[derive(Serialize)]
 struct Sphere {
     pose: Pose,
@@ -190,11 +209,11 @@ struct SceneEntity<'a> {
     frame_locked: bool,
     metadata: Vec<KeyValue>,
     arrows: [u8; 0],
-    cubes: [u8; 0],
+    cubes: Cow<'a, [Cube]>,
     spheres: Vec<Sphere>,
     cylinders: [u8; 0],
     lines: Cow<'a, [Line]>,
-    triangles: [u8; 0],
+    triangles: Cow<'a, [TriangleList]>,
     texts: Vec<Text>,
     models: [u8; 0],
 }
@@ -218,6 +237,22 @@ struct PosesInFrame {
     timestamp: Time,
     frame_id: &'static str,
     poses: Vec<Pose>,
+}
+
+#[derive(Serialize)]
+struct PoseInFrame {
+    timestamp: Time,
+    frame_id: &'static str,
+    pose: Pose,
+}
+
+#[derive(Serialize)]
+struct FrameTransform<'a> {
+    timestamp: Time,
+    parent_frame_id: &'static str,
+    child_frame_id: &'a str,
+    translation: Vec3,
+    rotation: Quat,
 }
 
 fn xyz(p: [f64; 3]) -> Vec3 {
@@ -307,6 +342,8 @@ struct Entity<'a> {
     id: String,
     metadata: Vec<(String, String)>,
     lines: Cow<'a, [Line]>,
+    triangles: Cow<'a, [TriangleList]>,
+    cubes: Cow<'a, [Cube]>,
     spheres: Vec<Sphere>,
     texts: Vec<Text>,
 }
@@ -341,11 +378,11 @@ impl<'a> Entity<'a> {
                 .map(|(key, value)| KeyValue { key, value })
                 .collect(),
             arrows: [],
-            cubes: [],
+            cubes: self.cubes,
             spheres: self.spheres,
             cylinders: [],
             lines: self.lines,
-            triangles: [],
+            triangles: self.triangles,
             texts: self.texts,
             models: [],
         }
@@ -420,17 +457,113 @@ fn map_lines(view: &SceneView, ground_z: f64) -> Vec<Line> {
         .collect()
 }
 
-/// The LG-UVI scene of an episode: footprints, target, hard distractors, zone, start.
+/// What a map draws in every episode, built once per map: the footprints as line lists, and
+/// the objects as volumes: per object type one indexed triangle list of prisms (the footprint
+/// extruded over the object's box height) and a cube for each object without a footprint ring
+/// (cars) or whose ring does not triangulate.
+#[derive(Default)]
+struct MapGeometry {
+    lines: Vec<Line>,
+    triangles: Vec<TriangleList>,
+    cubes: Vec<Cube>,
+}
+
+/// Bottom and top of an object's box (`position` is the box centre), to 1 cm.
+fn z_range(o: &MapObject) -> (f64, f64) {
+    let h = o.dimension[2].max(0.0);
+    (cm(o.position[2] - h / 2.0), cm(o.position[2] + h / 2.0))
+}
+
+/// Adds the prism of `ring` between `z0` and `z1` to `t`: the ring's points (counter-clockwise)
+/// at `z0`, then at `z1`; two wall triangles per edge, facing out; the roof by ear clipping.
+/// False, and `t` untouched, when the ring does not triangulate.
+fn push_prism(t: &mut TriangleList, ring: &[[f64; 2]], z0: f64, z1: f64) -> bool {
+    let mut ring = ring.to_vec();
+    if earcut::area2(&ring) < 0.0 {
+        ring.reverse();
+    }
+    let Some(roof) = earcut::triangulate(&ring) else {
+        return false;
+    };
+    let first = t.points.len() as u32;
+    let n = ring.len() as u32;
+    t.points.extend(at_z(&ring, z0).map(xyz));
+    t.points.extend(at_z(&ring, z1).map(xyz));
+    for i in 0..n {
+        let j = (i + 1) % n;
+        let (b0, b1, t0, t1) = (first + i, first + j, first + n + i, first + n + j);
+        t.indices.extend([b0, b1, t1, b0, t1, t0]);
+    }
+    for tri in roof {
+        t.indices.extend(tri.map(|k| first + n + k));
+    }
+    true
+}
+
+/// An object's box as a cube (footprint at least 1 m × 1 m, as [`footprint_of`] draws it).
+fn cube(o: &MapObject, c: [f64; 4]) -> Cube {
+    let (z0, z1) = z_range(o);
+    let centre = [cm(o.position[0]), cm(o.position[1]), (z0 + z1) / 2.0];
+    Cube {
+        pose: yaw_pose(centre, 0.0),
+        size: Vec3 {
+            x: cm(o.dimension[0].max(1.0)),
+            y: cm(o.dimension[1].max(1.0)),
+            z: z1 - z0,
+        },
+        color: rgba(c),
+    }
+}
+
+fn map_geometry(view: &SceneView, ground_z: f64) -> MapGeometry {
+    let mut g = MapGeometry {
+        lines: map_lines(view, ground_z),
+        ..MapGeometry::default()
+    };
+    for &t in lguvi_core::model::ObjectType::ALL.iter() {
+        let [r, gr, b, _] = type_colour(t);
+        let c = [r, gr, b, VOLUME_ALPHA];
+        let mut tris = TriangleList {
+            pose: identity(),
+            points: Vec::new(),
+            color: rgba(c),
+            colors: [],
+            indices: Vec::new(),
+        };
+        for o in view.objects.iter().filter(|o| o.object_type == t) {
+            let (z0, z1) = z_range(o);
+            let prism = o
+                .ring
+                .as_ref()
+                .is_some_and(|ring| push_prism(&mut tris, &ring.points, z0, z1));
+            if !prism {
+                g.cubes.push(cube(o, c));
+            }
+        }
+        if !tris.points.is_empty() {
+            g.triangles.push(tris);
+        }
+    }
+    g
+}
+
+/// The objects' volumes are see-through: the flights, anchors and target stay visible.
+const VOLUME_ALPHA: f64 = 0.35;
+
+/// The LG-UVI scene of an episode: footprints and volumes, target, hard distractors, zone,
+/// start.
 fn scene_entities<'a>(
     view: &SceneView,
-    footprints: &'a [Line],
+    geometry: &'a MapGeometry,
     r: &LguviRecord,
     ground_z: f64,
 ) -> Vec<Entity<'a>> {
     let mut map = Entity::new(format!("map/{}", view.map_name))
         .meta("map_name", &view.map_name)
         .meta("objects", view.objects.len());
-    map.lines = Cow::Borrowed(footprints);
+    map.lines = Cow::Borrowed(&geometry.lines);
+    map.triangles = Cow::Borrowed(&geometry.triangles);
+    map.cubes = Cow::Borrowed(&geometry.cubes);
     let mut target = Entity::new("target")
         .meta("object_id", r.object_id)
         .meta("object_type", r.object_type.as_str());
@@ -581,6 +714,37 @@ fn yaw_at(points: &[[f64; 3]], i: usize) -> f64 {
     } else {
         dy.atan2(dx)
     }
+}
+
+/// A flight step by step: at pose `i`'s time `t0 + i·STEP`, its `foxglove.PoseInFrame` and the
+/// `map` → `frame` transform to the same pose (as (time, channel, bytes)).
+fn steps(
+    t0: u64,
+    points: &[[f64; 3]],
+    frame: &str,
+    pose_ch: u16,
+    tf_ch: u16,
+) -> Result<Vec<(u64, u16, Vec<u8>)>, RecordError> {
+    let mut out = Vec::with_capacity(2 * points.len());
+    for (i, &p) in points.iter().enumerate() {
+        let t = t0 + i as u64 * STEP_NS;
+        let pose = yaw_pose(p, yaw_at(points, i));
+        let msg = PoseInFrame {
+            timestamp: time(t),
+            frame_id: FRAME_ID,
+            pose,
+        };
+        out.push((t, pose_ch, enc(&msg)?));
+        let tf = FrameTransform {
+            timestamp: time(t),
+            parent_frame_id: FRAME_ID,
+            child_frame_id: frame,
+            translation: pose.position,
+            rotation: pose.orientation,
+        };
+        out.push((t, tf_ch, enc(&tf)?));
+    }
+    Ok(out)
 }
 
 fn poses_in_frame(t_ns: u64, points: &[[f64; 3]]) -> PosesInFrame {
@@ -734,6 +898,9 @@ struct Sink {
     events: u16,
     /// One trajectory channel per run, in run order.
     traj: Vec<u16>,
+    /// One per-pose channel per run, in run order.
+    pose: Vec<u16>,
+    tf: u16,
 }
 
 impl Sink {
@@ -753,6 +920,12 @@ impl Sink {
         )?;
         let s_info = w.add_schema(EPISODE_INFO, "jsonschema", EPISODE_INFO_SCHEMA.as_bytes())?;
         let s_event = w.add_schema(EVENT, "jsonschema", EVENT_SCHEMA.as_bytes())?;
+        let s_pose = w.add_schema(POSE_IN_FRAME, "jsonschema", POSE_IN_FRAME_SCHEMA.as_bytes())?;
+        let s_tf = w.add_schema(
+            FRAME_TRANSFORM,
+            "jsonschema",
+            FRAME_TRANSFORM_SCHEMA.as_bytes(),
+        )?;
         let info = w.add_channel(s_info, rec::TOPIC_EPISODE, "json", &none)?;
         let scene = w.add_channel(s_scene, rec::TOPIC_SCENE, "json", &none)?;
         let anchors = w.add_channel(s_scene, rec::TOPIC_ANCHORS, "json", &none)?;
@@ -767,6 +940,16 @@ impl Sink {
             ]);
             traj.push(w.add_channel(s_poses, &rec::trajectory_topic(run.label), "json", &md)?);
         }
+        let tf = w.add_channel(s_tf, rec::TOPIC_TF, "json", &none)?;
+        let mut pose = Vec::new();
+        for run in runs {
+            // No `role` key: the trajectory reader picks among the `/trajectory/*` channels.
+            let md = BTreeMap::from([
+                ("run".to_string(), run.label.to_string()),
+                ("frame".to_string(), rec::uav_frame(run.label)),
+            ]);
+            pose.push(w.add_channel(s_pose, &rec::pose_topic(run.label), "json", &md)?);
+        }
         Ok(Sink {
             w,
             seq: 0,
@@ -776,6 +959,8 @@ impl Sink {
             paths,
             events,
             traj,
+            pose,
+            tf,
         })
     }
 
@@ -792,8 +977,13 @@ impl Sink {
             .map_err(RecordError::from)
     }
 
-    /// Writes the provenance metadata record and closes the file.
-    fn finish(mut self, r: &Recording<'_>, w_ns: u64) -> Result<Vec<u8>, RecordError> {
+    /// Writes the provenance and episode index metadata records and closes the file.
+    fn finish(
+        mut self,
+        r: &Recording<'_>,
+        w_ns: u64,
+        index: BTreeMap<String, String>,
+    ) -> Result<Vec<u8>, RecordError> {
         let mut provenance = r.provenance.clone();
         provenance
             .entry("writer".into())
@@ -805,6 +995,10 @@ impl Sink {
         self.w.write_metadata(&mcap::records::Metadata {
             name: rec::PROVENANCE.into(),
             metadata: provenance,
+        })?;
+        self.w.write_metadata(&mcap::records::Metadata {
+            name: rec::EPISODE_INDEX.into(),
+            metadata: index,
         })?;
         self.w.finish()?;
         Ok(self.w.into_inner().into_inner())
@@ -834,13 +1028,13 @@ fn run_metrics<'a>(runs: &[RunRecording<'a>]) -> Vec<BTreeMap<&'a EpisodeId, Val
 }
 
 /// What every episode's messages read: the recording, each run's episodes by id and metrics,
-/// the timeline, and each map's footprints (built once per map).
+/// the timeline, and each map's footprints and volumes (built once per map).
 struct Episodes<'a> {
     r: &'a Recording<'a>,
     by_id: Vec<BTreeMap<&'a EpisodeId, &'a EpisodeRun>>,
     metrics: Vec<BTreeMap<&'a EpisodeId, Value>>,
     timeline: Timeline,
-    footprints: BTreeMap<&'a str, Vec<Line>>,
+    geometry: BTreeMap<&'a str, MapGeometry>,
 }
 
 /// One episode of the recording with its world view, runtime map and every run's flight.
@@ -864,7 +1058,7 @@ impl<'a> Episodes<'a> {
                 .collect(),
             metrics: run_metrics(&r.runs),
             timeline: Timeline::for_runs(&r.runs),
-            footprints: BTreeMap::new(),
+            geometry: BTreeMap::new(),
         }
     }
 
@@ -916,11 +1110,11 @@ impl<'a> Episodes<'a> {
         let (t0, w_ns) = (self.timeline.start(e.k), self.timeline.window_ns);
         sink.put(sink.info, t0, &enc(&self.info(e, t0))?)?;
         let ground_z = e.view.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
-        let footprints = self
-            .footprints
+        let geometry = self
+            .geometry
             .entry(e.ep.id.map_name.as_str())
-            .or_insert_with(|| map_lines(e.view, ground_z));
-        let scene = scene_update(t0, w_ns, scene_entities(e.view, footprints, e.lr, ground_z));
+            .or_insert_with(|| map_geometry(e.view, ground_z));
+        let scene = scene_update(t0, w_ns, scene_entities(e.view, geometry, e.lr, ground_z));
         sink.put(sink.scene, t0, &enc(&scene)?)?;
         let runs = || self.r.runs.iter().zip(&e.runs);
         let anchors: Vec<Entity> = runs()
@@ -932,14 +1126,21 @@ impl<'a> Episodes<'a> {
         for (k, x) in e.runs.iter().enumerate() {
             sink.put(sink.traj[k], t0, &enc(&poses_in_frame(t0, &x.trajectory))?)?;
         }
+        let mut timed = Vec::new();
+        for (k, (run, x)) in runs().enumerate() {
+            let frame = rec::uav_frame(run.label);
+            timed.extend(steps(t0, &x.trajectory, &frame, sink.pose[k], sink.tf)?);
+        }
         let id = e.ep.id.to_string();
-        let mut evs: Vec<(u64, Value)> = runs()
-            .flat_map(|(run, x)| events(&id, run.label, run.variant, x, t0))
-            .collect();
-        // Stable: equal times keep run order, then event order.
-        evs.sort_by_key(|(t, _)| *t);
-        for (t, v) in &evs {
-            sink.put(sink.events, *t, &enc(v)?)?;
+        for (run, x) in runs() {
+            for (t, v) in events(&id, run.label, run.variant, x, t0) {
+                timed.push((t, sink.events, enc(&v)?));
+            }
+        }
+        // Stable: equal times keep run order (poses and transforms first), then event order.
+        timed.sort_by_key(|(t, _, _)| *t);
+        for (t, ch, data) in &timed {
+            sink.put(*ch, *t, data)?;
         }
         Ok(())
     }
@@ -956,6 +1157,8 @@ impl<'a> Episodes<'a> {
             .map(|((run, x), m)| {
                 json!({"label": run.label, "method": run.method,
                        "trajectory_topic": rec::trajectory_topic(run.label),
+                       "pose_topic": rec::pose_topic(run.label),
+                       "uav_frame": rec::uav_frame(run.label),
                        "poses": x.trajectory.len(), "stage_boundaries": x.stage_boundaries,
                        "action_ends": x.action_ends,
                        "predicted_object_id": x.predicted_object_id, "claim": x.claim,
@@ -995,9 +1198,19 @@ pub fn record_mcap(r: &Recording<'_>) -> Result<Vec<u8>, RecordError> {
     let records = build_split(r.scenes, r.episodes, &r.build, true)?;
     let mut episodes = Episodes::new(r);
     let mut sink = Sink::open(&r.runs)?;
+    let mut index = BTreeMap::new();
+    let w_ns = episodes.timeline.window_ns;
     for (k, (ep, lr)) in r.episodes.iter().zip(&records).enumerate() {
         let e = episodes.at(k, ep, lr)?;
         episodes.write(&mut sink, &e)?;
+        let start = episodes.timeline.start(k);
+        let entry = json!({"index": k, "start_ns": start, "end_ns": start + w_ns}).to_string();
+        if index.insert(ep.id.to_string(), entry).is_some() {
+            return Err(RecordError::Episode {
+                episode: ep.id.to_string(),
+                what: "appears twice in the split (the episode index needs unique ids)".into(),
+            });
+        }
     }
-    sink.finish(r, episodes.timeline.window_ns)
+    sink.finish(r, w_ns, index)
 }

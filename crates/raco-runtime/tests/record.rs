@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes};
 use lguvi_core::loader::{LoadOptions, load_dataset};
-use lguvi_core::model::{Dataset, EpisodeId, Split};
+use lguvi_core::model::{Dataset, EpisodeId, ObjectType, Split};
 use lguvi_core::recording::{self, parse_mcap_trajectories};
 use lguvi_core::score::{ScoreOptions, score_split};
 use lguvi_core::synth::{SynthConfig, generate};
@@ -15,6 +15,7 @@ use raco_runtime::record::{Recording, RunRecording, record_mcap};
 use raco_runtime::runner::{EpisodeRun, RunOptions, RuntimeScene, Variant};
 use raco_runtime::view::{SceneView, load_appearance, scene_views};
 use raco_runtime::world::{SimulatedBackbone, load_world_files};
+use serde_json::Value;
 
 struct World {
     ds: Dataset,
@@ -148,18 +149,32 @@ fn trajectories_round_trip_through_the_recording() {
         "/events",
         "/trajectory/base",
         "/trajectory/nearest-type+geometry-terminal",
+        "/uav/base/pose",
+        "/uav/nearest-type+geometry-terminal/pose",
+        "/tf",
     ] {
         assert!(topics.contains(&t), "{t} missing from {topics:?}");
     }
     let stats = summary.stats.unwrap();
+    let poses = |runs: &Runs| {
+        runs.iter()
+            .map(|(_, r)| r.trajectory.len() as u64)
+            .sum::<u64>()
+    };
     for c in summary.channels.values() {
-        if c.topic != "/events" {
-            assert_eq!(stats.channel_message_counts[&c.id], n as u64, "{}", c.topic);
-        }
+        let want = match c.topic.as_str() {
+            "/events" => continue,
+            "/uav/base/pose" => poses(&base),
+            "/tf" => poses(&base) + poses(&var),
+            t if t.starts_with("/uav/") => poses(&var),
+            _ => n as u64,
+        };
+        assert_eq!(stats.channel_message_counts[&c.id], want, "{}", c.topic);
     }
     let md = &summary.metadata_indexes;
-    assert_eq!(md.len(), 1);
-    let prov = mcap::read::metadata(&bytes, &md[0]).unwrap();
+    assert_eq!(md.len(), 2);
+    let md = md.iter().find(|m| m.name == recording::PROVENANCE).unwrap();
+    let prov = mcap::read::metadata(&bytes, md).unwrap();
     assert_eq!(prov.name, recording::PROVENANCE);
     assert_eq!(prov.metadata["sim_seed"], "3");
     assert_eq!(prov.metadata["episodes"], n.to_string());
@@ -207,4 +222,210 @@ fn a_damaged_recording_is_one_clear_error() {
         "{err}"
     );
     assert!(err.ends_with(": flip.mcap"), "{err}");
+}
+
+/// Every message of the recording as (topic, log time, JSON).
+fn messages(bytes: &[u8]) -> Vec<(String, u64, Value)> {
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let v = serde_json::from_slice(&m.data).unwrap();
+            (m.channel.topic.clone(), m.log_time, v)
+        })
+        .collect()
+}
+
+fn ns(t: &Value) -> u64 {
+    t["sec"].as_u64().unwrap() * 1_000_000_000 + t["nsec"].as_u64().unwrap()
+}
+
+fn xyz(v: &Value) -> [f64; 3] {
+    [0, 1, 2].map(|i| v[["x", "y", "z"][i]].as_f64().unwrap())
+}
+
+/// The episode index: episode id → [start, end) of its window.
+fn episode_index(bytes: &[u8]) -> BTreeMap<String, (u64, u64)> {
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    let md = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == recording::EPISODE_INDEX)
+        .expect("an episode index");
+    let md = mcap::read::metadata(bytes, md).unwrap();
+    md.metadata
+        .iter()
+        .map(|(id, v)| {
+            let v: Value = serde_json::from_str(v).unwrap();
+            let (a, b) = (
+                v["start_ns"].as_u64().unwrap(),
+                v["end_ns"].as_u64().unwrap(),
+            );
+            (id.clone(), (a, b))
+        })
+        .collect()
+}
+
+#[test]
+fn every_pose_is_a_message_and_a_transform_at_its_step() {
+    let w = world();
+    let (bytes, base, var) = record(&w);
+    let msgs = messages(&bytes);
+    let index = episode_index(&bytes);
+    let eps = &w.ds.splits[&SPLIT].episodes;
+    assert_eq!(index.len(), eps.len());
+    // Every message lies in its episode's window; the windows are disjoint.
+    let mut windows: Vec<(u64, u64)> = index.values().copied().collect();
+    windows.sort();
+    assert!(
+        windows.windows(2).all(|p| p[0].1 <= p[1].0),
+        "windows overlap"
+    );
+    for (topic, t, _) in &msgs {
+        assert!(
+            windows.iter().any(|&(a, b)| a <= *t && *t < b),
+            "{topic} at {t}"
+        );
+    }
+    for (label, runs) in [("base", &base), (VARIANT.as_str(), &var)] {
+        let topic = recording::pose_topic(label);
+        let frame = recording::uav_frame(label);
+        for (id, run) in runs.iter() {
+            let (a, b) = index[&id.to_string()];
+            let inside = |m: &&(String, u64, Value)| a <= m.1 && m.1 < b;
+            let poses: Vec<_> = msgs
+                .iter()
+                .filter(|m| m.0 == topic)
+                .filter(inside)
+                .collect();
+            let tfs: Vec<_> = msgs
+                .iter()
+                .filter(|m| m.0 == "/tf" && m.2["child_frame_id"] == frame.as_str())
+                .filter(inside)
+                .collect();
+            assert_eq!(poses.len(), run.trajectory.len(), "{label} {id}");
+            assert_eq!(tfs.len(), run.trajectory.len(), "{label} {id}");
+            for (i, (p, tf)) in poses.iter().zip(&tfs).enumerate() {
+                let t = ns(&p.2["timestamp"]);
+                assert_eq!(
+                    t,
+                    a + i as u64 * raco_runtime::record::STEP_NS,
+                    "{label} {id} {i}"
+                );
+                assert_eq!((p.1, tf.1, ns(&tf.2["timestamp"])), (t, t, t));
+                assert_eq!(
+                    xyz(&p.2["pose"]["position"]),
+                    run.trajectory[i],
+                    "{label} {id}"
+                );
+                assert_eq!(tf.2["parent_frame_id"], "map");
+                assert_eq!(tf.2["translation"], p.2["pose"]["position"]);
+                assert_eq!(tf.2["rotation"], p.2["pose"]["orientation"]);
+                let q = &tf.2["rotation"];
+                assert_eq!((q["x"].as_f64(), q["y"].as_f64()), (Some(0.0), Some(0.0)));
+            }
+            // The heading follows the move: the yaw of pose 0 points at pose 1.
+            if let [p0, p1, ..] = run.trajectory[..] {
+                let (dx, dy) = (p1[0] - p0[0], p1[1] - p0[1]);
+                if dx != 0.0 || dy != 0.0 {
+                    let q = &poses[0].2["pose"]["orientation"];
+                    let yaw = 2.0 * q["z"].as_f64().unwrap().atan2(q["w"].as_f64().unwrap());
+                    let d = (yaw - dy.atan2(dx)).rem_euclid(std::f64::consts::TAU);
+                    assert!(d.min(std::f64::consts::TAU - d) < 1e-9, "{label} {id}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn footprints_are_extruded_to_the_objects_heights() {
+    let w = world();
+    let (bytes, _, _) = record(&w);
+    let mut seen = 0;
+    let mut maps_done = std::collections::BTreeSet::new();
+    for (topic, _, msg) in messages(&bytes) {
+        if topic != "/lguvi/scene" {
+            continue;
+        }
+        let map = msg["entities"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["id"].as_str().unwrap().starts_with("map/"))
+            .unwrap();
+        let name = map["id"].as_str().unwrap()["map/".len()..].to_string();
+        if !maps_done.insert(name.clone()) {
+            continue;
+        }
+        let view = &w.views[&name];
+        let mut tris = map["triangles"].as_array().unwrap().iter();
+        let mut cubes = map["cubes"].as_array().unwrap().iter();
+        for t in ObjectType::ALL {
+            let objs: Vec<_> = view.objects.iter().filter(|o| o.object_type == t).collect();
+            let rings: Vec<_> = objs
+                .iter()
+                .filter_map(|o| Some((o, o.ring.as_ref()?)))
+                .collect();
+            if !rings.is_empty() {
+                let prim = tris.next().expect("a triangle list per object type");
+                let pts: Vec<[f64; 3]> =
+                    prim["points"].as_array().unwrap().iter().map(xyz).collect();
+                let idx = prim["indices"].as_array().unwrap();
+                assert_eq!(idx.len() % 3, 0);
+                assert!(
+                    idx.iter()
+                        .all(|i| (i.as_u64().unwrap() as usize) < pts.len())
+                );
+                let mut at = 0;
+                for (o, ring) in rings {
+                    let n = ring.points.len();
+                    let block = &pts[at..at + 2 * n];
+                    at += 2 * n;
+                    let lo = block.iter().map(|p| p[2]).fold(f64::INFINITY, f64::min);
+                    let hi = block.iter().map(|p| p[2]).fold(f64::NEG_INFINITY, f64::max);
+                    let h = o.dimension[2];
+                    assert!(
+                        ((hi - lo) - h).abs() <= 0.011,
+                        "object {}: {lo}..{hi}, height {h}",
+                        o.id
+                    );
+                    assert!(
+                        (lo - (o.position[2] - h / 2.0)).abs() <= 0.006,
+                        "object {}",
+                        o.id
+                    );
+                    // Bottom ring then top ring, each the footprint to 1 cm (counter-clockwise:
+                    // a clockwise ring is reversed).
+                    let near = |p: [f64; 3], q: [f64; 2]| {
+                        (p[0] - q[0]).abs().max((p[1] - q[1]).abs()) <= 0.006
+                    };
+                    let fwd = (0..n).all(|k| near(block[k], ring.points[k]));
+                    let rev = (0..n).all(|k| near(block[k], ring.points[n - 1 - k]));
+                    assert!(
+                        fwd || rev,
+                        "object {}: the prism is not its footprint",
+                        o.id
+                    );
+                    for k in 0..n {
+                        assert_eq!(block[k][..2], block[n + k][..2], "object {}", o.id);
+                        assert_eq!((block[k][2], block[n + k][2]), (lo, hi), "object {}", o.id);
+                    }
+                    seen += 1;
+                }
+                assert_eq!(at, pts.len(), "{t:?}: points beyond the objects' prisms");
+            }
+            for o in objs.iter().filter(|o| o.ring.is_none()) {
+                let c = cubes.next().expect("a cube per object without a ring");
+                let z = c["size"]["z"].as_f64().unwrap();
+                assert!((z - o.dimension[2]).abs() <= 0.011, "object {}", o.id);
+                seen += 1;
+            }
+        }
+        assert!(
+            tris.next().is_none() && cubes.next().is_none(),
+            "{name}: extra volumes"
+        );
+    }
+    assert!(seen > 50, "{seen}");
 }
