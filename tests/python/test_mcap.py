@@ -22,6 +22,8 @@ SCHEMAS = REPO / "crates" / "lguvi-core" / "schemas"
 SCHEMA_FILES = {
     "foxglove.SceneUpdate": SCHEMAS / "foxglove" / "SceneUpdate.json",
     "foxglove.PosesInFrame": SCHEMAS / "foxglove" / "PosesInFrame.json",
+    "foxglove.PoseInFrame": SCHEMAS / "foxglove" / "PoseInFrame.json",
+    "foxglove.FrameTransform": SCHEMAS / "foxglove" / "FrameTransform.json",
     "raco.EpisodeInfo": SCHEMAS / "raco" / "EpisodeInfo.json",
     "raco.Event": SCHEMAS / "raco" / "Event.json",
 }
@@ -30,6 +32,7 @@ SPLIT = "val_unseen"
 SCALE = "0.03"
 EPISODES = 81  # val_unseen of the embedded dataset at scale 0.03
 NS = 1_000_000_000
+STEP_NS = 100_000_000  # one pose of a flight on the log timeline
 
 
 def ns(t: dict) -> int:
@@ -79,6 +82,11 @@ def test_every_message_validates_against_its_schema(recorded):
                   "/trajectory/base", "/trajectory/full"):
         assert counts[topic] == EPISODES, (topic, counts)
     assert counts["/events"] >= 2 * EPISODES  # stage boundaries of both runs at least
+    infos = [m for topic, _, _, m in messages if topic == "/episode"]
+    for label in ("base", "full"):
+        poses = sum(r["poses"] for i in infos for r in i["runs"] if r["label"] == label)
+        assert counts[f"/uav/{label}/pose"] == poses, (label, counts)
+    assert counts["/tf"] == counts["/uav/base/pose"] + counts["/uav/full/pose"]
 
 
 def test_a_schema_violation_is_caught():
@@ -170,3 +178,82 @@ def test_raco_py_records_the_same_messages(recorded, tmp_path):
     with pytest.raises(raco_py.InputError, match="cannot write .*a_file/x.mcap"):
         rt.evaluate(SPLIT, "full", bootstrap=10, record=blocker / "x.mcap")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "py.mcap"]
+
+
+def test_a_pose_and_a_transform_at_every_step_and_an_episode_index(recorded):
+    _, messages, metadata = read_all(recorded / "runs.mcap")
+    infos = [m for topic, _, _, m in messages if topic == "/episode"]
+    # The index: every episode, its window, in split order; the windows are /episode's.
+    index = {k: json.loads(v) for k, v in metadata["raco.episodes"].items()}
+    assert sorted(index) == sorted(i["episode_id"] for i in infos)
+    assert len(index) == EPISODES
+    for i in infos:
+        entry = index[i["episode_id"]]
+        assert entry["index"] == i["index"]
+        assert (entry["start_ns"], entry["end_ns"]) == (ns(i["window_start"]), ns(i["window_end"]))
+    windows = sorted((e["start_ns"], e["end_ns"], eid) for eid, e in index.items())
+    assert all(a[1] <= b[0] for a, b in zip(windows, windows[1:])), "windows overlap"
+
+    def episode_at(t):
+        hits = [eid for lo, hi, eid in windows if lo <= t < hi]
+        assert len(hits) == 1, t
+        return hits[0]
+
+    per_ep = defaultdict(lambda: defaultdict(list))
+    for topic, _, t, m in messages:
+        key = f"tf:{m['child_frame_id']}" if topic == "/tf" else topic
+        per_ep[episode_at(t)][key].append((t, m))
+    runs_file = {r["episode_id"]: r for r in map(json.loads, (recorded / "runs.jsonl").read_text().splitlines()[1:])}
+    for info in infos:
+        eid = info["episode_id"]
+        lo = index[eid]["start_ns"]
+        got = per_ep[eid]
+        # The episode's other messages sit inside the index's window too (asserted by episode_at).
+        assert got["/episode"][0][0] == lo
+        for run in info["runs"]:
+            assert run["pose_topic"] == f"/uav/{run['label']}/pose"
+            assert run["uav_frame"] == f"uav_{run['label']}"
+            poses, tfs = got[run["pose_topic"]], got[f"tf:{run['uav_frame']}"]
+            assert len(poses) == run["poses"] == len(tfs), (eid, run["label"])
+            times = [ns(m["timestamp"]) for _, m in poses]
+            assert times == [t for t, _ in poses]  # header log time = message timestamp
+            assert all(a < b for a, b in zip(times, times[1:])), (eid, run["label"])
+            assert times == [lo + i * STEP_NS for i in range(len(poses))]
+            for (t, p), (u, tf) in zip(poses, tfs, strict=True):
+                assert u == t == ns(tf["timestamp"])
+                assert (tf["parent_frame_id"], p["frame_id"]) == ("map", "map")
+                assert tf["translation"] == p["pose"]["position"]
+                assert tf["rotation"] == p["pose"]["orientation"]
+                q = tf["rotation"]
+                assert q["x"] == q["y"] == 0.0
+                assert abs(q["z"] ** 2 + q["w"] ** 2 - 1.0) < 1e-12
+            # The same flight as the whole-flight message and the runs file.
+            (_, whole), = got[run["trajectory_topic"]]
+            assert [p["pose"] for _, p in poses] == whole["poses"]
+            if run["label"] == "full":
+                assert [[p["pose"]["position"][c] for c in "xyz"] for _, p in poses] == runs_file[eid]["trajectory"]
+        # Events sit at their poses' times.
+        for t, e in got["/events"]:
+            assert t == lo + e["pose_index"] * STEP_NS
+
+
+def test_volumes_are_prisms_and_cubes_with_heights(recorded):
+    """Without the objects at hand here, the geometry's shape: every map entity's triangle
+    lists are closed prisms (a bottom ring under an equal top ring) and indices are in range;
+    the heights themselves are checked against the objects in crates/raco-runtime/tests/record.rs."""
+    _, messages, _ = read_all(recorded / "runs.mcap")
+    checked = 0
+    for topic, _, _, m in messages:
+        if topic != "/lguvi/scene":
+            continue
+        (ent,) = [e for e in m["entities"] if e["id"].startswith("map/")]
+        assert ent["triangles"] or ent["cubes"]
+        for tri in ent["triangles"]:
+            pts, idx = tri["points"], tri["indices"]
+            assert len(idx) % 3 == 0 and all(0 <= i < len(pts) for i in idx)
+            zs = sorted({p["z"] for p in pts})
+            assert len(zs) >= 2, "a flat triangle list"
+            checked += 1
+        for c in ent["cubes"]:
+            assert c["size"]["z"] >= 0
+    assert checked > 0

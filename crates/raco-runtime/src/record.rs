@@ -7,9 +7,11 @@
 //! `[k·W, (k+1)·W)` on the log timeline, W the [`Timeline`] window; pose `i` of a flight is
 //! placed at `k·W + i·STEP`. At the window's start come `/episode`, the scene (`/lguvi/scene`,
 //! deleting everything of the previous episode), `/raco/anchors`, `/raco/paths` and one
-//! `foxglove.PosesInFrame` per run; `/events` follow at their poses' times. Entities live for
-//! W, so scrubbing to an episode shows that episode only. No wall clock: the bytes depend on
-//! the inputs alone (and zstd runs single-threaded).
+//! `foxglove.PosesInFrame` per run; then, in time order, each run's `/uav/<run>/pose` and `/tf`
+//! (`map` → `uav_<run>`) at every pose and the `/events` at their poses' times. Entities live
+//! for W, so scrubbing to an episode shows that episode only. The `raco.episodes` metadata
+//! record indexes the windows by episode id. No wall clock: the bytes depend on the inputs
+//! alone (and zstd runs single-threaded).
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
