@@ -26,6 +26,7 @@ pub mod loader;
 pub mod maps;
 pub mod metrics;
 pub mod model;
+pub mod perception;
 pub mod recording;
 pub mod rng;
 pub mod score;
