@@ -496,6 +496,11 @@ def _mismatches(ref_res: dict, cli_res: dict) -> list[str]:
                 ok = cv == rv
             if not ok:
                 out.append(f"{eid} {f}: ref={rv!r} cli={cv!r}")
+        # Visible needs the occlusion model the reference does not have (docs/lguvi.md): its value
+        # is not compared, but VISR = Visible · OSA is, on the reference's OSA.
+        vis, visr = c.get("visible"), c.get("visr")
+        if type(vis) is not bool or type(visr) is not bool or visr != (vis and r["osa"]):
+            out.append(f"{eid} visr: cli visible={vis!r} visr={visr!r}, ref osa={r['osa']!r}")
     agg = cli_res.get("aggregate", {})
     for k in ref.METRIC_KEYS:
         rv = ref_res["aggregate"][k]["mean"]

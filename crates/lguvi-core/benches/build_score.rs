@@ -15,8 +15,9 @@ use std::time::{Duration, Instant};
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split};
 use lguvi_core::loader::{LoadOptions, load_dataset};
-use lguvi_core::metrics::{Association, Profile, score_episode};
+use lguvi_core::metrics::{Association, Profile, score_episode, stop_visible};
 use lguvi_core::model::{Dataset, Split};
+use lguvi_core::perception::PerceptionScene;
 use lguvi_core::source::DirSource;
 use lguvi_core::synth::{SynthConfig, write_to_dir};
 use lguvi_core::trajectories::teacher;
@@ -31,6 +32,8 @@ fn median(mut v: Vec<Duration>) -> Duration {
 #[derive(Default, Clone, Copy)]
 struct Phases {
     prepare: Duration,
+    /// The perception model of every map (once per pass, as `score_split` builds it per run).
+    perception: Duration,
     build: Duration,
     trajectories: Duration,
     score: Duration,
@@ -38,16 +41,26 @@ struct Phases {
 
 impl Phases {
     fn total(&self) -> Duration {
-        self.prepare + self.build + self.trajectories + self.score
+        self.prepare + self.perception + self.build + self.trajectories + self.score
     }
 }
 
-/// LG-UVI records for every split, then teacher metrics for every episode (no bootstrap).
+/// LG-UVI records for every split, then teacher metrics for every episode (no bootstrap), Visible
+/// and VISR included.
 fn build_and_score(ds: &Dataset) -> (usize, Phases) {
     let mut ph = Phases::default();
     let t = Instant::now();
     let scenes = PreparedScenes::new(ds);
     ph.prepare = t.elapsed();
+    let t = Instant::now();
+    let maps: Vec<(&String, &lguvi_core::model::Scene)> = ds.scenes.iter().collect();
+    let perception: std::collections::BTreeMap<&str, PerceptionScene> = maps
+        .par_iter()
+        .map(|(m, s)| (m.as_str(), PerceptionScene::new(s)))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect();
+    ph.perception = t.elapsed();
     let cfg = BuildConfig::default();
     let mut n = 0;
     for sd in ds.splits.values() {
@@ -61,13 +74,16 @@ fn build_and_score(ds: &Dataset) -> (usize, Phases) {
         let m: Vec<_> = recs
             .par_iter()
             .map(|r| {
-                score_episode(
+                let traj = &trajs.by_episode[&r.episode_id];
+                let mut m = score_episode(
                     Profile::Hett2d,
                     Association::Claim,
                     r,
                     &scenes.scenes[&r.map_name],
-                    &trajs.by_episode[&r.episode_id],
-                )
+                    traj,
+                );
+                m.set_visible(stop_visible(r, &perception[r.map_name.as_str()], traj));
+                m
             })
             .collect();
         ph.score += t.elapsed();
@@ -123,8 +139,9 @@ fn main() {
         eps
     );
     println!(
-        "  of which: prepare scenes {:.3} s, build {:.3} s, teacher trajectories {:.3} s, score {:.3} s",
+        "  of which: prepare scenes {:.3} s, perception scenes {:.3} s, build {:.3} s, teacher trajectories {:.3} s, score (Visible included) {:.3} s",
         phases.prepare.as_secs_f64(),
+        phases.perception.as_secs_f64(),
         phases.build.as_secs_f64(),
         phases.trajectories.as_secs_f64(),
         phases.score.as_secs_f64()

@@ -5,7 +5,13 @@
 //! - navigation (by [`Profile`], each following its peer evaluator's code): NE, SR, OSR, SPL =
 //!   SR · ℓ* / max(L, ℓ*, 0.01), with ℓ* from the trajectory's first point;
 //! - inspection (always 2-D): Zone-SR = 1[x_T ∈ Z(o*)], OSA = 1[ô = o*], ISR = Zone · OSA,
-//!   FVR = 1[ô ∈ D_h(o*)].
+//!   FVR = 1[ô ∈ D_h(o*)];
+//! - perception (a diagnostic beside Zone-SR, [`crate::perception`]): Visible = 1[o* is in view
+//!   and unoccluded from the stop pose], VISR = Visible · OSA. The stop pose is x_T's xy at the
+//!   UAV's altitude there (x_T's z; the teacher's marker keeps its last pose's z), with the yaw of
+//!   [`MethodTrajectory::stop_yaw`] (the logged yaw, else the heading of the last non-zero move,
+//!   else 0). Both are the same under every profile and association rule except VISR through
+//!   OSA.
 //!
 //! **Association** of ô, by [`Association`]: under the *claim* protocol (the paper's, the
 //! default) the method's explicit `predicted_object_id` when it gives one; under the *rule*, and
@@ -17,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::lguvi::{LguviRecord, PreparedScene, Zone};
 use crate::model::{EpisodeId, ObjectType, xy_distance_m, xyz_distance_m};
+use crate::perception::{CameraPose, PerceptionScene};
 use crate::trajectory_set::MethodTrajectory;
 
 /// Success radius of every profile, metres.
@@ -198,6 +205,14 @@ pub struct EpisodeMetrics {
     pub osa: bool,
     pub isr: bool,
     pub fvr: bool,
+    /// The target is in view and unoccluded from the stop pose ([`stop_visible`]); false
+    /// until [`EpisodeMetrics::set_visible`] is called (and in result files written before
+    /// the field existed).
+    #[serde(default)]
+    pub visible: bool,
+    /// Visible · OSA.
+    #[serde(default)]
+    pub visr: bool,
     pub assoc_object_id: Option<i64>,
     pub assoc_distance_m: Option<f64>,
     pub assoc_source: AssocSource,
@@ -211,6 +226,12 @@ pub struct EpisodeMetrics {
 }
 
 impl EpisodeMetrics {
+    /// Sets Visible, and VISR = Visible · OSA.
+    pub fn set_visible(&mut self, visible: bool) {
+        self.visible = visible;
+        self.visr = visible && self.osa;
+    }
+
     /// The first figure that is not a finite number, by its field name. Inputs are finite and
     /// within `model::MAX_COORD_M`, so none should be; a result file cannot carry one (JSON
     /// has no NaN or infinity, and `null` is not a number a reader can compare).
@@ -356,6 +377,8 @@ pub fn score_episode(
         osa,
         isr: zone && osa,
         fvr,
+        visible: false,
+        visr: false,
         assoc_object_id,
         assoc_distance_m,
         assoc_source,
@@ -364,6 +387,28 @@ pub fn score_episode(
         shortest_path_m: l_star,
         final_xyz: x_t,
     }
+}
+
+/// The camera at the stop pose: x_T's xy (the last logged point, which every profile scores),
+/// at [`MethodTrajectory::stop_camera_z`] or x_T's z, yawed by [`MethodTrajectory::stop_yaw`].
+pub fn stop_camera(traj: &MethodTrajectory) -> Option<CameraPose> {
+    let x_t = traj.points.last()?;
+    let z = traj
+        .stop_camera_z
+        .filter(|z| z.is_finite())
+        .unwrap_or(x_t[2]);
+    Some(CameraPose::new([x_t[0], x_t[1], z], traj.stop_yaw()))
+}
+
+/// Whether the episode's target is visible from the stop pose (false for an empty trajectory).
+pub fn stop_visible(
+    rec: &LguviRecord,
+    perception: &PerceptionScene,
+    traj: &MethodTrajectory,
+) -> bool {
+    stop_camera(traj)
+        .and_then(|pose| perception.view_object(pose, rec.object_id))
+        .is_some_and(|s| s.visible())
 }
 
 /// How a metric is shown: a rate in [0, 1] as a percentage (×100), or metres as they are.
@@ -454,13 +499,16 @@ pub const ZONE_SR: Metric = Metric::new("Zone-SR", Scale::Percent, Direction::Hi
 pub const OSA: Metric = Metric::new("OSA", Scale::Percent, Direction::HigherIsBetter, true);
 pub const ISR: Metric = Metric::new("ISR", Scale::Percent, Direction::HigherIsBetter, true);
 pub const FVR: Metric = Metric::new("FVR", Scale::Percent, Direction::LowerIsBetter, true);
+pub const VISIBLE: Metric = Metric::new("Visible", Scale::Percent, Direction::HigherIsBetter, true);
+pub const VISR: Metric = Metric::new("VISR", Scale::Percent, Direction::HigherIsBetter, true);
 
-/// Every metric, in the order of every table and comparison: navigation, then inspection.
-pub const ALL_METRICS: [Metric; 8] = [NE, SR, OSR, SPL, ZONE_SR, OSA, ISR, FVR];
+/// Every metric, in the order of every table and comparison: navigation, then inspection, then
+/// the perception diagnostics.
+pub const ALL_METRICS: [Metric; 10] = [NE, SR, OSR, SPL, ZONE_SR, OSA, ISR, FVR, VISIBLE, VISR];
 
 /// The names of [`ALL_METRICS`], in order (the keys of result files).
-pub const METRICS: [&str; 8] = {
-    let mut names = [""; 8];
+pub const METRICS: [&str; 10] = {
+    let mut names = [""; 10];
     let mut i = 0;
     while i < names.len() {
         names[i] = ALL_METRICS[i].name;
@@ -493,6 +541,8 @@ pub fn value(m: &EpisodeMetrics, metric: &str) -> Option<f64> {
         "OSA" => b(m.osa),
         "ISR" => b(m.isr),
         "FVR" => b(m.fvr),
+        "Visible" => b(m.visible),
+        "VISR" => b(m.visr),
         _ => None,
     }
 }
@@ -505,7 +555,9 @@ mod tests {
     fn the_vocabulary_shows_ne_in_metres_and_rates_in_percent() {
         assert_eq!(
             METRICS,
-            ["NE", "SR", "OSR", "SPL", "Zone-SR", "OSA", "ISR", "FVR"]
+            [
+                "NE", "SR", "OSR", "SPL", "Zone-SR", "OSA", "ISR", "FVR", "Visible", "VISR"
+            ]
         );
         assert_eq!(NE.label(), "NE (m)");
         assert_eq!(ZONE_SR.label(), "Zone-SR (%)");
@@ -516,7 +568,12 @@ mod tests {
             ["NE↓", "FVR↓", "SR↑"]
         );
         let binary: Vec<&str> = METRICS.into_iter().filter(|m| is_binary(m)).collect();
-        assert_eq!(binary, ["SR", "OSR", "Zone-SR", "OSA", "ISR", "FVR"]);
+        assert_eq!(
+            binary,
+            [
+                "SR", "OSR", "Zone-SR", "OSA", "ISR", "FVR", "Visible", "VISR"
+            ]
+        );
     }
     use crate::lguvi::{BuildConfig, PreparedScene, build_record};
     use crate::model::{Episode, Pose, Scene, SceneObject, Split};
@@ -569,6 +626,8 @@ mod tests {
             predicted_object_id: pred,
             stage_boundaries: vec![],
             action_ends: vec![],
+            stop_yaw_rad: None,
+            stop_camera_z: None,
         }
     }
 

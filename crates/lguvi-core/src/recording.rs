@@ -414,6 +414,10 @@ fn trajectory(data: &[u8], info: &RunInfo) -> Result<MethodTrajectory, (String, 
         predicted_object_id: *predicted_object_id,
         stage_boundaries: bounds.clone(),
         action_ends: action_ends.clone(),
+        // Recorded poses carry a yaw, but the reader keeps positions: the Visible camera takes
+        // the heading of the last move.
+        stop_yaw_rad: None,
+        stop_camera_z: None,
     })
 }
 

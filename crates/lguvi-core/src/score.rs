@@ -8,8 +8,11 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::lguvi::{BuildConfig, BuildError, PreparedScenes, build_split};
-use crate::metrics::{Association, Conventions, EpisodeMetrics, Profile, score_episode};
+use crate::metrics::{
+    Association, Conventions, EpisodeMetrics, Profile, score_episode, stop_visible,
+};
 use crate::model::{Dataset, Split};
+use crate::perception::PerceptionScene;
 use crate::stats::{Bootstrap, Summary, TypeBreakdown, aggregate, per_type};
 use crate::trajectory_set::TrajectorySet;
 
@@ -182,6 +185,7 @@ pub fn score_split(
         data.episodes.iter().map(|e| &e.id).collect();
     let extra = trajs.by_episode.keys().filter(|k| !ids.contains(k)).count();
     let records = build_split(scenes, &scored, &opts.build, false)?;
+    let perception = perception_scenes(dataset, &records);
     let episodes: Vec<EpisodeMetrics> = records
         .par_iter()
         .map(|rec| {
@@ -189,7 +193,14 @@ pub fn score_split(
             // and `build_split` found each record's scene.
             let scene = &scenes.scenes[&rec.map_name];
             let traj = &trajs.by_episode[&rec.episode_id];
-            score_episode(opts.profile, opts.association, rec, scene, traj)
+            let mut m = score_episode(opts.profile, opts.association, rec, scene, traj);
+            // A map the dataset lacks (scenes prepared elsewhere): nothing is seen.
+            m.set_visible(
+                perception
+                    .get(rec.map_name.as_str())
+                    .is_some_and(|p| stop_visible(rec, p, traj)),
+            );
+            m
         })
         .collect();
     if let Some((m, field)) = episodes
@@ -240,6 +251,21 @@ pub fn score_split(
         per_type: per_type(&episodes),
         episodes,
     })
+}
+
+/// The perception model of every map the records are on, each built once (in parallel).
+fn perception_scenes<'a>(
+    dataset: &'a Dataset,
+    records: &'a [crate::lguvi::LguviRecord],
+) -> BTreeMap<&'a str, PerceptionScene> {
+    let maps: std::collections::BTreeSet<&str> =
+        records.iter().map(|r| r.map_name.as_str()).collect();
+    let maps: Vec<&str> = maps.into_iter().collect();
+    maps.par_iter()
+        .filter_map(|&m| Some((m, PerceptionScene::new(dataset.scenes.get(m)?))))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
 }
 
 /// Actions of an episode's teacher rollout as CityNav counts them for its 500-action filter: one

@@ -6,7 +6,10 @@
 //!   "trajectory": [[x, y, z(, yaw, ...)], ...], "predicted_object_id": 7 (optional, may be null),
 //!   "stage_boundaries": [i, ...] (optional), "method": "name" (optional), "extra": any JSON
 //!   (optional, ignored: a tool's own per-episode data)}`. Points carry at least x, y, z; extra numbers
-//! (yaw, pitch) are ignored by the metrics.
+//! (yaw, pitch) are ignored by the metrics, except the last point's 4th number: the yaw (radians)
+//! of the camera the Visible diagnostic places at x_T (absent or not finite: the heading of the
+//! last move, see [`MethodTrajectory::stop_yaw`]). CityNav/HETT `trajectory_logs` poses are
+//! `Pose4D` (x, y, z, yaw) and are read the same way.
 //!
 //! MCAP recordings (`raco-cli eval --record`, detected by the magic bytes or a `.mcap` name)
 //! are read by [`crate::recording::parse_mcap_trajectories`]. The types both readers build
@@ -105,6 +108,13 @@ fn points_from(raw: &[Vec<Option<f64>>], field: &str) -> Result<Vec<[f64; 3]>, (
             Ok(xyz)
         })
         .collect()
+}
+
+/// The 4th number of the last point, when there is one and it is finite.
+fn last_yaw(raw: &[Vec<Option<f64>>]) -> Option<f64> {
+    raw.last()
+        .and_then(|p| p.get(3).copied().flatten())
+        .filter(|y| y.is_finite())
 }
 
 /// Reads a trajectory file, detecting its format.
@@ -225,6 +235,8 @@ fn parse_native_jsonl(bytes: &[u8], path: &str) -> Result<TrajectorySet, Traject
                 predicted_object_id: raw.predicted_object_id,
                 stage_boundaries: raw.stage_boundaries,
                 action_ends: raw.action_ends,
+                stop_yaw_rad: last_yaw(&raw.trajectory),
+                stop_camera_z: None,
             },
         );
     }
@@ -299,8 +311,14 @@ fn parse_citynav_result(logs: &[u8], path: &str) -> Result<TrajectorySet, Trajec
                 episode: id.to_string(),
             });
         }
-        set.by_episode
-            .insert(id, MethodTrajectory::new(points, None));
+        let stop_yaw_rad = last_yaw(&raw);
+        set.by_episode.insert(
+            id,
+            MethodTrajectory {
+                stop_yaw_rad,
+                ..MethodTrajectory::new(points, None)
+            },
+        );
     }
     Ok(set)
 }
@@ -318,8 +336,19 @@ pub fn teacher(episodes: &[Episode]) -> TrajectorySet {
         if let Some(m) = ep.marker_positions.last() {
             points.push(*m);
         }
-        set.by_episode
-            .insert(ep.id.clone(), MethodTrajectory::new(points, None));
+        // The marker is not a UAV pose: the camera stays at the last recorded pose's altitude
+        // and yaw, above the marker.
+        let last = ep.trajectory.last();
+        set.by_episode.insert(
+            ep.id.clone(),
+            MethodTrajectory {
+                stop_yaw_rad: last.map(|p| p.yaw_rad),
+                stop_camera_z: last
+                    .filter(|_| !ep.marker_positions.is_empty())
+                    .map(|p| p.xyz[2]),
+                ..MethodTrajectory::new(points, None)
+            },
+        );
     }
     set
 }

@@ -18,6 +18,15 @@ pub struct MethodTrajectory {
     /// Index of the point where each action step ended, non-decreasing and `< points.len()`;
     /// empty when the trajectory is logged once per action step already (or has no steps).
     pub action_ends: Vec<usize>,
+    /// The UAV's yaw at x_T (radians, counter-clockwise from +x) when the file gives one: the
+    /// 4th number of the last point (native JSONL, CityNav result JSON), the teacher's last
+    /// recorded pose. `None`: the camera of the Visible diagnostic takes the heading of the last
+    /// non-zero move (see [`MethodTrajectory::stop_yaw`]).
+    pub stop_yaw_rad: Option<f64>,
+    /// The UAV's altitude (z) at x_T when x_T is not itself a pose of the UAV: the teacher's
+    /// terminal point is the annotator's marker (on the target), its camera stays at the last
+    /// recorded pose's z. `None`: x_T's own z.
+    pub stop_camera_z: Option<f64>,
 }
 
 impl MethodTrajectory {
@@ -28,7 +37,26 @@ impl MethodTrajectory {
             predicted_object_id,
             stage_boundaries: Vec::new(),
             action_ends: Vec::new(),
+            stop_yaw_rad: None,
+            stop_camera_z: None,
         }
+    }
+
+    /// The yaw of the camera at x_T: [`MethodTrajectory::stop_yaw_rad`] when given (and finite);
+    /// else the heading (atan2 of the xy step) of the last move between logged points that
+    /// changes x or y; else 0.
+    pub fn stop_yaw(&self) -> f64 {
+        if let Some(y) = self.stop_yaw_rad.filter(|y| y.is_finite()) {
+            return y;
+        }
+        self.points
+            .windows(2)
+            .rev()
+            .find_map(|w| {
+                let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+                (dx != 0.0 || dy != 0.0).then(|| dy.atan2(dx))
+            })
+            .unwrap_or(0.0)
     }
 
     /// The points an evaluator that logs one pose per action step sees: the first point, the

@@ -107,6 +107,15 @@ fn check_len(len: usize, shape: &[usize]) -> Result<()> {
 /// float32) or a sequence of [x, y, z, ...] sequences. Extra columns (yaw, ...) are ignored,
 /// as in the native trajectory format. `what` names the trajectory in errors.
 pub fn trajectory_points(obj: &Bound<'_, PyAny>, what: &str) -> Result<Vec<[f64; 3]>> {
+    trajectory_points_yaw(obj, what).map(|(points, _)| points)
+}
+
+/// [`trajectory_points`] and, as in the native trajectory format, the last point's 4th number
+/// when it is there and finite: the yaw of the Visible diagnostic's camera at x_T.
+pub fn trajectory_points_yaw(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+) -> Result<(Vec<[f64; 3]>, Option<f64>)> {
     let rows: Vec<Vec<f64>> = if let Ok(a) = obj.extract::<PyReadonlyArray2<'_, f64>>() {
         rows_of(&a)
     } else if let Ok(a) = obj.extract::<PyReadonlyArray2<'_, f32>>() {
@@ -132,7 +141,12 @@ pub fn trajectory_points(obj: &Bound<'_, PyAny>, what: &str) -> Result<Vec<[f64;
             "{what}, field `trajectory`: empty trajectory"
         )));
     }
-    rows.iter()
+    let yaw = rows
+        .last()
+        .and_then(|p| p.get(3).copied())
+        .filter(|y| y.is_finite());
+    let points = rows
+        .iter()
         .enumerate()
         .map(|(i, p)| {
             if p.len() < 3 {
@@ -157,7 +171,8 @@ pub fn trajectory_points(obj: &Bound<'_, PyAny>, what: &str) -> Result<Vec<[f64;
             }
             Ok(xyz)
         })
-        .collect()
+        .collect::<Result<Vec<[f64; 3]>>>()?;
+    Ok((points, yaw))
 }
 
 /// Rows of a 2-D array through its strided view: correct for C order, Fortran order and slices

@@ -23,7 +23,7 @@ use raco_runtime::view::{AppearanceTable, load_appearance, runtime_key};
 use raco_runtime::world::{AttributeTable, load_world_files};
 use serde::Serialize;
 
-use crate::convert::{points_array, to_py, trajectory_points};
+use crate::convert::{points_array, to_py, trajectory_points_yaw};
 use crate::error::{Error, Result};
 
 /// A split name as the library knows it.
@@ -211,10 +211,16 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                 })?,
                 _ => Vec::new(),
             };
-            (trajectory_points(&t, &what)?, predicted, stages, ends)
+            (trajectory_points_yaw(&t, &what)?, predicted, stages, ends)
         } else {
-            (trajectory_points(&v, &what)?, None, Vec::new(), Vec::new())
+            (
+                trajectory_points_yaw(&v, &what)?,
+                None,
+                Vec::new(),
+                Vec::new(),
+            )
         };
+        let (points, stop_yaw_rad) = points;
         lguvi_core::trajectories::check_action_ends(&ends, points.len())
             .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
         if set
@@ -226,6 +232,8 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                     predicted_object_id: predicted,
                     stage_boundaries: stages,
                     action_ends: ends,
+                    stop_yaw_rad,
+                    stop_camera_z: None,
                 },
             )
             .is_some()

@@ -248,6 +248,10 @@ pub fn trajectories(runs: &[(EpisodeId, EpisodeRun)], label: &str) -> Trajectory
                         predicted_object_id: r.predicted_object_id,
                         stage_boundaries: r.stage_boundaries.clone(),
                         action_ends: r.action_ends.clone(),
+                        // The run logs positions only: the Visible camera takes the heading of
+                        // the last move.
+                        stop_yaw_rad: None,
+                        stop_camera_z: None,
                     },
                 )
             })

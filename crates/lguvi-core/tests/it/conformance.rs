@@ -342,3 +342,90 @@ fn an_infinite_figure_is_named() {
     );
     assert_eq!(wild.first_non_finite(), Some("ne_m"));
 }
+
+/// Visible and VISR from the stop pose (docs/lguvi.md): the camera's footprint is a square of
+/// half-size = altitude above ground (50 m here; the map has no metadata, so the ground is the
+/// lowest object bottom, 1.25 m), rotated by the stop yaw — the logged one, else the heading of the
+/// last non-zero move.
+#[test]
+fn visible_follows_the_stop_pose_and_visr_needs_osa() {
+    let z = 51.25;
+    let east = [60.0, 0.0, z];
+    let cases: Vec<(MethodTrajectory, bool, bool)> = vec![
+        // Right above the target, ô by the rule = car 1: visible, VISR.
+        (
+            MethodTrajectory::new(vec![START, [5.0, 0.0, z]], None),
+            true,
+            true,
+        ),
+        // The same stop claiming car 2: visible, OSA false, so no VISR.
+        (
+            MethodTrajectory::new(vec![START, [5.0, 0.0, z]], Some(2)),
+            true,
+            false,
+        ),
+        // 60 m east, flown due west (heading π): the target is 60 m along the square's axis.
+        (MethodTrajectory::new(vec![START, east], None), false, false),
+        // The same stop, logged yaw 45°: the target lies along the square's diagonal (70.7 m).
+        (
+            MethodTrajectory {
+                stop_yaw_rad: Some(std::f64::consts::FRAC_PI_4),
+                ..MethodTrajectory::new(vec![START, east], None)
+            },
+            true,
+            false,
+        ),
+        // No yaw logged: the heading of the last non-zero move (45°, the hover after it ignored).
+        (
+            MethodTrajectory::new(vec![[50.0, -10.0, z], east, east], None),
+            true,
+            false,
+        ),
+        // Stopped 30 m off at 2 m (a marker, not a pose): a 0.75 m footprint misses the target…
+        (
+            MethodTrajectory::new(vec![START, [30.0, 0.0, 2.0]], None),
+            false,
+            false,
+        ),
+        // …unless the camera keeps the UAV's altitude (the teacher's case); ô = car 2 (nearer).
+        (
+            MethodTrajectory {
+                stop_camera_z: Some(z),
+                ..MethodTrajectory::new(vec![START, [30.0, 0.0, 2.0]], None)
+            },
+            true,
+            false,
+        ),
+    ];
+    let eps: Vec<Episode> = (0..cases.len() as i64)
+        .map(|d| episode(d, 2, 0.0))
+        .collect();
+    let ds = dataset(eps.clone());
+    let scenes = PreparedScenes::new(&ds);
+    let mut set = TrajectorySet::default();
+    for (e, (t, _, _)) in eps.iter().zip(&cases) {
+        set.by_episode.insert(e.id.clone(), t.clone());
+    }
+    let opts = ScoreOptions {
+        bootstrap: Bootstrap {
+            samples: 10,
+            seed: 0,
+        },
+        ..ScoreOptions::default()
+    };
+    let f = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &opts).expect("scores");
+    for (i, (m, (_, visible, visr))) in f.episodes.iter().zip(&cases).enumerate() {
+        assert_eq!((m.visible, m.visr), (*visible, *visr), "case {i}");
+        assert_eq!(m.visr, m.visible && m.osa, "case {i}");
+    }
+    let n = cases.len() as f64;
+    let share = |k: usize| {
+        cases
+            .iter()
+            .filter(|c| if k == 0 { c.1 } else { c.2 })
+            .count() as f64
+            / n
+    };
+    assert_eq!(f.aggregate["Visible"].mean, share(0));
+    assert_eq!(f.aggregate["VISR"].mean, share(1));
+}

@@ -108,6 +108,8 @@ fn run(case: &Case, profile: Profile) -> Vec<lguvi_core::metrics::EpisodeMetrics
                 predicted_object_id: pred.map(|i| scene.objects[i].id),
                 stage_boundaries: vec![],
                 action_ends: vec![],
+                stop_yaw_rad: None,
+                stop_camera_z: None,
             };
             score_episode(profile, Association::Claim, &rec, &prepared, &traj)
         })

@@ -111,8 +111,9 @@ class Dataset:
         a native JSONL / CityNav result JSON. ``association``: ``"claim"`` uses the method's
         predicted_object_id where it gives one, ``"rule"`` the post-hoc rule for every
         episode. Returns the result file as a dict: ``meta``,
-        ``aggregate`` {metric: {mean, ci95}}, ``per_type``, ``episodes`` (per-episode
-        records in split order)."""
+        ``aggregate`` {metric: {mean, ci95}} (NE, SR, OSR, SPL, Zone-SR, OSA, ISR, FVR,
+        Visible, VISR), ``per_type``, ``episodes`` (per-episode records in split order, with
+        the booleans ``visible`` and ``visr`` beside ``zone``, ``osa``, ``isr``, ``fvr``)."""
 
 @final
 class SceneInfo:

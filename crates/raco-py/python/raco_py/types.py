@@ -39,7 +39,9 @@ Points = Union[npt.NDArray[np.floating[Any]], Sequence[Sequence[float]]]
 
 class TrajectoryEntry(TypedDict, total=False):
     """One episode's trajectory for ``Dataset.score``: only ``trajectory`` is required (in
-    practice); columns beyond x, y, z (yaw, ...) are ignored."""
+    practice); columns beyond x, y, z (yaw, ...) are ignored, except the last point's 4th: the
+    yaw (radians) of the camera the ``Visible`` diagnostic places at the stop point (without it,
+    the heading of the last move)."""
 
     trajectory: Points
     predicted_object_id: Optional[int]
