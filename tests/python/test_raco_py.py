@@ -742,3 +742,54 @@ def test_a_partial_bundle_runs_only_the_variants_whose_models_it_has(ds, tmp_pat
         rt.run(SPLIT, "full")
     with pytest.raises(raco_py.InputError, match="partial bundle"):
         rt.evaluate(SPLIT, "scale-adaptive")
+
+
+# --- sim_params: the simulated backbone's parameter file -------------------------------------
+
+SIM_PARAMS = REPO / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+
+
+def _changed_sim_params(tmp_path: Path, old: str, new: str) -> Path:
+    text = SIM_PARAMS.read_text()
+    assert text.count(old) == 1
+    f = tmp_path / "changed.toml"
+    f.write_text(text.replace(old, new))
+    return f
+
+
+def test_sim_params_sets_the_backbone_identity_and_runs(ds, tmp_path):
+    default = raco_py.Runtime(ds).backbone_identity
+    assert default["sha256"] == hashlib.sha256(SIM_PARAMS.read_bytes()).hexdigest()
+    same = tmp_path / "same.toml"
+    same.write_bytes(SIM_PARAMS.read_bytes())
+    assert raco_py.Runtime(ds, sim_params=same).backbone_identity == default
+    f = _changed_sim_params(tmp_path, "value = [18.0, 40.0]", "value = [10.0, 30.0]")
+    rt = raco_py.Runtime(ds, sim_params=f)
+    assert rt.backbone_identity["sha256"] == hashlib.sha256(f.read_bytes()).hexdigest() != default["sha256"]
+    # Another simulator flies other Stage-2 stops: the base runs differ somewhere.
+    a = [r["trajectory"][-1] for r in raco_py.Runtime(ds).run(SPLIT, "base")]
+    b = [r["trajectory"][-1] for r in rt.run(SPLIT, "base")]
+    assert len(a) == len(b) and a != b
+
+
+def test_sim_params_binds_the_bundle(ds, tmp_path):
+    """models/embedded was trained for the committed file: the same bytes under another name
+    pass the backbone check, a changed file is refused unless allow_backbone_mismatch."""
+    same = tmp_path / "same.toml"
+    same.write_bytes(SIM_PARAMS.read_bytes())
+    raco_py.Runtime(ds, bundle=BUNDLE, sim_params=same)
+    f = _changed_sim_params(tmp_path, "value = [18.0, 40.0]", "value = [10.0, 30.0]")
+    with pytest.raises(ValueError, match="backbone"):
+        raco_py.Runtime(ds, bundle=BUNDLE, sim_params=f)
+    rt = raco_py.Runtime(ds, bundle=BUNDLE, sim_params=f, allow_backbone_mismatch=True)
+    assert rt.backbone_mismatch is not None
+
+
+def test_sim_params_refusals_name_the_problem(ds, tmp_path):
+    f = _changed_sim_params(tmp_path, "value = [0.608, 0.4449]", "value = [1.608, 0.4449]")
+    with pytest.raises(ValueError, match="p_close_stop.*not a probability"):
+        raco_py.Runtime(ds, sim_params=f)
+    with pytest.raises(ValueError, match="cannot read"):
+        raco_py.Runtime(ds, sim_params=tmp_path / "missing.toml")
+    with pytest.raises(ValueError, match="sim_params"):
+        raco_py.Runtime(ds, backbone="replay:whatever.jsonl", sim_params=SIM_PARAMS)

@@ -6,6 +6,7 @@ The ``# type: ignore[...]`` lines are the negative checks: ``--strict`` includes
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -41,6 +42,8 @@ def main() -> dict[str, float]:
     rt = raco_py.Runtime(ds, backbone=backbone)
     runs = rt.run(split, "base")
     assert len(runs) == len(mine)
+    params = Path(__file__).resolve().parents[2] / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+    assert raco_py.Runtime(ds, sim_params=params).backbone_identity["sha256"] is not None
     try:
         ds.episodes("val-seen")  # type: ignore[arg-type]
     except raco_py.InputError:

@@ -61,8 +61,8 @@ const RUN_CHUNK: usize = 32;
 
 /// The RACO runtime on a dataset with a backbone and an optional model bundle:
 /// `Runtime(dataset, bundle=None, backbone=None, sim_seed=0, perturb="none", perturb_seed=0,
-/// require_all_models=False, threads=None, allow_backbone_mismatch=False)`. A bundle runs only
-/// with the backbone it was trained for (its manifest's `backbone`); `allow_backbone_mismatch`
+/// require_all_models=False, threads=None, allow_backbone_mismatch=False, sim_params=None)`. A
+/// bundle runs only with the backbone it was trained for (its manifest's `backbone`); `allow_backbone_mismatch`
 /// runs it anyway and records the mismatch in every result's `meta`.
 ///
 /// ```python
@@ -284,9 +284,12 @@ impl PyRuntime {
     /// backbone protocol. `bundle` is a model-bundle folder; a partial bundle loads unless
     /// `require_all_models`. `perturb` changes RACO's runtime map only (`delete=0.1`,
     /// `position=5`, `category=0.2`, comma-separated). `threads` sizes a pool of its own
-    /// (default: rayon's global pool); results do not depend on it.
+    /// (default: rayon's global pool); results do not depend on it. `sim_params` is a
+    /// simulator parameter file (format `sim-hett/2`, `raco-cli --sim-params`) for the simulated
+    /// backbone (default: the compiled-in `sim_hett.toml`); the backbone's identity is then the
+    /// sha256 of that file's bytes. It is refused with any other backbone.
     #[new]
-    #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None, allow_backbone_mismatch = false))]
+    #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None, allow_backbone_mismatch = false, sim_params = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -299,9 +302,10 @@ impl PyRuntime {
         require_all_models: bool,
         threads: Option<usize>,
         allow_backbone_mismatch: bool,
+        sim_params: Option<PathBuf>,
     ) -> Result<PyRuntime> {
         let ds = dataset.get();
-        let (spec, python) = match backbone {
+        let (mut spec, python) = match backbone {
             None => (
                 BackboneSpec::Simulated {
                     seed: sim_seed,
@@ -326,6 +330,21 @@ impl PyRuntime {
                 }
             },
         };
+        if let Some(file) = sim_params {
+            match &mut spec {
+                BackboneSpec::Simulated { params, .. } => *params = Some(file),
+                _ => {
+                    return Err(Error::input(format!(
+                        "sim_params={} is the simulated backbone's parameter file; backbone={} does not read it",
+                        file.display(),
+                        match backbone {
+                            Some(b) => b.repr().map(|r| r.to_string()).unwrap_or_default(),
+                            None => "None".into(),
+                        }
+                    )));
+                }
+            }
+        }
         let pool_threads = match (&python, threads) {
             (Some(_), _) => Some(1),
             (None, Some(0)) => return Err(Error::input("threads must be at least 1")),

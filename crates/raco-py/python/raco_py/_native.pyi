@@ -161,6 +161,7 @@ class Runtime:
         require_all_models: bool = False,
         threads: Optional[int] = None,
         allow_backbone_mismatch: bool = False,
+        sim_params: Optional[PathLike] = None,
     ) -> Runtime:
         """``backbone``: ``"simulated"`` (default), ``"replay:FILE"`` or a Python object
         (``Backbone``). ``bundle``: a model-bundle folder (``manifest.json`` + ONNX); partial
@@ -168,7 +169,9 @@ class Runtime:
         (``delete=0.1``, ``position=5``, ``category=0.2``). ``threads``: a pool of its own
         (results do not depend on it). A bundle runs only with the backbone it was trained for
         (its manifest's ``backbone``); ``allow_backbone_mismatch`` runs it anyway and records
-        the mismatch in every result's ``meta``."""
+        the mismatch in every result's ``meta``. ``sim_params``: the simulated backbone's
+        parameter file (``sim-hett/2``, default the compiled-in ``sim_hett.toml``); the
+        backbone's identity is the sha256 of its bytes; refused with any other backbone."""
     @property
     def dataset(self) -> Dataset: ...
     @property
