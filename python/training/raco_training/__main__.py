@@ -17,6 +17,13 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (raco-cli's default 0)")
     f.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
     f.add_argument(
+        "--sim-params",
+        type=Path,
+        metavar="FILE",
+        help="the simulated backbone's parameter file (sim-hett/2, as raco-cli --sim-params; default: the compiled-in "
+        "sim_hett.toml); the bundle is bound to that file's sha256",
+    )
+    f.add_argument(
         "--backbone",
         default="simulated",
         metavar="B",
@@ -41,7 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.backbone != "simulated" and not args.backbone.startswith("replay:"):
         print(f"error: unknown backbone `{args.backbone}` (simulated, or replay:FILE)", file=sys.stderr)
         return 1
-    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
+    if args.sim_params is not None and args.backbone != "simulated":
+        print("error: --sim-params is the simulated backbone's parameter file; --backbone replay:FILE does not read it", file=sys.stderr)
+        return 1
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone, args.sim_params)
     try:
         fit(args.out, data, seed=args.seed, work=args.work, quick=args.quick)
     except (ValueError, OSError, MissingExtra) as e:  # raco_py.InputError is a ValueError

@@ -29,12 +29,16 @@ class DataArgs:
     """Which dataset and backbone the runtime runs on. ``backbone`` is what ``raco_py.Runtime``
     takes: ``"simulated"`` (seeded by ``sim_seed``), ``"replay:FILE"`` (recorded outputs of
     Train Seen flights) or a Python object following ``raco_py.Backbone``; the bundle is
-    trained for, and bound to, that backbone.
+    trained for, and bound to, that backbone. ``sim_params`` is the simulated backbone's
+    parameter file (``sim-hett/2``; None: the compiled-in ``sim_hett.toml``): the backbone's
+    identity, and so the bundle's binding, is the sha256 of that file's bytes.
 
     >>> DataArgs(embedded_scale=0.03).cli_args()  # the same data for raco-cli
     ['--embedded-scale', '0.03', '--sim-seed', '0']
     >>> DataArgs(data="citynav", sim_seed=3, backbone="replay:bb.jsonl").cli_args()
     ['--data', 'citynav', '--sim-seed', '3', '--backbone', 'replay:bb.jsonl']
+    >>> DataArgs(embedded_scale=0.03, sim_params="cell.toml").cli_args()
+    ['--embedded-scale', '0.03', '--sim-seed', '0', '--sim-params', 'cell.toml']
     """
 
     data: str | None = None
@@ -42,6 +46,7 @@ class DataArgs:
     embedded_seed: int | None = None
     sim_seed: int = 0
     backbone: Any = "simulated"
+    sim_params: str | Path | None = None
 
     def cli_args(self) -> list[str]:
         args: list[str] = []
@@ -54,6 +59,8 @@ class DataArgs:
         args += ["--sim-seed", str(int(self.sim_seed))]
         if isinstance(self.backbone, str) and self.backbone != "simulated":
             args += ["--backbone", self.backbone]
+        if self.sim_params is not None:
+            args += ["--sim-params", str(self.sim_params)]
         return args
 
 
@@ -131,6 +138,7 @@ def runtime(data: DataArgs, bundle: Path | None):
         bundle=None if bundle is None else str(bundle),
         backbone=data.backbone,
         sim_seed=int(data.sim_seed),
+        sim_params=None if data.sim_params is None else str(data.sim_params),
     )
 
 
