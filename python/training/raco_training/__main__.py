@@ -1,4 +1,5 @@
-"""`python -m raco_training fit --out DIR [data options]`."""
+"""`python -m raco_training fit --out DIR [data options]`; `python -m raco_training sweep --out DIR`
+(the robustness map, docs/tasks/robustness-sweep.md)."""
 
 from __future__ import annotations
 
@@ -34,11 +35,18 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
     f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
     f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
+    from .robustness import add_parser
+
+    add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.command == "sweep":
+        from .robustness import main as sweep_main
+
+        return sweep_main(args)
     if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
