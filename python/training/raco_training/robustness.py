@@ -317,12 +317,12 @@ def cells_of(grid: dict, base_text: str) -> tuple[dict[str, Axis], list[Cell]]:
 
 
 def code_version() -> dict:
-    """What the cell's results depend on besides its inputs, cheaply: the package versions, the
-    sha256 of raco_training's training modules, and the checkout's commit (``-dirty`` when
-    tracked files differ; the bundle provenance's ``code_revision``)."""
+    """What a cell's results depend on besides its inputs, cheaply and by content: the package
+    versions, the sha256 of raco_training's training modules and of raco_py's compiled module
+    (the runtime, the simulator and the scoring are in it). A commit that touches neither, a
+    docs change or this module's report code, keeps every cached cell."""
     import raco_py
-
-    from .bundle import code_revision
+    import raco_py._native as native
 
     here = Path(__file__).resolve().parent
     h = hashlib.sha256()
@@ -332,7 +332,7 @@ def code_version() -> dict:
         "raco_training": __version__,
         "raco_training_sources_sha256": h.hexdigest(),
         "raco_py": raco_py.__version__,
-        "code_revision": code_revision(REPO_ROOT),
+        "raco_py_native_sha256": hashlib.sha256(Path(native.__file__).read_bytes()).hexdigest(),
     }
 
 
@@ -641,6 +641,7 @@ def build_report(grid: dict, axes: dict[str, Axis], cells: list[Cell], docs: dic
             "bootstrap_seed": spec["bootstrap_seed"],
         },
         "spec": spec,
+        "code_revision": _revision(),
         "grid": grid,
         "metrics": list(METRICS),
         "splits": spec["splits"],
@@ -648,6 +649,12 @@ def build_report(grid: dict, axes: dict[str, Axis], cells: list[Cell], docs: dic
     }
     report["statement"] = statement(report)
     return report
+
+
+def _revision() -> str:
+    from .bundle import code_revision
+
+    return code_revision(REPO_ROOT)
 
 
 def statement(report: dict) -> str:
@@ -764,7 +771,7 @@ def heatmap_svg(report: dict, axes: dict[str, Axis], cells: list[Cell], metric: 
     crossed = [g for g in grid.get("grids") or []]
     left = 190
     ncol = max([len(axes[a].levels) for a in ofat] + [len(axes[g[1]].levels) for g in crossed] + [1])
-    width = left + ncol * CELL_W + 40
+    width = max(left + ncol * CELL_W + 40, 820)  # the legend's line needs about 800
     body: list[str] = []
     y = 70
     better = "lower" if metric in LOWER_IS_BETTER else "higher"
