@@ -89,6 +89,10 @@ class GridError(ValueError):
     """The grid cannot be swept (an unknown parameter, a value out of range, ...)."""
 
 
+class CellFailed(RuntimeError):
+    """A cell's task raised (the CLI: exit 2)."""
+
+
 # --- the grid ----------------------------------------------------------------------------------
 
 
@@ -574,7 +578,10 @@ def _run_on_ray(todo: list[Cell], hashes: dict, spec: dict, cells_dir: Path, add
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 cid = pending.pop(ref)
-                result = ray.get(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    raise CellFailed(f"cell {cid} failed ({len(pending)} still running are abandoned; finished cells are cached): {e}") from e
                 write_cell(cells_dir, result)
                 done += 1
                 sr = result["cell"]["splits"]
@@ -943,6 +950,9 @@ def main(args: argparse.Namespace) -> int:
     except (GridError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except CellFailed as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if not args.dry_run:
         print((Path(args.out) / "statement.txt").read_text(), end="")
     return 0
