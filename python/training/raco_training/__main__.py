@@ -1,4 +1,5 @@
-"""`python -m raco_training fit --out DIR [data options]`."""
+"""`python -m raco_training fit --out DIR [data options]`; `python -m raco_training sweep --out DIR`
+(the robustness map, docs/tasks/robustness-sweep.md)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,13 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (raco-cli's default 0)")
     f.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
     f.add_argument(
+        "--sim-params",
+        type=Path,
+        metavar="FILE",
+        help="the simulated backbone's parameter file (sim-hett/2, as raco-cli --sim-params; default: the compiled-in "
+        "sim_hett.toml); the bundle is bound to that file's sha256",
+    )
+    f.add_argument(
         "--backbone",
         default="simulated",
         metavar="B",
@@ -27,11 +35,18 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
     f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
     f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
+    from .robustness import add_parser
+
+    add_parser(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.command == "sweep":
+        from .robustness import main as sweep_main
+
+        return sweep_main(args)
     if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
@@ -41,7 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.backbone != "simulated" and not args.backbone.startswith("replay:"):
         print(f"error: unknown backbone `{args.backbone}` (simulated, or replay:FILE)", file=sys.stderr)
         return 1
-    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
+    if args.sim_params is not None and args.backbone != "simulated":
+        print("error: --sim-params is the simulated backbone's parameter file; --backbone replay:FILE does not read it", file=sys.stderr)
+        return 1
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone, args.sim_params)
     try:
         fit(args.out, data, seed=args.seed, work=args.work, quick=args.quick)
     except (ValueError, OSError, MissingExtra) as e:  # raco_py.InputError is a ValueError
