@@ -219,22 +219,33 @@ def test_score_dict_of_numpy_matches_cli_teacher(ds, cli_teacher):
 
 def test_score_dict_of_lists_and_orders(ds):
     teacher = ds.teacher_trajectories(SPLIT)
-    ref = ds.score(SPLIT, teacher, bootstrap=50)
+    # The points alone: the stop camera at x_T's z, yawed along the last move.
+    bare = {k: v["trajectory"] for k, v in teacher.items()}
+    ref = ds.score(SPLIT, bare, bootstrap=50)
     lists = {k: {"trajectory": v["trajectory"].tolist(), "predicted_object_id": None}
              for k, v in teacher.items()}
     assert_same_scores(ds.score(SPLIT, lists, bootstrap=50), ref)
-    fortran = {k: np.asfortranarray(v["trajectory"]) for k, v in teacher.items()}
+    fortran = {k: np.asfortranarray(v) for k, v in bare.items()}
     assert not next(iter(fortran.values())).flags.c_contiguous
     assert_same_scores(ds.score(SPLIT, fortran, bootstrap=50), ref)
-    # Strided views and extra columns (yaw) are read through the strided view.
-    wide = {k: np.hstack([v["trajectory"], np.zeros((len(v["trajectory"]), 1))])[:, :4]
-            for k, v in teacher.items()}
-    assert_same_scores(ds.score(SPLIT, wide, bootstrap=50), ref)
-    tuples = {eval(k): v for k, v in teacher.items()}  # ('map', obj, desc) tuple keys
-    assert_same_scores(ds.score(SPLIT, tuples, bootstrap=50), ref)
-    f32 = {k: v["trajectory"].astype(np.float32) for k, v in teacher.items()}
+    f32 = {k: v.astype(np.float32) for k, v in bare.items()}
     r32 = ds.score(SPLIT, f32, bootstrap=50)
     assert abs(r32["aggregate"]["NE"]["mean"] - ref["aggregate"]["NE"]["mean"]) < 1e-3
+    # Strided views and extra columns are read through the strided view; the last point's 4th
+    # column is the stop camera's yaw, the same as the entry's `stop_yaw_rad`.
+    yawed = {k: {"trajectory": v["trajectory"], "stop_yaw_rad": v["stop_yaw_rad"]} for k, v in teacher.items()}
+    wide = {k: np.hstack([v["trajectory"], np.full((len(v["trajectory"]), 2), v["stop_yaw_rad"])])[:, :4]
+            for k, v in teacher.items()}
+    assert_same_scores(ds.score(SPLIT, wide, bootstrap=50), ds.score(SPLIT, yawed, bootstrap=50))
+    # The teacher's own entries (stop camera above the marker) under tuple keys.
+    tuples = {eval(k): v for k, v in teacher.items()}  # ('map', obj, desc) tuple keys
+    assert_same_scores(ds.score(SPLIT, tuples, bootstrap=50), ds.score(SPLIT, teacher, bootstrap=50))
+    # The camera matters: above the marker the teacher sees its target in every episode.
+    full = ds.score(SPLIT, teacher, bootstrap=50)["aggregate"]
+    assert full["Visible"]["mean"] == 1.0 > ref["aggregate"]["Visible"]["mean"]
+    with pytest.raises(raco_py.InputError, match="field `stop_camera_z`: expected a finite number"):
+        k = next(iter(teacher))
+        ds.score(SPLIT, {**teacher, k: {**teacher[k], "stop_camera_z": float("nan")}}, bootstrap=50)
 
 
 def test_score_predicted_object_id_binds_the_choice(ds):
@@ -255,7 +266,9 @@ def test_score_jsonl_path(ds, tmp_path):
     from_file = ds.score(SPLIT, path, bootstrap=50)
     assert from_file["meta"]["method"] == "mine"
     assert from_file["meta"]["trajectory_format"] == "native_jsonl"
-    assert_same_scores(from_file, ds.score(SPLIT, teacher, bootstrap=50))
+    # The file carries the points only (no stop camera above the marker): as the bare points.
+    bare = {k: v["trajectory"] for k, v in teacher.items()}
+    assert_same_scores(from_file, ds.score(SPLIT, bare, bootstrap=50))
     assert ds.score(SPLIT, str(path), method="x", bootstrap=50)["meta"]["method"] == "x"
 
 

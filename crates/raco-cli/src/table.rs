@@ -84,7 +84,17 @@ impl Table {
         }
     }
 
+    /// Appends a row; it has one cell per header column (a wider or narrower row is a bug in
+    /// the table's code, caught by every test that renders it).
     pub fn push(&mut self, row: Vec<String>) {
+        assert_eq!(
+            row.len(),
+            self.header.len(),
+            "table `{}`: a row of {} cells under {} columns",
+            self.id,
+            row.len(),
+            self.header.len()
+        );
         self.rows.push(row);
     }
 }

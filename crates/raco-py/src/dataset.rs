@@ -159,6 +159,19 @@ fn episode_key(k: &Bound<'_, PyAny>) -> Result<EpisodeId> {
 
 /// `{episode: {"trajectory": points, "predicted_object_id": id?, "stage_boundaries": [...]?}}`,
 /// or `{episode: points}`.
+/// An optional finite number of a trajectory entry (`None` when absent or None).
+fn optional_finite(entry: &Bound<'_, PyDict>, key: &str, what: &str) -> Result<Option<f64>> {
+    match entry.get_item(key)? {
+        Some(v) if !v.is_none() => match v.extract::<f64>() {
+            Ok(x) if x.is_finite() => Ok(Some(x)),
+            _ => Err(Error::input(format!(
+                "{what}, field `{key}`: expected a finite number or None"
+            ))),
+        },
+        _ => Ok(None),
+    }
+}
+
 fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
     let mut set = TrajectorySet {
         format: "python",
@@ -177,10 +190,12 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                         | "predicted_object_id"
                         | "stage_boundaries"
                         | "action_ends"
+                        | "stop_yaw_rad"
+                        | "stop_camera_z"
                         | "extra"
                 ) {
                     return Err(Error::input(format!(
-                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, action_ends, extra)"
+                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, action_ends, stop_yaw_rad, stop_camera_z, extra)"
                     )));
                 }
             }
@@ -211,16 +226,15 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                 })?,
                 _ => Vec::new(),
             };
-            (trajectory_points_yaw(&t, &what)?, predicted, stages, ends)
+            let (points, yaw) = trajectory_points_yaw(&t, &what)?;
+            let stop_yaw = optional_finite(entry, "stop_yaw_rad", &what)?.or(yaw);
+            let camera_z = optional_finite(entry, "stop_camera_z", &what)?;
+            ((points, stop_yaw, camera_z), predicted, stages, ends)
         } else {
-            (
-                trajectory_points_yaw(&v, &what)?,
-                None,
-                Vec::new(),
-                Vec::new(),
-            )
+            let (points, yaw) = trajectory_points_yaw(&v, &what)?;
+            ((points, yaw, None), None, Vec::new(), Vec::new())
         };
-        let (points, stop_yaw_rad) = points;
+        let (points, stop_yaw_rad, stop_camera_z) = points;
         lguvi_core::trajectories::check_action_ends(&ends, points.len())
             .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
         if set
@@ -233,7 +247,7 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
                     stage_boundaries: stages,
                     action_ends: ends,
                     stop_yaw_rad,
-                    stop_camera_z: None,
+                    stop_camera_z,
                 },
             )
             .is_some()
@@ -436,13 +450,17 @@ impl PyDataset {
         to_py(py, &records)
     }
 
-    /// The dataset's human (teacher) flights in the form `score` takes.
+    /// The dataset's human (teacher) flights in the form `score` takes: the marker appended
+    /// as the last point, and the camera the Visible diagnostic places there (the last
+    /// recorded pose's yaw, `stop_yaw_rad`, and altitude, `stop_camera_z`).
     ///
     /// ```python
     /// >>> teacher = raco_py.Dataset.embedded(scale=0.03).teacher_trajectories("val_seen")
     /// >>> entry = teacher["('cambridge_block_9', 260, 0)"]
     /// >>> entry["trajectory"].shape[1], entry["predicted_object_id"]  # a human names no object
     /// (3, None)
+    /// >>> entry["stop_camera_z"] > entry["trajectory"][-1, 2]  # above the marker
+    /// True
     ///
     /// ```
     fn teacher_trajectories<'py>(
@@ -457,6 +475,10 @@ impl PyDataset {
             let entry = PyDict::new(py);
             entry.set_item("trajectory", points_array(py, &t.points)?)?;
             entry.set_item("predicted_object_id", t.predicted_object_id)?;
+            // The camera of the Visible diagnostic: the last recorded pose's yaw, and its
+            // altitude above the annotator's marker (x_T is the marker, not a UAV pose).
+            entry.set_item("stop_yaw_rad", t.stop_yaw_rad)?;
+            entry.set_item("stop_camera_z", t.stop_camera_z)?;
             d.set_item(id.to_string(), entry)?;
         }
         Ok(d)
@@ -475,7 +497,7 @@ impl PyDataset {
     /// >>> mine = {e["episode_id"]: [e["start_xyz"], e["target_xyz"]] for e in ds.episodes("val_seen")}
     /// >>> r = ds.score("val_seen", mine, method="straight-to-target", bootstrap=100)
     /// >>> sorted(r["aggregate"])
-    /// ['FVR', 'ISR', 'NE', 'OSA', 'OSR', 'SPL', 'SR', 'Zone-SR']
+    /// ['FVR', 'ISR', 'NE', 'OSA', 'OSR', 'SPL', 'SR', 'VISR', 'Visible', 'Zone-SR']
     /// >>> r["aggregate"]["SR"]["mean"], r["meta"]["method"]
     /// (1.0, 'straight-to-target')
     ///

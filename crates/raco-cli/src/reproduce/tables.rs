@@ -108,21 +108,19 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
 
 /// Table 3: the inspection diagnostics under both association protocols.
 pub fn table3(c: &RunCache<'_>) -> anyhow::Result<Section> {
+    // The inspection metrics and the perception diagnostics (Visible, VISR), then their deltas.
+    let mut header = vec!["Split".to_string(), "Model".to_string()];
+    header.extend(ALL_METRICS[4..].iter().map(|m| m.arrow()));
+    header.extend(
+        ALL_METRICS[4..]
+            .iter()
+            .map(|m| format!("Δ{} vs base", m.name)),
+    );
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t3 = Table::new(
         "inspection",
         "Table 3: inspection diagnostics",
-        &[
-            "Split",
-            "Model",
-            "Zone-SR↑",
-            "OSA↑",
-            "ISR↑",
-            "FVR↓",
-            "ΔZone-SR vs base",
-            "ΔOSA vs base",
-            "ΔISR vs base",
-            "ΔFVR vs base",
-        ],
+        &header,
         "In %; Δ paired against RACO-Base with its 95% intervals, [..] over episodes and {..} over maps. ô: [claim] RACO's predicted_object_id where it names one (the paper's protocol; elsewhere the rule), [rule] the post-hoc same-type rule for every episode. RACO-Base names no object, so its ô is the rule's under both.",
     );
     for sp in MAIN_SPLITS {

@@ -93,7 +93,8 @@ class Dataset:
         """The LG-UVI records (lines of ``lguvi_{split}.jsonl``): candidate pool, hard
         distractors, zone."""
     def teacher_trajectories(self, split: SplitName) -> dict[str, dict[str, Any]]:
-        """The human flights (marker appended) in the form ``score`` takes."""
+        """The human flights (marker appended) in the form ``score`` takes, with the stop
+        camera's ``stop_yaw_rad`` and ``stop_camera_z`` (the last recorded pose's)."""
     def score(
         self,
         split: SplitName,

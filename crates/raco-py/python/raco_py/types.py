@@ -48,6 +48,11 @@ class TrajectoryEntry(TypedDict, total=False):
     stage_boundaries: Sequence[int]
     #: Index of the point ending each action step (``hett_2d`` scores the trajectory sampled there).
     action_ends: Sequence[int]
+    #: The camera's yaw at the stop point (radians; overrides the last point's 4th column).
+    stop_yaw_rad: Optional[float]
+    #: The camera's altitude at the stop point when the last point is not a UAV pose (the
+    #: teacher's marker); without it, the last point's z.
+    stop_camera_z: Optional[float]
     extra: Any
 
 

@@ -121,7 +121,10 @@ mod tests {
         ];
         for ring in [&square[..], &ell, &cw, &comb] {
             let tris = triangulate(ring).unwrap();
-            assert_eq!(tris.len(), ring.len() - 2, "{ring:?}");
+            // n − 2 triangles, fewer where clipping leaves collinear corners (the comb's
+            // notch floors), which are dropped without one; the area says the tiling is exact.
+            assert!(tris.len() <= ring.len() - 2, "{ring:?}");
+            assert!(tris.len() + 2 >= ring.len() / 2, "{ring:?}");
             assert!(
                 (covered(ring, &tris) - area2(ring).abs()).abs() < 1e-9,
                 "{ring:?}"
