@@ -100,7 +100,7 @@ def main() -> None:
         env["RAYON_NUM_THREADS"] = str(args.threads)
     env.setdefault("BENCH_REPEATS", str(args.repeats))
     env.setdefault("BENCH_SCALE", str(args.scale))
-    out = args.out
+    out = args.out.resolve()  # cargo bench runs each bench in its package folder
     out.mkdir(parents=True, exist_ok=True)
     data = out / f"data-scale-{args.scale:g}"
     cli = str(args.cli)
