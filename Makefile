@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -33,6 +33,10 @@ run: setup-run ## The main job: RACO online on test_unseen of the embedded datas
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded
 	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+
+train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
+	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
+	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
 
 reproduce: setup-run ## Every paper table and figure: out/reproduce/report.{md,json,html}, figures/ (cached runs reused)
 	PYTHON=$(PYTHON) $(CLI) reproduce --out $(OUT)/reproduce

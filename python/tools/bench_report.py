@@ -3,7 +3,9 @@ runtime-only loop, in one run on this machine; written to OUT/bench.json and pri
 
 What is timed (each `--repeats` times, default 5; min / median / max reported):
 - `raco-cli eval --split test_unseen` (variant full, the committed bundle) and `--variant base`
-  on the `--scale` dataset (default 1: the paper's 21,878 / 2,470 / 2,697 / 5,281 episodes),
+  on the `--scale` dataset, and, when `models/learned-hett/raco` exists, variant full with the
+  learned backbone (`--backbone learned:models/learned-hett`, its own bundle), each also as
+  episodes per second, (default 1: the paper's 21,878 / 2,470 / 2,697 / 5,281 episodes),
   `raco-cli score --split test_unseen --method teacher`, and `raco-cli build` of all splits;
 - the in-process LG-UVI phases and the plain-Python reference on the same files
   (`cargo bench -p lguvi-core --bench build_score`, which writes its own JSON);
@@ -118,7 +120,17 @@ def main() -> None:
                                             "--json", str(t / "s.json")],
             "build (all splits)": [cli, "-q", "build", *d, "--out", str(t / "lguvi")],
         }
+        learned = ROOT / "models/learned-hett"
+        if (learned / "raco" / "manifest.json").is_file():
+            commands["eval test_unseen (full, learned backbone)"] = [
+                cli, "-q", "eval", *d, "--split", "test_unseen", "--backbone", f"learned:{learned}",
+                "--json", str(t / "l.json")]
         rows = {name: timed(name, argv, args.repeats, env) for name, argv in commands.items()}
+        episodes = json.loads((t / "e.json").read_text())["scores"]["variant"]["meta"]["episodes_evaluated"]
+        for name, row in rows.items():
+            if name.startswith("eval"):
+                row["episodes"] = episodes
+                row["episodes_per_s"] = round(episodes / row["median_s"], 1)
         repro = None
         if args.reproduce_repeats:
             argv = [cli, "-q", "reproduce", "--embedded-scale", f"{args.scale:g}", "--no-cache", "--out", str(t / "repro")]

@@ -85,18 +85,20 @@ pub struct RuntimeArgs {
     pub data: DataArgs,
     #[command(flatten)]
     pub build: BuildArgs,
-    /// Model bundle folder (manifest.json + ONNX files). Default: $RACO_BUNDLE, else the
-    /// committed models/embedded of the repository this binary was built from.
+    /// Model bundle folder (manifest.json + ONNX files). Default: $RACO_BUNDLE, else DIR/raco
+    /// for --backbone learned:DIR, else the committed models/embedded of the repository this
+    /// binary was built from.
     #[arg(long, value_name = "DIR")]
     pub bundle: Option<PathBuf>,
     /// Run without any bundle (only the model-free variants).
     #[arg(long, conflicts_with = "bundle")]
     pub no_bundle: bool,
-    /// `simulated` (the embedded dataset's HETT-like backbone) or `replay:FILE` (recorded
-    /// backbone outputs, JSONL).
+    /// `simulated` (the embedded dataset's HETT-like backbone), `learned:DIR` (the learned
+    /// two-stage backbone in DIR, e.g. models/learned-hett) or `replay:FILE` (recorded backbone
+    /// outputs, JSONL).
     #[arg(long, default_value = "simulated", value_name = "B")]
     pub backbone: String,
-    /// Seed of the simulated backbone's noise.
+    /// Seed of the simulated backbone's noise (of the learned backbone's observation noise).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub sim_seed: u64,
     /// The simulated backbone's parameter file (default: the compiled-in

@@ -215,7 +215,7 @@ pub fn runtime_inputs(rt: &crate::args::RuntimeArgs) -> Plan {
     if !rt.no_bundle {
         // The default bundle as `eval` resolves it; a bad $RACO_BUNDLE is reported by setup.
         let dir = rt.bundle.clone().or_else(|| {
-            crate::setup::default_bundle()
+            crate::setup::default_bundle_for(&rt.backbone)
                 .ok()
                 .flatten()
                 .map(|(d, _)| d)
@@ -226,6 +226,9 @@ pub fn runtime_inputs(rt: &crate::args::RuntimeArgs) -> Plan {
     }
     if let Some(f) = rt.backbone.strip_prefix("replay:") {
         plan.input("--backbone replay:", Path::new(f));
+    }
+    if let Some(d) = rt.backbone.strip_prefix("learned:") {
+        plan.input("--backbone learned:", &Path::new(d).join("backbone.json"));
     }
     if let Some(f) = &rt.sim_params {
         plan.input("--sim-params", f);

@@ -32,11 +32,27 @@ pub const BUNDLE_ENV: &str = "RACO_BUNDLE";
 /// The committed bundle of the repository this binary was built from.
 pub const REPO_BUNDLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/embedded");
 
-/// Where the bundle comes from when none is named, with the name results show for it:
-/// `$RACO_BUNDLE`, then the committed bundle of the repository the binary was built from (shown
-/// as `models/embedded`, so that result files do not depend on where the checkout lies); never
-/// the current directory. `Ok(None)` when neither exists; an error when `$RACO_BUNDLE` names a
-/// folder without a manifest.
+/// Where the bundle comes from when none is named, for the backbone `backbone` (as `--backbone`
+/// spells it), with the name results show for it: `$RACO_BUNDLE`; then, for `learned:DIR`, the
+/// bundle trained for that backbone in `DIR/raco`; else the committed bundle of the repository
+/// the binary was built from (shown as `models/embedded`, so that result files do not depend on
+/// where the checkout lies); never the current directory. `Ok(None)` when none exists; an error
+/// when `$RACO_BUNDLE` names a folder without a manifest. (A bundle found for another backbone
+/// is still refused by the session's backbone check.)
+pub fn default_bundle_for(backbone: &str) -> anyhow::Result<Option<(PathBuf, String)>> {
+    if let Some(dir) = backbone.strip_prefix("learned:")
+        && std::env::var_os(BUNDLE_ENV).is_none_or(|v| v.is_empty())
+    {
+        let d = Path::new(dir).join("raco");
+        return Ok(d.join("manifest.json").is_file().then(|| {
+            let label = d.display().to_string();
+            (d, label)
+        }));
+    }
+    default_bundle()
+}
+
+/// [`default_bundle_for`] the simulated backbone.
 pub fn default_bundle() -> anyhow::Result<Option<(PathBuf, String)>> {
     if let Some(v) = std::env::var_os(BUNDLE_ENV).filter(|v| !v.is_empty()) {
         let d = PathBuf::from(v);
@@ -103,7 +119,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
     let Some(mut backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {
         bail!(
-            "unknown backbone `{}` (simulated, or replay:FILE)",
+            "unknown backbone `{}` (simulated, replay:FILE or learned:DIR)",
             a.backbone
         );
     };
@@ -119,7 +135,7 @@ pub fn setup_with(a: &RuntimeArgs, require_all_models: bool) -> anyhow::Result<S
     let bundle = match (&a.bundle, a.no_bundle) {
         (_, true) => None,
         (Some(d), _) => Some((d.clone(), d.display().to_string())),
-        (None, false) => default_bundle()?,
+        (None, false) => default_bundle_for(&a.backbone)?,
     };
     let options = SessionOptions {
         backbone,

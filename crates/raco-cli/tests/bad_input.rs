@@ -869,7 +869,40 @@ fn unknown_backbone() {
     let c = Case::new();
     refused(
         c.eval(&["--backbone", "hett"]),
-        &["unknown backbone `hett` (simulated, or replay:FILE)"],
+        &["unknown backbone `hett` (simulated, replay:FILE or learned:DIR)"],
+    );
+}
+
+#[test]
+fn learned_backbone_folder_without_manifest() {
+    let c = Case::new();
+    let dir = c.tmp.path().join("learned");
+    std::fs::create_dir_all(&dir).unwrap();
+    let arg = format!("learned:{}", s(&dir));
+    refused(
+        c.eval(&["--backbone", &arg]),
+        &["cannot read", "backbone.json"],
+    );
+}
+
+#[test]
+fn learned_backbone_model_differs_from_its_manifest() {
+    let c = Case::new();
+    let dir = c.tmp.path().join("learned");
+    copy_dir(&repo().join("models/learned-hett"), &dir);
+    let raco = dir.join("raco");
+    if raco.exists() {
+        std::fs::remove_dir_all(&raco).unwrap();
+    }
+    let model = dir.join("stage2.onnx");
+    let mut bytes = std::fs::read(&model).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&model, bytes).unwrap();
+    let arg = format!("learned:{}", s(&dir));
+    refused(
+        c.eval(&["--backbone", &arg]),
+        &["backbone.json", "field `stage2.sha256`", "stage2.onnx"],
     );
 }
 

@@ -200,6 +200,7 @@ impl From<raco_runtime::session::SessionError> for Error {
             e @ (S::Perturbation(_)
             | S::WorldFiles(_)
             | S::Replay(_)
+            | S::Learned(_)
             | S::SimParams(_)
             | S::PartialBundle { .. }
             | S::BackboneMismatch { .. }) => Error::Input(e.to_string()),

@@ -20,6 +20,7 @@ pub mod backbone;
 pub mod convert;
 pub mod dataset;
 pub mod error;
+pub mod learned;
 pub mod runtime;
 
 #[pymodule]
@@ -31,5 +32,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<dataset::PyDataset>()?;
     m.add_class::<runtime::PyRuntime>()?;
     m.add_class::<backbone::SceneInfo>()?;
+    m.add_function(wrap_pyfunction!(learned::learned_stage1_table, m)?)?;
+    m.add_function(wrap_pyfunction!(learned::learned_stage2_table, m)?)?;
+    m.add_function(wrap_pyfunction!(learned::learned_encode_text, m)?)?;
     Ok(())
 }

@@ -318,7 +318,7 @@ impl PyRuntime {
                     Some(spec) => (spec, None),
                     None => {
                         return Err(Error::input(format!(
-                            "unknown backbone `{s}` (\"simulated\", \"replay:FILE\", or a Python object with coarse_goal and stage2_action)"
+                            "unknown backbone `{s}` (\"simulated\", \"replay:FILE\", \"learned:DIR\", or a Python object with coarse_goal and stage2_action)"
                         )));
                     }
                 },

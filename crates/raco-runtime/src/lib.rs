@@ -41,6 +41,7 @@ pub mod executor;
 pub mod features;
 #[doc(hidden)]
 pub mod fuzzing;
+pub mod learned;
 pub mod models;
 pub mod names;
 pub mod offline;

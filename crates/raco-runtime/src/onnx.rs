@@ -60,6 +60,10 @@ pub enum ModelKind {
     /// The candidate selector: inputs `tokens` (float32 `[b, k, t]`) and `mask` (bool `[b, k]`,
     /// true = a real candidate), output `scores` (float32 `[b, k]`).
     TokenScorer,
+    /// A learned backbone's pointer policy ([`crate::learned`]): the token scorer's inputs, and
+    /// outputs `scores` (float32 `[b, k]`) and `offsets` (float32 `[b, k, 2]`, a move relative
+    /// to each token's reference point).
+    TokenPolicy,
 }
 
 impl ModelKind {
@@ -67,6 +71,7 @@ impl ModelKind {
         match self {
             ModelKind::Classifier => "classifier",
             ModelKind::TokenScorer => "token_scorer",
+            ModelKind::TokenPolicy => "token_policy",
         }
     }
 
@@ -75,6 +80,7 @@ impl ModelKind {
         match s {
             "classifier" => Some(ModelKind::Classifier),
             "token_scorer" => Some(ModelKind::TokenScorer),
+            "token_policy" => Some(ModelKind::TokenPolicy),
             _ => None,
         }
     }
@@ -357,6 +363,31 @@ impl Model {
         t: usize,
     ) -> Result<Vec<f32>, OrtError> {
         self.check_kind(ModelKind::TokenScorer)?;
+        self.run_tokens(tokens, mask, [b, k, t], false)
+            .map(|(scores, _)| scores)
+    }
+
+    /// A token policy's `[b, k]` scores and `[b, k, 2]` offsets (row-major), inputs as for
+    /// [`Model::score_tokens`].
+    pub fn policy_tokens(
+        &mut self,
+        tokens: &[f32],
+        mask: &[bool],
+        b: usize,
+        k: usize,
+        t: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>), OrtError> {
+        self.check_kind(ModelKind::TokenPolicy)?;
+        self.run_tokens(tokens, mask, [b, k, t], true)
+    }
+
+    fn run_tokens(
+        &mut self,
+        tokens: &[f32],
+        mask: &[bool],
+        [b, k, t]: [usize; 3],
+        with_offsets: bool,
+    ) -> Result<(Vec<f32>, Vec<f32>), OrtError> {
         self.check_width("t", t)?;
         if tokens.len() != b * k * t || mask.len() != b * k {
             return Err(self.input_error(format!(
@@ -369,7 +400,7 @@ impl Model {
             )));
         }
         if b * k == 0 {
-            return Ok(Vec::new());
+            return Ok((Vec::new(), Vec::new()));
         }
         let tokens = TensorRef::from_array_view(([b, k, t], tokens))
             .map_err(|e| run_error(&self.path, e))?;
@@ -392,7 +423,25 @@ impl Model {
                 format!("`scores` has shape {shape}, expected [{b}, {k}]"),
             ));
         }
-        Ok(values.to_vec())
+        let scores = values.to_vec();
+        if !with_offsets {
+            return Ok((scores, Vec::new()));
+        }
+        let (shape, values) = match outputs
+            .get("offsets")
+            .map(|v| v.try_extract_tensor::<f32>())
+        {
+            Some(Ok(extracted)) => extracted,
+            Some(Err(e)) => return Err(run_error(&self.path, e)),
+            None => return Err(run_error(&self.path, "no output `offsets`")),
+        };
+        if shape[..] != [b as i64, k as i64, 2] {
+            return Err(run_error(
+                &self.path,
+                format!("`offsets` has shape {shape}, expected [{b}, {k}, 2]"),
+            ));
+        }
+        Ok((scores, values.to_vec()))
     }
 }
 
@@ -584,7 +633,7 @@ fn check_signature(
             }
             Ok((input.name().to_string(), static_dim(shape[1])))
         }
-        ModelKind::TokenScorer => {
+        ModelKind::TokenScorer | ModelKind::TokenPolicy => {
             let tokens = Want {
                 name: "tokens",
                 ty: TensorElementType::Float32,
@@ -618,6 +667,18 @@ fn check_signature(
                 },
                 "",
             )?;
+            if kind == ModelKind::TokenPolicy {
+                find(
+                    "output",
+                    outputs,
+                    &Want {
+                        name: "offsets",
+                        ty: TensorElementType::Float32,
+                        rank: 3,
+                    },
+                    "",
+                )?;
+            }
             Ok((tokens.name.to_string(), static_dim(token_shape[2])))
         }
     }
@@ -687,6 +748,17 @@ impl WorkerModels {
         d: usize,
     ) -> Result<Vec<f32>, OrtError> {
         self.model(name)?.predict_proba(rows, d)
+    }
+
+    /// [`Model::policy_tokens`] of the token policy `name`.
+    pub fn policy_tokens(
+        &mut self,
+        name: &str,
+        tokens: &[f32],
+        mask: &[bool],
+        [b, k, t]: [usize; 3],
+    ) -> Result<(Vec<f32>, Vec<f32>), OrtError> {
+        self.model(name)?.policy_tokens(tokens, mask, b, k, t)
     }
 
     /// [`Model::score_tokens`] of the token scorer `name`.

@@ -39,6 +39,9 @@ pub enum BackboneSpec {
     Simulated { seed: u64, params: Option<PathBuf> },
     /// Recorded backbone outputs (JSONL, `raco-cli eval --record-backbone`).
     Replay(PathBuf),
+    /// The learned two-stage backbone in a folder ([`crate::learned`]), with the seed of its
+    /// observation noise.
+    Learned { dir: PathBuf, seed: u64 },
     /// A backbone the front end owns (a Python object) and passes to every run; `label` is
     /// how results describe it, `identity` what a bundle is checked against.
     External {
@@ -48,13 +51,19 @@ pub enum BackboneSpec {
 }
 
 impl BackboneSpec {
-    /// `simulated` or `replay:FILE`; `None` for anything else (each front end lists what it
-    /// accepts in its own words).
+    /// `simulated`, `replay:FILE` or `learned:DIR` (`sim_seed` seeds the simulator's noise or
+    /// the learned backbone's observation noise); `None` for anything else (each front end
+    /// lists what it accepts in its own words).
     pub fn parse(s: &str, sim_seed: u64) -> Option<Self> {
         if s == "simulated" {
             Some(Self::Simulated {
                 seed: sim_seed,
                 params: None,
+            })
+        } else if let Some(d) = s.strip_prefix("learned:") {
+            Some(Self::Learned {
+                dir: PathBuf::from(d),
+                seed: sim_seed,
             })
         } else {
             s.strip_prefix("replay:")
@@ -152,6 +161,9 @@ pub enum SessionError {
     /// The replay file is unreadable.
     #[error(transparent)]
     Replay(#[from] crate::backbone::ReplayError),
+    /// The learned backbone's folder does not load.
+    #[error(transparent)]
+    Learned(#[from] crate::backbone::BackboneError),
     #[error(transparent)]
     Models(#[from] ModelsError),
     /// The variant acts on models and no bundle is loaded: the front end words the refusal
@@ -226,6 +238,7 @@ fn check_backbone(
 enum OwnedBackbone {
     Simulated(Box<SimulatedBackbone>),
     Replay(ReplayBackbone),
+    Learned(Box<crate::learned::LearnedBackbone>),
     External,
 }
 
@@ -292,6 +305,15 @@ impl Session {
                     identity,
                 )
             }
+            BackboneSpec::Learned { dir, seed } => {
+                let learned = crate::learned::LearnedBackbone::open(dir, *seed)?;
+                let identity = learned.identity();
+                (
+                    OwnedBackbone::Learned(Box::new(learned)),
+                    format!("{} ({}, seed {seed})", identity.name, dir.display()),
+                    identity,
+                )
+            }
             BackboneSpec::External { label, identity } => {
                 (OwnedBackbone::External, label.clone(), identity.clone())
             }
@@ -329,6 +351,7 @@ impl Session {
         match &self.backbone {
             OwnedBackbone::Simulated(s) => Some(s.as_ref()),
             OwnedBackbone::Replay(r) => Some(r),
+            OwnedBackbone::Learned(l) => Some(l.as_ref()),
             OwnedBackbone::External => None,
         }
     }

@@ -401,3 +401,39 @@ fn a_text_feature_of_the_wrong_length_is_an_error() {
     .to_string();
     assert!(e.contains("text feature has 3 values"), "{e}");
 }
+
+/// The learned backbone reads no ground truth: over the scrambled dataset (every target id,
+/// position, marker and teacher flight replaced) it flies, and RACO with it decides,
+/// byte-identically; at 1 and 2 threads alike.
+#[test]
+fn the_learned_backbone_reads_no_ground_truth() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
+        .expect("models/learned-hett is part of the repository");
+    let w = world();
+    let scrambled = scramble(&w.ds);
+    let at = |n: usize, ds: &Dataset| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| {
+                bytes(&run(
+                    &w,
+                    ds,
+                    Split::ValUnseen,
+                    &learned,
+                    None,
+                    Variant::NearestTypeGeometryTerminal,
+                ))
+            })
+    };
+    let original = at(1, &w.ds);
+    assert!(!original.is_empty());
+    assert_eq!(original, at(2, &w.ds), "thread count changed the flights");
+    assert_eq!(
+        original,
+        at(2, &scrambled),
+        "ground truth reached the learned backbone"
+    );
+}

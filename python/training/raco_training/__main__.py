@@ -1,5 +1,6 @@
 """`python -m raco_training fit --out DIR [data options]`; `python -m raco_training sweep --out DIR`
-(the robustness map, docs/tasks/robustness-sweep.md)."""
+(the robustness map, docs/tasks/robustness-sweep.md); `python -m raco_training train-backbone --out DIR`
+(the learned two-stage backbone, docs/tasks/learned-backbone.md)."""
 
 from __future__ import annotations
 
@@ -28,13 +29,20 @@ def parser() -> argparse.ArgumentParser:
         "--backbone",
         default="simulated",
         metavar="B",
-        help="the frozen backbone to train for: simulated (default) or replay:FILE (its recorded outputs on train_seen, "
+        help="the frozen backbone to train for: simulated (default), learned:DIR (a learned backbone's folder, "
+        "train-backbone) or replay:FILE (its recorded outputs on train_seen, "
         "raco-cli eval --split train_seen --variant base --no-bundle --record-backbone FILE); a Python backbone: "
         "raco_training.fit.fit(..., backbone=obj)",
     )
     f.add_argument("--seed", type=int, default=17, metavar="N", help="training seed and calibration split (default 17)")
     f.add_argument("--work", type=Path, metavar="DIR", help="keep the tables and the partial bundle here (default: a temporary folder)")
     f.add_argument("--quick", action="store_true", help="2 selector epochs instead of 8 (for tests)")
+    b = sub.add_parser("train-backbone", help="train the learned two-stage backbone on Train Seen and export it to ONNX")
+    b.add_argument("--out", required=True, type=Path, metavar="DIR", help="backbone folder to write (backbone.json, stage1.onnx, stage2.onnx)")
+    b.add_argument("--data", metavar="DIR", help="CityNav/CityRefer data root (default: the embedded dataset)")
+    b.add_argument("--embedded-scale", type=float, default=1.0, metavar="S", help="scale of the embedded dataset (default 1: the paper's 21,878 Train Seen episodes)")
+    b.add_argument("--embedded-seed", type=int, default=0, metavar="N", help="seed of the embedded dataset (default 0)")
+    b.add_argument("--quick", action="store_true", help="2 epochs, a small network (for tests)")
     from .robustness import add_parser
 
     add_parser(sub)
@@ -47,17 +55,19 @@ def main(argv: list[str] | None = None) -> int:
         from .robustness import main as sweep_main
 
         return sweep_main(args)
+    if args.command == "train-backbone":
+        return _train_backbone(args)
     if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
     from .fit import MissingExtra, fit
     from .tables import DataArgs
 
-    if args.backbone != "simulated" and not args.backbone.startswith("replay:"):
-        print(f"error: unknown backbone `{args.backbone}` (simulated, or replay:FILE)", file=sys.stderr)
+    if args.backbone != "simulated" and not args.backbone.startswith(("replay:", "learned:")):
+        print(f"error: unknown backbone `{args.backbone}` (simulated, replay:FILE or learned:DIR)", file=sys.stderr)
         return 1
     if args.sim_params is not None and args.backbone != "simulated":
-        print("error: --sim-params is the simulated backbone's parameter file; --backbone replay:FILE does not read it", file=sys.stderr)
+        print(f"error: --sim-params is the simulated backbone's parameter file; --backbone {args.backbone} does not read it", file=sys.stderr)
         return 1
     data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone, args.sim_params)
     try:
@@ -68,6 +78,31 @@ def main(argv: list[str] | None = None) -> int:
     except AssertionError as e:  # a parity check: the exported model is not the fitted one
         print(f"error: {e}", file=sys.stderr)
         return 2
+    return 0
+
+
+def _train_backbone(args) -> int:
+    import raco_py
+
+    from .learned_backbone import train
+
+    try:
+        if args.data is not None:
+            ds = raco_py.Dataset.load(args.data)
+        else:
+            ds = raco_py.Dataset.embedded(seed=args.embedded_seed, scale=args.embedded_scale)
+        cfg = train(args.out, ds, quick=args.quick)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except AssertionError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    t = cfg["training"]
+    print(
+        f"wrote {args.out}: stage 1 hold-out top-1 {t['stage1']['holdout_per_epoch'][t['stage1']['epoch_kept'] - 1]['top1']:.3f}, "
+        f"stage 2 hold-out top-1 {t['stage2']['holdout_per_epoch'][t['stage2']['epoch_kept'] - 1]['top1']:.3f}"
+    )
     return 0
 
 

@@ -19,6 +19,9 @@ from raco_py._native import (
     Runtime,
     SceneInfo,
     __version__,
+    learned_encode_text,
+    learned_stage1_table,
+    learned_stage2_table,
 )
 
 __all__ = [
@@ -29,4 +32,7 @@ __all__ = [
     "Runtime",
     "SceneInfo",
     "__version__",
+    "learned_encode_text",
+    "learned_stage1_table",
+    "learned_stage2_table",
 ]

@@ -6,6 +6,20 @@ from raco_py._native import (
     Runtime as Runtime,
     SceneInfo as SceneInfo,
     __version__ as __version__,
+    learned_encode_text as learned_encode_text,
+    learned_stage1_table as learned_stage1_table,
+    learned_stage2_table as learned_stage2_table,
 )
 
-__all__ = ["Backbone", "Dataset", "InputError", "RacoError", "Runtime", "SceneInfo", "__version__"]
+__all__ = [
+    "Backbone",
+    "Dataset",
+    "InputError",
+    "RacoError",
+    "Runtime",
+    "SceneInfo",
+    "__version__",
+    "learned_encode_text",
+    "learned_stage1_table",
+    "learned_stage2_table",
+]

@@ -17,7 +17,17 @@ from raco_py.types import (
     VariantName,
 )
 
-__all__ = ["Dataset", "InputError", "RacoError", "Runtime", "SceneInfo", "__version__"]
+__all__ = [
+    "Dataset",
+    "InputError",
+    "RacoError",
+    "Runtime",
+    "SceneInfo",
+    "__version__",
+    "learned_encode_text",
+    "learned_stage1_table",
+    "learned_stage2_table",
+]
 
 __version__: str
 
@@ -232,3 +242,18 @@ class Runtime:
         boundary_gate, terminal, selector}; ``meta``."""
     def schema(self) -> dict[str, Any]:
         """``{"features": {table: [names]}, "schema_hash": {table: hash}, "image_dim": d}``."""
+
+
+def learned_stage1_table(
+    dataset: Dataset, split: str, appearance_dim: int = 32
+) -> dict[str, Any]: ...
+def learned_stage2_table(
+    dataset: Dataset,
+    split: str,
+    states: npt.NDArray[np.float64],
+    appearance_dim: int = 32,
+    max_visible: int = 40,
+    obs_noise: float = 0.25,
+    seed: int = 0,
+) -> dict[str, Any]: ...
+def learned_encode_text(instruction: str) -> list[float]: ...

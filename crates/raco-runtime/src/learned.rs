@@ -1,0 +1,677 @@
+//! The learned two-stage backbone (`--backbone learned:DIR`): a goal predictor over the map and
+//! a local pointer policy, both trained by `python -m raco_training train-backbone` on Train Seen
+//! and run here through ONNX Runtime. Its errors are whatever its training left; nobody wrote
+//! them (contrast [`crate::world::SimulatedBackbone`]).
+//!
+//! # What it reads
+//! Only what an agent is told and what its camera sees: the instruction, the start pose, the
+//! target-agnostic map ([`SceneView`]: names, types, positions, sizes, footprints, the aerial
+//! image feature of each object) and, in Stage 2, the objects the camera sees at its pose
+//! through the shared perception model ([`lguvi_core::perception`]: frustum and occlusion by
+//! the extruded footprints), each seen through its image feature plus seeded Gaussian noise.
+//! The types here hold no target id, position or label; the features are built by the functions
+//! below, which `raco_py` also calls to build the training tables, so training and running
+//! cannot disagree on a feature.
+//!
+//! # Models (a folder: `backbone.json`, `stage1.onnx`, `stage2.onnx`)
+//! Both are token policies ([`ModelKind::TokenPolicy`]): a score per token and a 2-D offset per
+//! token, in units of [`OFFSET_SCALE_M`].
+//! - **Stage 1** (CityNav's map-based goal predictor, with the map as objects rather than a
+//!   raster): one token per map object, [`S1_OBJ`] object features then the instruction's
+//!   [`TEXT_DIM`] text features. g0 = the centre of the best-scoring object plus its offset (map
+//!   frame); the softmax of the scores is the backbone's `object_scores` (the
+//!   [`TOP_SCORES`] best).
+//! - **Stage 2** (HETT-like local policy from the handoff): tokens STOP, MOVE (a free move from
+//!   the UAV) and one per visible object (at most `max_visible`, nearest the nadir first), each
+//!   [`S2_TOK`] features then the text features. The best token decides: STOP stops; MOVE flies
+//!   one coarse step to the UAV's position plus its offset (body frame); an object flies to its
+//!   centre plus its offset (body frame), and stops once within the executor's 5 m of that
+//!   point. Each call is one coarse step through the executor (forward 5 m / turn ±30°
+//!   primitives), as every backbone's Stage 2.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use lguvi_core::model::{ObjectType, Scene, SceneObject};
+use lguvi_core::perception::{CameraPose, PerceptionScene};
+use lguvi_core::rng::{Rng, fnv1a64};
+use lguvi_core::source::{InputKind, read_input, sha256_input};
+use serde::{Deserialize, Serialize};
+
+use crate::backbone::{
+    Backbone, BackboneError, BackboneIdentity, CoarseOutput, Stage2Action, Stage2Context,
+};
+use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
+use crate::onnx::{ModelKind, ModelPool, PoolModel};
+use crate::view::{MapObject, RuntimeEpisode, SceneView};
+
+/// The folder format `backbone.json` declares.
+pub const FORMAT: &str = "raco-learned-backbone/1";
+/// Hashed bag of words and bigrams of the instruction.
+pub const TEXT_DIM: usize = 256;
+/// Offsets are predicted in units of this many metres.
+pub const OFFSET_SCALE_M: f64 = 50.0;
+/// Positions relative to the start pose are divided by this (Stage 1).
+pub const MAP_SCALE_M: f64 = 500.0;
+/// How many of Stage 1's best objects are reported as `object_scores`.
+pub const TOP_SCORES: usize = 16;
+/// Stage 1 object features before the text: type (4), appearance (`appearance_dim`), has
+/// appearance, x, y in the start pose's frame / 500 m, distance / 500 m, log(1 + area) / 10,
+/// height / 50 m, name–instruction word overlap.
+pub const S1_FIXED: usize = 4 + 1 + 3 + 2 + 1;
+/// Stage 2 token features before the text: kind (stop, move, object), type (4), observed
+/// appearance (`appearance_dim`), has appearance, x, y in the body frame / 50 m, distance / 50 m,
+/// log(1 + area) / 10, height / 50 m, unoccluded fraction, the coarse goal in the body frame /
+/// 100 m (2), Stage-2 step / 20, actions left / 20, name–instruction overlap.
+pub const S2_FIXED: usize = 3 + 4 + 1 + 2 + 1 + 1 + 1 + 1 + 2 + 1 + 1 + 1;
+
+/// Stage 1's object feature count for a given appearance dimension.
+pub const fn s1_obj(appearance_dim: usize) -> usize {
+    S1_FIXED + appearance_dim
+}
+
+/// Stage 1's token width.
+pub const fn s1_token(appearance_dim: usize) -> usize {
+    s1_obj(appearance_dim) + TEXT_DIM
+}
+
+/// Stage 2's token width.
+pub const fn s2_token(appearance_dim: usize) -> usize {
+    S2_FIXED + appearance_dim + TEXT_DIM
+}
+
+/// `S1_OBJ` for the embedded dataset's 32-dimensional appearance.
+pub const S1_OBJ: usize = s1_obj(32);
+/// `S2_TOK` for the embedded dataset's 32-dimensional appearance (without text).
+pub const S2_TOK: usize = S2_FIXED + 32;
+
+/// Lower-case alphanumeric words.
+pub fn words(text: &str) -> Vec<String> {
+    text.split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .map(str::to_lowercase)
+        .collect()
+}
+
+fn bucket(s: &str) -> usize {
+    (fnv1a64(s.as_bytes()) % TEXT_DIM as u64) as usize
+}
+
+/// The instruction's text features: counts of its words and word bigrams hashed (FNV-1a) into
+/// [`TEXT_DIM`] buckets, L2-normalised (all zero for an empty instruction).
+pub fn encode_text(instruction: &str) -> Vec<f32> {
+    let w = words(instruction);
+    let mut v = vec![0f64; TEXT_DIM];
+    for x in &w {
+        v[bucket(x)] += 1.0;
+    }
+    for p in w.windows(2) {
+        v[bucket(&format!("{} {}", p[0], p[1]))] += 1.0;
+    }
+    let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    v.iter()
+        .map(|x| if n > 0.0 { (x / n) as f32 } else { 0.0 })
+        .collect()
+}
+
+/// The share of an object's name words that occur in the instruction (0 for no name).
+fn name_overlap(name: &str, instruction_words: &[String]) -> f32 {
+    let n = words(name);
+    if n.is_empty() {
+        return 0.0;
+    }
+    let hit = n.iter().filter(|w| instruction_words.contains(w)).count();
+    hit as f32 / n.len() as f32
+}
+
+fn type_onehot(t: ObjectType) -> [f32; 4] {
+    let mut v = [0.0; 4];
+    let i = ObjectType::ALL.iter().position(|x| *x == t).unwrap_or(0);
+    v[i] = 1.0;
+    v
+}
+
+/// `v` in the frame of a UAV with yaw `yaw` (x forward, y left).
+fn to_body(v: [f64; 2], yaw: f64) -> [f64; 2] {
+    let (s, c) = yaw.sin_cos();
+    [c * v[0] + s * v[1], -s * v[0] + c * v[1]]
+}
+
+/// A body-frame vector in the map frame.
+pub fn from_body(v: [f64; 2], yaw: f64) -> [f64; 2] {
+    let (s, c) = yaw.sin_cos();
+    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+}
+
+fn centre(o: &MapObject) -> [f64; 2] {
+    [o.position[0], o.position[1]]
+}
+
+fn push_appearance(
+    out: &mut Vec<f32>,
+    o: &MapObject,
+    dim: usize,
+    noise: Option<(&mut Rng, f64)>,
+) -> Result<(), String> {
+    match &o.appearance {
+        Some(a) if a.len() == dim => {
+            match noise {
+                Some((rng, sigma)) => {
+                    out.extend(
+                        a.iter()
+                            .map(|&x| (f64::from(x) + sigma * rng.normal()) as f32),
+                    );
+                }
+                None => out.extend_from_slice(a),
+            }
+            out.push(1.0);
+        }
+        Some(a) => {
+            return Err(format!(
+                "object {} has a {}-dimensional image feature, the backbone reads {dim}",
+                o.id,
+                a.len()
+            ));
+        }
+        None => {
+            out.extend(std::iter::repeat_n(0.0, dim));
+            out.push(0.0);
+        }
+    }
+    Ok(())
+}
+
+/// Stage 1's object features, one row of [`s1_obj`] per map object in `scene.objects` order
+/// (the text is appended by the caller: [`stage1_tokens`]).
+pub fn stage1_objects(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    appearance_dim: usize,
+) -> Result<Vec<f32>, String> {
+    let iw = words(&ep.instruction);
+    let s = [ep.start_pose.xyz[0], ep.start_pose.xyz[1]];
+    let yaw = ep.start_pose.yaw_rad;
+    let mut out = Vec::with_capacity(scene.objects.len() * s1_obj(appearance_dim));
+    for o in &scene.objects {
+        out.extend_from_slice(&type_onehot(o.object_type));
+        push_appearance(&mut out, o, appearance_dim, None)?;
+        let c = centre(o);
+        let rel = to_body([c[0] - s[0], c[1] - s[1]], yaw);
+        out.push((rel[0] / MAP_SCALE_M) as f32);
+        out.push((rel[1] / MAP_SCALE_M) as f32);
+        out.push((xy_dist(c, s) / MAP_SCALE_M) as f32);
+        out.push((o.area_m2.max(0.0).ln_1p() / 10.0) as f32);
+        out.push((o.dimension[2] / 50.0) as f32);
+        out.push(name_overlap(&o.name, &iw));
+    }
+    Ok(out)
+}
+
+/// Stage 1's tokens `[k, s1_token]` (row-major) with k = the number of map objects.
+pub fn stage1_tokens(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    appearance_dim: usize,
+) -> Result<Vec<f32>, String> {
+    let objects = stage1_objects(ep, scene, appearance_dim)?;
+    let text = encode_text(&ep.instruction);
+    let w = s1_obj(appearance_dim);
+    let mut out = Vec::with_capacity(scene.objects.len() * (w + TEXT_DIM));
+    for row in objects.chunks_exact(w) {
+        out.extend_from_slice(row);
+        out.extend_from_slice(&text);
+    }
+    Ok(out)
+}
+
+/// Where Stage 2 stands when it chooses its next action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stage2State {
+    pub pos: [f64; 3],
+    pub yaw_rad: f64,
+    pub coarse_goal: [f64; 2],
+    pub step: usize,
+    pub actions_left: usize,
+}
+
+/// Stage 2's tokens at one state: the token rows (without text), and each token's reference
+/// point (the UAV for STOP and MOVE, the object's centre) and object id (`None` for STOP/MOVE).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stage2Tokens {
+    pub rows: Vec<f32>,
+    pub width: usize,
+    pub refs: Vec<[f64; 2]>,
+    pub ids: Vec<Option<i64>>,
+}
+
+/// The target-agnostic perception scene of a runtime map: the objects' footprints (the repaired
+/// ring of region types; a car's box) extruded from the map's ground to their tops.
+pub fn perception_scene(scene: &SceneView) -> PerceptionScene {
+    let objects = scene
+        .objects
+        .iter()
+        .map(|o| SceneObject {
+            id: o.id,
+            name: String::new(),
+            object_type: o.object_type,
+            position: o.position,
+            dimension: o.dimension,
+            descriptions: Vec::new(),
+            contour: o
+                .ring
+                .as_ref()
+                .map(|r| r.points.clone())
+                .unwrap_or_default(),
+        })
+        .collect();
+    let ground = scene.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
+    PerceptionScene::with_ground(&Scene::new(scene.map_name.clone(), objects), ground)
+}
+
+/// Stage 2's tokens at `state` (see the module docs). The observation noise of each object is
+/// drawn from `seed`, the episode key, the step and the object id, so the same state is seen
+/// the same way on every run and at any thread count.
+#[allow(clippy::too_many_arguments)]
+pub fn stage2_tokens(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    percept: &PerceptionScene,
+    state: &Stage2State,
+    appearance_dim: usize,
+    max_visible: usize,
+    obs_noise: f64,
+    seed: u64,
+) -> Result<Stage2Tokens, String> {
+    let iw = words(&ep.instruction);
+    let pos = [state.pos[0], state.pos[1]];
+    let yaw = state.yaw_rad;
+    let width = S2_FIXED + appearance_dim;
+    let by_id: BTreeMap<i64, &MapObject> = scene.objects.iter().map(|o| (o.id, o)).collect();
+    let mut seen: Vec<(f64, i64, f64)> = percept
+        .view(CameraPose::new(state.pos, yaw))
+        .into_iter()
+        .filter(|s| s.visible())
+        .filter_map(|s| {
+            by_id
+                .get(&s.object_id)
+                .map(|o| (xy_dist(centre(o), pos), s.object_id, s.unoccluded_fraction))
+        })
+        .collect();
+    seen.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    seen.truncate(max_visible);
+    let g = to_body(
+        [state.coarse_goal[0] - pos[0], state.coarse_goal[1] - pos[1]],
+        yaw,
+    );
+    let tail = [
+        (g[0] / 100.0) as f32,
+        (g[1] / 100.0) as f32,
+        state.step as f32 / 20.0,
+        state.actions_left as f32 / 20.0,
+    ];
+    let n = 2 + seen.len();
+    let mut rows = Vec::with_capacity(n * width);
+    let mut refs = Vec::with_capacity(n);
+    let mut ids = Vec::with_capacity(n);
+    for kind in 0..2 {
+        let mut k = [0f32; 3];
+        k[kind] = 1.0;
+        rows.extend_from_slice(&k);
+        rows.extend(std::iter::repeat_n(0.0, 4 + appearance_dim + 1 + 6));
+        rows.extend_from_slice(&tail);
+        rows.push(0.0);
+        refs.push(pos);
+        ids.push(None);
+    }
+    let sigma = obs_noise / (appearance_dim.max(1) as f64).sqrt();
+    for (d, id, unoccluded) in seen {
+        let o = by_id[&id];
+        rows.extend_from_slice(&[0.0, 0.0, 1.0]);
+        rows.extend_from_slice(&type_onehot(o.object_type));
+        let mut rng = Rng::derive(
+            seed,
+            &format!("learned-obs/{}/{}/{}", ep.key(), state.step, id),
+        );
+        push_appearance(&mut rows, o, appearance_dim, Some((&mut rng, sigma)))?;
+        let c = centre(o);
+        let rel = to_body([c[0] - pos[0], c[1] - pos[1]], yaw);
+        rows.push((rel[0] / OFFSET_SCALE_M) as f32);
+        rows.push((rel[1] / OFFSET_SCALE_M) as f32);
+        rows.push((d / OFFSET_SCALE_M) as f32);
+        rows.push((o.area_m2.max(0.0).ln_1p() / 10.0) as f32);
+        rows.push((o.dimension[2] / 50.0) as f32);
+        rows.push(unoccluded as f32);
+        rows.extend_from_slice(&tail);
+        rows.push(name_overlap(&o.name, &iw));
+        refs.push(c);
+        ids.push(Some(id));
+    }
+    debug_assert_eq!(rows.len(), n * width);
+    Ok(Stage2Tokens {
+        rows,
+        width,
+        refs,
+        ids,
+    })
+}
+
+/// Appends the text features to each row of width `w`.
+pub fn with_text(rows: &[f32], w: usize, text: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows.len() / w.max(1) * (w + text.len()));
+    for r in rows.chunks_exact(w) {
+        out.extend_from_slice(r);
+        out.extend_from_slice(text);
+    }
+    out
+}
+
+/// One model file of the folder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelFile {
+    pub file: String,
+    pub sha256: String,
+}
+
+/// `backbone.json`: what the runtime needs to run the folder's models; anything else the
+/// trainer writes (its report) is kept under `training` and hashed with the rest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnedConfig {
+    pub format: String,
+    pub name: String,
+    pub appearance_dim: usize,
+    pub text_dim: usize,
+    pub max_visible: usize,
+    /// σ of the observation noise on a seen object's image feature (its norm; per component
+    /// σ/√dim).
+    pub obs_noise: f64,
+    pub stage1: ModelFile,
+    pub stage2: ModelFile,
+    #[serde(default)]
+    pub training: serde_json::Value,
+}
+
+/// The learned backbone: its folder's two models in a session pool, and a perception scene per
+/// map built on first use from the runtime map.
+pub struct LearnedBackbone {
+    config: LearnedConfig,
+    dir: PathBuf,
+    sha256: String,
+    pool: ModelPool,
+    seed: u64,
+    percept: Mutex<BTreeMap<String, Arc<PerceptionScene>>>,
+}
+
+fn load_error(dir: &Path, message: impl std::fmt::Display) -> BackboneError {
+    BackboneError {
+        backbone: format!("learned:{}", dir.display()),
+        message: message.to_string(),
+    }
+}
+
+impl LearnedBackbone {
+    /// Opens `dir` (see the module docs); `seed` seeds the observation noise. Every problem is
+    /// one error naming the file and the field.
+    pub fn open(dir: &Path, seed: u64) -> Result<LearnedBackbone, BackboneError> {
+        let cfg_path = dir.join("backbone.json");
+        let bytes = read_input(&cfg_path, InputKind::BundleManifest)
+            .map_err(|e| load_error(dir, format!("cannot read {}: {e}", cfg_path.display())))?;
+        let config: LearnedConfig = serde_json::from_slice(&bytes)
+            .map_err(|e| load_error(dir, format!("{}: {e}", cfg_path.display())))?;
+        if config.format != FORMAT {
+            return Err(load_error(
+                dir,
+                format!(
+                    "{}: field `format` is {:?}, expected {FORMAT:?}",
+                    cfg_path.display(),
+                    config.format
+                ),
+            ));
+        }
+        if config.text_dim != TEXT_DIM {
+            return Err(load_error(
+                dir,
+                format!(
+                    "{}: field `text_dim` is {}, this runtime encodes {TEXT_DIM}",
+                    cfg_path.display(),
+                    config.text_dim
+                ),
+            ));
+        }
+        for (field, m) in [("stage1", &config.stage1), ("stage2", &config.stage2)] {
+            let p = dir.join(&m.file);
+            // Hashed streaming, as a bundle's models (never read whole here).
+            let got = sha256_input(&p, InputKind::Model)
+                .map_err(|e| load_error(dir, format!("cannot read {}: {e}", p.display())))?;
+            if got != m.sha256 {
+                return Err(load_error(
+                    dir,
+                    format!(
+                        "{}: field `{field}.sha256` is {}, the file {} has {got}",
+                        cfg_path.display(),
+                        m.sha256,
+                        p.display()
+                    ),
+                ));
+            }
+        }
+        let specs = vec![
+            PoolModel {
+                name: "stage1".into(),
+                path: dir.join(&config.stage1.file),
+                kind: ModelKind::TokenPolicy,
+                n_features: s1_token(config.appearance_dim),
+            },
+            PoolModel {
+                name: "stage2".into(),
+                path: dir.join(&config.stage2.file),
+                kind: ModelKind::TokenPolicy,
+                n_features: s2_token(config.appearance_dim),
+            },
+        ];
+        let pool = ModelPool::open(specs, dir).map_err(|e| load_error(dir, e))?;
+        Ok(LearnedBackbone {
+            sha256: lguvi_core::hash::sha256_hex(&bytes),
+            config,
+            dir: dir.to_path_buf(),
+            pool,
+            seed,
+            percept: Mutex::new(BTreeMap::new()),
+        })
+    }
+
+    pub fn config(&self) -> &LearnedConfig {
+        &self.config
+    }
+
+    fn error(&self, message: impl std::fmt::Display) -> BackboneError {
+        BackboneError {
+            backbone: self.config.name.clone(),
+            message: message.to_string(),
+        }
+    }
+
+    fn percept(&self, scene: &SceneView) -> Arc<PerceptionScene> {
+        let mut m = self.percept.lock().unwrap_or_else(|p| p.into_inner());
+        m.entry(scene.map_name.clone())
+            .or_insert_with(|| Arc::new(perception_scene(scene)))
+            .clone()
+    }
+
+    fn run(
+        &self,
+        model: &str,
+        tokens: &[f32],
+        k: usize,
+        t: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>), BackboneError> {
+        let mask = vec![true; k];
+        self.pool
+            .with(|w| w.policy_tokens(model, tokens, &mask, [1, k, t]))
+            .map_err(|e| self.error(e))
+    }
+
+    /// Stage 2's tokens at the state a [`Stage2Context`] describes.
+    pub fn stage2_state(ctx: &Stage2Context<'_>) -> Stage2State {
+        Stage2State {
+            pos: ctx.flight.pos,
+            yaw_rad: ctx.flight.yaw_rad,
+            coarse_goal: [ctx.coarse_goal[0], ctx.coarse_goal[1]],
+            step: ctx.step,
+            actions_left: ctx.flight.actions_left(),
+        }
+    }
+}
+
+/// The index of the largest score (the first of equal ones); `None` when empty.
+fn argmax(v: &[f32]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (i, x) in v.iter().enumerate() {
+        if best.is_none_or(|b| *x > v[b]) {
+            best = Some(i);
+        }
+    }
+    best
+}
+
+impl Backbone for LearnedBackbone {
+    fn name(&self) -> &str {
+        &self.config.name
+    }
+
+    /// Kind `learned`, fingerprinted by `backbone.json` (which holds its models' sha256).
+    fn identity(&self) -> BackboneIdentity {
+        BackboneIdentity {
+            kind: "learned".to_string(),
+            name: self.config.name.clone(),
+            sha256: Some(self.sha256.clone()),
+        }
+    }
+
+    fn coarse_goal(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+    ) -> Result<CoarseOutput, BackboneError> {
+        let k = scene.objects.len();
+        if k == 0 {
+            let s = ep.start_pose.xyz;
+            return Ok(CoarseOutput {
+                coarse_goal: [s[0], s[1], scene.flight_z],
+                object_scores: Vec::new(),
+            });
+        }
+        let dim = self.config.appearance_dim;
+        let tokens = stage1_tokens(ep, scene, dim).map_err(|e| self.error(e))?;
+        let (scores, offsets) = self.run("stage1", &tokens, k, s1_token(dim))?;
+        let j = argmax(&scores).unwrap_or(0);
+        let c = centre(&scene.objects[j]);
+        let g = [
+            c[0] + f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
+            c[1] + f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
+        ];
+        let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let e: Vec<f64> = scores.iter().map(|s| f64::from(s - m).exp()).collect();
+        let z: f64 = e.iter().sum();
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|a, b| scores[*b].total_cmp(&scores[*a]).then(a.cmp(b)));
+        let object_scores = order
+            .into_iter()
+            .take(TOP_SCORES)
+            .map(|i| (scene.objects[i].id, (e[i] / z) as f32))
+            .collect();
+        Ok(CoarseOutput {
+            coarse_goal: [g[0], g[1], scene.flight_z],
+            object_scores,
+        })
+    }
+
+    fn stage2_action(
+        &self,
+        ep: &RuntimeEpisode,
+        scene: &SceneView,
+        ctx: &Stage2Context<'_>,
+    ) -> Result<Stage2Action, BackboneError> {
+        let dim = self.config.appearance_dim;
+        let state = Self::stage2_state(ctx);
+        let percept = self.percept(scene);
+        let toks = stage2_tokens(
+            ep,
+            scene,
+            &percept,
+            &state,
+            dim,
+            self.config.max_visible,
+            self.config.obs_noise,
+            self.seed,
+        )
+        .map_err(|e| self.error(e))?;
+        let text = encode_text(&ep.instruction);
+        let tokens = with_text(&toks.rows, toks.width, &text);
+        let k = toks.refs.len();
+        let (scores, offsets) = self.run("stage2", &tokens, k, toks.width + TEXT_DIM)?;
+        let j = argmax(&scores).unwrap_or(0);
+        if j == 0 {
+            return Ok(Stage2Action::Stop);
+        }
+        let off = from_body(
+            [
+                f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
+                f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
+            ],
+            state.yaw_rad,
+        );
+        let r = toks.refs[j];
+        let target = [r[0] + off[0], r[1] + off[1]];
+        if xy_dist(target, [state.pos[0], state.pos[1]]) <= GOAL_TOLERANCE_M {
+            Ok(Stage2Action::Stop)
+        } else {
+            Ok(Stage2Action::MoveTo(target))
+        }
+    }
+}
+
+impl std::fmt::Debug for LearnedBackbone {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LearnedBackbone")
+            .field("dir", &self.dir)
+            .field("name", &self.config.name)
+            .field("sha256", &self.sha256)
+            .finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_encoding_is_normalised_and_order_aware() {
+        let a = encode_text("the red car near the tall building");
+        let n: f32 = a.iter().map(|x| x * x).sum();
+        assert!((n - 1.0).abs() < 1e-5);
+        let b = encode_text("the tall car near the red building");
+        assert_ne!(a, b, "bigrams distinguish word order");
+        assert!(encode_text("").iter().all(|x| *x == 0.0));
+        assert_eq!(encode_text("Red, CAR!"), encode_text("red car"));
+    }
+
+    #[test]
+    fn body_frame_round_trips() {
+        for yaw in [0.0, 0.7, -2.5, 3.1] {
+            let v = [3.0, -4.0];
+            let b = to_body(v, yaw);
+            let w = from_body(b, yaw);
+            assert!((w[0] - v[0]).abs() < 1e-12 && (w[1] - v[1]).abs() < 1e-12);
+        }
+        // Facing +y, a point ahead is +x in the body frame.
+        let b = to_body([0.0, 10.0], std::f64::consts::FRAC_PI_2);
+        assert!((b[0] - 10.0).abs() < 1e-9 && b[1].abs() < 1e-9);
+    }
+
+    #[test]
+    fn argmax_takes_the_first_of_equals() {
+        assert_eq!(argmax(&[1.0, 3.0, 3.0, 2.0]), Some(1));
+        assert_eq!(argmax(&[]), None);
+    }
+}
