@@ -20,9 +20,11 @@ mod episodes;
 mod eval;
 mod logging;
 mod paths;
+mod plot;
 mod progress;
 mod provenance;
 mod record;
+mod render;
 mod reproduce;
 mod setup;
 mod table;
@@ -124,6 +126,8 @@ enum Command {
     Features(args::FeaturesArgs),
     /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
     Reproduce(reproduce::ReproduceArgs),
+    /// One episode's top-down map (the report's Fig. 3 drawing) as SVG, PNG or PDF.
+    Plot(plot::PlotArgs),
     /// Set the simulated backbone's fitted parameters from Train Seen and the published figures;
     /// write the parameter file (docs/raco.md, How the simulator was set).
     CalibrateSim(calibrate::CalibrateArgs),
@@ -157,6 +161,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::eval(&args),
         Command::Features(args) => eval::features(&args),
         Command::Reproduce(args) => reproduce::reproduce(&args),
+        Command::Plot(args) => plot::plot(&args),
         Command::CalibrateSim(args) => calibrate::calibrate(&args),
         Command::Doctor(args) => doctor::doctor(&args),
         Command::Completions { shell } => {

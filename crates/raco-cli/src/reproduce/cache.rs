@@ -41,6 +41,9 @@ pub struct Decision {
     pub terminal: bool,
     pub g0: [f64; 3],
     pub stage1_goal: [f64; 2],
+    /// Where stage 1 handed over to stage 2.
+    #[serde(default)]
+    pub handoff: [f64; 2],
     pub pre_anchor_id: Option<i64>,
     pub boundary_anchor_id: Option<i64>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -303,13 +306,15 @@ impl<'a> RunCache<'a> {
     }
 }
 
-fn decision(r: &EpisodeRun, keep_trajectory: bool) -> Decision {
+/// What the figures need of one run (the trajectory only when `keep_trajectory`).
+pub fn decision(r: &EpisodeRun, keep_trajectory: bool) -> Decision {
     Decision {
         pre: r.pre.triggered,
         boundary: r.boundary.triggered,
         terminal: r.terminal.applied,
         g0: r.g0,
         stage1_goal: r.stage1_goal,
+        handoff: r.handoff,
         pre_anchor_id: r.pre_anchor_id,
         boundary_anchor_id: r.boundary_anchor_id,
         trajectory: if keep_trajectory {

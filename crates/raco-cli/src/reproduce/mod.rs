@@ -14,11 +14,11 @@
 //! model and its renderers are `crate::table`.
 
 pub mod args;
-mod cache;
+pub(crate) mod cache;
 mod cells;
-mod figures;
+pub(crate) mod figures;
 mod report;
-mod svg;
+pub(crate) mod svg;
 mod tables;
 
 use std::collections::BTreeMap;

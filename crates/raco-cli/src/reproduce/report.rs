@@ -1,6 +1,7 @@
 //! The report assembly: sections of tables, figures and paragraphs, rendered as
 //! `report.md` and a self-contained `report.html` (inline SVG, no scripts, no external URLs, so
-//! it opens offline), `report.json` (the tables as data), `figures/*.svg` and `timing.json`.
+//! it opens offline), `report.json` (the tables as data), `figures/*.{svg,png,pdf}` (PNG and PDF
+//! rendered from the SVG by `crate::render`) and `timing.json`.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -24,9 +25,19 @@ pub struct Section {
 
 #[derive(Debug, Clone)]
 pub struct Figure {
+    /// `NAME.svg`; the PNG and PDF are `NAME.png` and `NAME.pdf` beside it.
     pub file: String,
     pub caption: String,
+    /// The episode a top-down figure shows.
+    pub episode: Option<String>,
     pub svg: String,
+}
+
+impl Figure {
+    /// The file name of the figure in format `ext` (svg, png, pdf).
+    pub fn file_as(&self, ext: &str) -> String {
+        format!("{}.{ext}", self.file.trim_end_matches(".svg"))
+    }
 }
 
 /// The report as Markdown: the title, the header lines, then each section.
@@ -44,7 +55,14 @@ pub fn markdown(title: &str, header: &[String], sections: &[Section]) -> String 
             out.push_str(&table::markdown(t));
         }
         for f in &s.figures {
-            let _ = writeln!(out, "![{}](figures/{})\n", f.caption, f.file);
+            let _ = writeln!(
+                out,
+                "![{}](figures/{})  \n[PNG](figures/{}) · [PDF](figures/{})\n",
+                f.caption,
+                f.file,
+                f.file_as("png"),
+                f.file_as("pdf")
+            );
         }
     }
     out
@@ -86,10 +104,13 @@ pub fn html(title: &str, header: &[String], sections: &[Section]) -> String {
         for f in &s.figures {
             let _ = writeln!(
                 out,
-                "<figure id=\"fig-{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>",
+                "<figure id=\"fig-{}\">\n{}\n<figcaption>{} (<a href=\"figures/{}\">SVG</a> · <a href=\"figures/{}\">PNG</a> · <a href=\"figures/{}\">PDF</a>)</figcaption>\n</figure>",
                 f.file.trim_end_matches(".svg"),
                 f.svg,
-                esc(&f.caption)
+                esc(&f.caption),
+                esc(&f.file),
+                esc(&f.file_as("png")),
+                esc(&f.file_as("pdf"))
             );
         }
         out.push_str("</section>\n");
@@ -100,8 +121,10 @@ pub fn html(title: &str, header: &[String], sections: &[Section]) -> String {
 
 pub const TITLE: &str = "RACO / LG-UVI reproduction";
 
-/// Writes every figure to `OUT/figures/` and the reports to `OUT/`; `meta` and `header` go
-/// into report.json with the tables. Returns how many figures were written.
+/// Writes every figure to `OUT/figures/` (SVG, PNG, PDF) and the reports to `OUT/`; `meta` and
+/// `header` go into report.json with the tables. Every PNG and PDF is rendered before the first
+/// file is written, so a figure that cannot be rendered leaves nothing new behind. Returns how
+/// many figures were written.
 pub fn write(
     out: &Path,
     header: &[String],
@@ -116,12 +139,27 @@ pub fn write(
         tables.insert(t.id.clone(), t);
     }
     let mut figures = Vec::new();
+    let mut files: Vec<(String, Vec<u8>)> = Vec::new();
     for f in sections.iter().flat_map(|s| s.figures.iter()) {
-        let p = out.join("figures").join(&f.file);
-        write_atomic(&p, f.svg.as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
-        figures
-            .push(serde_json::json!({"file": format!("figures/{}", f.file), "caption": f.caption}));
+        for ext in ["svg", "png", "pdf"] {
+            let name = f.file_as(ext);
+            let bytes = crate::render::as_format(&f.svg, ext, &format!("figure {name}"))?;
+            files.push((name, bytes));
+        }
+        let mut j = serde_json::json!({
+            "file": format!("figures/{}", f.file),
+            "png": format!("figures/{}", f.file_as("png")),
+            "pdf": format!("figures/{}", f.file_as("pdf")),
+            "caption": f.caption,
+        });
+        if let (Some(e), Some(o)) = (&f.episode, j.as_object_mut()) {
+            o.insert("episode_id".into(), serde_json::json!(e));
+        }
+        figures.push(j);
+    }
+    for (name, bytes) in &files {
+        let p = out.join("figures").join(name);
+        write_atomic(&p, bytes).with_context(|| format!("cannot write {}", p.display()))?;
     }
     let json = serde_json::json!({
         "meta": meta,
