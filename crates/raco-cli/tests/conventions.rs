@@ -16,7 +16,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const SUBCOMMANDS: [&str; 10] = [
+const SUBCOMMANDS: [&str; 11] = [
     "synth",
     "build",
     "stats",
@@ -25,6 +25,7 @@ const SUBCOMMANDS: [&str; 10] = [
     "eval",
     "features",
     "reproduce",
+    "plot",
     "doctor",
     "completions",
 ];

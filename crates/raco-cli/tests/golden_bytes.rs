@@ -1,5 +1,7 @@
 //! The bytes of the main results on the embedded default, pinned: `eval --split test_unseen`
-//! (`--json`, `--runs`, `--record`) and `reproduce` (report.json/md/html and every figure).
+//! (`--json`, `--runs`, `--record`) and `reproduce` (report.json/md/html and every figure SVG;
+//! the PNG and PDF beside each are rendered with the machine's fonts, so they are checked for
+//! validity in tests/reproduce.rs, not pinned here).
 //!
 //! A refactor must leave every result byte-identical (issue 13); this test holds the hashes
 //! taken before it, in `tests/fixtures/golden_bytes.txt`. Provenance is the one part that may
@@ -118,6 +120,7 @@ fn current() -> BTreeMap<String, String> {
     let mut figs: Vec<_> = std::fs::read_dir(r.join("figures"))
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "svg"))
         .collect();
     figs.sort();
     assert!(!figs.is_empty(), "reproduce wrote figures");
