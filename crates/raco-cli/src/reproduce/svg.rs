@@ -205,7 +205,7 @@ pub type PanelObject = (Vec<[f64; 2]>, bool, bool, bool);
 
 /// Everything one top-down panel draws, in world metres (x east, y north).
 pub struct Panel<'a> {
-    /// The header lines: the title (bold), then the smaller lines under it.
+    /// The header lines: the title (9 pt), then the 8 pt lines under it.
     pub title: String,
     pub lines: Vec<String>,
     pub objects: Vec<PanelObject>,
@@ -397,11 +397,14 @@ fn stroke_attrs((color, width, dash): (&str, f64, &str)) -> String {
     format!("fill=\"none\" stroke=\"{color}\" stroke-width=\"{width}\"{dash}")
 }
 
-/// Footprint styles: (fill, stroke, stroke width).
-const TARGET_AREA: (&str, &str, f64) = ("#2ca02c", "#145214", 0.4);
-const DISTRACTOR_AREA: (&str, &str, f64) = ("#f4a3a3", "#c0392b", 0.4);
-const ANCHOR_AREA: (&str, &str, f64) = ("#aec7e8", "#1f77b4", 1.4);
-const OTHER_AREA: (&str, &str, f64) = ("#e0e0e0", "#999999", 0.4);
+/// Footprint styles: (fill, stroke, stroke width). The fills are opaque (#2ca02c, #f4a3a3,
+/// #aec7e8, #e0e0e0 at 80% over the map's #fafafa): the figures use no opacity and one font face
+/// (no bold), since svg2pdf 0.13 writes a page's graphics states and fonts in hash order, which
+/// made the PDF bytes differ from run to run.
+const TARGET_AREA: (&str, &str, f64) = ("#55b255", "#145214", 0.4);
+const DISTRACTOR_AREA: (&str, &str, f64) = ("#f5b4b4", "#c0392b", 0.4);
+const ANCHOR_AREA: (&str, &str, f64) = ("#bdd1ec", "#1f77b4", 1.4);
+const OTHER_AREA: (&str, &str, f64) = ("#e5e5e5", "#999999", 0.4);
 
 /// The height of the panel's header band for `lines` lines under the title.
 fn header_h(lines: usize) -> f64 {
@@ -439,7 +442,7 @@ pub fn panel_svg(p: &Panel<'_>) -> String {
     let mut s = open(h, &p.title);
     let _ = writeln!(
         s,
-        "<text class=\"title\" x=\"4\" y=\"10\" font-size=\"9\" font-weight=\"bold\">{}</text>",
+        "<text class=\"title\" x=\"4\" y=\"10\" font-size=\"9\">{}</text>",
         esc(&p.title)
     );
     for (i, l) in p.lines.iter().enumerate() {
@@ -488,7 +491,7 @@ fn objects(s: &mut String, f: &Frame, objects: &[PanelObject]) {
         };
         let _ = writeln!(
             s,
-            "<polygon points=\"{}\" fill=\"{fill}\" stroke=\"{stroke}\" stroke-width=\"{sw}\" fill-opacity=\"0.8\"/>",
+            "<polygon points=\"{}\" fill=\"{fill}\" stroke=\"{stroke}\" stroke-width=\"{sw}\"/>",
             f.points(ring)
         );
     }
@@ -567,7 +570,7 @@ fn scale_bar(s: &mut String, f: &Frame) {
     let (x, y) = (f.x0 + 6.0, f.y0 + f.size - 6.0);
     let _ = writeln!(
         s,
-        "<g class=\"scale-bar\" data-metres=\"{m}\"><rect x=\"{:.2}\" y=\"{:.2}\" width=\"{:.2}\" height=\"16\" fill=\"#fff\" fill-opacity=\"0.85\"/><path d=\"M{x:.2},{:.2}L{x:.2},{y:.2}L{:.2},{y:.2}L{:.2},{:.2}\" fill=\"none\" stroke=\"#000\" stroke-width=\"1.2\"/><text x=\"{:.2}\" y=\"{:.2}\" text-anchor=\"middle\">{m} m</text></g>",
+        "<g class=\"scale-bar\" data-metres=\"{m}\"><rect x=\"{:.2}\" y=\"{:.2}\" width=\"{:.2}\" height=\"16\" fill=\"#fff\"/><path d=\"M{x:.2},{:.2}L{x:.2},{y:.2}L{:.2},{y:.2}L{:.2},{:.2}\" fill=\"none\" stroke=\"#000\" stroke-width=\"1.2\"/><text x=\"{:.2}\" y=\"{:.2}\" text-anchor=\"middle\">{m} m</text></g>",
         x - 3.0,
         y - 13.0,
         len + 6.0,
@@ -585,7 +588,7 @@ fn north_arrow(s: &mut String, f: &Frame) {
     let (x, y) = (f.x0 + f.size - 10.0, f.y0 + 6.0);
     let _ = writeln!(
         s,
-        "<g class=\"north-arrow\"><rect x=\"{:.2}\" y=\"{:.2}\" width=\"14\" height=\"24\" fill=\"#fff\" fill-opacity=\"0.85\"/><path d=\"M{x:.2},{y:.2}L{:.2},{:.2}L{x:.2},{:.2}L{:.2},{:.2}Z\" fill=\"#000\"/><text x=\"{x:.2}\" y=\"{:.2}\" text-anchor=\"middle\">N</text></g>",
+        "<g class=\"north-arrow\"><rect x=\"{:.2}\" y=\"{:.2}\" width=\"14\" height=\"24\" fill=\"#fff\"/><path d=\"M{x:.2},{y:.2}L{:.2},{:.2}L{x:.2},{:.2}L{:.2},{:.2}Z\" fill=\"#000\"/><text x=\"{x:.2}\" y=\"{:.2}\" text-anchor=\"middle\">N</text></g>",
         x - 7.0,
         y - 2.0,
         x + 4.0,
