@@ -112,7 +112,7 @@ impl CameraPose {
     /// counter-clockwise; `None` when the camera is not above that plane.
     pub fn footprint_corners(&self, ground_z: f64) -> Option<[[f64; 2]; 4]> {
         let h = self.position()[2] - ground_z;
-        if !(h > 0.0) {
+        if h.is_nan() || h <= 0.0 {
             return None;
         }
         let c = |x: f64, y: f64| {
@@ -477,7 +477,7 @@ impl PerceptionScene {
     fn footprint_meets(&self, pose: CameraPose, ring: &Ring) -> bool {
         let cam = pose.position();
         let h = cam[2] - self.ground_z;
-        if !(h > 0.0) {
+        if h.is_nan() || h <= 0.0 {
             return false;
         }
         if ring.contains([cam[0], cam[1]]) {
