@@ -102,7 +102,8 @@ fn a_bundle_for_another_backbone_is_refused_with_both_named() {
     );
     assert_eq!(r.status.code(), Some(1));
     let err = String::from_utf8_lossy(&r.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    // The embedded dataset's note goes first; the refusal is one error line.
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
     assert_eq!(lines.len(), 1, "{err}");
     assert!(
         lines[0].contains("simulated-hett") && lines[0].contains("learned-hett"),
