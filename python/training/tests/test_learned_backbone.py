@@ -105,3 +105,42 @@ def test_text_encoding_matches_the_runtime():
     assert v.shape == (lb.TEXT_DIM,)
     assert math.isclose(float((v * v).sum()), 1.0, rel_tol=1e-5)
     assert np.array_equal(v, np.asarray(raco_py.learned_encode_text("fly to the RED car near the tall building")))
+
+
+def test_fit_a_bundle_for_the_learned_backbone_and_eval_it(trained, tmp_path):
+    """`python -m raco_training fit --backbone learned:DIR` binds the bundle to that backbone;
+    raco-cli finds it as DIR/raco and flies both; the committed simulated bundle is refused."""
+    import os
+    import subprocess
+
+    from raco_training.tables import REPO_ROOT
+
+    a, _ = trained
+    lb_dir = tmp_path / "lb"
+    lb_dir.mkdir()
+    for f in ("backbone.json", "stage1.onnx", "stage2.onnx"):
+        (lb_dir / f).write_bytes((a / f).read_bytes())
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    fit = subprocess.run(
+        [sys.executable, "-m", "raco_training", "fit", "--backbone", f"learned:{lb_dir}", "--embedded-scale", str(SCALE),
+         "--quick", "--out", str(lb_dir / "raco")],
+        env=env, capture_output=True, text=True,
+    )
+    assert fit.returncode == 0, fit.stderr[-4000:]
+    manifest = json.loads((lb_dir / "raco" / "manifest.json").read_text())
+    cfg_sha = __import__("hashlib").sha256((lb_dir / "backbone.json").read_bytes()).hexdigest()
+    assert manifest["backbone"] == {"kind": "learned", "name": "learned-hett", "sha256": cfg_sha}
+    cli = os.environ.get("RACO_CLI") or str(REPO_ROOT / "target" / "release" / "raco-cli")
+    ev = subprocess.run(
+        [cli, "eval", "--backbone", f"learned:{lb_dir}", "--embedded-scale", str(SCALE), "--split", "val_unseen",
+         "--bootstrap", "50"],
+        capture_output=True, text=True,
+    )
+    assert ev.returncode == 0, ev.stderr[-4000:]
+    assert "RACO (full)" in ev.stdout and str(lb_dir / "raco") in ev.stdout + ev.stderr
+    bad = subprocess.run(
+        [cli, "eval", "--backbone", f"learned:{lb_dir}", "--embedded-scale", str(SCALE), "--split", "val_unseen",
+         "--bundle", str(REPO_ROOT / "models" / "embedded")],
+        capture_output=True, text=True,
+    )
+    assert bad.returncode == 1 and "was trained for backbone simulated-hett" in bad.stderr
