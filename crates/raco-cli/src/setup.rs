@@ -78,11 +78,11 @@ pub fn needs_bundle_error(variant: Variant, no_bundle: bool) -> anyhow::Error {
         "--no-bundle was given".to_string()
     } else {
         format!(
-            "none was found (no --bundle, {BUNDLE_ENV} unset, no models/embedded in the repository this binary was built from)"
+            "none was found (no --bundle, {BUNDLE_ENV} unset, and no DIR/raco/manifest.json for --backbone learned:DIR or, for the others, no models/embedded in the repository this binary was built from)"
         )
     };
     anyhow::anyhow!(
-        "variant {} needs a model bundle and {why}: pass --bundle DIR or set {BUNDLE_ENV}=DIR (train one with `python -m raco_training fit`); without a bundle only base, nearest-type and nearest-type+geometry-terminal run",
+        "variant {} needs a model bundle and {why}: pass --bundle DIR or set {BUNDLE_ENV}=DIR (train one with `python -m raco_training fit --backbone B --out DIR`); without a bundle only base, nearest-type and nearest-type+geometry-terminal run",
         variant.as_str()
     )
 }

@@ -116,35 +116,62 @@ pub fn learned_stage2_table<'py>(
         .collect();
     let maps = views(dataset);
     let per = py.detach(|| {
+        // The perception scenes of the split's maps only.
+        let used: std::collections::BTreeSet<&str> =
+            eps.iter().map(|e| e.id.map_name.as_str()).collect();
         let percepts: std::collections::BTreeMap<&str, _> = maps
             .par_iter()
+            .filter(|(k, _)| used.contains(k.as_str()))
             .map(|(k, v)| (k.as_str(), learned::perception_scene(v)))
             .collect();
         states
             .par_iter()
             .enumerate()
             .map(|(row, s)| {
-                let i = s[0] as usize;
+                let whole = |j: usize, what: &str| -> Result<usize> {
+                    let v = s[j];
+                    if v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v < 1e15 {
+                        Ok(v as usize)
+                    } else {
+                        Err(Error::input(format!(
+                            "states row {row}, column {j} ({what}): {v} is not a non-negative integer"
+                        )))
+                    }
+                };
+                if let Some(j) = (1..6).find(|&j| !s[j].is_finite()) {
+                    return Err(Error::input(format!(
+                        "states row {row}, column {j}: {} is not finite",
+                        s[j]
+                    )));
+                }
+                let i = whole(0, "episode index")?;
                 let e = eps.get(i).ok_or_else(|| {
                     Error::input(format!(
-                        "states row {row}: episode index {} is not in {split} ({} episodes)",
-                        s[0],
+                        "states row {row}: episode index {i} is not in {split} ({} episodes)",
                         eps.len()
                     ))
                 })?;
                 let ep = RuntimeEpisode::from_episode(e);
-                let scene = &maps[&ep.map_name];
+                let (Some(scene), Some(percept)) = (
+                    maps.get(&ep.map_name),
+                    percepts.get(ep.map_name.as_str()),
+                ) else {
+                    return Err(Error::input(format!(
+                        "states row {row}: episode {}: map {} has no scene",
+                        e.id, ep.map_name
+                    )));
+                };
                 let state = Stage2State {
                     pos: [s[1], s[2], scene.flight_z],
                     yaw_rad: s[3],
                     coarse_goal: [s[4], s[5]],
-                    step: s[6] as usize,
-                    actions_left: s[7] as usize,
+                    step: whole(6, "step")?,
+                    actions_left: whole(7, "actions left")?,
                 };
                 let t = learned::stage2_tokens(
                     &ep,
                     scene,
-                    &percepts[ep.map_name.as_str()],
+                    percept,
                     &state,
                     appearance_dim,
                     max_visible,

@@ -416,8 +416,15 @@ impl LearnedBackbone {
         let cfg_path = dir.join("backbone.json");
         let bytes = read_input(&cfg_path, InputKind::BundleManifest)
             .map_err(|e| load_error(dir, format!("cannot read {}: {e}", cfg_path.display())))?;
-        let config: LearnedConfig = serde_json::from_slice(&bytes)
-            .map_err(|e| load_error(dir, format!("{}: {e}", cfg_path.display())))?;
+        let config: LearnedConfig =
+            crate::view::from_json_at(&bytes).map_err(|(field, reason)| {
+                let at = if field.is_empty() || field == "." {
+                    String::new()
+                } else {
+                    format!("field `{field}`: ")
+                };
+                load_error(dir, format!("{}: {at}{reason}", cfg_path.display()))
+            })?;
         if config.format != FORMAT {
             return Err(load_error(
                 dir,
@@ -482,6 +489,29 @@ impl LearnedBackbone {
 
     pub fn config(&self) -> &LearnedConfig {
         &self.config
+    }
+
+    /// Refuses a dataset whose image features have another dimension than the backbone was
+    /// trained on (`image_dim` 0: the dataset has none, and the backbone sees zeros, said once).
+    pub fn check_image_dim(&self, image_dim: usize) -> Result<(), BackboneError> {
+        if image_dim == 0 {
+            log::info!(
+                "note: the dataset has no image features; the learned backbone {} sees every object's as zero",
+                self.config.name
+            );
+            return Ok(());
+        }
+        if image_dim != self.config.appearance_dim {
+            return Err(load_error(
+                &self.dir,
+                format!(
+                    "{}: field `appearance_dim` is {}, and the dataset's image features have {image_dim} dimensions",
+                    self.dir.join("backbone.json").display(),
+                    self.config.appearance_dim
+                ),
+            ));
+        }
+        Ok(())
     }
 
     fn error(&self, message: impl std::fmt::Display) -> BackboneError {

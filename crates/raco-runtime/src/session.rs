@@ -307,6 +307,7 @@ impl Session {
             }
             BackboneSpec::Learned { dir, seed } => {
                 let learned = crate::learned::LearnedBackbone::open(dir, *seed)?;
+                learned.check_image_dim(image_dim)?;
                 let identity = learned.identity();
                 (
                     OwnedBackbone::Learned(Box::new(learned)),

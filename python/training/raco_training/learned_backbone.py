@@ -2,7 +2,7 @@
 
 Stage 1 is a goal predictor over the object map (CityNav's map-based goal predictor with the map
 as objects: a score per object and an offset from it); Stage 2 a local pointer policy trained by
-behaviour cloning on the Train Seen teacher (human) flights from the handoff (a score for STOP, a
+behaviour cloning toward the Train Seen human flights' stop points (the markers) from the handoff (a score for STOP, a
 free MOVE and each visible object, with an offset from the chosen token). The feature tables come
 from raco_py (`learned_stage1_table`, `learned_stage2_table`: the runtime's own functions,
 crates/raco-runtime/src/learned.rs), so training and flying read the same features. Both models
@@ -200,7 +200,7 @@ def fit_policy(what: str, fit: Groups, hold: Groups, cfg: BackboneConfig, batch:
     model = build_model(fit.rows.shape[1], mean, std, cfg.hidden)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = np.random.default_rng(seed)
-    best, best_state, history, bad = math.inf, None, [], 0
+    best, best_state, kept, history, bad = math.inf, None, 0, [], 0
     for epoch in range(cfg.max_epochs):
         model.train()
         perm = gen.permutation(len(fit))
@@ -215,16 +215,17 @@ def fit_policy(what: str, fit: Groups, hold: Groups, cfg: BackboneConfig, batch:
         history.append({k: round(v, 6) for k, v in h.items()})
         print(f"{what} epoch {epoch + 1}: hold-out loss {h['loss']:.4f}, top-1 {h['top1']:.3f}", file=sys.stderr)
         if h["loss"] < best - 1e-6:
-            best, bad = h["loss"], 0
+            best, bad, kept = h["loss"], 0, epoch + 1
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
             bad += 1
             if bad >= cfg.patience:
                 break
+    if best_state is None:
+        raise ValueError(f"{what}: the hold-out loss was never finite ({history}); nothing to keep")
     model.load_state_dict(best_state)
     model.eval()
-    chosen = int(np.argmin([h["loss"] for h in history])) + 1
-    return model, {"epochs_run": len(history), "epoch_kept": chosen, "holdout_per_epoch": history,
+    return model, {"epochs_run": len(history), "epoch_kept": kept, "holdout_per_epoch": history,
                    "fit_groups": len(fit), "holdout_groups": len(hold)}
 
 
@@ -243,7 +244,7 @@ def predict(model, g: Groups, batch: int = 512) -> tuple[np.ndarray, np.ndarray]
     return np.concatenate(out_i), np.concatenate(out_o)
 
 
-def stage1_groups(ds, episodes: list[dict]) -> Groups:
+def stage1_groups(ds, episodes: list[dict]) -> tuple[Groups, np.ndarray]:
     import raco_py
 
     t = raco_py.learned_stage1_table(ds, "train_seen")

@@ -1,6 +1,7 @@
 """The learned two-stage backbone at a small scale: training is deterministic (same bytes twice),
 the export matches torch (parity recorded and bounded), the runtime flies it through ONNX
-Runtime with the goal torch predicts, and its features carry no ground truth."""
+Runtime with the goal the exported model predicts from the Python tables, and a bundle fitted
+for it is bound to it. (That it reads no ground truth is tested in crates/raco-runtime/tests/runtime.rs.)"""
 from __future__ import annotations
 
 import json
@@ -57,8 +58,8 @@ def test_manifest_and_parity(trained):
 
 
 def test_runtime_flies_the_goal_torch_predicts(trained, ds):
-    """The coarse goal the Rust runtime computes (ONNX Runtime on the runtime's own tokens) is
-    the centre of the object the torch model scores highest plus its offset."""
+    """The coarse goal the Rust runtime computes is the centre of the object the exported model
+    (ONNX Runtime from Python, on raco_py's tables) scores highest plus its offset."""
     import onnxruntime
 
     a, _ = trained
