@@ -18,7 +18,7 @@ use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, generate};
 use lguvi_core::trajectories::{MethodTrajectory, TrajectorySet, load_trajectories, teacher};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString, PyTuple};
+use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 use raco_runtime::view::{AppearanceTable, load_appearance, runtime_key};
 use raco_runtime::world::{AttributeTable, load_world_files};
 use serde::Serialize;
@@ -157,8 +157,6 @@ fn episode_key(k: &Bound<'_, PyAny>) -> Result<EpisodeId> {
     )))
 }
 
-/// `{episode: {"trajectory": points, "predicted_object_id": id?, "stage_boundaries": [...]?}}`,
-/// or `{episode: points}`.
 /// An optional finite number of a trajectory entry (`None` when absent or None).
 fn optional_finite(entry: &Bound<'_, PyDict>, key: &str, what: &str) -> Result<Option<f64>> {
     match entry.get_item(key)? {
@@ -172,6 +170,109 @@ fn optional_finite(entry: &Bound<'_, PyDict>, key: &str, what: &str) -> Result<O
     }
 }
 
+/// The fields of a trajectory entry (`score`'s dict form and its list form alike).
+const ENTRY_FIELDS: [&str; 7] = [
+    "trajectory",
+    "predicted_object_id",
+    "stage_boundaries",
+    "action_ends",
+    "stop_yaw_rad",
+    "stop_camera_z",
+    "extra",
+];
+
+/// The other fields of a `Runtime.run()` dict (`episode_id` and the run's decisions): an entry
+/// of `score`'s list form may carry them, and scoring reads none of them.
+const RUN_FIELDS: [&str; 14] = [
+    "episode_id",
+    "key",
+    "cue",
+    "g0",
+    "stage1_goal",
+    "pre_anchor_id",
+    "boundary_anchor_id",
+    "pre",
+    "boundary",
+    "terminal",
+    "handoff",
+    "claim",
+    "actions_used",
+    "path_length_m",
+];
+
+/// One trajectory entry: `{"trajectory": points, "predicted_object_id": id?, ...}` (fields
+/// [`ENTRY_FIELDS`], and `also` besides); `what` names the entry in errors.
+fn entry_trajectory(
+    entry: &Bound<'_, PyDict>,
+    what: &str,
+    also: &[&str],
+) -> Result<MethodTrajectory> {
+    for key in entry.keys() {
+        let key: String = key.extract().unwrap_or_default();
+        if !ENTRY_FIELDS.contains(&key.as_str()) && !also.contains(&key.as_str()) {
+            let others = if also.is_empty() {
+                ""
+            } else {
+                ", or a field of a Runtime.run() dict"
+            };
+            return Err(Error::input(format!(
+                "{what}: unknown field `{key}` ({}{others})",
+                ENTRY_FIELDS.join(", ")
+            )));
+        }
+    }
+    let t = entry
+        .get_item("trajectory")?
+        .ok_or_else(|| Error::input(format!("{what}: missing field `trajectory`")))?;
+    let predicted = match entry.get_item("predicted_object_id")? {
+        Some(p) if !p.is_none() => Some(p.extract::<i64>().map_err(|_| {
+            Error::input(format!(
+                "{what}, field `predicted_object_id`: expected an integer or None"
+            ))
+        })?),
+        _ => None,
+    };
+    let indices = |field: &str| -> Result<Vec<usize>> {
+        match entry.get_item(field)? {
+            Some(s) if !s.is_none() => s.extract::<Vec<usize>>().map_err(|_| {
+                Error::input(format!(
+                    "{what}, field `{field}`: expected a list of indices"
+                ))
+            }),
+            _ => Ok(Vec::new()),
+        }
+    };
+    let stages = indices("stage_boundaries")?;
+    let ends = indices("action_ends")?;
+    let (points, yaw) = trajectory_points_yaw(&t, what)?;
+    let stop_yaw_rad = optional_finite(entry, "stop_yaw_rad", what)?.or(yaw);
+    let stop_camera_z = optional_finite(entry, "stop_camera_z", what)?;
+    check_points_and_ends(what, points, predicted, stages, ends, stop_yaw_rad, stop_camera_z)
+}
+
+fn check_points_and_ends(
+    what: &str,
+    points: Vec<[f64; 3]>,
+    predicted_object_id: Option<i64>,
+    stage_boundaries: Vec<usize>,
+    action_ends: Vec<usize>,
+    stop_yaw_rad: Option<f64>,
+    stop_camera_z: Option<f64>,
+) -> Result<MethodTrajectory> {
+    lguvi_core::trajectories::check_action_ends(&action_ends, points.len())
+        .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
+    Ok(MethodTrajectory {
+        points,
+        predicted_object_id,
+        stage_boundaries,
+        action_ends,
+        stop_yaw_rad,
+        stop_camera_z,
+    })
+}
+
+/// `{episode: {"trajectory": points, "predicted_object_id": id?, "stage_boundaries": [...]?}}`,
+/// or `{episode: points}`.
 fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
     let mut set = TrajectorySet {
         format: "python",
@@ -181,81 +282,57 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
     for (k, v) in d.iter() {
         let id = episode_key(&k)?;
         let what = format!("trajectory of episode {id}");
-        let (points, predicted, stages, ends) = if let Ok(entry) = v.cast::<PyDict>() {
-            for key in entry.keys() {
-                let key: String = key.extract().unwrap_or_default();
-                if !matches!(
-                    key.as_str(),
-                    "trajectory"
-                        | "predicted_object_id"
-                        | "stage_boundaries"
-                        | "action_ends"
-                        | "stop_yaw_rad"
-                        | "stop_camera_z"
-                        | "extra"
-                ) {
-                    return Err(Error::input(format!(
-                        "{what}: unknown field `{key}` (trajectory, predicted_object_id, stage_boundaries, action_ends, stop_yaw_rad, stop_camera_z, extra)"
-                    )));
-                }
-            }
-            let t = entry
-                .get_item("trajectory")?
-                .ok_or_else(|| Error::input(format!("{what}: missing field `trajectory`")))?;
-            let predicted = match entry.get_item("predicted_object_id")? {
-                Some(p) if !p.is_none() => Some(p.extract::<i64>().map_err(|_| {
-                    Error::input(format!(
-                        "{what}, field `predicted_object_id`: expected an integer or None"
-                    ))
-                })?),
-                _ => None,
-            };
-            let stages = match entry.get_item("stage_boundaries")? {
-                Some(s) if !s.is_none() => s.extract::<Vec<usize>>().map_err(|_| {
-                    Error::input(format!(
-                        "{what}, field `stage_boundaries`: expected a list of indices"
-                    ))
-                })?,
-                _ => Vec::new(),
-            };
-            let ends = match entry.get_item("action_ends")? {
-                Some(s) if !s.is_none() => s.extract::<Vec<usize>>().map_err(|_| {
-                    Error::input(format!(
-                        "{what}, field `action_ends`: expected a list of indices"
-                    ))
-                })?,
-                _ => Vec::new(),
-            };
-            let (points, yaw) = trajectory_points_yaw(&t, &what)?;
-            let stop_yaw = optional_finite(entry, "stop_yaw_rad", &what)?.or(yaw);
-            let camera_z = optional_finite(entry, "stop_camera_z", &what)?;
-            ((points, stop_yaw, camera_z), predicted, stages, ends)
+        let traj = if let Ok(entry) = v.cast::<PyDict>() {
+            entry_trajectory(entry, &what, &[])?
         } else {
             let (points, yaw) = trajectory_points_yaw(&v, &what)?;
-            ((points, yaw, None), None, Vec::new(), Vec::new())
+            check_points_and_ends(&what, points, None, Vec::new(), Vec::new(), yaw, None)?
         };
-        let (points, stop_yaw_rad, stop_camera_z) = points;
-        lguvi_core::trajectories::check_action_ends(&ends, points.len())
-            .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
-        if set
-            .by_episode
-            .insert(
-                id.clone(),
-                MethodTrajectory {
-                    points,
-                    predicted_object_id: predicted,
-                    stage_boundaries: stages,
-                    action_ends: ends,
-                    stop_yaw_rad,
-                    stop_camera_z,
-                },
-            )
-            .is_some()
-        {
+        if set.by_episode.insert(id.clone(), traj).is_some() {
             return Err(Error::input(format!(
                 "duplicate trajectory for episode {id}"
             )));
         }
+    }
+    Ok(set)
+}
+
+/// `[{"episode_id": id, "trajectory": points, ...}, ...]`: what `Runtime.run()` returns (its
+/// other fields are allowed and not read), or any list of such entries. Errors name the entry
+/// by its index and episode.
+fn trajectories_from_list(l: &Bound<'_, PyList>) -> Result<TrajectorySet> {
+    let mut set = TrajectorySet {
+        format: "python",
+        source: "python list".into(),
+        ..TrajectorySet::default()
+    };
+    let mut first_at: BTreeMap<EpisodeId, usize> = BTreeMap::new();
+    for (i, item) in l.iter().enumerate() {
+        let entry = item.cast::<PyDict>().map_err(|_| {
+            Error::input(format!(
+                "trajectories[{i}]: expected a dict with `episode_id` and `trajectory` (a Runtime.run() entry), got {}",
+                item.get_type()
+                    .name()
+                    .map(|n| n.to_string())
+                    .unwrap_or_default()
+            ))
+        })?;
+        let key = entry
+            .get_item("episode_id")?
+            .ok_or_else(|| Error::input(format!("trajectories[{i}]: missing field `episode_id`")))?;
+        let id = episode_key(&key).map_err(|e| match e {
+            Error::Input(m) => Error::input(format!("trajectories[{i}], field `episode_id`: {m}")),
+            other => other,
+        })?;
+        let what = format!("trajectories[{i}] (episode {id})");
+        let traj = entry_trajectory(entry, &what, &RUN_FIELDS)?;
+        if let Some(j) = first_at.get(&id) {
+            return Err(Error::input(format!(
+                "{what}: duplicate trajectory for episode {id} (also trajectories[{j}])"
+            )));
+        }
+        first_at.insert(id.clone(), i);
+        set.by_episode.insert(id, traj);
     }
     Ok(set)
 }
@@ -459,7 +536,7 @@ impl PyDataset {
     /// >>> entry = teacher["('cambridge_block_9', 260, 0)"]
     /// >>> entry["trajectory"].shape[1], entry["predicted_object_id"]  # a human names no object
     /// (3, None)
-    /// >>> entry["stop_camera_z"] > entry["trajectory"][-1, 2]  # above the marker
+    /// >>> bool(entry["stop_camera_z"] > entry["trajectory"][-1, 2])  # above the marker
     /// True
     ///
     /// ```
@@ -484,13 +561,25 @@ impl PyDataset {
         Ok(d)
     }
 
-    /// Scores a method on a split. `trajectories` is a dict keyed by episode id (tuple repr
-    /// string or tuple) whose values are `{"trajectory": (n, 3) array or list of points,
-    /// "predicted_object_id": int | None, "action_ends": [int] (optional)}` or the points
-    /// alone, or a path to a native JSONL or CityNav result JSON file. `association` is
-    /// `"claim"` (the method's predicted_object_id where given; the paper's protocol) or
-    /// `"rule"` (the post-hoc same-type rule for every episode). Returns the result file (meta,
-    /// aggregate, per_type, episodes) as a dict.
+    /// Scores a method on a split. `trajectories` is one of
+    /// - a dict keyed by episode id (tuple repr string or tuple) whose values are
+    ///   `{"trajectory": (n, 3) array or list of points, "predicted_object_id": int | None,
+    ///   "stage_boundaries", "action_ends": [int], "stop_yaw_rad", "stop_camera_z" (optional)}`
+    ///   or the points alone;
+    /// - a list of such entries that also carry `"episode_id"`: what `Runtime.run()` returns
+    ///   can be passed as it is (its other fields are allowed and not read), and scores as
+    ///   `Runtime.evaluate` scores the same runs;
+    /// - a path to a native JSONL or CityNav result JSON file.
+    ///
+    /// `association` is `"claim"` (the method's predicted_object_id where given; the paper's
+    /// protocol) or `"rule"` (the post-hoc same-type rule for every episode). Returns the
+    /// result file (meta, aggregate, per_type, episodes) as a dict. Units: `aggregate` and
+    /// `per_type` hold means over episodes, rates as fractions in [0, 1] (not percent) and
+    /// `NE` in metres; each episode record has the same metrics under lower-case keys
+    /// (`NE` → `ne_m`, `Zone-SR` → `zone`, the others lower-cased: `sr`, `osr`, `spl`, `osa`,
+    /// `isr`, `fvr`, `visible`, `visr`), booleans for the 0/1 ones
+    /// (`raco_py.frames.METRIC_KEYS`). `raco_py.to_pandas(r)` / `to_arrow(r)` give one row per
+    /// episode.
     ///
     /// ```python
     /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
@@ -498,8 +587,11 @@ impl PyDataset {
     /// >>> r = ds.score("val_seen", mine, method="straight-to-target", bootstrap=100)
     /// >>> sorted(r["aggregate"])
     /// ['FVR', 'ISR', 'NE', 'OSA', 'OSR', 'SPL', 'SR', 'VISR', 'Visible', 'Zone-SR']
-    /// >>> r["aggregate"]["SR"]["mean"], r["meta"]["method"]
+    /// >>> r["aggregate"]["SR"]["mean"], r["meta"]["method"]  # a fraction: 1.0 is 100 %
     /// (1.0, 'straight-to-target')
+    /// >>> ep = r["episodes"][0]
+    /// >>> ep["episode_id"], ep["sr"], ep["ne_m"]
+    /// ("('cambridge_block_9', 260, 0)", True, 0.0)
     ///
     /// ```
     #[pyo3(signature = (split, trajectories, method = None, profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, allow_missing = false, pool_seed = 0, max_hard_distractors = 15, association = "claim"))]
@@ -525,6 +617,8 @@ impl PyDataset {
         })?;
         let (set, default_method) = if let Ok(d) = trajectories.cast::<PyDict>() {
             (trajectories_from_dict(d)?, "python".to_string())
+        } else if let Ok(l) = trajectories.cast::<PyList>() {
+            (trajectories_from_list(l)?, "python".to_string())
         } else if let Ok(p) = trajectories.extract::<PathBuf>() {
             let name = p
                 .file_stem()
@@ -533,7 +627,7 @@ impl PyDataset {
             (py.detach(|| load_trajectories(&p))?, name)
         } else {
             return Err(Error::input(
-                "trajectories: expected a dict {episode_id: {\"trajectory\": points, ...}} or a path to a trajectory file",
+                "trajectories: expected a dict {episode_id: {\"trajectory\": points, ...}}, a list of Runtime.run() dicts [{\"episode_id\": id, \"trajectory\": points, ...}], or a path to a trajectory file",
             ));
         };
         let opts = ScoreOptions {

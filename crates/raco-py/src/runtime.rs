@@ -59,6 +59,19 @@ fn hash(names: &[String]) -> String {
 /// and `feature_tables`.
 const RUN_CHUNK: usize = 32;
 
+/// The dicts of `Runtime.run`: each run's decisions and trajectory plus `episode_id`.
+fn run_dicts<'py>(py: Python<'py>, runs: &[(EpisodeId, EpisodeRun)]) -> Result<Bound<'py, PyList>> {
+    let rows = runs
+        .iter()
+        .map(|(id, r)| {
+            let d = to_py(py, r)?;
+            d.set_item("episode_id", id.to_string())?;
+            Ok(d)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(PyList::new(py, rows)?)
+}
+
 /// The RACO runtime on a dataset with a backbone and an optional model bundle:
 /// `Runtime(dataset, bundle=None, backbone=None, sim_seed=0, perturb="none", perturb_seed=0,
 /// require_all_models=False, threads=None, allow_backbone_mismatch=False, sim_params=None)`. A
@@ -528,15 +541,7 @@ impl PyRuntime {
     #[pyo3(signature = (split, variant = "full"))]
     fn run<'py>(&self, py: Python<'py>, split: &str, variant: &str) -> Result<Bound<'py, PyList>> {
         let (_, runs) = self.runs(py, split, variant, false)?;
-        let rows = runs
-            .iter()
-            .map(|(id, r)| {
-                let d = to_py(py, r)?;
-                d.set_item("episode_id", id.to_string())?;
-                Ok(d)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(PyList::new(py, rows)?)
+        run_dicts(py, &runs)
     }
 
     /// Runs base and `variant` on `split` and scores both with LG-UVI: `scores` {base,
@@ -547,8 +552,23 @@ impl PyRuntime {
     /// `trigger_rates`, `path_change_vs_base`, `diagnosis_base` /
     /// `diagnosis_variant` (paper Fig. 1) and `meta`.
     /// With `record`, both runs are also written to that path as an MCAP recording (the file
-    /// of `raco-cli eval --record`; docs/formats.md).
-    #[pyo3(signature = (split, variant = "full", profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, record = None))]
+    /// of `raco-cli eval --record`; docs/formats.md). With `return_runs=True` the result also
+    /// has `runs` {base, variant}: the runs that were scored, as `run()` returns them (the
+    /// same dicts `run(split, "base")` and `run(split, variant)` give), so one call gives both.
+    /// Units as in `Dataset.score`: rates are fractions in [0, 1], `NE` and `*_m` are metres;
+    /// `paired_vs_base` deltas are in the metric's own unit (a fraction for rates).
+    /// `raco_py.to_pandas(ev)` / `to_arrow(ev)` give one row per episode.
+    ///
+    /// ```python
+    /// >>> rt = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03))
+    /// >>> ev = rt.evaluate("val_seen", "base", bootstrap=10, return_runs=True)
+    /// >>> sorted(ev["runs"]), len(ev["runs"]["variant"]) == len(ev["scores"]["variant"]["episodes"])
+    /// (['base', 'variant'], True)
+    /// >>> ev["runs"]["base"][0]["episode_id"] == ev["scores"]["base"]["episodes"][0]["episode_id"]
+    /// True
+    ///
+    /// ```
+    #[pyo3(signature = (split, variant = "full", profile = "hett_2d", bootstrap = 1000, bootstrap_seed = 0, record = None, return_runs = false))]
     #[allow(clippy::too_many_arguments)]
     fn evaluate<'py>(
         &self,
@@ -559,6 +579,7 @@ impl PyRuntime {
         bootstrap: usize,
         bootstrap_seed: u64,
         record: Option<PathBuf>,
+        return_runs: bool,
     ) -> Result<Bound<'py, PyAny>> {
         let profile = Profile::parse(profile).ok_or_else(|| {
             Error::input(format!(
@@ -608,7 +629,14 @@ impl PyRuntime {
                 "paired_vs_base_rule": deltas_rule,
             }))
         })?;
-        Ok(json_to_py(py, &out)?)
+        let out = json_to_py(py, &out)?;
+        if return_runs {
+            let both = PyDict::new(py);
+            both.set_item("base", run_dicts(py, &base)?)?;
+            both.set_item("variant", run_dicts(py, &runs)?)?;
+            out.set_item("runs", both)?;
+        }
+        Ok(out)
     }
 
     /// The training tables of `split`: frozen-backbone (base) runs with the runtime's feature

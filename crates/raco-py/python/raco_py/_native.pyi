@@ -118,13 +118,16 @@ class Dataset:
         max_hard_distractors: int = 15,
         association: AssociationName = "claim",
     ) -> dict[str, Any]:
-        """Scores trajectories: a dict keyed by episode id (tuple repr or tuple) or a path to
-        a native JSONL / CityNav result JSON. ``association``: ``"claim"`` uses the method's
-        predicted_object_id where it gives one, ``"rule"`` the post-hoc rule for every
-        episode. Returns the result file as a dict: ``meta``,
-        ``aggregate`` {metric: {mean, ci95}} (NE, SR, OSR, SPL, Zone-SR, OSA, ISR, FVR,
-        Visible, VISR), ``per_type``, ``episodes`` (per-episode records in split order, with
-        the booleans ``visible`` and ``visr`` beside ``zone``, ``osa``, ``isr``, ``fvr``)."""
+        """Scores trajectories: a dict keyed by episode id (tuple repr or tuple), a list of
+        entries with ``episode_id`` (``Runtime.run()`` output as it is: scores as
+        ``Runtime.evaluate`` does), or a path to a native JSONL / CityNav result JSON.
+        ``association``: ``"claim"`` uses the method's predicted_object_id where it gives one,
+        ``"rule"`` the post-hoc rule for every episode. Returns the result file as a dict:
+        ``meta``, ``aggregate`` {metric: {mean, ci95}} (NE, SR, OSR, SPL, Zone-SR, OSA, ISR,
+        FVR, Visible, VISR; rates as fractions in [0, 1], NE in metres), ``per_type``,
+        ``episodes`` (per-episode records in split order under lower-case keys: ``ne_m``,
+        the booleans ``sr``, ``osr``, ``zone`` (Zone-SR), ``osa``, ``isr``, ``fvr``,
+        ``visible``, ``visr``, and ``spl``; ``raco_py.frames.METRIC_KEYS``)."""
 
 @final
 class SceneInfo:
@@ -226,11 +229,15 @@ class Runtime:
         bootstrap: int = 1000,
         bootstrap_seed: int = 0,
         record: Optional[PathLike] = None,
+        return_runs: bool = False,
     ) -> dict[str, Any]:
-        """Base and ``variant`` scored: ``scores`` {base, variant}, ``paired_vs_base``,
-        ``trigger_rates``, ``path_change_vs_base``, ``diagnosis_base``,
-        ``diagnosis_variant``, ``meta``. With ``record``, both runs are also written there as
-        an MCAP recording for Foxglove (the file of ``raco-cli eval --record``)."""
+        """Base and ``variant`` scored: ``scores`` {base, variant, variant_rule},
+        ``paired_vs_base``, ``paired_vs_base_rule``, ``claims``, ``trigger_rates``,
+        ``path_change_vs_base``, ``diagnosis_base``, ``diagnosis_variant``, ``meta`` (rates
+        as fractions in [0, 1], NE in metres). With ``record``, both runs are also written
+        there as an MCAP recording for Foxglove (the file of ``raco-cli eval --record``).
+        With ``return_runs``, also ``runs`` {base, variant}: the scored runs as ``run()``
+        returns them."""
     def feature_tables(self, split: SplitName = "train_seen", variant: str = "base") -> dict[str, Any]:
         """Training tables from runs of ``variant`` (``raco-cli features --variant``; models of the
         bundle the variant does not act on run in shadow mode): float32 ``pre_gate``,

@@ -4,7 +4,7 @@
 >>> split: SplitName = "val_seen"
 >>> entry: TrajectoryEntry = {"trajectory": [[0.0, 0.0, 50.0]], "predicted_object_id": 7}
 >>> sorted(TrajectoryEntry.__optional_keys__)
-['action_ends', 'extra', 'predicted_object_id', 'stage_boundaries', 'trajectory']
+['action_ends', 'extra', 'predicted_object_id', 'stage_boundaries', 'stop_camera_z', 'stop_yaw_rad', 'trajectory']
 """
 
 from __future__ import annotations
@@ -62,6 +62,8 @@ Trajectories = Union[
     Mapping[str, Union[TrajectoryEntry, Points]],
     Mapping[Tuple[str, int, int], Union[TrajectoryEntry, Points]],
     Mapping[EpisodeKey, Union[TrajectoryEntry, Points]],
+    # A list of entries with "episode_id" (what Runtime.run() returns).
+    Sequence[Mapping[str, Any]],
     PathLike,
 ]
 
