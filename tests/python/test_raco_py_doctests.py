@@ -23,7 +23,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 from conftest import REPO
 
 NATIVE_CLASSES = (raco_py.Dataset, raco_py.Runtime, raco_py.SceneInfo)
-PYTHON_MODULES = ("raco_py", "raco_py.backbone", "raco_py.examples", "raco_py.types")
+PYTHON_MODULES = ("raco_py", "raco_py.backbone", "raco_py.examples", "raco_py.frames", "raco_py.types")
 FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 

@@ -10,6 +10,7 @@ from raco_py._native import (
     learned_stage1_table as learned_stage1_table,
     learned_stage2_table as learned_stage2_table,
 )
+from raco_py.frames import to_arrow as to_arrow, to_pandas as to_pandas
 
 __all__ = [
     "Backbone",
@@ -22,4 +23,6 @@ __all__ = [
     "learned_encode_text",
     "learned_stage1_table",
     "learned_stage2_table",
+    "to_arrow",
+    "to_pandas",
 ]
