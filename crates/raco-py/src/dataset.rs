@@ -247,28 +247,24 @@ fn entry_trajectory(
     let (points, yaw) = trajectory_points_yaw(&t, what)?;
     let stop_yaw_rad = optional_finite(entry, "stop_yaw_rad", what)?.or(yaw);
     let stop_camera_z = optional_finite(entry, "stop_camera_z", what)?;
-    check_points_and_ends(what, points, predicted, stages, ends, stop_yaw_rad, stop_camera_z)
+    checked(
+        what,
+        MethodTrajectory {
+            points,
+            predicted_object_id: predicted,
+            stage_boundaries: stages,
+            action_ends: ends,
+            stop_yaw_rad,
+            stop_camera_z,
+        },
+    )
 }
 
-fn check_points_and_ends(
-    what: &str,
-    points: Vec<[f64; 3]>,
-    predicted_object_id: Option<i64>,
-    stage_boundaries: Vec<usize>,
-    action_ends: Vec<usize>,
-    stop_yaw_rad: Option<f64>,
-    stop_camera_z: Option<f64>,
-) -> Result<MethodTrajectory> {
-    lguvi_core::trajectories::check_action_ends(&action_ends, points.len())
+/// `t` once its `action_ends` fit its points.
+fn checked(what: &str, t: MethodTrajectory) -> Result<MethodTrajectory> {
+    lguvi_core::trajectories::check_action_ends(&t.action_ends, t.points.len())
         .map_err(|(f, r)| Error::input(format!("{what}, field `{f}`: {r}")))?;
-    Ok(MethodTrajectory {
-        points,
-        predicted_object_id,
-        stage_boundaries,
-        action_ends,
-        stop_yaw_rad,
-        stop_camera_z,
-    })
+    Ok(t)
 }
 
 /// `{episode: {"trajectory": points, "predicted_object_id": id?, "stage_boundaries": [...]?}}`,
@@ -286,7 +282,17 @@ fn trajectories_from_dict(d: &Bound<'_, PyDict>) -> Result<TrajectorySet> {
             entry_trajectory(entry, &what, &[])?
         } else {
             let (points, yaw) = trajectory_points_yaw(&v, &what)?;
-            check_points_and_ends(&what, points, None, Vec::new(), Vec::new(), yaw, None)?
+            checked(
+                &what,
+                MethodTrajectory {
+                    points,
+                    predicted_object_id: None,
+                    stage_boundaries: Vec::new(),
+                    action_ends: Vec::new(),
+                    stop_yaw_rad: yaw,
+                    stop_camera_z: None,
+                },
+            )?
         };
         if set.by_episode.insert(id.clone(), traj).is_some() {
             return Err(Error::input(format!(
@@ -317,9 +323,9 @@ fn trajectories_from_list(l: &Bound<'_, PyList>) -> Result<TrajectorySet> {
                     .unwrap_or_default()
             ))
         })?;
-        let key = entry
-            .get_item("episode_id")?
-            .ok_or_else(|| Error::input(format!("trajectories[{i}]: missing field `episode_id`")))?;
+        let key = entry.get_item("episode_id")?.ok_or_else(|| {
+            Error::input(format!("trajectories[{i}]: missing field `episode_id`"))
+        })?;
         let id = episode_key(&key).map_err(|e| match e {
             Error::Input(m) => Error::input(format!("trajectories[{i}], field `episode_id`: {m}")),
             other => other,

@@ -14,9 +14,12 @@ use crate::dataset::PyDataset;
 use crate::error::{Error, Result};
 
 fn f32_array<'py>(py: Python<'py>, v: Vec<f32>, cols: usize) -> PyResult<Bound<'py, PyAny>> {
-    let n = if cols == 0 { 0 } else { v.len() / cols };
+    let n = v.len().checked_div(cols).unwrap_or(0);
     Ok(PyArray1::from_vec(py, v).reshape([n, cols])?.into_any())
 }
+
+/// One episode's Stage 1 rows: object features, text feature, object ids, centres.
+type Stage1Rows = (Vec<f32>, Vec<f32>, Vec<i64>, Vec<f64>);
 
 fn views(ds: &PyDataset) -> std::collections::BTreeMap<String, SceneView> {
     scene_views(&ds.ds, ds.appearance.as_ref())
@@ -36,7 +39,7 @@ pub fn learned_stage1_table<'py>(
 ) -> Result<Bound<'py, PyDict>> {
     let (_, eps) = dataset.split_episodes(split)?;
     let maps = views(dataset);
-    let per: Vec<(Vec<f32>, Vec<f32>, Vec<i64>, Vec<f64>)> = py.detach(|| {
+    let per: Vec<Stage1Rows> = py.detach(|| {
         eps.par_iter()
             .map(|e| {
                 let ep = RuntimeEpisode::from_episode(e);
