@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 import raco_py
+from raco_py.frames import METRIC_KEYS
 from raco_py.types import SplitName, TrajectoryEntry
 
 
@@ -42,6 +43,14 @@ def main() -> dict[str, float]:
     rt = raco_py.Runtime(ds, backbone=backbone)
     runs = rt.run(split, "base")
     assert len(runs) == len(mine)
+    # run() output scores as it is, and evaluate(return_runs=True) gives both.
+    again = ds.score(split, runs, bootstrap=10)
+    ev = rt.evaluate(split, "base", bootstrap=10, return_runs=True)
+    assert ev["runs"]["base"] == runs
+    frame = raco_py.to_pandas(again)
+    table_rows: int = raco_py.to_arrow(ev).num_rows
+    assert len(frame) == table_rows == len(runs)
+    assert METRIC_KEYS["Zone-SR"] == "zone"
     params = Path(__file__).resolve().parents[2] / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
     assert raco_py.Runtime(ds, sim_params=params).backbone_identity["sha256"] is not None
     try:
