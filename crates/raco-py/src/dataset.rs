@@ -182,7 +182,9 @@ const ENTRY_FIELDS: [&str; 7] = [
 ];
 
 /// The other fields of a `Runtime.run()` dict (`episode_id` and the run's decisions): an entry
-/// of `score`'s list form may carry them, and scoring reads none of them.
+/// of `score`'s list form may carry them, and scoring reads none of them. The serialised fields
+/// of `raco_runtime::runner::EpisodeRun`: one added there and not here makes `score(run())`
+/// refuse it, which `test_score_of_run_output_equals_evaluate_and_the_dict_form` catches.
 const RUN_FIELDS: [&str; 14] = [
     "episode_id",
     "key",
