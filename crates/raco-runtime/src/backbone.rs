@@ -171,6 +171,33 @@ pub trait Backbone: Send + Sync {
     fn text_feature(&self, _ep: &RuntimeEpisode) -> Option<Vec<f32>> {
         None
     }
+    /// Whether the runner should call [`Backbone::coarse_goal_batch`] once for a chunk's
+    /// episodes and fly their Stage 2 in lock step through [`Backbone::stage2_action_batch`]
+    /// (a model that runs faster on batches). By default each episode is flown alone, in order.
+    fn batches(&self) -> bool {
+        false
+    }
+    /// [`Backbone::coarse_goal`] of several episodes, in their order. A batching backbone must
+    /// give each episode what a call of its own would (the runs may not depend on the chunk).
+    fn coarse_goal_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView)],
+    ) -> Vec<Result<CoarseOutput, BackboneError>> {
+        items
+            .iter()
+            .map(|(ep, scene)| self.coarse_goal(ep, scene))
+            .collect()
+    }
+    /// [`Backbone::stage2_action`] of several episodes at their current step, in their order.
+    fn stage2_action_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        items
+            .iter()
+            .map(|(ep, scene, ctx)| self.stage2_action(ep, scene, ctx))
+            .collect()
+    }
 }
 
 /// One episode's recorded backbone outputs.

@@ -28,6 +28,12 @@
 //!   centre plus its offset (body frame), and stops once within the executor's 5 m of that
 //!   point. Each call is one coarse step through the executor (forward 5 m / turn ±30°
 //!   primitives), as every backbone's Stage 2.
+//!
+//! It is a batching backbone ([`Backbone::batches`]): a chunk's Stage 2 flies in lock step and
+//! each step makes one Stage-2 call per group of episodes with the same token count, without
+//! padding, which gives each episode the bytes of a call of its own (tests/runtime.rs,
+//! `the_learned_backbone_gives_the_same_bytes_at_any_chunk_size`). Stage 1 runs one call per
+//! episode: batched, its scores' last bits changed.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -528,19 +534,6 @@ impl LearnedBackbone {
             .clone()
     }
 
-    fn run(
-        &self,
-        model: &str,
-        tokens: &[f32],
-        k: usize,
-        t: usize,
-    ) -> Result<(Vec<f32>, Vec<f32>), BackboneError> {
-        let mask = vec![true; k];
-        self.pool
-            .with(|w| w.policy_tokens(model, tokens, &mask, [1, k, t]))
-            .map_err(|e| self.error(e))
-    }
-
     /// Stage 2's tokens at the state a [`Stage2Context`] describes.
     pub fn stage2_state(ctx: &Stage2Context<'_>) -> Stage2State {
         Stage2State {
@@ -583,37 +576,9 @@ impl Backbone for LearnedBackbone {
         ep: &RuntimeEpisode,
         scene: &SceneView,
     ) -> Result<CoarseOutput, BackboneError> {
-        let k = scene.objects.len();
-        if k == 0 {
-            let s = ep.start_pose.xyz;
-            return Ok(CoarseOutput {
-                coarse_goal: [s[0], s[1], scene.flight_z],
-                object_scores: Vec::new(),
-            });
-        }
-        let dim = self.config.appearance_dim;
-        let tokens = stage1_tokens(ep, scene, dim).map_err(|e| self.error(e))?;
-        let (scores, offsets) = self.run("stage1", &tokens, k, s1_token(dim))?;
-        let j = argmax(&scores).unwrap_or(0);
-        let c = centre(&scene.objects[j]);
-        let g = [
-            c[0] + f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
-            c[1] + f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
-        ];
-        let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let e: Vec<f64> = scores.iter().map(|s| f64::from(s - m).exp()).collect();
-        let z: f64 = e.iter().sum();
-        let mut order: Vec<usize> = (0..k).collect();
-        order.sort_by(|a, b| scores[*b].total_cmp(&scores[*a]).then(a.cmp(b)));
-        let object_scores = order
-            .into_iter()
-            .take(TOP_SCORES)
-            .map(|i| (scene.objects[i].id, (e[i] / z) as f32))
-            .collect();
-        Ok(CoarseOutput {
-            coarse_goal: [g[0], g[1], scene.flight_z],
-            object_scores,
-        })
+        self.coarse_goal_batch(&[(ep, scene)])
+            .pop()
+            .unwrap_or_else(|| Err(self.error("no coarse goal")))
     }
 
     fn stage2_action(
@@ -622,42 +587,213 @@ impl Backbone for LearnedBackbone {
         scene: &SceneView,
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
-        let dim = self.config.appearance_dim;
         let state = Self::stage2_state(ctx);
-        let percept = self.percept(scene);
-        let toks = stage2_tokens(
-            ep,
-            scene,
-            &percept,
-            &state,
-            dim,
-            self.config.max_visible,
-            self.config.obs_noise,
-            self.seed,
-        )
-        .map_err(|e| self.error(e))?;
-        let text = encode_text(&ep.instruction);
-        let tokens = with_text(&toks.rows, toks.width, &text);
-        let k = toks.refs.len();
-        let (scores, offsets) = self.run("stage2", &tokens, k, toks.width + TEXT_DIM)?;
-        let j = argmax(&scores).unwrap_or(0);
-        if j == 0 {
-            return Ok(Stage2Action::Stop);
+        self.stage2_batch(&[(ep, scene, state)])
+            .pop()
+            .unwrap_or_else(|| Err(self.error("no Stage-2 action")))
+    }
+
+    fn batches(&self) -> bool {
+        true
+    }
+
+    /// One ONNX call per episode (see the body for why Stage 1 is not batched).
+    fn coarse_goal_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView)],
+    ) -> Vec<Result<CoarseOutput, BackboneError>> {
+        let dim = self.config.appearance_dim;
+        let inputs: Vec<Result<(Vec<f32>, usize), BackboneError>> = items
+            .iter()
+            .map(|(ep, scene)| {
+                stage1_tokens(ep, scene, dim)
+                    .map(|t| (t, scene.objects.len()))
+                    .map_err(|e| self.error(e))
+            })
+            .collect();
+        // One call per episode: batching Stage 1's [b, k ≈ 200, t] calls changed the scores'
+        // last bits against a call of its own (the chunk-size test caught it), so it is not done.
+        let outputs: Vec<_> = inputs
+            .iter()
+            .flat_map(|x| self.run_grouped("stage1", std::slice::from_ref(x), s1_token(dim)))
+            .collect();
+        items
+            .iter()
+            .zip(outputs)
+            .map(|((ep, scene), out)| {
+                let (scores, offsets) = out?;
+                Ok(decode_stage1(ep, scene, &scores, &offsets))
+            })
+            .collect()
+    }
+
+    fn stage2_action_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        let states: Vec<_> = items
+            .iter()
+            .map(|(ep, scene, ctx)| (*ep, *scene, Self::stage2_state(ctx)))
+            .collect();
+        self.stage2_batch(&states)
+    }
+}
+
+impl LearnedBackbone {
+    /// Runs `model` once per group of inputs with the same token count `k` (`[b, k, t]`, no
+    /// padding, every token real), so that each input's scores and offsets are those of a call
+    /// of its own (`same_bytes_at_any_chunk_size` in tests/runtime.rs holds it to that). An
+    /// input with `k` = 0 gets empty outputs.
+    fn run_grouped(
+        &self,
+        model: &str,
+        inputs: &[Result<(Vec<f32>, usize), BackboneError>],
+        t: usize,
+    ) -> Vec<Result<(Vec<f32>, Vec<f32>), BackboneError>> {
+        let mut out: Vec<Option<Result<(Vec<f32>, Vec<f32>), BackboneError>>> =
+            inputs.iter().map(|_| None).collect();
+        let mut by_k: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (i, input) in inputs.iter().enumerate() {
+            match input {
+                Ok((_, 0)) => out[i] = Some(Ok((Vec::new(), Vec::new()))),
+                Ok((_, k)) => by_k.entry(*k).or_default().push(i),
+                Err(e) => out[i] = Some(Err(e.clone())),
+            }
         }
-        let off = from_body(
-            [
-                f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
-                f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
-            ],
-            state.yaw_rad,
-        );
-        let r = toks.refs[j];
-        let target = [r[0] + off[0], r[1] + off[1]];
-        if xy_dist(target, [state.pos[0], state.pos[1]]) <= GOAL_TOLERANCE_M {
-            Ok(Stage2Action::Stop)
-        } else {
-            Ok(Stage2Action::MoveTo(target))
+        for (k, idx) in by_k {
+            let mut tokens = Vec::with_capacity(idx.len() * k * t);
+            for &i in &idx {
+                if let Ok((rows, _)) = &inputs[i] {
+                    tokens.extend_from_slice(rows);
+                }
+            }
+            let mask = vec![true; idx.len() * k];
+            let result = self
+                .pool
+                .with(|w| w.policy_tokens(model, &tokens, &mask, [idx.len(), k, t]))
+                .map_err(|e| self.error(e));
+            for (b, &i) in idx.iter().enumerate() {
+                out[i] = Some(match &result {
+                    Ok((s, o)) => Ok((
+                        s[b * k..(b + 1) * k].to_vec(),
+                        o[b * k * 2..(b + 1) * k * 2].to_vec(),
+                    )),
+                    Err(e) => Err(e.clone()),
+                });
+            }
         }
+        out.into_iter()
+            .map(|o| o.unwrap_or_else(|| Err(self.error("no model output"))))
+            .collect()
+    }
+
+    /// Stage 2's decisions at the given states, one ONNX call per group of equal token count.
+    fn stage2_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        let dim = self.config.appearance_dim;
+        let prepared: Vec<Result<Stage2Tokens, BackboneError>> = items
+            .iter()
+            .map(|(ep, scene, state)| {
+                let percept = self.percept(scene);
+                stage2_tokens(
+                    ep,
+                    scene,
+                    &percept,
+                    state,
+                    dim,
+                    self.config.max_visible,
+                    self.config.obs_noise,
+                    self.seed,
+                )
+                .map_err(|e| self.error(e))
+            })
+            .collect();
+        let inputs: Vec<Result<(Vec<f32>, usize), BackboneError>> = items
+            .iter()
+            .zip(&prepared)
+            .map(|((ep, _, _), toks)| {
+                let toks = toks.as_ref().map_err(Clone::clone)?;
+                let text = encode_text(&ep.instruction);
+                Ok((with_text(&toks.rows, toks.width, &text), toks.refs.len()))
+            })
+            .collect();
+        let outputs = self.run_grouped("stage2", &inputs, s2_token(dim));
+        items
+            .iter()
+            .zip(prepared)
+            .zip(outputs)
+            .map(|(((_, _, state), toks), out)| {
+                let toks = toks?;
+                let (scores, offsets) = out?;
+                Ok(decode_stage2(state, &toks, &scores, &offsets))
+            })
+            .collect()
+    }
+}
+
+/// g0 and the object scores from Stage 1's outputs (the start when the map has no object).
+fn decode_stage1(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    scores: &[f32],
+    offsets: &[f32],
+) -> CoarseOutput {
+    let k = scene.objects.len();
+    let Some(j) = argmax(scores).filter(|_| k > 0 && offsets.len() == 2 * k) else {
+        let s = ep.start_pose.xyz;
+        return CoarseOutput {
+            coarse_goal: [s[0], s[1], scene.flight_z],
+            object_scores: Vec::new(),
+        };
+    };
+    let c = centre(&scene.objects[j]);
+    let g = [
+        c[0] + f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
+        c[1] + f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
+    ];
+    let m = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f64> = scores.iter().map(|s| f64::from(s - m).exp()).collect();
+    let z: f64 = e.iter().sum();
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|a, b| scores[*b].total_cmp(&scores[*a]).then(a.cmp(b)));
+    let object_scores = order
+        .into_iter()
+        .take(TOP_SCORES)
+        .map(|i| (scene.objects[i].id, (e[i] / z) as f32))
+        .collect();
+    CoarseOutput {
+        coarse_goal: [g[0], g[1], scene.flight_z],
+        object_scores,
+    }
+}
+
+/// The action from Stage 2's outputs: STOP (token 0), a MOVE (token 1) or a flight to a seen
+/// object's centre plus its offset; a target within the executor's tolerance is a stop.
+fn decode_stage2(
+    state: &Stage2State,
+    toks: &Stage2Tokens,
+    scores: &[f32],
+    offsets: &[f32],
+) -> Stage2Action {
+    let j = argmax(scores).unwrap_or(0);
+    if j == 0 || offsets.len() < 2 * (j + 1) {
+        return Stage2Action::Stop;
+    }
+    let off = from_body(
+        [
+            f64::from(offsets[2 * j]) * OFFSET_SCALE_M,
+            f64::from(offsets[2 * j + 1]) * OFFSET_SCALE_M,
+        ],
+        state.yaw_rad,
+    );
+    let r = toks.refs[j];
+    let target = [r[0] + off[0], r[1] + off[1]];
+    if xy_dist(target, [state.pos[0], state.pos[1]]) <= GOAL_TOLERANCE_M {
+        Stage2Action::Stop
+    } else {
+        Stage2Action::MoveTo(target)
     }
 }
 

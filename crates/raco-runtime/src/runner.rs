@@ -30,7 +30,7 @@ use lguvi_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::anchors::AnchorIndex;
-use crate::backbone::{Backbone, BackboneError, Stage2Action, Stage2Context};
+use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::bundle::{Bundle, ExpectedModel};
 use crate::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage};
 use crate::models::PROBABILITY_THRESHOLDS;
@@ -380,8 +380,20 @@ pub fn run_chunk(
         .iter()
         .map(|j| parser::parse(&j.ep.instruction))
         .collect();
-    let mut eps = (jobs.iter().zip(&parsed))
-        .map(|(job, parsed)| InFlight::open(*job, parsed, backbone, plan))
+    // A batching backbone is asked for every coarse goal of the chunk at once; any other one
+    // episode by episode, in order, as it always was.
+    let coarse: Vec<Option<CoarseOutput>> = if backbone.batches() {
+        let items: Vec<_> = jobs.iter().map(|j| (j.ep, j.world)).collect();
+        backbone
+            .coarse_goal_batch(&items)
+            .into_iter()
+            .map(|r| r.map(Some))
+            .collect::<Result<_, _>>()?
+    } else {
+        vec![None; jobs.len()]
+    };
+    let mut eps = (jobs.iter().zip(&parsed).zip(coarse))
+        .map(|((job, parsed), coarse)| InFlight::open(*job, parsed, backbone, plan, coarse))
         .collect::<Result<Vec<_>, _>>()?;
 
     // 2. Pre-stage: Stage 1 flies to p(a*) instead of g0 when Γ_pre accepts a*.
@@ -406,8 +418,12 @@ pub fn run_chunk(
     }
 
     // 5. Stage 2: the backbone's actions from the handoff, toward p(a_B*) after a replan.
-    for e in &mut eps {
-        e.fly_stage2(backbone, plan.max_actions())?;
+    if backbone.batches() {
+        fly_stage2_lockstep(&mut eps, backbone, plan.max_actions())?;
+    } else {
+        for e in &mut eps {
+            e.fly_stage2(backbone, plan.max_actions())?;
+        }
     }
 
     // 6. Terminal: the move toward p(a_T) when d_T is in the band, a_T the pre-stage anchor.
@@ -438,8 +454,9 @@ impl<'a> InFlight<'a> {
         parsed: &'a ParsedInstruction,
         backbone: &dyn Backbone,
         plan: Plan,
+        coarse: Option<CoarseOutput>,
     ) -> Result<Self, RunError> {
-        let (ctx, g0) = episode_context(job, backbone, parsed)?;
+        let (ctx, g0) = episode_context(job, backbone, parsed, coarse)?;
         Ok(InFlight {
             job,
             set: AnchorSet::new(ctx, plan.type_filter),
@@ -485,8 +502,8 @@ impl<'a> InFlight<'a> {
         self.stages.boundary = boundary;
     }
 
-    /// Stage 2 toward Stage 1's goal, or p(a_B*) after a replan.
-    fn fly_stage2(&mut self, backbone: &dyn Backbone, max_actions: usize) -> Result<(), RunError> {
+    /// Stage 2's coarse goal: Stage 1's, or p(a_B*) after a replan.
+    fn stage2_goal(&self) -> [f64; 3] {
         let at = |k: usize| self.set.reference(k);
         let g = self
             .stages
@@ -494,7 +511,12 @@ impl<'a> InFlight<'a> {
             .decision
             .acted()
             .map_or(self.s1.goal, at);
-        let goal = [g[0], g[1], self.job.map.view.flight_z];
+        [g[0], g[1], self.job.map.view.flight_z]
+    }
+
+    /// Stage 2 toward Stage 1's goal, or p(a_B*) after a replan.
+    fn fly_stage2(&mut self, backbone: &dyn Backbone, max_actions: usize) -> Result<(), RunError> {
+        let goal = self.stage2_goal();
         let (ep, world) = (self.job.ep, self.job.world);
         self.s2 = fly_stage2(ep, world, backbone, &mut self.flight, goal, max_actions)?;
         Ok(())
@@ -540,10 +562,14 @@ fn episode_context<'a>(
     job: Job<'a>,
     backbone: &dyn Backbone,
     parsed: &'a ParsedInstruction,
+    coarse: Option<CoarseOutput>,
 ) -> Result<(EpisodeContext<'a>, [f64; 3]), RunError> {
     let (ep, map) = (job.ep, job.map);
     let scene = &map.view;
-    let coarse = backbone.coarse_goal(ep, job.world)?;
+    let coarse = match coarse {
+        Some(c) => c,
+        None => backbone.coarse_goal(ep, job.world)?,
+    };
     let g0 = coarse.coarse_goal;
     let object_scores: HashMap<usize, f32> = coarse
         .object_scores
@@ -656,6 +682,70 @@ fn fly_stage2(
         steps: step,
         x_t: flight.xy(),
     })
+}
+
+/// Stage 2 of a chunk's episodes in lock step for a batching backbone: at each step one
+/// [`Backbone::stage2_action_batch`] call for every episode still flying, each episode's loop
+/// and stopping rule exactly as in [`fly_stage2`].
+fn fly_stage2_lockstep(
+    eps: &mut [InFlight<'_>],
+    backbone: &dyn Backbone,
+    max_actions: usize,
+) -> Result<(), RunError> {
+    let goals: Vec<[f64; 3]> = eps.iter().map(InFlight::stage2_goal).collect();
+    let mut active = Vec::with_capacity(eps.len());
+    for (i, e) in eps.iter_mut().enumerate() {
+        e.flight.begin(Stage::Stage2);
+        e.s2 = Stage2Run {
+            from: e.flight.poses.len(),
+            handoff: e.flight.xy(),
+            steps: 0,
+            x_t: e.flight.xy(),
+        };
+        active.push(i);
+    }
+    loop {
+        active.retain(|&i| eps[i].flight.actions_left() > 0 && eps[i].s2.steps < max_actions);
+        if active.is_empty() {
+            break;
+        }
+        let actions = {
+            let items: Vec<_> = active
+                .iter()
+                .map(|&i| {
+                    let e = &eps[i];
+                    (
+                        e.job.ep,
+                        e.job.world,
+                        Stage2Context {
+                            flight: &e.flight,
+                            handoff: e.s2.handoff,
+                            coarse_goal: goals[i],
+                            step: e.s2.steps,
+                        },
+                    )
+                })
+                .collect();
+            backbone.stage2_action_batch(&items)
+        };
+        let mut still = Vec::with_capacity(active.len());
+        for (&i, a) in active.iter().zip(actions) {
+            let e = &mut eps[i];
+            e.s2.steps += 1;
+            let go_on = match a? {
+                Stage2Action::MoveTo(p) => e.flight.coarse_step(p),
+                Stage2Action::Stop => false,
+            };
+            if go_on {
+                still.push(i);
+            }
+        }
+        active = still;
+    }
+    for e in eps.iter_mut() {
+        e.s2.x_t = e.flight.xy();
+    }
+    Ok(())
 }
 
 /// What the stages decided, with the rows they read.

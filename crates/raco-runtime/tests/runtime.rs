@@ -437,3 +437,45 @@ fn the_learned_backbone_reads_no_ground_truth() {
         "ground truth reached the learned backbone"
     );
 }
+
+/// The learned backbone batches a chunk's ONNX calls (one per group of equal token count, no
+/// padding): the runs are the same bytes whatever the chunk size, thread count or variant, so a
+/// batch gives each episode what a call of its own gives it.
+#[test]
+fn the_learned_backbone_gives_the_same_bytes_at_any_chunk_size() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
+        .expect("models/learned-hett is part of the repository");
+    let w = world();
+    for variant in [Variant::Base, Variant::NearestTypeGeometryTerminal] {
+        let at = |chunk: usize, threads: usize| {
+            let opts = RunOptions {
+                chunk,
+                ..RunOptions::new(variant, false)
+            };
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    bytes(
+                        &run_split(
+                            &w.ds,
+                            Split::TestUnseen,
+                            &w.views,
+                            &w.maps,
+                            &learned,
+                            None,
+                            &opts,
+                            &|| {},
+                        )
+                        .unwrap(),
+                    )
+                })
+        };
+        let one = at(1, 1);
+        assert!(!one.is_empty());
+        assert_eq!(one, at(64, 2), "{variant:?}: chunk 64 differs from chunk 1");
+        assert_eq!(one, at(7, 2), "{variant:?}: chunk 7 differs from chunk 1");
+    }
+}
