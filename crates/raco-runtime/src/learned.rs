@@ -546,6 +546,11 @@ impl LearnedBackbone {
     }
 }
 
+/// A model's scores and offsets for one input.
+type PolicyOutput = (Vec<f32>, Vec<f32>);
+/// One model input: token rows and their count `k`.
+type PolicyInput = (Vec<f32>, usize);
+
 /// The index of the largest score (the first of equal ones); `None` when empty.
 fn argmax(v: &[f32]) -> Option<usize> {
     let mut best: Option<usize> = None;
@@ -603,7 +608,7 @@ impl Backbone for LearnedBackbone {
         items: &[(&RuntimeEpisode, &SceneView)],
     ) -> Vec<Result<CoarseOutput, BackboneError>> {
         let dim = self.config.appearance_dim;
-        let inputs: Vec<Result<(Vec<f32>, usize), BackboneError>> = items
+        let inputs: Vec<Result<PolicyInput, BackboneError>> = items
             .iter()
             .map(|(ep, scene)| {
                 stage1_tokens(ep, scene, dim)
@@ -647,10 +652,10 @@ impl LearnedBackbone {
     fn run_grouped(
         &self,
         model: &str,
-        inputs: &[Result<(Vec<f32>, usize), BackboneError>],
+        inputs: &[Result<PolicyInput, BackboneError>],
         t: usize,
-    ) -> Vec<Result<(Vec<f32>, Vec<f32>), BackboneError>> {
-        let mut out: Vec<Option<Result<(Vec<f32>, Vec<f32>), BackboneError>>> =
+    ) -> Vec<Result<PolicyOutput, BackboneError>> {
+        let mut out: Vec<Option<Result<PolicyOutput, BackboneError>>> =
             inputs.iter().map(|_| None).collect();
         let mut by_k: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
         for (i, input) in inputs.iter().enumerate() {
@@ -710,7 +715,7 @@ impl LearnedBackbone {
                 .map_err(|e| self.error(e))
             })
             .collect();
-        let inputs: Vec<Result<(Vec<f32>, usize), BackboneError>> = items
+        let inputs: Vec<Result<PolicyInput, BackboneError>> = items
             .iter()
             .zip(&prepared)
             .map(|((ep, _, _), toks)| {
