@@ -666,6 +666,71 @@ def test_python_backbone_object_scores_and_text_feature(ds):
         raco_py.Runtime(ds, backbone=BadText(goals)).run(SPLIT, "base")
 
 
+class BatchedRecording(Recording):
+    """Recording with the batch methods: each loops over the single-episode method, so the runs
+    must equal Recording's; it keeps the batch sizes it was called with."""
+
+    def __init__(self, goals):
+        super().__init__(goals)
+        self.batch_sizes = {"coarse_goal_batch": [], "stage2_action_batch": []}
+
+    def coarse_goal_batch(self, episodes, scenes):
+        self.batch_sizes["coarse_goal_batch"].append(len(episodes))
+        return [self.coarse_goal(e, s) for e, s in zip(episodes, scenes)]
+
+    def stage2_action_batch(self, episodes, states):
+        self.batch_sizes["stage2_action_batch"].append(len(episodes))
+        return [self.stage2_action(e, s) for e, s in zip(episodes, states)]
+
+
+def test_python_backbone_batch_methods_give_the_same_runs_in_fewer_calls(ds):
+    eps = ds.episodes(SPLIT)
+    goals = {e["key"]: e["target_xyz"][:2] for e in eps}
+    for variant in ("base", HEURISTIC):
+        one = raco_py.Runtime(ds, backbone=Recording(goals)).run(SPLIT, variant)
+        b = BatchedRecording(goals)
+        batched = raco_py.Runtime(ds, backbone=b).run(SPLIT, variant)
+        assert batched == one
+        cg, s2 = b.batch_sizes["coarse_goal_batch"], b.batch_sizes["stage2_action_batch"]
+        assert sum(cg) == len(eps) and max(cg) > 1  # a chunk's coarse goals in one call
+        assert sum(s2) == len(b.states) and max(s2) > 1 and len(s2) < len(b.states)
+    assert b.episode_keys == {frozenset(EPISODE_KEYS)}  # the batch path passes the same fields
+    assert all(set(st) == STATE_KEYS for st in b.states)
+
+    class OnlyStage2(Recording):
+        def stage2_action_batch(self, episodes, states):
+            return [self.stage2_action(e, s) for e, s in zip(episodes, states)]
+
+    # Only one batch method: the other is called per episode, in lock-step order; same runs.
+    assert raco_py.Runtime(ds, backbone=OnlyStage2(goals)).run(SPLIT, HEURISTIC) == one
+
+
+def test_python_backbone_batch_errors_name_the_method(ds):
+    goals = {e["key"]: e["target_xyz"][:2] for e in ds.episodes(SPLIT)}
+
+    class Short(StraightToGoal):
+        def coarse_goal_batch(self, episodes, scenes):
+            return [self.coarse_goal(e, s) for e, s in zip(episodes, scenes)][:-1]
+
+    with pytest.raises(raco_py.RacoError, match=r"coarse_goal_batch: returned \d+ results for \d+ inputs"):
+        raco_py.Runtime(ds, backbone=Short(goals)).run(SPLIT, "base")
+
+    class NotAList(StraightToGoal):
+        def stage2_action_batch(self, episodes, states):
+            return 3
+
+    with pytest.raises(raco_py.RacoError, match="stage2_action_batch: expected a list with one result per input"):
+        raco_py.Runtime(ds, backbone=NotAList(goals)).run(SPLIT, "base")
+
+    class Raises(StraightToGoal):
+        def stage2_action_batch(self, episodes, states):
+            raise RuntimeError("the GPU fell over")
+
+    with pytest.raises(raco_py.RacoError, match="backbone straight-to-goal: RuntimeError: the GPU fell over") as ei:
+        raco_py.Runtime(ds, backbone=Raises(goals)).run(SPLIT, "base")
+    assert isinstance(ei.value.__cause__, RuntimeError)
+
+
 def test_python_backbone_exception_is_raco_error(ds):
     r = raco_py.Runtime(ds, backbone=Failing("the policy fell over"))
     with pytest.raises(raco_py.RacoError, match="backbone failing: ValueError: the policy fell over") as ei:

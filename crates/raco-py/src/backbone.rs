@@ -8,7 +8,15 @@
 //! - `stage2_action(episode: dict, state: dict) -> None | [x, y]`: `None` stops, a point is one
 //!   coarse step (up to 10 primitives) toward it;
 //! - optionally `text_feature(episode: dict) -> list[float] | None`, in the map's image-feature
-//!   space (its length must be the map's `image_dim`), and a `name` attribute.
+//!   space (its length must be the map's `image_dim`), and a `name` attribute;
+//! - optionally, for a model that runs faster on batches (a GPU policy),
+//!   `coarse_goal_batch(episodes: list[dict], scenes: list[SceneInfo]) -> list` and
+//!   `stage2_action_batch(episodes: list[dict], states: list[dict]) -> list`: one result per
+//!   input, in order, each what the single-episode method would return. With either, the runtime
+//!   asks for a chunk's coarse goals in one call and flies the chunk's Stage 2 in lock step (one
+//!   call per step over the episodes still flying; the method not defined is called per episode,
+//!   in that lock-step order). Each episode must get what a call of its own would: the runs may
+//!   not depend on the batch.
 //!
 //! `episode` holds only what the agent is told: `key`, `map_name`, `instruction`, `start_xyz`,
 //! `start_yaw_rad`. `state` holds `position` [x, y, z], `yaw_rad`, `handoff` [x, y],
@@ -18,7 +26,8 @@
 //! the poses so far).
 //!
 //! Each call attaches to the interpreter (takes the GIL) for its duration. Runs with a Python
-//! backbone are serial, in episode order, so a stateful policy sees a deterministic sequence of
+//! backbone are serial, in episode order (one episode start to finish, or with a batch method
+//! one chunk of episodes in lock step), so a stateful policy sees a deterministic sequence of
 //! calls. A Python exception stops the run; the bindings raise `RacoError` naming the backbone
 //! and the exception, with the exception as `__cause__` (a `KeyboardInterrupt` passes through
 //! as itself).
@@ -232,6 +241,10 @@ pub struct PyBackbone {
     /// The object's `fingerprint` (a str: a checkpoint hash, a version), when it has one.
     fingerprint: Option<String>,
     has_text: bool,
+    /// The object defines `coarse_goal_batch(episodes, scenes)`.
+    batch_coarse: bool,
+    /// The object defines `stage2_action_batch(episodes, states)`.
+    batch_stage2: bool,
     /// One `SceneInfo` per map, made on first use.
     scenes: Mutex<HashMap<String, Py<SceneInfo>>>,
     /// The first Python exception of the current run (the trait's errors are strings).
@@ -265,6 +278,9 @@ impl PyBackbone {
             .getattr("text_feature")
             .map(|a| a.is_callable())
             .unwrap_or(false);
+        let callable = |m: &str| obj.getattr(m).map(|a| a.is_callable()).unwrap_or(false);
+        let batch_coarse = callable("coarse_goal_batch");
+        let batch_stage2 = callable("stage2_action_batch");
         let fingerprint = match obj.getattr("fingerprint") {
             Err(_) => None,
             Ok(f) if f.is_none() => None,
@@ -280,6 +296,8 @@ impl PyBackbone {
             name,
             fingerprint,
             has_text,
+            batch_coarse,
+            batch_stage2,
             scenes: Mutex::new(HashMap::new()),
             failure: Mutex::new(None),
         })
@@ -409,6 +427,86 @@ fn object_scores(obj: &Bound<'_, PyAny>) -> PyResult<Vec<(i64, f32)>> {
     })
 }
 
+/// Reads what `coarse_goal` returned (a dict with `coarse_goal` and optional `object_scores`,
+/// or the point alone).
+fn coarse_output(out: &Bound<'_, PyAny>, scene: &SceneView) -> PyResult<CoarseOutput> {
+    let (goal, scores) = match out.cast::<PyDict>() {
+        Ok(d) => {
+            let g = d.get_item("coarse_goal")?.ok_or_else(|| {
+                value_error("coarse_goal returned a dict without `coarse_goal`".into())
+            })?;
+            let sc = match d.get_item("object_scores")? {
+                Some(v) => object_scores(&v)?,
+                None => Vec::new(),
+            };
+            (point(&g, "coarse_goal")?, sc)
+        }
+        Err(_) => (point(out, "coarse_goal")?, Vec::new()),
+    };
+    let z = goal.get(2).copied().unwrap_or(scene.flight_z);
+    Ok(CoarseOutput {
+        coarse_goal: [goal[0], goal[1], z],
+        object_scores: scores,
+    })
+}
+
+/// Stage 2's `state` dict (the module's docs list its keys).
+fn state_dict<'py>(py: Python<'py>, ctx: &Stage2Context<'_>) -> PyResult<Bound<'py, PyDict>> {
+    let f = ctx.flight;
+    let st = PyDict::new(py);
+    st.set_item("position", f.pos.to_vec())?;
+    st.set_item("yaw_rad", f.yaw_rad)?;
+    st.set_item("handoff", ctx.handoff.to_vec())?;
+    st.set_item("coarse_goal", ctx.coarse_goal.to_vec())?;
+    st.set_item("step", ctx.step)?;
+    st.set_item("actions_left", f.actions_left())?;
+    let traj: Vec<[f64; 3]> = f.poses.iter().map(|p| p.xyz).collect();
+    st.set_item("trajectory", points_array(py, &traj).map_err(PyErr::from)?)?;
+    Ok(st)
+}
+
+/// Reads what `stage2_action` returned (`None` stops, a point is one coarse step).
+fn stage2_output(out: &Bound<'_, PyAny>) -> PyResult<Stage2Action> {
+    if out.is_none() {
+        return Ok(Stage2Action::Stop);
+    }
+    let p = point(out, "stage2_action")?;
+    Ok(Stage2Action::MoveTo([p[0], p[1]]))
+}
+
+/// A batch method's result as one item per input: a list (or any sequence) of exactly `n`.
+fn batch_items<'py>(
+    out: &Bound<'py, PyAny>,
+    method: &str,
+    n: usize,
+) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let items: Vec<Bound<'py, PyAny>> = out.extract().map_err(|_| {
+        value_error(format!(
+            "{method}: expected a list with one result per input ({n}), got {}",
+            out.get_type()
+                .name()
+                .map(|t| t.to_string())
+                .unwrap_or_default()
+        ))
+    })?;
+    if items.len() != n {
+        return Err(value_error(format!(
+            "{method}: returned {} results for {n} inputs",
+            items.len()
+        )));
+    }
+    Ok(items)
+}
+
+impl PyBackbone {
+    /// Every item's error when a batch call failed as a whole (the first exception is kept for
+    /// the run's `RacoError`).
+    fn fail_all<T>(&self, e: PyErr, n: usize) -> Vec<std::result::Result<T, BackboneError>> {
+        let err = self.fail(e);
+        (0..n).map(|_| Err(err.clone())).collect()
+    }
+}
+
 impl Backbone for PyBackbone {
     fn name(&self) -> &str {
         &self.name
@@ -428,24 +526,7 @@ impl Backbone for PyBackbone {
                     .obj
                     .bind(py)
                     .call_method1("coarse_goal", (episode_dict(py, ep)?, s))?;
-                let (goal, scores) = match out.cast::<PyDict>() {
-                    Ok(d) => {
-                        let g = d.get_item("coarse_goal")?.ok_or_else(|| {
-                            value_error("coarse_goal returned a dict without `coarse_goal`".into())
-                        })?;
-                        let sc = match d.get_item("object_scores")? {
-                            Some(v) => object_scores(&v)?,
-                            None => Vec::new(),
-                        };
-                        (point(&g, "coarse_goal")?, sc)
-                    }
-                    Err(_) => (point(&out, "coarse_goal")?, Vec::new()),
-                };
-                let z = goal.get(2).copied().unwrap_or(scene.flight_z);
-                Ok(CoarseOutput {
-                    coarse_goal: [goal[0], goal[1], z],
-                    object_scores: scores,
-                })
+                coarse_output(&out, scene)
             };
             call().map_err(|e| self.fail(e))
         })
@@ -461,27 +542,90 @@ impl Backbone for PyBackbone {
         Python::attach(|py| {
             let call = || -> PyResult<Stage2Action> {
                 py.check_signals()?;
-                let f = ctx.flight;
-                let st = PyDict::new(py);
-                st.set_item("position", f.pos.to_vec())?;
-                st.set_item("yaw_rad", f.yaw_rad)?;
-                st.set_item("handoff", ctx.handoff.to_vec())?;
-                st.set_item("coarse_goal", ctx.coarse_goal.to_vec())?;
-                st.set_item("step", ctx.step)?;
-                st.set_item("actions_left", f.actions_left())?;
-                let traj: Vec<[f64; 3]> = f.poses.iter().map(|p| p.xyz).collect();
-                st.set_item("trajectory", points_array(py, &traj).map_err(PyErr::from)?)?;
+                let out = self.obj.bind(py).call_method1(
+                    "stage2_action",
+                    (episode_dict(py, ep)?, state_dict(py, ctx)?),
+                )?;
+                stage2_output(&out)
+            };
+            call().map_err(|e| self.fail(e))
+        })
+    }
+
+    /// A Python object batches when it defines `coarse_goal_batch` or `stage2_action_batch`.
+    fn batches(&self) -> bool {
+        self.batch_coarse || self.batch_stage2
+    }
+
+    fn coarse_goal_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView)],
+    ) -> Vec<std::result::Result<CoarseOutput, BackboneError>> {
+        if !self.batch_coarse {
+            return items
+                .iter()
+                .map(|(ep, scene)| self.coarse_goal(ep, scene))
+                .collect();
+        }
+        let _scope = CallbackScope::enter();
+        Python::attach(|py| {
+            let call = || -> PyResult<Vec<PyResult<CoarseOutput>>> {
+                py.check_signals()?;
+                let episodes = PyList::empty(py);
+                let scenes = PyList::empty(py);
+                for (ep, scene) in items {
+                    episodes.append(episode_dict(py, ep)?)?;
+                    scenes.append(self.scene(py, scene)?)?;
+                }
                 let out = self
                     .obj
                     .bind(py)
-                    .call_method1("stage2_action", (episode_dict(py, ep)?, st))?;
-                if out.is_none() {
-                    return Ok(Stage2Action::Stop);
-                }
-                let p = point(&out, "stage2_action")?;
-                Ok(Stage2Action::MoveTo([p[0], p[1]]))
+                    .call_method1("coarse_goal_batch", (episodes, scenes))?;
+                let outs = batch_items(&out, "coarse_goal_batch", items.len())?;
+                Ok(outs
+                    .iter()
+                    .zip(items)
+                    .map(|(o, (_, scene))| coarse_output(o, scene))
+                    .collect())
             };
-            call().map_err(|e| self.fail(e))
+            match call() {
+                Ok(v) => v.into_iter().map(|r| r.map_err(|e| self.fail(e))).collect(),
+                Err(e) => self.fail_all(e, items.len()),
+            }
+        })
+    }
+
+    fn stage2_action_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
+    ) -> Vec<std::result::Result<Stage2Action, BackboneError>> {
+        if !self.batch_stage2 {
+            return items
+                .iter()
+                .map(|(ep, scene, ctx)| self.stage2_action(ep, scene, ctx))
+                .collect();
+        }
+        let _scope = CallbackScope::enter();
+        Python::attach(|py| {
+            let call = || -> PyResult<Vec<PyResult<Stage2Action>>> {
+                py.check_signals()?;
+                let episodes = PyList::empty(py);
+                let states = PyList::empty(py);
+                for (ep, _, ctx) in items {
+                    episodes.append(episode_dict(py, ep)?)?;
+                    states.append(state_dict(py, ctx)?)?;
+                }
+                let out = self
+                    .obj
+                    .bind(py)
+                    .call_method1("stage2_action_batch", (episodes, states))?;
+                let outs = batch_items(&out, "stage2_action_batch", items.len())?;
+                Ok(outs.iter().map(stage2_output).collect())
+            };
+            match call() {
+                Ok(v) => v.into_iter().map(|r| r.map_err(|e| self.fail(e))).collect(),
+                Err(e) => self.fail_all(e, items.len()),
+            }
         })
     }
 

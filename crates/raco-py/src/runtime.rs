@@ -383,11 +383,11 @@ impl PyRuntime {
             require_all_models,
             allow_backbone_mismatch,
             // A Python backbone sees one episode's calls at a time, start to finish (the
-            // protocol's promise to a stateful policy): chunks of one.
-            chunk: if python.is_some() {
-                1
-            } else {
-                raco_runtime::eval::DEFAULT_CHUNK
+            // protocol's promise to a stateful policy): chunks of one. One that defines a
+            // batch method is called once per chunk and flies the chunk's Stage 2 in lock step.
+            chunk: match &python {
+                Some(b) if !b.batches() => 1,
+                _ => raco_runtime::eval::DEFAULT_CHUNK,
             },
         };
         let session = py.detach(|| {
