@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all seeds train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -33,6 +33,17 @@ run: setup-run ## The main job: RACO online on test_unseen of the embedded datas
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded
 	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+
+# World seeds 0-2 x training seeds 17, 18; w0-t17 is models/embedded (`make train`), not trained twice.
+SEED_BUNDLES = w0-t18 w1-t17 w1-t18 w2-t17 w2-t18
+
+train-all: setup ## Retrain every bundle of `raco-cli seeds`: models/embedded and models/seeds/w{W}-t{T} (world seed W, training seed T; scale-1 Train Seen)
+	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
+	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds/$$b || exit 1; done
+
+seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x simulator x training seeds at scale 1)
+	PYTHON=$(PYTHON) $(CLI) seeds --out $(OUT)/seeds
 
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1

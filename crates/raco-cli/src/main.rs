@@ -26,6 +26,7 @@ mod provenance;
 mod record;
 mod render;
 mod reproduce;
+mod seeds;
 mod setup;
 mod table;
 
@@ -128,6 +129,9 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// One episode's top-down map (the report's Fig. 3 drawing) as SVG, PNG or PDF.
     Plot(plot::PlotArgs),
+    /// The multi-seed headline: base vs RACO over world × simulator × training seeds, mean ±
+    /// spread with both intervals per cell (seeds.md, seeds.json).
+    Seeds(seeds::SeedsArgs),
     /// Set the simulated backbone's fitted parameters from Train Seen and the published figures;
     /// write the parameter file (docs/raco.md, How the simulator was set).
     CalibrateSim(calibrate::CalibrateArgs),
@@ -162,6 +166,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Features(args) => eval::features(&args),
         Command::Reproduce(args) => reproduce::reproduce(&args),
         Command::Plot(args) => plot::plot(&args),
+        Command::Seeds(args) => seeds::seeds(&args),
         Command::CalibrateSim(args) => calibrate::calibrate(&args),
         Command::Doctor(args) => doctor::doctor(&args),
         Command::Completions { shell } => {

@@ -16,7 +16,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const SUBCOMMANDS: [&str; 11] = [
+const SUBCOMMANDS: [&str; 13] = [
     "synth",
     "build",
     "stats",
@@ -26,6 +26,8 @@ const SUBCOMMANDS: [&str; 11] = [
     "features",
     "reproduce",
     "plot",
+    "seeds",
+    "calibrate-sim",
     "doctor",
     "completions",
 ];
@@ -136,6 +138,19 @@ fn json_snapshot(name: &str, text: &str) -> Value {
 fn help_of_every_subcommand() {
     let top = ok(&["--help"]);
     assert_snapshot("help", &stdout(&top));
+    // Every subcommand the top-level help lists has its help snapshot.
+    let listed: Vec<String> = stdout(&top)
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .filter(|c| c != "help")
+        .collect();
+    assert_eq!(
+        listed, SUBCOMMANDS,
+        "SUBCOMMANDS is the help's list, in order"
+    );
     for sub in SUBCOMMANDS {
         let out = ok(&[sub, "--help"]);
         assert_snapshot(&format!("help_{sub}"), &stdout(&out));
