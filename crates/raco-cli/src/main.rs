@@ -125,7 +125,9 @@ enum Command {
     Eval(args::EvalArgs),
     /// Export the runtime's feature tables and offline labels (training input).
     Features(args::FeaturesArgs),
-    /// Every paper table and figure in one run: report.md, report.json, report.html, figures/.
+    /// Every paper table and figure in one run, at the paper's scale by default (--embedded-scale
+    /// 1): report.md, report.json, report.html, figures/.
+    #[command(mut_arg("embedded_scale", |a| a.default_value("1")))]
     Reproduce(reproduce::ReproduceArgs),
     /// One episode's top-down map (the report's Fig. 3 drawing) as SVG, PNG or PDF.
     Plot(plot::PlotArgs),

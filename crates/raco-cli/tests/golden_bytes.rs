@@ -101,7 +101,14 @@ fn current() -> BTreeMap<String, String> {
         "--record",
         &s("runs.mcap"),
     ]);
-    ok(&["reproduce", "--out", &s("reproduce")]);
+    // reproduce defaults to the paper's scale; the golden is pinned at the other commands' 0.1.
+    ok(&[
+        "reproduce",
+        "--embedded-scale",
+        "0.1",
+        "--out",
+        &s("reproduce"),
+    ]);
     let mut out = BTreeMap::new();
     out.insert("eval.json".into(), json_hash(&d.join("eval.json")));
     out.insert("runs.jsonl".into(), runs_hash(&d.join("runs.jsonl")));
