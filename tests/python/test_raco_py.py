@@ -692,7 +692,7 @@ def test_python_backbone_batch_methods_give_the_same_runs_in_fewer_calls(ds):
         batched = raco_py.Runtime(ds, backbone=b).run(SPLIT, variant)
         assert batched == one
         cg, s2 = b.batch_sizes["coarse_goal_batch"], b.batch_sizes["stage2_action_batch"]
-        assert sum(cg) == len(eps) and max(cg) > 1  # a chunk's coarse goals in one call
+        assert sum(cg) == len(eps) and 1 < max(cg) <= 32  # a batch's coarse goals in one call
         assert sum(s2) == len(b.states) and max(s2) > 1 and len(s2) < len(b.states)
     assert b.episode_keys == {frozenset(EPISODE_KEYS)}  # the batch path passes the same fields
     assert all(set(st) == STATE_KEYS for st in b.states)
@@ -703,6 +703,13 @@ def test_python_backbone_batch_methods_give_the_same_runs_in_fewer_calls(ds):
 
     # Only one batch method: the other is called per episode, in lock-step order; same runs.
     assert raco_py.Runtime(ds, backbone=OnlyStage2(goals)).run(SPLIT, HEURISTIC) == one
+    # batch_size sets the episodes per call (default 32), and the runs stay the same.
+    for size in (5, 100):
+        b = BatchedRecording(goals)
+        b.batch_size = size
+        assert raco_py.Runtime(ds, backbone=b).run(SPLIT, HEURISTIC) == one
+        cg = b.batch_sizes["coarse_goal_batch"]
+        assert max(cg) == min(size, len(eps)) and sum(cg) == len(eps)
 
 
 def test_python_backbone_batch_errors_name_the_method(ds):
@@ -721,6 +728,26 @@ def test_python_backbone_batch_errors_name_the_method(ds):
 
     with pytest.raises(raco_py.RacoError, match="stage2_action_batch: expected a list with one result per input"):
         raco_py.Runtime(ds, backbone=NotAList(goals)).run(SPLIT, "base")
+
+    class BadItem(StraightToGoal):
+        def coarse_goal_batch(self, episodes, scenes):
+            out = [self.coarse_goal(e, s) for e, s in zip(episodes, scenes)]
+            out[3] = [float("nan"), 0.0]
+            return out
+
+    with pytest.raises(
+        raco_py.RacoError, match=r"coarse_goal_batch\[3\] \(episode .+\): coarse_goal: expected 2 or 3 finite numbers"
+    ):
+        raco_py.Runtime(ds, backbone=BadItem(goals)).run(SPLIT, "base")
+
+    class BadSize(StraightToGoal):
+        batch_size = 0
+
+        def coarse_goal_batch(self, episodes, scenes):
+            return [self.coarse_goal(e, s) for e, s in zip(episodes, scenes)]
+
+    with pytest.raises(raco_py.InputError, match="`batch_size` must be a whole number of at least 1"):
+        raco_py.Runtime(ds, backbone=BadSize(goals))
 
     class Raises(StraightToGoal):
         def stage2_action_batch(self, episodes, states):

@@ -36,28 +36,71 @@ const SPLITS: [Split; 3] = [Split::ValSeen, Split::ValUnseen, Split::TestUnseen]
 /// The metrics reported per cell and aggregated (the paired deltas carry every metric).
 const REPORTED: [&str; 6] = ["SR", "Zone-SR", "OSA", "ISR", "FVR", "NE"];
 
+/// A comma-separated list of seeds (`0,1,2`), one value on the command line and in a config
+/// file; a repeated seed is refused (it would count a cell twice).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SeedList(pub Vec<u64>);
+
+fn parse_seed_list(s: &str) -> Result<SeedList, String> {
+    let mut out = Vec::new();
+    for part in s.split(',') {
+        let n: u64 = part.trim().parse().map_err(|_| {
+            format!(
+                "`{}` is not a whole number (a list like 0,1,2)",
+                part.trim()
+            )
+        })?;
+        if out.contains(&n) {
+            return Err(format!("seed {n} is listed twice"));
+        }
+        out.push(n);
+    }
+    Ok(SeedList(out))
+}
+
+/// A comma-separated list of bundle folders.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DirList(pub Vec<PathBuf>);
+
+fn parse_dir_list(s: &str) -> Result<DirList, String> {
+    let dirs: Vec<PathBuf> = s
+        .split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .map(PathBuf::from)
+        .collect();
+    if dirs.is_empty() {
+        return Err("no bundle folder named".to_string());
+    }
+    Ok(DirList(dirs))
+}
+
 #[derive(Args, Debug)]
 pub struct SeedsArgs {
     /// World seeds: the embedded dataset's --embedded-seed values (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = [0u64, 1, 2], value_name = "N,...")]
-    pub world_seeds: Vec<u64>,
+    #[arg(long, default_value = "0,1,2", value_parser = parse_seed_list, value_name = "N,...")]
+    pub world_seeds: SeedList,
     /// Simulator seeds: the simulated backbone's --sim-seed values (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values_t = [0u64, 1, 2], value_name = "N,...")]
-    pub sim_seeds: Vec<u64>,
-    /// A bundle folder (repeatable); its manifest names the world seed and training seed it was
-    /// trained for. Default: models/embedded and every folder under models/seeds of the
+    #[arg(long, default_value = "0,1,2", value_parser = parse_seed_list, value_name = "N,...")]
+    pub sim_seeds: SeedList,
+    /// Bundle folders (comma-separated); each manifest names the world seed and training seed it
+    /// was trained for. Default: models/embedded and every folder under models/seeds of the
     /// repository this binary was built from.
-    #[arg(long = "bundle", value_name = "DIR")]
-    pub bundles: Vec<PathBuf>,
+    #[arg(long, value_parser = parse_dir_list, value_name = "DIR,...")]
+    pub bundles: Option<DirList>,
     /// Scale of the embedded dataset (1: the paper's episode counts).
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     pub embedded_scale: f64,
-    /// The variant compared with RACO-Base.
+    /// The RACO variant compared with RACO-Base (one that uses the bundle's models).
     #[arg(long, default_value = "full", value_parser = parse_variant)]
     pub variant: Variant,
     /// The simulated backbone's parameter file (default: the compiled-in one).
     #[arg(long, value_name = "FILE")]
     pub sim_params: Option<PathBuf>,
+    /// Fly the bundles with a simulator other than the one they were trained for (with
+    /// --sim-params); every result then records the mismatch.
+    #[arg(long)]
+    pub allow_backbone_mismatch: bool,
     #[command(flatten)]
     pub build: BuildArgs,
     #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
@@ -72,10 +115,16 @@ pub struct SeedsArgs {
 /// A bundle of the grid and what its manifest says it was trained on.
 #[derive(Debug, Clone, Serialize)]
 struct GridBundle {
+    /// How results name it: relative to the repository for the default bundles, else as given.
+    label: String,
+    #[serde(skip)]
     dir: PathBuf,
     world_seed: u64,
     training_seed: u64,
     trained_scale: String,
+    /// The simulator seed its Train Seen was flown with.
+    trained_sim_seed: Option<u64>,
+    manifest_sha256: String,
 }
 
 /// One metric of one cell: base, variant, the paired delta and its two intervals (fractions
@@ -127,7 +176,9 @@ fn spread(xs: &[f64]) -> Spread {
 
 #[derive(Debug, Clone, Serialize)]
 struct MetricSummary {
+    /// Over the (world, simulator seed) pairs (each pair's base flights once).
     base: Spread,
+    /// Over the cells.
     variant: Spread,
     delta: Spread,
     /// Cells whose episode interval lies above zero / below zero.
@@ -145,12 +196,21 @@ struct SplitSummary {
     metrics: BTreeMap<String, MetricSummary>,
 }
 
+/// The dataset of one world seed, by its hash.
+#[derive(Debug, Clone, Serialize)]
+struct World {
+    world_seed: u64,
+    data: String,
+    data_hash: String,
+}
+
 #[derive(Serialize)]
 struct SeedsOut<'a> {
     embedded_scale: f64,
     variant: &'a str,
     world_seeds: &'a [u64],
     sim_seeds: &'a [u64],
+    worlds: Vec<World>,
     bundles: &'a [GridBundle],
     profile: &'static str,
     association: &'static str,
@@ -159,53 +219,53 @@ struct SeedsOut<'a> {
     cells: Vec<Cell>,
 }
 
-/// The default bundles: models/embedded and every folder of models/seeds (sorted).
-fn default_bundles() -> anyhow::Result<Vec<PathBuf>> {
+/// The default bundles, labelled relative to the repository: models/embedded and every folder
+/// of models/seeds (sorted).
+fn default_bundles() -> Vec<(PathBuf, String)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let mut out = vec![root.join("models/embedded")];
-    let seeds = root.join("models/seeds");
-    if let Ok(rd) = std::fs::read_dir(&seeds) {
-        let mut dirs: Vec<PathBuf> = rd
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.join("manifest.json").is_file())
+    let mut out = vec![(root.join("models/embedded"), "models/embedded".to_string())];
+    if let Ok(rd) = std::fs::read_dir(root.join("models/seeds")) {
+        let mut dirs: Vec<(PathBuf, String)> = rd
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().join("manifest.json").is_file())
+            .map(|e| {
+                let label = format!("models/seeds/{}", e.file_name().to_string_lossy());
+                (e.path(), label)
+            })
             .collect();
         dirs.sort();
         out.extend(dirs);
     }
-    Ok(out)
+    out
 }
 
 /// Reads a bundle's world seed, scale and training seed from its manifest.
-fn grid_bundle(dir: &Path) -> anyhow::Result<GridBundle> {
+fn grid_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
     let path = dir.join("manifest.json");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("--bundle {}: cannot read {}", dir.display(), path.display()))?;
-    let m: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let bytes = std::fs::read(&path)
+        .with_context(|| format!("bundle {label}: cannot read {}", path.display()))?;
+    let m: serde_json::Value = serde_json::from_slice(&bytes)
+        .with_context(|| format!("{label}/manifest.json: not JSON"))?;
     let prov = &m["provenance"];
     let data = prov["data"].as_str().with_context(|| {
-        format!(
-            "{}, field `provenance.data`: missing or not a string",
-            path.display()
-        )
+        format!("{label}/manifest.json, field `provenance.data`: missing or not a string")
     })?;
     let (seed, scale) = parse_embedded(data).with_context(|| {
         format!(
-            "{}, field `provenance.data`: `{data}` is not the embedded dataset (embedded(seed=N, scale=S)); seeds evaluates bundles trained on an embedded world",
-            path.display()
+            "{label}/manifest.json, field `provenance.data`: `{data}` is not the embedded dataset (embedded(seed=N, scale=S)); seeds evaluates bundles trained on an embedded world"
         )
     })?;
     let training_seed = prov["seed"].as_u64().with_context(|| {
-        format!(
-            "{}, field `provenance.seed`: missing or not a whole number",
-            path.display()
-        )
+        format!("{label}/manifest.json, field `provenance.seed`: missing or not a whole number")
     })?;
     Ok(GridBundle {
+        label: label.to_string(),
         dir: dir.to_path_buf(),
         world_seed: seed,
         training_seed,
         trained_scale: scale,
+        trained_sim_seed: prov["sim_seed"].as_u64(),
+        manifest_sha256: lguvi_core::hash::sha256_hex(&bytes),
     })
 }
 
@@ -243,46 +303,67 @@ fn runtime_args(a: &SeedsArgs, world: u64, sim: u64, bundle: Option<&Path>) -> R
         sim_params: a.sim_params.clone(),
         perturb: "none".to_string(),
         perturb_seed: 0,
-        allow_backbone_mismatch: false,
+        allow_backbone_mismatch: a.allow_backbone_mismatch,
     }
 }
 
-pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
-    if a.world_seeds.is_empty() || a.sim_seeds.is_empty() {
-        bail!("--world-seeds and --sim-seeds each need at least one seed");
-    }
-    if a.variant == Variant::Base {
-        bail!("--variant base compares the base with itself; name a RACO variant (default full)");
-    }
-    let dirs = if a.bundles.is_empty() {
-        default_bundles()?
-    } else {
-        a.bundles.clone()
+/// The grid's bundles: every named (or default) bundle trained on a world of the grid, each
+/// (world, training seed) once; every world with at least one.
+fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
+    let named: Vec<(PathBuf, String)> = match &a.bundles {
+        Some(DirList(dirs)) => dirs
+            .iter()
+            .map(|d| (d.clone(), d.display().to_string()))
+            .collect(),
+        None => default_bundles(),
     };
-    let mut bundles = Vec::new();
-    for d in &dirs {
-        let b = grid_bundle(d)?;
-        if a.world_seeds.contains(&b.world_seed) {
-            bundles.push(b);
-        } else {
+    let worlds = &a.world_seeds.0;
+    let mut bundles: Vec<GridBundle> = Vec::new();
+    for (dir, label) in &named {
+        let b = grid_bundle(dir, label)?;
+        if !worlds.contains(&b.world_seed) {
             log::info!(
-                "{}: trained for world seed {}, not in --world-seeds; not used",
-                d.display(),
+                "{label}: trained for world seed {}, not in --world-seeds; not used",
                 b.world_seed
             );
+            continue;
         }
+        if let Some(o) = bundles
+            .iter()
+            .find(|o| (o.world_seed, o.training_seed) == (b.world_seed, b.training_seed))
+        {
+            bail!(
+                "bundles {} and {label} are both trained on world seed {} with training seed {}: a cell would count twice; name one",
+                o.label,
+                b.world_seed,
+                b.training_seed
+            );
+        }
+        bundles.push(b);
     }
-    for w in &a.world_seeds {
+    for w in worlds {
         if !bundles.iter().any(|b| b.world_seed == *w) {
             bail!(
-                "world seed {w}: no bundle trained on embedded(seed={w}, …) among {} (train one with `make train-all`, or pass --bundle DIR)",
-                dirs.iter()
-                    .map(|d| d.display().to_string())
+                "world seed {w}: no bundle trained on embedded(seed={w}, …) among {} (train one with `make train-all`, or pass --bundles DIR,...)",
+                named
+                    .iter()
+                    .map(|(_, l)| l.as_str())
                     .collect::<Vec<_>>()
                     .join(", ")
             );
         }
     }
+    Ok(bundles)
+}
+
+pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
+    if !a.variant.needs_models() {
+        bail!(
+            "--variant {}: seeds compares RACO's learned corrections, which differ by bundle; a variant without models is the same for every bundle (use eval for it)",
+            a.variant.as_str()
+        );
+    }
+    let bundles = grid_bundles(a)?;
     let mut plan = crate::paths::Plan::new();
     for b in &bundles {
         plan.bundle(Some(&b.dir));
@@ -304,15 +385,30 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
         allow_missing: false,
         association: Association::Claim,
     };
+    let (worlds, sims) = (&a.world_seeds.0, &a.sim_seeds.0);
     let t0 = std::time::Instant::now();
+    // Every bundle is opened (and refused, if it is refused) before anything flies.
+    for b in &bundles {
+        setup(&runtime_args(a, b.world_seed, sims[0], Some(&b.dir)))
+            .with_context(|| format!("bundle {}", b.label))?;
+    }
     let mut cells = Vec::new();
-    for &w in &a.world_seeds {
-        for &sim in &a.sim_seeds {
+    let mut world_records = Vec::new();
+    for &w in worlds {
+        for (k, &sim) in sims.iter().enumerate() {
             // The base flights of this world and simulator seed, once.
-            let s0 = setup(&runtime_args(a, w, sim, None))?;
+            let rt = runtime_args(a, w, sim, None);
+            let s0 = setup(&rt)?;
+            if k == 0 {
+                world_records.push(World {
+                    world_seed: w,
+                    data: format!("embedded(seed={w}, scale={})", a.embedded_scale),
+                    data_hash: s0.ds.data_hash.clone(),
+                });
+            }
             let mut base: BTreeMap<Split, ScoreFile> = BTreeMap::new();
             for sp in SPLITS {
-                crate::data::split_episodes(&s0.ds, sp, &runtime_args(a, w, sim, None).data)?;
+                crate::data::split_episodes(&s0.ds, sp, &rt.data)?;
                 let runs = run_variant(&s0, sp, Variant::Base, false, s0.backbone()?)?;
                 let f = score_split(
                     &s0.ds,
@@ -326,7 +422,8 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
             }
             drop(s0);
             for b in bundles.iter().filter(|b| b.world_seed == w) {
-                let s = setup(&runtime_args(a, w, sim, Some(&b.dir)))?;
+                let s = setup(&runtime_args(a, w, sim, Some(&b.dir)))
+                    .with_context(|| format!("bundle {}", b.label))?;
                 for sp in SPLITS {
                     let runs = run_variant(&s, sp, a.variant, false, s.backbone()?)?;
                     let name = format!("raco-{}", a.variant.as_str());
@@ -338,8 +435,25 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
                         &name,
                         &opts,
                     )?;
-                    let d = paired(&base[&sp].episodes, &f.episodes, boot);
-                    cells.push(cell(w, sim, b, sp, f.episodes.len(), &d)?);
+                    let what = format!(
+                        "world seed {w}, simulator seed {sim}, bundle {}, {sp}",
+                        b.label
+                    );
+                    let b0 = base
+                        .get(&sp)
+                        .with_context(|| format!("{what}: no base flights"))?;
+                    // The pairing is by position: both sides must be the same episodes in order.
+                    if b0.episodes.len() != f.episodes.len()
+                        || b0
+                            .episodes
+                            .iter()
+                            .zip(&f.episodes)
+                            .any(|(x, y)| x.episode_id != y.episode_id)
+                    {
+                        bail!("{what}: the base and the variant were flown on different episodes");
+                    }
+                    let d = paired(&b0.episodes, &f.episodes, boot);
+                    cells.push(cell(w, sim, b, sp, f.episodes.len(), &d, &what)?);
                 }
                 log::info!(
                     "world {w}, simulator {sim}, training seed {}: done ({:.0} s so far)",
@@ -353,8 +467,9 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
     let out = SeedsOut {
         embedded_scale: a.embedded_scale,
         variant: a.variant.as_str(),
-        world_seeds: &a.world_seeds,
-        sim_seeds: &a.sim_seeds,
+        world_seeds: worlds,
+        sim_seeds: sims,
+        worlds: world_records,
         bundles: &bundles,
         profile: "hett_2d",
         association: "claim",
@@ -362,8 +477,7 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
         summary,
         cells,
     };
-    let seeds_used: Vec<(&str, u64)> = vec![("bootstrap_seed", a.bootstrap_seed)];
-    let prov = crate::provenance::provenance(None, &seeds_used);
+    let prov = crate::provenance::provenance(None, &[("bootstrap_seed", a.bootstrap_seed)]);
     let md = markdown(&out)?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
@@ -390,12 +504,13 @@ fn cell(
     split: Split,
     episodes: usize,
     d: &BTreeMap<String, PairedDelta>,
+    what: &str,
 ) -> anyhow::Result<Cell> {
     let mut metrics = BTreeMap::new();
     for m in REPORTED {
         let x = d
             .get(m)
-            .with_context(|| format!("the paired comparison has no {m}"))?;
+            .with_context(|| format!("{what}: the paired comparison has no {m}"))?;
         metrics.insert(
             m.to_string(),
             CellMetric {
@@ -411,7 +526,7 @@ fn cell(
         world_seed: w,
         sim_seed: sim,
         training_seed: b.training_seed,
-        bundle: b.dir.display().to_string(),
+        bundle: b.label.clone(),
         split,
         episodes,
         metrics,
@@ -427,10 +542,17 @@ fn summarise(split: Split, cells: &[Cell]) -> SplitSummary {
         };
         let count =
             |f: &dyn Fn(&CellMetric) -> bool| of.iter().filter(|c| f(&c.metrics[m])).count();
+        // The base depends on the world and simulator seed only: once per pair, not per bundle.
+        let mut pairs = std::collections::BTreeSet::new();
+        let base: Vec<f64> = of
+            .iter()
+            .filter(|c| pairs.insert((c.world_seed, c.sim_seed)))
+            .map(|c| c.metrics[m].base)
+            .collect();
         metrics.insert(
             m.to_string(),
             MetricSummary {
-                base: spread(&get(&|x| x.base)),
+                base: spread(&base),
                 variant: spread(&get(&|x| x.variant)),
                 delta: spread(&get(&|x| x.delta)),
                 cells_episode_ci_above_0: count(&|x| x.ci95[0] > 0.0),
@@ -505,7 +627,7 @@ fn markdown(o: &SeedsOut<'_>) -> anyhow::Result<String> {
     }
     writeln!(
         s,
-        "\n*In % (NE in m): mean ± sample SD over the cells [min, max]; \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero.*\n"
+        "\n*In % (NE in m): mean ± sample SD over the cells [min, max] (Base SR over the world × simulator pairs); \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero. The cells are not independent: the bundles of a world share its base flights and its maps, so the SD describes the spread of the grid, not a sampling error.*\n"
     )?;
     writeln!(
         s,

@@ -217,6 +217,45 @@ fn the_cache_key_covers_the_settings() {
     );
 }
 
+#[test]
+fn reproduce_reads_a_dataset_folder_despite_its_paper_scale_default() {
+    // reproduce's --embedded-scale defaults to 1, the other commands' to 0.1; with --data the
+    // scale is not used, and the default must not count as a scale given beside it.
+    let d = tempfile::tempdir().expect("tempdir");
+    let data = d.path().join("data");
+    let synth = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args(["-q", "synth", "--embedded-scale", "0.03", "--out"])
+        .arg(&data)
+        .output()
+        .expect("raco-cli runs");
+    assert!(synth.status.success());
+    let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args(["-q", "reproduce", "--bootstrap", "20", "--data"])
+        .arg(&data)
+        .arg("--bundle")
+        .arg(repo_root().join("models/embedded"))
+        .arg("--out")
+        .arg(d.path().join("rep"))
+        .output()
+        .expect("raco-cli runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(d.path().join("rep/report.json").is_file());
+    // A scale other than reproduce's default beside --data is still refused.
+    let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args(["reproduce", "--embedded-scale", "0.5", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(d.path().join("rep2"))
+        .output()
+        .expect("raco-cli runs");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("are not used with --data"));
+}
+
 /// Whether headless Chromium can run here; without it a Chromium test is skipped, unless
 /// RACO_REQUIRE_CHROMIUM=1 makes that a failure.
 fn have_chromium() -> bool {

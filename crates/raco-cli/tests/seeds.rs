@@ -31,7 +31,7 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
     let d = tempfile::tempdir().expect("tempdir");
     let bundle = repo_root().join("models/embedded");
     let b = bundle.to_str().unwrap();
-    let args = ["--world-seeds", "0", "--sim-seeds", "0,1", "--bundle", b];
+    let args = ["--world-seeds", "0", "--sim-seeds", "0,1", "--bundles", b];
     let first = seeds(&d.path().join("a"), &args);
     assert!(
         first.status.success(),
@@ -43,6 +43,12 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
     let cells = j["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 2 * 3, "2 simulator seeds x 3 splits");
     assert_eq!(j["bundles"][0]["training_seed"], 17);
+    assert_eq!(
+        j["bundles"][0]["manifest_sha256"].as_str().unwrap().len(),
+        64
+    );
+    assert_eq!(j["worlds"][0]["world_seed"], 0);
+    assert_eq!(j["worlds"][0]["data_hash"].as_str().unwrap().len(), 64);
     assert_eq!(j["bundles"][0]["world_seed"], 0);
     let summary = j["summary"].as_array().unwrap();
     assert_eq!(summary.len(), 3);
@@ -82,7 +88,7 @@ fn a_world_seed_without_a_bundle_and_a_bundle_of_no_world_are_refused() {
     let b = bundle.to_str().unwrap();
     let out = seeds(
         &d.path().join("o"),
-        &["--world-seeds", "0,5", "--bundle", b],
+        &["--world-seeds", "0,5", "--bundles", b],
     );
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -107,7 +113,7 @@ fn a_world_seed_without_a_bundle_and_a_bundle_of_no_world_are_refused() {
     std::fs::write(&m, text).unwrap();
     let out = seeds(
         &d.path().join("o"),
-        &["--world-seeds", "0", "--bundle", copy.to_str().unwrap()],
+        &["--world-seeds", "0", "--bundles", copy.to_str().unwrap()],
     );
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -117,4 +123,83 @@ fn a_world_seed_without_a_bundle_and_a_bundle_of_no_world_are_refused() {
         ),
         "{err}"
     );
+}
+
+#[test]
+fn a_cell_is_never_counted_twice_and_a_model_free_variant_is_refused() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let bundle = repo_root().join("models/embedded");
+    let b = bundle.to_str().unwrap();
+    // A repeated seed: a usage error.
+    let out = seeds(
+        &d.path().join("o"),
+        &["--world-seeds", "0,0", "--bundles", b],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("seed 0 is listed twice"));
+    // The same bundle twice (another spelling of its folder).
+    let twice = format!("{b},{b}/");
+    let out = seeds(
+        &d.path().join("o"),
+        &["--world-seeds", "0", "--bundles", &twice],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("are both trained on world seed 0 with training seed 17"),
+        "{err}"
+    );
+    // A variant without models gives the same cell for every bundle.
+    let out = seeds(
+        &d.path().join("o"),
+        &[
+            "--world-seeds",
+            "0",
+            "--bundles",
+            b,
+            "--variant",
+            "nearest-type",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--variant nearest-type: seeds compares")
+    );
+    assert!(!d.path().join("o").exists(), "nothing written");
+}
+
+#[test]
+fn the_grid_survives_show_config_and_config() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let bundle = repo_root().join("models/embedded");
+    let shown = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args([
+            "seeds",
+            "--world-seeds",
+            "0",
+            "--sim-seeds",
+            "0,1",
+            "--bundles",
+        ])
+        .arg(&bundle)
+        .args(["--out", "x", "--show-config"])
+        .output()
+        .unwrap();
+    assert!(shown.status.success());
+    let toml = String::from_utf8_lossy(&shown.stdout).to_string();
+    assert!(toml.contains("sim-seeds = \"0,1\""), "{toml}");
+    let cfg = d.path().join("seeds.toml");
+    std::fs::write(&cfg, &toml).unwrap();
+    let again = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["seeds", "--show-config"])
+        .output()
+        .unwrap();
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(String::from_utf8_lossy(&again.stdout), toml);
 }

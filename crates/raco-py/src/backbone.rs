@@ -15,8 +15,10 @@
 //!   input, in order, each what the single-episode method would return. With either, the runtime
 //!   asks for a chunk's coarse goals in one call and flies the chunk's Stage 2 in lock step (one
 //!   call per step over the episodes still flying; the method not defined is called per episode,
-//!   in that lock-step order). Each episode must get what a call of its own would: the runs may
-//!   not depend on the batch.
+//!   in that lock-step order). A batch holds up to the object's `batch_size` episodes (default
+//!   32). Each episode must get what a call of its own would: the runs may not depend on the
+//!   batch. With several episodes failing in one lock-step run, the error raised is the first in
+//!   time, which may be another episode's than an unbatched run would name.
 //!
 //! `episode` holds only what the agent is told: `key`, `map_name`, `instruction`, `start_xyz`,
 //! `start_yaw_rad`. `state` holds `position` [x, y, z], `yaw_rad`, `handoff` [x, y],
@@ -234,6 +236,9 @@ impl Drop for CallbackScope {
     }
 }
 
+/// Episodes per batch call of a batching Python backbone without a `batch_size`.
+pub const DEFAULT_BATCH: usize = 32;
+
 /// A Python object behind the `Backbone` trait.
 pub struct PyBackbone {
     obj: Py<PyAny>,
@@ -245,6 +250,8 @@ pub struct PyBackbone {
     batch_coarse: bool,
     /// The object defines `stage2_action_batch(episodes, states)`.
     batch_stage2: bool,
+    /// Its `batch_size` (episodes per batch call), when it sets one.
+    batch_size: Option<usize>,
     /// One `SceneInfo` per map, made on first use.
     scenes: Mutex<HashMap<String, Py<SceneInfo>>>,
     /// The first Python exception of the current run (the trait's errors are strings).
@@ -281,6 +288,19 @@ impl PyBackbone {
         let callable = |m: &str| obj.getattr(m).map(|a| a.is_callable()).unwrap_or(false);
         let batch_coarse = callable("coarse_goal_batch");
         let batch_stage2 = callable("stage2_action_batch");
+        let batch_size = match obj.getattr("batch_size") {
+            Err(_) => None,
+            Ok(b) if b.is_none() => None,
+            Ok(b) => match b.extract::<usize>() {
+                Ok(n) if n >= 1 => Some(n),
+                _ => {
+                    return Err(Error::input(format!(
+                        "backbone {name}: `batch_size` must be a whole number of at least 1 (episodes per batch call), got {}",
+                        b.repr().map(|r| r.to_string()).unwrap_or_default()
+                    )));
+                }
+            },
+        };
         let fingerprint = match obj.getattr("fingerprint") {
             Err(_) => None,
             Ok(f) if f.is_none() => None,
@@ -298,6 +318,7 @@ impl PyBackbone {
             has_text,
             batch_coarse,
             batch_stage2,
+            batch_size,
             scenes: Mutex::new(HashMap::new()),
             failure: Mutex::new(None),
         })
@@ -318,6 +339,12 @@ impl PyBackbone {
                 sha256: None,
             },
         }
+    }
+
+    /// Episodes per batch call of a batching backbone: its `batch_size`, else
+    /// [`DEFAULT_BATCH`].
+    pub fn batch_size(&self) -> usize {
+        self.batch_size.unwrap_or(DEFAULT_BATCH)
     }
 
     pub fn object<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
@@ -498,6 +525,15 @@ fn batch_items<'py>(
     Ok(items)
 }
 
+/// A bad item of a batch result, named by the method, its index and the episode's key.
+fn item_error(py: Python<'_>, method: &str, i: usize, ep: &RuntimeEpisode, e: &PyErr) -> PyErr {
+    value_error(format!(
+        "{method}[{i}] (episode {}): {}",
+        ep.key(),
+        e.value(py)
+    ))
+}
+
 impl PyBackbone {
     /// Every item's error when a batch call failed as a whole (the first exception is kept for
     /// the run's `RacoError`).
@@ -585,7 +621,11 @@ impl Backbone for PyBackbone {
                 Ok(outs
                     .iter()
                     .zip(items)
-                    .map(|(o, (_, scene))| coarse_output(o, scene))
+                    .enumerate()
+                    .map(|(i, (o, (ep, scene)))| {
+                        coarse_output(o, scene)
+                            .map_err(|e| item_error(py, "coarse_goal_batch", i, ep, &e))
+                    })
                     .collect())
             };
             match call() {
@@ -620,7 +660,15 @@ impl Backbone for PyBackbone {
                     .bind(py)
                     .call_method1("stage2_action_batch", (episodes, states))?;
                 let outs = batch_items(&out, "stage2_action_batch", items.len())?;
-                Ok(outs.iter().map(stage2_output).collect())
+                Ok(outs
+                    .iter()
+                    .zip(items)
+                    .enumerate()
+                    .map(|(i, (o, (ep, _, _)))| {
+                        stage2_output(o)
+                            .map_err(|e| item_error(py, "stage2_action_batch", i, ep, &e))
+                    })
+                    .collect())
             };
             match call() {
                 Ok(v) => v.into_iter().map(|r| r.map_err(|e| self.fail(e))).collect(),

@@ -156,7 +156,15 @@ impl PyRuntime {
             // Chunk by chunk, with a look for Ctrl-C between chunks (each episode's run depends
             // only on that episode, so the chunks give the same runs as one call).
             let mut runs = Vec::with_capacity(episodes.len());
-            for chunk in episodes.chunks(RUN_CHUNK) {
+            // A batching Python backbone's batch may be larger than the look for Ctrl-C.
+            let piece = python.map_or(RUN_CHUNK, |b| {
+                if b.batches() {
+                    b.batch_size().max(RUN_CHUNK)
+                } else {
+                    RUN_CHUNK
+                }
+            });
+            for chunk in episodes.chunks(piece) {
                 let r = match &self.pool {
                     Some(p) => p.install(|| work(chunk)),
                     None => work(chunk),
@@ -387,7 +395,8 @@ impl PyRuntime {
             // batch method is called once per chunk and flies the chunk's Stage 2 in lock step.
             chunk: match &python {
                 Some(b) if !b.batches() => 1,
-                _ => raco_runtime::eval::DEFAULT_CHUNK,
+                Some(b) => b.batch_size(),
+                None => raco_runtime::eval::DEFAULT_CHUNK,
             },
         };
         let session = py.detach(|| {

@@ -23,7 +23,7 @@ pub const PERTURBATIONS: [(&str, &str); 7] = [
     ("category=0.2", "Category noise 20%"),
 ];
 
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct ReproduceArgs {
     #[command(flatten)]
     pub rt: RuntimeArgs,
@@ -39,7 +39,22 @@ pub struct ReproduceArgs {
     pub no_cache: bool,
 }
 
+/// reproduce's default `--embedded-scale` (the paper's episode counts; `main.rs` sets it).
+pub const DEFAULT_SCALE: f64 = 1.0;
+
 impl ReproduceArgs {
+    /// With `--data`, the embedded scale is not used, and reproduce's own default (1) must not
+    /// read as a scale given beside `--data` (which `data.rs` refuses): it becomes the other
+    /// commands' default. As everywhere, a scale typed equal to the default is not told apart.
+    pub fn with_data_defaults(&self) -> ReproduceArgs {
+        let mut a = self.clone();
+        if a.rt.data.data.is_some() && a.rt.data.embedded_scale.to_bits() == DEFAULT_SCALE.to_bits()
+        {
+            a.rt.data.embedded_scale = lguvi_core::synth::DEFAULT_SCALE;
+        }
+        a
+    }
+
     /// The paired bootstrap of every interval in the report.
     pub fn boot(&self) -> Bootstrap {
         Bootstrap {

@@ -41,6 +41,7 @@ use tables::Reference;
 use crate::setup::{random_trajectories, setup};
 
 pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
+    let a = &a.with_data_defaults();
     crate::paths::check_reproduce(&a.rt, &a.out)?;
     let t_start = Instant::now();
     if a.rt.perturb != "none" {

@@ -4,9 +4,10 @@ A run with a Python backbone is serial, in episode order (a stateful policy sees
 deterministic sequence of calls); each call holds the GIL. A backbone that runs faster on
 batches (a GPU model) may also define ``coarse_goal_batch(episodes, scenes)`` and
 ``stage2_action_batch(episodes, states)`` (lists in, a list of one result per input out, each
-what the single-episode method returns): the runtime then asks for a chunk's coarse goals in
-one call and flies the chunk's Stage 2 in lock step, one call per step over the episodes still
-flying. Each episode must get what a call of its own would. An exception raised by the object
+what the single-episode method returns): the runtime then asks for a batch's coarse goals in
+one call and flies the batch's Stage 2 in lock step, one call per step over the episodes still
+flying. A batch holds up to the object's ``batch_size`` episodes (an int, default 32). Each
+episode must get what a call of its own would. An exception raised by the object
 stops the run and surfaces as ``raco_py.RacoError`` naming the backbone and the exception,
 with the exception as ``__cause__``.
 """
