@@ -77,7 +77,7 @@ impl Default for SynthConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
-    #[error("--scale must be > 0 and at most 10 (got {0})")]
+    #[error("--embedded-scale must be > 0 and at most 10 (got {0})")]
     BadScale(f64),
     #[error("cannot write {path}: {source}")]
     Io {

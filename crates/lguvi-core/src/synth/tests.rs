@@ -124,7 +124,7 @@ fn bad_scales_are_refused() {
         assert!(matches!(e, Err(SynthError::BadScale(_))), "{s}");
     }
     let msg = SynthError::BadScale(0.0).to_string();
-    assert_eq!(msg, "--scale must be > 0 and at most 10 (got 0)");
+    assert_eq!(msg, "--embedded-scale must be > 0 and at most 10 (got 0)");
 }
 
 #[test]
