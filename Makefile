@@ -49,8 +49,8 @@ train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on s
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
 	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
 
-reproduce: setup-run ## Every paper table and figure: out/reproduce/report.{md,json,html}, figures/ (cached runs reused)
-	PYTHON=$(PYTHON) $(CLI) reproduce --out $(OUT)/reproduce
+reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
+	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce
 
 results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json
 	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json

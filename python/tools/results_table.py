@@ -2,11 +2,12 @@
 
     python3 python/tools/results_table.py [--report out/reproduce/report.json] [--readme README.md]
 
-`make results` first runs `raco-cli reproduce --out out/reproduce` (every run on the embedded
-dataset with the committed bundle, cached), then this script copies the main table (Table 2), its
+`make results` first runs `raco-cli reproduce --seeds --out out/reproduce` (every run on the embedded
+dataset with the committed bundle, cached; the seeds grid is not), then this script copies the main table (Table 2), its
 paired differences, the inspection diagnostics (Table 3), the map-aware heuristics (S3) and the
 module ablation (Table 5) into the text between `<!-- results:begin -->` and
-`<!-- results:end -->` of the README. Nothing in the tables is typed or computed here: the cells
+`<!-- results:end -->` of the README, and the seeds summary between `<!-- seeds:begin -->` and
+`<!-- seeds:end -->`. Nothing in the tables is typed or computed here: the cells
 are report.json's, rendered as Markdown exactly as report.md renders them.
 """
 
@@ -19,6 +20,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+# The multi-seed summary (`reproduce --seeds`, which `make reproduce` passes).
+SEEDS_BEGIN, SEEDS_END = "<!-- seeds:begin -->", "<!-- seeds:end -->"
 TABLES = ("main", "main_deltas", "inspection", "heuristics", "ablation")
 
 
@@ -48,6 +51,22 @@ def render(report: dict) -> str:
     return "\n".join(out)
 
 
+def render_seeds(report: dict) -> str | None:
+    t = report["tables"].get("seeds")
+    if t is None:
+        return None
+    out = [f"**{t['title']}**", "", markdown(t)]
+    if t.get("note"):
+        out += ["", f"*{t['note']}*"]
+    return "\n".join(out)
+
+
+def replace_between(text: str, begin: str, end: str, body: str) -> str:
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + begin + "\n" + body + "\n" + end + tail
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--report", default=str(ROOT / "out/reproduce/report.json"))
@@ -63,9 +82,16 @@ def main() -> int:
     if BEGIN not in text or END not in text:
         print(f"{readme}: no {BEGIN} … {END} markers", file=sys.stderr)
         return 1
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    readme.write_text(head + BEGIN + "\n" + table + "\n" + END + tail)
+    report = json.loads(report_path.read_text())
+    text = replace_between(text, BEGIN, END, table)
+    if SEEDS_BEGIN in text and SEEDS_END in text:
+        seeds = render_seeds(report)
+        if seeds is None:
+            print(f"{report_path}: no seeds table; run `raco-cli reproduce --seeds` (make reproduce does)", file=sys.stderr)
+            return 1
+        text = replace_between(text, SEEDS_BEGIN, SEEDS_END, seeds)
+        table += "\n\n" + seeds
+    readme.write_text(text)
     print(table)
     return 0
 

@@ -13,7 +13,6 @@
 //! so each is flown once and paired with every bundle of its world.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -30,6 +29,7 @@ use raco_runtime::runner::Variant;
 
 use crate::args::{BuildArgs, DataArgs, RuntimeArgs, parse_variant};
 use crate::setup::{run_variant, setup};
+use crate::table::{self, Table};
 
 /// The splits of the headline.
 const SPLITS: [Split; 3] = [Split::ValSeen, Split::ValUnseen, Split::TestUnseen];
@@ -110,6 +110,32 @@ pub struct SeedsArgs {
     /// Output folder: seeds.md and seeds.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+}
+
+impl SeedsArgs {
+    /// The default grid (world and simulator seeds 0-2, the default bundles, `full`).
+    pub fn grid_of(
+        embedded_scale: f64,
+        build: BuildArgs,
+        sim_params: Option<PathBuf>,
+        bootstrap: usize,
+        bootstrap_seed: u64,
+        out: PathBuf,
+    ) -> SeedsArgs {
+        SeedsArgs {
+            world_seeds: SeedList(vec![0, 1, 2]),
+            sim_seeds: SeedList(vec![0, 1, 2]),
+            bundles: None,
+            embedded_scale,
+            variant: Variant::Full,
+            sim_params,
+            allow_backbone_mismatch: false,
+            build,
+            bootstrap,
+            bootstrap_seed,
+            out,
+        }
+    }
 }
 
 /// A bundle of the grid and what its manifest says it was trained on.
@@ -204,14 +230,15 @@ struct World {
     data_hash: String,
 }
 
+/// The grid's result: what seeds.json holds (under its provenance).
 #[derive(Serialize)]
-struct SeedsOut<'a> {
+pub struct SeedsOut {
     embedded_scale: f64,
-    variant: &'a str,
-    world_seeds: &'a [u64],
-    sim_seeds: &'a [u64],
+    variant: String,
+    world_seeds: Vec<u64>,
+    sim_seeds: Vec<u64>,
     worlds: Vec<World>,
-    bundles: &'a [GridBundle],
+    bundles: Vec<GridBundle>,
     profile: &'static str,
     association: &'static str,
     bootstrap: Bootstrap,
@@ -357,6 +384,36 @@ fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
 }
 
 pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let out = grid(a, &a.out, &["seeds.md", "seeds.json"])?;
+    let md = markdown(&out);
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    write_json(&out, a)?;
+    let p = a.out.join("seeds.md");
+    write_atomic(&p, md.as_bytes()).with_context(|| format!("cannot write {}", p.display()))?;
+    log::info!(
+        "{} cells in {:.1} s; wrote {} and seeds.json",
+        out.cells.len() / SPLITS.len(),
+        t0.elapsed().as_secs_f64(),
+        p.display()
+    );
+    outln!("{md}")?;
+    Ok(())
+}
+
+/// `OUT/seeds.json` with its provenance.
+pub fn write_json(out: &SeedsOut, a: &SeedsArgs) -> anyhow::Result<()> {
+    let prov = crate::provenance::provenance(None, &[("bootstrap_seed", a.bootstrap_seed)]);
+    crate::commands::write_json(
+        &a.out.join("seeds.json"),
+        &crate::provenance::stamp(prov, out),
+    )
+}
+
+/// Flies and scores the grid. `out_names` are the files the caller will write into `out_dir`
+/// (checked against every input before anything flies).
+pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result<SeedsOut> {
     if !a.variant.needs_models() {
         bail!(
             "--variant {}: seeds compares RACO's learned corrections, which differ by bundle; a variant without models is the same for every bundle (use eval for it)",
@@ -371,7 +428,7 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
     if let Some(f) = &a.sim_params {
         plan.input("--sim-params", f);
     }
-    crate::paths::out_files(&mut plan, &a.out, &["seeds.md", "seeds.json"]);
+    crate::paths::out_files(&mut plan, out_dir, out_names);
     plan.check()?;
 
     let boot = Bootstrap {
@@ -464,37 +521,24 @@ pub fn seeds(a: &SeedsArgs) -> anyhow::Result<()> {
         }
     }
     let summary: Vec<SplitSummary> = SPLITS.iter().map(|sp| summarise(*sp, &cells)).collect();
-    let out = SeedsOut {
+    log::info!(
+        "seeds: {} cells flown and scored in {:.1} s",
+        cells.len() / SPLITS.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(SeedsOut {
         embedded_scale: a.embedded_scale,
-        variant: a.variant.as_str(),
-        world_seeds: worlds,
-        sim_seeds: sims,
+        variant: a.variant.as_str().to_string(),
+        world_seeds: worlds.clone(),
+        sim_seeds: sims.clone(),
         worlds: world_records,
-        bundles: &bundles,
+        bundles,
         profile: "hett_2d",
         association: "claim",
         bootstrap: boot,
         summary,
         cells,
-    };
-    let prov = crate::provenance::provenance(None, &[("bootstrap_seed", a.bootstrap_seed)]);
-    let md = markdown(&out)?;
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
-    crate::commands::write_json(
-        &a.out.join("seeds.json"),
-        &crate::provenance::stamp(prov, &out),
-    )?;
-    let p = a.out.join("seeds.md");
-    write_atomic(&p, md.as_bytes()).with_context(|| format!("cannot write {}", p.display()))?;
-    log::info!(
-        "{} cells in {:.1} s; wrote {} and seeds.json",
-        out.cells.len() / SPLITS.len(),
-        t0.elapsed().as_secs_f64(),
-        p.display()
-    );
-    outln!("{md}")?;
-    Ok(())
+    })
 }
 
 fn cell(
@@ -569,14 +613,12 @@ fn summarise(split: Split, cells: &[Cell]) -> SplitSummary {
     }
 }
 
-fn markdown(o: &SeedsOut<'_>) -> anyhow::Result<String> {
-    let mut s = String::new();
-    let n_cells = o.cells.len() / SPLITS.len();
-    writeln!(
-        s,
-        "**Seeds: RACO-Base vs raco-{} over {} cells** (world seeds {:?} × simulator seeds {:?}, with {} bundles: training seeds {:?}; `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples)\n",
+/// The line that says what the grid is.
+pub fn header(o: &SeedsOut) -> String {
+    format!(
+        "RACO-Base vs raco-{} over {} cells: world seeds {:?} × simulator seeds {:?}, with {} bundles (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
         o.variant,
-        n_cells,
+        o.cells.len() / SPLITS.len(),
         o.world_seeds,
         o.sim_seeds,
         o.bundles.len(),
@@ -586,12 +628,34 @@ fn markdown(o: &SeedsOut<'_>) -> anyhow::Result<String> {
             .collect::<std::collections::BTreeSet<_>>(),
         o.embedded_scale,
         o.bootstrap.samples
-    )?;
-    writeln!(
-        s,
-        "| Split | cells | Base SR | RACO SR | ΔSR | ΔSR CI > 0 [episodes] {{maps}} | ΔSR CI < 0 | ΔZone-SR | ΔOSA | ΔISR | ΔFVR | ΔFVR CI < 0 | ΔNE (m) |"
-    )?;
-    writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+    )
+}
+
+/// The summary per split and the table of every cell.
+pub fn tables(o: &SeedsOut) -> (Table, Table) {
+    let mut summary = Table::new(
+        "seeds",
+        "Over seeds: mean ± SD over the cells",
+        &[
+            "Split",
+            "cells",
+            "Base SR",
+            "RACO SR",
+            "ΔSR",
+            "ΔSR CI > 0 [episodes] {maps}",
+            "ΔSR CI < 0",
+            "ΔZone-SR",
+            "ΔOSA",
+            "ΔISR",
+            "ΔFVR",
+            "ΔFVR CI < 0",
+            "ΔNE (m)",
+        ],
+        &format!(
+            "{} In % (NE in m): mean ± sample SD over the cells [min, max] (Base SR over the world × simulator pairs); \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero. The cells are not independent: the bundles of a world share its base flights and its maps, so the SD describes the spread of the grid, not a sampling error.",
+            header(o)
+        ),
+    );
     let ms = |x: &Spread, u: f64| format!("{:.2} ± {:.2}", u * x.mean, u * x.sd);
     let md = |x: &Spread, u: f64| {
         format!(
@@ -604,64 +668,85 @@ fn markdown(o: &SeedsOut<'_>) -> anyhow::Result<String> {
     };
     for sp in &o.summary {
         let m = |k: &str| &sp.metrics[k];
-        writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | [{}] {{{}}} | [{}] {{{}}} | {} | {} | {} | {} | [{}] {{{}}} | {} |",
-            sp.split,
-            sp.cells,
+        summary.push(vec![
+            sp.split.to_string(),
+            sp.cells.to_string(),
             ms(&m("SR").base, 100.0),
             ms(&m("SR").variant, 100.0),
             md(&m("SR").delta, 100.0),
-            m("SR").cells_episode_ci_above_0,
-            m("SR").cells_map_ci_above_0,
-            m("SR").cells_episode_ci_below_0,
-            m("SR").cells_map_ci_below_0,
+            format!(
+                "[{}] {{{}}}",
+                m("SR").cells_episode_ci_above_0,
+                m("SR").cells_map_ci_above_0
+            ),
+            format!(
+                "[{}] {{{}}}",
+                m("SR").cells_episode_ci_below_0,
+                m("SR").cells_map_ci_below_0
+            ),
             md(&m("Zone-SR").delta, 100.0),
             md(&m("OSA").delta, 100.0),
             md(&m("ISR").delta, 100.0),
             md(&m("FVR").delta, 100.0),
-            m("FVR").cells_episode_ci_below_0,
-            m("FVR").cells_map_ci_below_0,
+            format!(
+                "[{}] {{{}}}",
+                m("FVR").cells_episode_ci_below_0,
+                m("FVR").cells_map_ci_below_0
+            ),
             md(&m("NE").delta, 1.0),
-        )?;
+        ]);
     }
-    writeln!(
-        s,
-        "\n*In % (NE in m): mean ± sample SD over the cells [min, max] (Base SR over the world × simulator pairs); \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero. The cells are not independent: the bundles of a world share its base flights and its maps, so the SD describes the spread of the grid, not a sampling error.*\n"
-    )?;
-    writeln!(
-        s,
-        "| World | Simulator | Training seed | Split | Episodes | Base SR | RACO SR | ΔSR [episodes] {{maps}} | ΔZone-SR | ΔFVR |"
-    )?;
-    writeln!(s, "|---|---|---|---|---|---|---|---|---|---|")?;
+    let mut each = Table::new(
+        "seeds_cells",
+        "Over seeds: every cell",
+        &[
+            "World",
+            "Simulator",
+            "Training seed",
+            "Split",
+            "Episodes",
+            "Base SR",
+            "RACO SR",
+            "ΔSR [episodes] {maps}",
+            "ΔZone-SR",
+            "ΔOSA",
+            "ΔFVR",
+        ],
+        "In %; paired bootstrap 95% intervals over episodes [..] and over maps {..}; ô by RACO's claim.",
+    );
+    let iv = |m: &CellMetric| {
+        format!(
+            "{:+.2} [{:+.2}, {:+.2}] {{{:+.2}, {:+.2}}}",
+            100.0 * m.delta,
+            100.0 * m.ci95[0],
+            100.0 * m.ci95[1],
+            100.0 * m.ci95_maps[0],
+            100.0 * m.ci95_maps[1]
+        )
+    };
     for c in &o.cells {
         let x = |k: &str| &c.metrics[k];
-        let iv = |m: &CellMetric, u: f64| {
-            format!(
-                "{:+.2} [{:+.2}, {:+.2}] {{{:+.2}, {:+.2}}}",
-                u * m.delta,
-                u * m.ci95[0],
-                u * m.ci95[1],
-                u * m.ci95_maps[0],
-                u * m.ci95_maps[1]
-            )
-        };
-        writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {} | {} |",
-            c.world_seed,
-            c.sim_seed,
-            c.training_seed,
-            c.split,
-            c.episodes,
-            100.0 * x("SR").base,
-            100.0 * x("SR").variant,
-            iv(x("SR"), 100.0),
-            iv(x("Zone-SR"), 100.0),
-            iv(x("FVR"), 100.0),
-        )?;
+        each.push(vec![
+            c.world_seed.to_string(),
+            c.sim_seed.to_string(),
+            c.training_seed.to_string(),
+            c.split.to_string(),
+            c.episodes.to_string(),
+            format!("{:.2}", 100.0 * x("SR").base),
+            format!("{:.2}", 100.0 * x("SR").variant),
+            iv(x("SR")),
+            iv(x("Zone-SR")),
+            iv(x("OSA")),
+            iv(x("FVR")),
+        ]);
     }
-    Ok(s)
+    (summary, each)
+}
+
+/// seeds.md: both tables (the summary's note says what the grid is).
+pub fn markdown(o: &SeedsOut) -> String {
+    let (summary, each) = tables(o);
+    format!("{}{}", table::markdown(&summary), table::markdown(&each))
 }
 
 #[cfg(test)]

@@ -256,6 +256,71 @@ fn reproduce_reads_a_dataset_folder_despite_its_paper_scale_default() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("are not used with --data"));
 }
 
+#[test]
+fn reproduce_seeds_adds_the_grid_as_a_section_and_seeds_json() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let out = d.path().join("rep");
+    let run = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args([
+            "-q",
+            "reproduce",
+            "--embedded-scale",
+            "0.03",
+            "--bootstrap",
+            "20",
+            "--seeds",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("raco-cli runs");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+    assert!(md.contains("## Over seeds (world × simulator × training seeds)"));
+    assert!(
+        md.contains("RACO-Base vs raco-full over 18 cells"),
+        "the default grid"
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["tables"]["seeds"]["rows"].as_array().unwrap().len(),
+        3
+    );
+    assert_eq!(
+        report["tables"]["seeds_cells"]["rows"]
+            .as_array()
+            .unwrap()
+            .len(),
+        18 * 3
+    );
+    let seeds: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("seeds.json")).unwrap()).unwrap();
+    assert_eq!(seeds["cells"].as_array().unwrap().len(), 18 * 3);
+    // Not with another backbone or real data.
+    let refused = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .args([
+            "reproduce",
+            "--seeds",
+            "--backbone",
+            "learned:models/learned-hett",
+            "--out",
+        ])
+        .arg(d.path().join("other"))
+        .current_dir(repo_root())
+        .output()
+        .expect("raco-cli runs");
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&refused.stderr)
+            .contains("--seeds runs the grid of embedded worlds")
+    );
+}
+
 /// Whether headless Chromium can run here; without it a Chromium test is skipped, unless
 /// RACO_REQUIRE_CHROMIUM=1 makes that a failure.
 fn have_chromium() -> bool {

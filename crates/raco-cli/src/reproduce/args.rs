@@ -37,6 +37,11 @@ pub struct ReproduceArgs {
     /// Recompute every run (the cache is rewritten).
     #[arg(long)]
     pub no_cache: bool,
+    /// Also the multi-seed grid of `raco-cli seeds` (world seeds 0-2 x simulator seeds 0-2 x the
+    /// bundles of models/embedded and models/seeds, at this scale): a section "Over seeds" and
+    /// OUT/seeds.json. Not cached.
+    #[arg(long)]
+    pub seeds: bool,
 }
 
 /// reproduce's default `--embedded-scale` (the paper's episode counts; `main.rs` sets it).

@@ -48,6 +48,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         bail!("reproduce runs its own map perturbations (S4); --perturb is not used here");
     }
     log::info!("[1/5] setup: dataset, world, backbone, bundle");
+    let seeds_args = a.seeds.then(|| seeds_args(a)).transpose()?;
     let s = setup(&a.rt)?;
     if s.session.models.is_none() {
         bail!(
@@ -73,7 +74,20 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         let t = c.score(sp, &teacher(eps), "teacher", Association::Claim)?;
         reference.insert(sp, (r, t));
     }
-    let sections = sections(&c, &reference)?;
+    let mut sections = sections(&c, &reference)?;
+    if let Some(sa) = &seeds_args {
+        log::info!("the seeds grid (--seeds; raco-cli seeds)");
+        let o = crate::seeds::grid(sa, &a.out, &["seeds.json"])?;
+        crate::seeds::write_json(&o, sa)?;
+        let (summary, each) = crate::seeds::tables(&o);
+        sections.push(Section {
+            id: "seeds".to_string(),
+            title: "Over seeds (world × simulator × training seeds)".to_string(),
+            text: Vec::new(),
+            tables: vec![summary, each],
+            figures: Vec::new(),
+        });
+    }
     let header = header(&c);
     let n_figures = report::write(&a.out, &header, &sections, meta(&c), &c.s.ds.data_hash)?;
 
@@ -95,6 +109,25 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         c.computed
     );
     Ok(())
+}
+
+/// `raco-cli seeds`' options for `reproduce --seeds`: its default grid at reproduce's scale,
+/// bootstrap and builder settings; only for the embedded dataset and the simulated backbone.
+fn seeds_args(a: &ReproduceArgs) -> anyhow::Result<crate::seeds::SeedsArgs> {
+    if a.rt.data.data.is_some() || a.rt.backbone != "simulated" {
+        bail!(
+            "--seeds runs the grid of embedded worlds with the simulated backbone; it is not used with --data or --backbone {}",
+            a.rt.backbone
+        );
+    }
+    Ok(crate::seeds::SeedsArgs::grid_of(
+        a.rt.data.embedded_scale,
+        a.rt.build.clone(),
+        a.rt.sim_params.clone(),
+        a.bootstrap,
+        a.bootstrap_seed,
+        a.out.clone(),
+    ))
 }
 
 /// Every run the report needs, in the order the log announces them.
