@@ -123,7 +123,8 @@ pub struct EvalArgs {
     #[arg(long, default_value = "test_unseen", value_parser = parse_split)]
     pub split: Split,
     /// base, pre-only, boundary-only, pre+boundary, full, full-no-type-filter, terminal-none,
-    /// action-len-21, fixed-5m, scale-adaptive, nearest-type, nearest-type+geometry-terminal.
+    /// action-len-21, fixed-5m, scale-adaptive, nearest-type, nearest-type+geometry-terminal,
+    /// full+confirm (needs a bundle with confirm.onnx).
     #[arg(long, default_value = "full", value_parser = parse_variant)]
     pub variant: Variant,
     /// Write everything (provenance, meta, scores, diagnostics) as JSON.

@@ -20,7 +20,7 @@ use pyo3::types::{PyDict, PyList};
 use raco_runtime::backbone::Backbone;
 use raco_runtime::eval::{claim_counts, diagnose, path_change, trajectories, trigger_rates};
 use raco_runtime::features;
-use raco_runtime::offline::build_tables;
+use raco_runtime::offline::{build_confirm_table, build_tables};
 use raco_runtime::record::{Recording, RunRecording, bundle_provenance, record_mcap};
 use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 use raco_runtime::session::{
@@ -724,6 +724,57 @@ impl PyRuntime {
         if let Some(m) = meta.as_object_mut() {
             m.insert("shadow_models".into(), json!(self.models()));
             m.insert("image_dim".into(), json!(self.session.image_dim));
+        }
+        d.set_item("meta", json_to_py(py, &meta)?)?;
+        Ok(d)
+    }
+
+    /// The confirmation verifier's training table (issue 16) from runs of `variant` (default
+    /// `full`: the verifier scores the objects seen where full RACO stops): `confirm` [rows,
+    /// features] float32 (one row per object visible from x_T after the terminal step),
+    /// `confirm_group` (the episode's index), `confirm_object_id`, `confirm_label` (1: the
+    /// target; labels come from ground truth after the runs), `target_visible` per episode,
+    /// `episode_ids`, `features`, `schema_hash` and `meta`.
+    ///
+    /// ```python
+    /// >>> t = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03)).confirm_table("train_seen", "base")
+    /// >>> t["confirm"].shape[1] == len(t["features"]), t["confirm"].shape[0] == t["confirm_label"].shape[0]
+    /// (True, True)
+    ///
+    /// ```
+    #[pyo3(signature = (split = "train_seen", variant = "full"))]
+    fn confirm_table<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        variant: &str,
+    ) -> Result<Bound<'py, PyDict>> {
+        let (s, runs) = self.runs(py, split, variant, true)?;
+        let (_, eps) = self.ds().split_episodes(split)?;
+        let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
+        let t = py.detach(|| build_confirm_table(&runs, &truth))?;
+        let d = PyDict::new(py);
+        d.set_item(
+            "confirm",
+            f32_array(py, t.rows.data, &[t.rows.rows, t.rows.cols])?,
+        )?;
+        let n = t.episode_ids.len();
+        for (name, v) in [
+            ("confirm_group", t.group),
+            ("confirm_object_id", t.object_id),
+            ("confirm_label", t.label),
+        ] {
+            let len = v.len();
+            d.set_item(name, i64_array(py, v, &[len])?)?;
+        }
+        d.set_item("target_visible", i64_array(py, t.target_visible, &[n])?)?;
+        d.set_item("episode_ids", t.episode_ids)?;
+        let names: Vec<String> = features::CONFIRM.iter().map(|s| s.to_string()).collect();
+        d.set_item("schema_hash", hash(&names))?;
+        d.set_item("features", names)?;
+        let mut meta = self.meta(s, variant);
+        if let Some(m) = meta.as_object_mut() {
+            m.insert("shadow_models".into(), json!(self.models()));
         }
         d.set_item("meta", json_to_py(py, &meta)?)?;
         Ok(d)

@@ -269,6 +269,13 @@ pub struct ClaimCounts {
     pub terminal: usize,
     pub boundary: usize,
     pub pre: usize,
+    /// Named by the confirmation stage (`full+confirm`; written only when nonzero).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
@@ -282,6 +289,7 @@ pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
             ClaimSource::Terminal => c.terminal += 1,
             ClaimSource::Boundary => c.boundary += 1,
             ClaimSource::Pre => c.pre += 1,
+            ClaimSource::Confirm => c.confirm += 1,
             ClaimSource::None => continue,
         }
         c.named += 1;

@@ -23,6 +23,8 @@ pub enum Stage {
     Replan,
     Stage2,
     Terminal,
+    /// The confirmation stage's re-approach (`full+confirm`).
+    Confirm,
 }
 
 /// The UAV's state and its log.

@@ -12,6 +12,7 @@
 //! module only re-exports the lists and the shared types, so the older paths keep working.
 
 pub use crate::stages::boundary::{BOUNDARY_GATE, BoundaryState};
+pub use crate::stages::confirm::CONFIRM;
 pub use crate::stages::context::{AnchorStats, EpisodeContext, similarity};
 pub use crate::stages::pre::{PRE_GATE, PRE_RANKER};
 pub use crate::stages::selector::{SELECTOR_SCALARS, selector_features};

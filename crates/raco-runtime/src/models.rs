@@ -14,7 +14,8 @@ use crate::bundle::Bundle;
 use crate::names::{UnknownName, parse_name};
 use crate::onnx::{ModelPool, OrtError};
 
-/// The five models of a RACO bundle, by the name the manifest gives them.
+/// The models of a RACO bundle, by the name the manifest gives them: the paper's five and the
+/// optional confirmation verifier ([`ModelName::Confirm`], only `full+confirm` needs it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ModelName {
     /// The pre-stage gate ρ_pre (one row per episode).
@@ -27,17 +28,26 @@ pub enum ModelName {
     Terminal,
     /// The candidate selector (one token per anchor).
     Selector,
+    /// The confirmation verifier (one row per object visible from x_T; optional).
+    Confirm,
 }
 
 impl ModelName {
     /// Every model, in the manifest's order.
-    pub const ALL: [ModelName; 5] = [
+    pub const ALL: [ModelName; 6] = [
         ModelName::PreGate,
         ModelName::PreRanker,
         ModelName::BoundaryGate,
         ModelName::Terminal,
         ModelName::Selector,
+        ModelName::Confirm,
     ];
+
+    /// Whether a complete bundle may lack the model (the confirmation verifier: a bundle
+    /// without it serves every variant but `full+confirm`).
+    pub const fn optional(self) -> bool {
+        matches!(self, ModelName::Confirm)
+    }
 
     /// The model's name in the bundle manifest.
     pub const fn as_str(self) -> &'static str {
@@ -47,6 +57,7 @@ impl ModelName {
             ModelName::BoundaryGate => "boundary_gate",
             ModelName::Terminal => "terminal",
             ModelName::Selector => "selector",
+            ModelName::Confirm => "confirm",
         }
     }
 }
@@ -66,12 +77,13 @@ impl FromStr for ModelName {
 }
 
 /// The model names of a RACO bundle ([`ModelName::ALL`] as strings).
-pub const MODEL_NAMES: [&str; 5] = [
+pub const MODEL_NAMES: [&str; 6] = [
     ModelName::PreGate.as_str(),
     ModelName::PreRanker.as_str(),
     ModelName::BoundaryGate.as_str(),
     ModelName::Terminal.as_str(),
     ModelName::Selector.as_str(),
+    ModelName::Confirm.as_str(),
 ];
 
 /// The threshold names a bundle may set (a misspelt one would silently keep the default).
@@ -84,13 +96,19 @@ pub const THRESHOLD_NAMES: [&str; 6] = [
     "terminal_score",
 ];
 
+/// The thresholds of the optional confirmation stage: a bundle may set them (with
+/// `confirm.onnx`), and a complete bundle need not.
+pub const OPTIONAL_THRESHOLD_NAMES: [&str; 2] = ["confirm", "confirm_reapproach"];
+
 /// The thresholds compared with a model's probability (the others, `terminal_score`, with a score).
-pub(crate) const PROBABILITY_THRESHOLDS: [&str; 5] = [
+pub(crate) const PROBABILITY_THRESHOLDS: [&str; 7] = [
     "pre_gate",
     "pre_rank",
     "pre_margin",
     "boundary_gate",
     "terminal_prob",
+    "confirm",
+    "confirm_reapproach",
 ];
 
 /// Decision thresholds; defaults are the paper's, a bundle overrides them.
@@ -108,6 +126,14 @@ pub struct Thresholds {
     pub terminal_prob: f64,
     /// The terminal move applies when its score > this (paper 0).
     pub terminal_score: f64,
+    /// τ_confirm: the confirmation stage names its top candidate when its score ≥ this
+    /// (none: the bundle has no confirmation stage; serialised only when set).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confirm: Option<f64>,
+    /// τ_reapproach: a confirmed object whose zone x_T is outside of is re-approached when its
+    /// score > this (1 never re-approaches).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confirm_reapproach: Option<f64>,
 }
 
 impl Default for Thresholds {
@@ -119,6 +145,8 @@ impl Default for Thresholds {
             boundary_gate: 0.7934106296,
             terminal_prob: 0.5,
             terminal_score: 0.0,
+            confirm: None,
+            confirm_reapproach: None,
         }
     }
 }
@@ -134,6 +162,8 @@ impl Thresholds {
             boundary_gate: g("boundary_gate", d.boundary_gate),
             terminal_prob: g("terminal_prob", d.terminal_prob),
             terminal_score: g("terminal_score", d.terminal_score),
+            confirm: b.threshold("confirm"),
+            confirm_reapproach: b.threshold("confirm_reapproach"),
         }
     }
 }
@@ -234,18 +264,24 @@ mod tests {
         let e = "selektor".parse::<ModelName>().unwrap_err();
         assert_eq!(
             e.to_string(),
-            "unknown model `selektor` (pre_gate, pre_ranker, boundary_gate, terminal, selector)"
+            "unknown model `selektor` (pre_gate, pre_ranker, boundary_gate, terminal, selector, confirm)"
         );
     }
 
     #[test]
     fn every_threshold_is_named_once() {
-        let set: std::collections::BTreeSet<_> = THRESHOLD_NAMES.iter().collect();
-        assert_eq!(set.len(), THRESHOLD_NAMES.len());
+        let set: std::collections::BTreeSet<_> = THRESHOLD_NAMES
+            .iter()
+            .chain(&OPTIONAL_THRESHOLD_NAMES)
+            .collect();
+        assert_eq!(
+            set.len(),
+            THRESHOLD_NAMES.len() + OPTIONAL_THRESHOLD_NAMES.len()
+        );
         assert!(
             PROBABILITY_THRESHOLDS
                 .iter()
-                .all(|n| THRESHOLD_NAMES.contains(n))
+                .all(|n| THRESHOLD_NAMES.contains(n) || OPTIONAL_THRESHOLD_NAMES.contains(n))
         );
     }
 }

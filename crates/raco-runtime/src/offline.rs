@@ -187,6 +187,53 @@ pub fn build_tables(
     Ok(t)
 }
 
+/// The confirmation verifier's table (issue 16): one row per object visible from x_T after
+/// the terminal step ([`crate::stages::confirm`]), from runs kept with feature logging.
+/// Labels (training only): the candidate is the episode's target.
+#[derive(Debug, Clone, Default)]
+pub struct ConfirmTable {
+    pub episode_ids: Vec<String>,
+    pub rows: Table,
+    /// Per row: the episode's index into `episode_ids`, the object id, 1 when it is the target.
+    pub group: Vec<i64>,
+    pub object_id: Vec<i64>,
+    pub label: Vec<i64>,
+    /// Per episode: 1 when the target is among the candidates.
+    pub target_visible: Vec<i64>,
+}
+
+/// Builds the [`ConfirmTable`] of finished runs joined with their ground truth.
+pub fn build_confirm_table(
+    runs: &[(EpisodeId, EpisodeRun)],
+    truth: &BTreeMap<EpisodeId, &Episode>,
+) -> Result<ConfirmTable, TablesError> {
+    let mut t = ConfirmTable::default();
+    t.rows.cols = crate::stages::CONFIRM.len();
+    for (gi, (id, run)) in runs.iter().enumerate() {
+        let ep = truth
+            .get(id)
+            .ok_or_else(|| TablesError::NoTruth(id.clone()))?;
+        let log = run
+            .features
+            .as_ref()
+            .ok_or_else(|| TablesError::NoFeatures(id.clone()))?;
+        t.episode_ids.push(id.to_string());
+        let c = &log.confirm;
+        let mut visible = false;
+        for &oid in &c.object_ids {
+            let is_target = oid == ep.id.object_id;
+            visible |= is_target;
+            t.group.push(gi as i64);
+            t.object_id.push(oid);
+            t.label.push(i64::from(is_target));
+        }
+        t.target_visible.push(i64::from(visible));
+        t.rows.data.extend_from_slice(&c.rows);
+        t.rows.rows += c.object_ids.len();
+    }
+    Ok(t)
+}
+
 fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
     let shape_s = match shape {
         [n] => format!("({n},)"),

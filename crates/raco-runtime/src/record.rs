@@ -769,6 +769,9 @@ fn stage_names(run: &EpisodeRun) -> Vec<String> {
     if run.terminal.applied {
         names.push("terminal".into());
     }
+    if reapproached(run) {
+        names.push("confirm".into());
+    }
     if names.len() == run.stage_boundaries.len() {
         names
     } else {
@@ -853,8 +856,15 @@ fn events(
         TerminalMode::None | TerminalMode::ActionLen21
     ) {
         let t = &run.terminal;
+        // A confirmation re-approach opens the last stage; the terminal's is then the one before.
+        let after = usize::from(reapproached(run));
         let pose = if t.applied {
-            run.stage_boundaries.last().copied().unwrap_or(last)
+            run.stage_boundaries
+                .iter()
+                .rev()
+                .nth(after)
+                .copied()
+                .unwrap_or(last)
         } else {
             last
         };
@@ -870,7 +880,36 @@ fn events(
                    "score": t.score, "move_m": t.move_m}),
         ));
     }
+    if let Some(c) = &run.confirm {
+        let pose = if reapproached(run) {
+            run.stage_boundaries.last().copied().unwrap_or(last)
+        } else {
+            last
+        };
+        let outcome = serde_json::to_value(c.outcome).unwrap_or(Value::Null);
+        out.push(ev(
+            "confirm",
+            pose,
+            c.object_id.is_some(),
+            format!(
+                "{label}: confirmation {} (top score {:.3}, {} candidates{})",
+                outcome.as_str().unwrap_or(""),
+                c.score,
+                c.candidates.len(),
+                c.object_id
+                    .map_or(String::new(), |id| format!(", object {id}"))
+            ),
+            json!({"outcome": outcome, "object_id": c.object_id, "score": c.score,
+                   "in_zone": c.in_zone, "reapproach_steps": c.reapproach_steps,
+                   "candidates": c.candidates}),
+        ));
+    }
     out
+}
+
+/// Whether the confirmation stage flew a re-approach.
+fn reapproached(run: &EpisodeRun) -> bool {
+    run.confirm.as_ref().is_some_and(|c| c.reapproach_steps > 0)
 }
 
 fn enc<T: Serialize>(v: &T) -> Result<Vec<u8>, RecordError> {

@@ -24,8 +24,10 @@
 //! [`crate::variant`] as re-exports.
 
 use std::collections::HashMap;
+use std::sync::OnceLock;
 
 use lguvi_core::model::ObjectType;
+use lguvi_core::perception::PerceptionScene;
 use lguvi_core::rng::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -33,15 +35,16 @@ use crate::anchors::AnchorIndex;
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::bundle::{Bundle, ExpectedModel};
 use crate::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage};
-use crate::models::PROBABILITY_THRESHOLDS;
+use crate::models::{OPTIONAL_THRESHOLD_NAMES, PROBABILITY_THRESHOLDS};
 use crate::onnx::{ModelKind, ModelPool, OrtError};
 use crate::parser::{self, ParsedInstruction};
 use crate::stages::boundary::{self, BoundaryStage, BoundaryState};
+use crate::stages::confirm::{self, ConfirmDecision, ConfirmOutcome, ConfirmRows, ConfirmState};
 use crate::stages::context::{AnchorSet, EpisodeContext, landmarks};
 use crate::stages::pre::{self, PreStage};
 use crate::stages::selector::{self, SelectorScores, selector_features};
 use crate::stages::terminal::{self, TerminalStage, TerminalState};
-use crate::stages::{BOUNDARY_GATE, PRE_GATE, PRE_RANKER, TERMINAL};
+use crate::stages::{BOUNDARY_GATE, CONFIRM, PRE_GATE, PRE_RANKER, TERMINAL};
 use crate::view::{RuntimeEpisode, SceneView};
 
 pub use crate::models::{MODEL_NAMES, ModelName, Models, THRESHOLD_NAMES, Thresholds};
@@ -98,7 +101,7 @@ pub struct LoadedModels {
 
 /// What [`LoadedModels::open`] asks of a bundle: the five models with the runtime's feature
 /// lists (`selector` takes the selector features of the image dimension in use).
-pub fn expected_models<'a>(selector: &'a [&'a str], require_all: bool) -> [ExpectedModel<'a>; 5] {
+pub fn expected_models<'a>(selector: &'a [&'a str], require_all: bool) -> [ExpectedModel<'a>; 6] {
     ModelName::ALL.map(|name| {
         let (kind, features) = match name {
             ModelName::PreGate => (ModelKind::Classifier, PRE_GATE),
@@ -106,12 +109,13 @@ pub fn expected_models<'a>(selector: &'a [&'a str], require_all: bool) -> [Expec
             ModelName::BoundaryGate => (ModelKind::Classifier, BOUNDARY_GATE),
             ModelName::Terminal => (ModelKind::Classifier, TERMINAL),
             ModelName::Selector => (ModelKind::TokenScorer, selector),
+            ModelName::Confirm => (ModelKind::Classifier, CONFIRM),
         };
         ExpectedModel {
             name: name.as_str(),
             kind,
             features,
-            required: require_all,
+            required: require_all && !name.optional(),
         }
     })
 }
@@ -129,14 +133,18 @@ impl LoadedModels {
         let sel_refs: Vec<&str> = sel.iter().map(String::as_str).collect();
         let expected = expected_models(&sel_refs, require_all);
         let bundle = Bundle::load(dir, &expected)?;
-        if let Some(name) = bundle
-            .thresholds()
-            .keys()
-            .find(|k| !THRESHOLD_NAMES.contains(&k.as_str()))
-        {
+        if let Some(name) = bundle.thresholds().keys().find(|k| {
+            !THRESHOLD_NAMES.contains(&k.as_str())
+                && !OPTIONAL_THRESHOLD_NAMES.contains(&k.as_str())
+        }) {
+            let known: Vec<&str> = THRESHOLD_NAMES
+                .iter()
+                .chain(&OPTIONAL_THRESHOLD_NAMES)
+                .copied()
+                .collect();
             return Err(ModelsError::UnknownThreshold {
                 name: name.clone(),
-                known: THRESHOLD_NAMES.join(", "),
+                known: known.join(", "),
                 path: bundle.manifest_path().display().to_string(),
             });
         }
@@ -208,6 +216,8 @@ pub enum ClaimSource {
     Terminal,
     Boundary,
     Pre,
+    /// Confirmed by the confirmation stage (`full+confirm`, [`crate::stages::confirm`]).
+    Confirm,
     #[default]
     None,
 }
@@ -252,6 +262,9 @@ pub struct EpisodeRun {
     pub predicted_object_id: Option<i64>,
     #[serde(default)]
     pub claim: ClaimSource,
+    /// The confirmation stage's decision (`full+confirm` only; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirm: Option<ConfirmDecision>,
     pub actions_used: usize,
     pub path_length_m: f64,
     #[serde(skip)]
@@ -273,6 +286,8 @@ pub struct FeatureLog {
     pub terminal_endpoints: Vec<[f64; 2]>,
     /// x_T before refinement.
     pub x_t: [f64; 2],
+    /// The confirmation stage's candidates at x_T (after the terminal step) and their rows.
+    pub confirm: ConfirmRows,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -318,6 +333,9 @@ pub struct RuntimeScene {
     pub view: SceneView,
     pub index: AnchorIndex,
     pub image_dim: usize,
+    /// The runtime map's perception scene (footprints extruded from the ground), built on
+    /// first use by the confirmation stage.
+    percept: OnceLock<PerceptionScene>,
 }
 
 impl RuntimeScene {
@@ -328,7 +346,14 @@ impl RuntimeScene {
             view,
             index,
             image_dim,
+            percept: OnceLock::new(),
         }
+    }
+
+    /// What a camera sees of this map ([`crate::learned::perception_scene`]; built once).
+    pub fn percept(&self) -> &PerceptionScene {
+        self.percept
+            .get_or_init(|| crate::learned::perception_scene(&self.view))
     }
 }
 
@@ -429,12 +454,35 @@ pub fn run_chunk(
     // 6. Terminal: the move toward p(a_T) when d_T is in the band, a_T the pre-stage anchor.
     let states: Vec<_> = eps.iter().map(|e| e.terminal_state()).collect();
     let terminal = terminal::decide_chunk(&states, plan.terminal, models, log)?;
-    Ok(eps
-        .into_iter()
-        .zip(terminal)
-        .map(|(e, t)| e.finish(t, log))
-        .collect())
+    for (e, t) in eps.iter_mut().zip(terminal) {
+        e.apply_terminal(t);
+    }
+
+    // 7. Confirmation (`full+confirm`): the verifier over the objects seen from x_T; its rows
+    // are also kept for training in any run that logs features.
+    if plan.confirm || log {
+        for e in &mut eps {
+            e.stages.confirm_rows = confirm::rows(&e.set, &e.confirm_state());
+        }
+    }
+    if plan.confirm
+        && let Some(m) = models.filter(|m| m.has(ModelName::Confirm))
+    {
+        let rows: Vec<&ConfirmRows> = eps.iter().map(|e| &e.stages.confirm_rows).collect();
+        let p = confirm::score_chunk(&rows, m)?;
+        let tau = (
+            m.thresholds.confirm.unwrap_or(CONFIRM_DEFAULT),
+            m.thresholds.confirm_reapproach.unwrap_or(1.0),
+        );
+        for (e, p) in eps.iter_mut().zip(&p) {
+            e.confirm(p, tau);
+        }
+    }
+    Ok(eps.into_iter().map(|e| e.finish(log)).collect())
 }
+
+/// τ_confirm of a bundle that has `confirm.onnx` but sets no `confirm` threshold.
+pub const CONFIRM_DEFAULT: f64 = 0.5;
 
 /// One episode of a chunk between the phases of [`run_chunk`]: its anchors, its flight and
 /// what the stages decided so far (default until they have).
@@ -539,10 +587,48 @@ impl<'a> InFlight<'a> {
         Some((&self.set, state))
     }
 
-    /// The terminal move, if any, and the run's record.
-    fn finish(mut self, terminal: TerminalStage, log_features: bool) -> EpisodeRun {
+    /// Flies the terminal move, if any.
+    fn apply_terminal(&mut self, terminal: TerminalStage) {
         terminal.apply(&mut self.flight);
         self.stages.terminal = terminal;
+    }
+
+    /// What the confirmation stage reads at x_T (after the terminal step).
+    fn confirm_state(&self) -> ConfirmState<'_> {
+        let st = &self.stages;
+        let (_, claim) = ClaimSource::of(
+            &st.pre.decision,
+            &st.boundary.decision,
+            &st.terminal.decision,
+        );
+        ConfirmState {
+            flight: &self.flight,
+            percept: self.job.map.percept(),
+            pre: &st.pre.decision,
+            boundary: &st.boundary.decision,
+            terminal: &st.terminal.decision,
+            sel: &st.sel.scores,
+            claim,
+        }
+    }
+
+    /// The confirmation decision from the verifier's scores `p`, and the re-approach.
+    fn confirm(&mut self, p: &[f32], (tau_c, tau_r): (f64, f64)) {
+        let xt = self.flight.xy();
+        let (mut d, fly) =
+            confirm::decide(&self.set, &self.stages.confirm_rows, p, xt, tau_c, tau_r);
+        if let Some(obj) = fly {
+            let steps = confirm::reapproach(&mut self.flight, &self.set.ctx.scene.objects[obj]);
+            if steps > 0 {
+                d.outcome = ConfirmOutcome::Reapproached;
+                d.reapproach_steps = steps;
+            }
+        }
+        self.stages.confirm = Some(d);
+    }
+
+    /// The run's record.
+    fn finish(self, log_features: bool) -> EpisodeRun {
         let route = Route::new(self.g0, &self.s1, &self.s2);
         record(
             self.job.ep,
@@ -755,6 +841,10 @@ struct Stages {
     sel: SelectorScores,
     boundary: BoundaryStage,
     terminal: TerminalStage,
+    /// The confirmation stage's candidates and rows (empty unless it ran or features are kept).
+    confirm_rows: ConfirmRows,
+    /// Its decision (`full+confirm` only).
+    confirm: Option<ConfirmDecision>,
 }
 
 /// The points of the route the run reports.
@@ -798,7 +888,17 @@ fn record(
         stages.boundary.decision,
         stages.terminal.decision,
     );
-    let (claim, claimed) = ClaimSource::of(&pre, &boundary, &terminal);
+    let (mut claim, claimed) = ClaimSource::of(&pre, &boundary, &terminal);
+    let mut predicted = claimed.map(|k| ids[k]);
+    // The confirmation stage replaces full's claim: its confirmed object, or none.
+    if let Some(c) = &stages.confirm {
+        predicted = c.object_id;
+        claim = if predicted.is_some() {
+            ClaimSource::Confirm
+        } else {
+            ClaimSource::None
+        };
+    }
     let features = log_features.then(|| FeatureLog {
         anchor_ids: ids.clone(),
         anchor_refs: (0..set.anchors.len()).map(|k| set.reference(k)).collect(),
@@ -809,6 +909,7 @@ fn record(
         terminal: stages.terminal.rows,
         terminal_endpoints: stages.terminal.endpoints,
         x_t: route.x_t,
+        confirm: stages.confirm_rows,
     });
     EpisodeRun {
         key: ep.key().to_string(),
@@ -825,8 +926,9 @@ fn record(
         trajectory: flight.poses.iter().map(|p| p.xyz).collect(),
         stage_boundaries: flight.stages.iter().map(|s| s.1).collect(),
         action_ends: flight.action_ends,
-        predicted_object_id: claimed.map(|k| ids[k]),
+        predicted_object_id: predicted,
         claim,
+        confirm: stages.confirm,
         actions_used: flight.actions_used,
         features,
     }

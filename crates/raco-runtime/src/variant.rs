@@ -28,6 +28,8 @@ pub enum Variant {
     ScaleAdaptive,
     NearestType,
     NearestTypeGeometryTerminal,
+    /// `full` followed by the object-level confirmation stage (issue 16).
+    FullConfirm,
 }
 
 /// What a variant turns on.
@@ -42,6 +44,8 @@ pub struct Plan {
     pub type_filter: bool,
     /// The nearest-type heuristic takes the pre-stage's place (no models).
     pub nearest_type: bool,
+    /// The confirmation stage runs after the terminal step (`full+confirm`).
+    pub confirm: bool,
 }
 
 impl Plan {
@@ -61,7 +65,7 @@ impl Plan {
 }
 
 impl Variant {
-    pub const ALL: [Variant; 12] = [
+    pub const ALL: [Variant; 13] = [
         Variant::Base,
         Variant::PreOnly,
         Variant::BoundaryOnly,
@@ -74,6 +78,7 @@ impl Variant {
         Variant::ScaleAdaptive,
         Variant::NearestType,
         Variant::NearestTypeGeometryTerminal,
+        Variant::FullConfirm,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -90,6 +95,7 @@ impl Variant {
             Variant::ScaleAdaptive => "scale-adaptive",
             Variant::NearestType => "nearest-type",
             Variant::NearestTypeGeometryTerminal => "nearest-type+geometry-terminal",
+            Variant::FullConfirm => "full+confirm",
         }
     }
 
@@ -105,7 +111,9 @@ impl Variant {
             Variant::PreOnly => (true, false, T::None, true, false),
             Variant::BoundaryOnly => (false, true, T::None, true, false),
             Variant::PreBoundary | Variant::TerminalNone => (true, true, T::None, true, false),
-            Variant::Full | Variant::ScaleAdaptive => (true, true, T::ScaleAdaptive, true, false),
+            Variant::Full | Variant::ScaleAdaptive | Variant::FullConfirm => {
+                (true, true, T::ScaleAdaptive, true, false)
+            }
             Variant::FullNoTypeFilter => (true, true, T::ScaleAdaptive, false, false),
             Variant::ActionLen21 => (true, true, T::ActionLen21, true, false),
             Variant::Fixed5m => (true, true, T::Fixed5m, true, false),
@@ -118,6 +126,7 @@ impl Variant {
             terminal,
             type_filter,
             nearest_type,
+            confirm: self == Variant::FullConfirm,
         }
     }
 
@@ -139,6 +148,9 @@ impl Variant {
         }
         if plan.terminal == TerminalMode::ScaleAdaptive {
             out.push(ModelName::Terminal);
+        }
+        if plan.confirm {
+            out.push(ModelName::Confirm);
         }
         out.into_iter().map(ModelName::as_str).collect()
     }
@@ -186,6 +198,10 @@ mod tests {
         }
         let all: Vec<String> = MODEL_NAMES.iter().map(|s| s.to_string()).collect();
         assert!(Variant::Full.missing_models(&all).is_empty());
+        assert!(Variant::FullConfirm.missing_models(&all).is_empty());
+        let five: Vec<String> = all.iter().filter(|m| *m != "confirm").cloned().collect();
+        assert!(Variant::Full.missing_models(&five).is_empty());
+        assert_eq!(Variant::FullConfirm.missing_models(&five), vec!["confirm"]);
         let pre_only = vec!["pre_gate".to_string(), "pre_ranker".to_string()];
         assert!(Variant::PreOnly.missing_models(&pre_only).is_empty());
         assert_eq!(
@@ -213,7 +229,7 @@ mod tests {
             e.to_string(),
             "unknown variant `fulll` (base, pre-only, boundary-only, pre+boundary, full, \
              full-no-type-filter, terminal-none, action-len-21, fixed-5m, scale-adaptive, \
-             nearest-type, nearest-type+geometry-terminal)"
+             nearest-type, nearest-type+geometry-terminal, full+confirm)"
         );
     }
 

@@ -43,6 +43,14 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--embedded-scale", type=float, default=1.0, metavar="S", help="scale of the embedded dataset (default 1: the paper's 21,878 Train Seen episodes)")
     b.add_argument("--embedded-seed", type=int, default=0, metavar="N", help="seed of the embedded dataset (default 0)")
     b.add_argument("--quick", action="store_true", help="2 epochs, a small network (for tests)")
+    c = sub.add_parser("fit-confirm", help="add the confirmation verifier (confirm.onnx, its thresholds) to a finished bundle")
+    c.add_argument("--bundle", required=True, type=Path, metavar="DIR", help="the finished bundle (its five models are kept as they are)")
+    c.add_argument("--data", metavar="DIR", help="CityNav/CityRefer data root (default: the embedded dataset)")
+    c.add_argument("--embedded-scale", type=float, metavar="S", help="scale of the embedded dataset (raco-cli's default 0.1)")
+    c.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset")
+    c.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
+    c.add_argument("--backbone", default="simulated", metavar="B", help="as for fit (simulated, learned:DIR, replay:FILE)")
+    c.add_argument("--seed", type=int, default=17, metavar="N", help="the calibration split's seed (default 17, fit's)")
     from .robustness import add_parser
 
     add_parser(sub)
@@ -57,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
         return sweep_main(args)
     if args.command == "train-backbone":
         return _train_backbone(args)
+    if args.command == "fit-confirm":
+        return _fit_confirm(args)
     if args.data is not None and (args.embedded_scale is not None or args.embedded_seed is not None):
         print("error: --data and --embedded-scale/--embedded-seed exclude each other", file=sys.stderr)
         return 1
@@ -76,6 +86,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except AssertionError as e:  # a parity check: the exported model is not the fitted one
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _fit_confirm(args) -> int:
+    from .confirm import fit_confirm
+    from .tables import DataArgs
+
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
+    try:
+        fit_confirm(args.bundle, data, seed=args.seed)
+    except (ValueError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    except AssertionError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -17,6 +17,9 @@
    checked against its scikit-learn / torch original on the calibration rows.
 10. An online check: the bundle runs on the calibration episodes (`raco_py`
     `Runtime.evaluate("train_seen")`), and the report sets the online SR beside the offline proxies.
+11. The confirmation verifier (`confirm.py`): its table from `full` runs of the finished five
+    models, `confirm.onnx` and the thresholds `confirm` / `confirm_reapproach` calibrated on the
+    calibration part (no harm to SR and Zone-SR).
 
 Val and test splits are never read.
 """
@@ -543,6 +546,10 @@ def _fit(out: Path, staging: Path, data: DataArgs, seed: int, work: Path, quick:
         )
     )
     write_json(staging / "training_report.json", report)
+    # 11. The confirmation verifier (issue 16) on `full` runs of the finished five models.
+    from .confirm import fit_confirm
+
+    report["confirm"] = fit_confirm(staging, data, seed, work / "confirm")
     publish(staging, out)
     log(f"wrote {out} in {time.time() - t_start:.1f} s; parity (max |ONNX − original|): "
         + ", ".join(f"{k} {v:.2g}" for k, v in parity.items()))

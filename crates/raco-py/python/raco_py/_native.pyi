@@ -238,6 +238,12 @@ class Runtime:
         there as an MCAP recording for Foxglove (the file of ``raco-cli eval --record``).
         With ``return_runs``, also ``runs`` {base, variant}: the scored runs as ``run()``
         returns them."""
+    def confirm_table(self, split: SplitName = "train_seen", variant: str = "full") -> dict[str, Any]:
+        """The confirmation verifier's training table from runs of ``variant``: float32 ``confirm``
+        [rows, features] (one row per object visible from x_T), int64 ``confirm_group``,
+        ``confirm_object_id``, ``confirm_label`` [rows] and ``target_visible`` [E], plus
+        ``episode_ids``, ``features``, ``schema_hash`` and ``meta``."""
+        ...
     def feature_tables(self, split: SplitName = "train_seen", variant: str = "base") -> dict[str, Any]:
         """Training tables from runs of ``variant`` (``raco-cli features --variant``; models of the
         bundle the variant does not act on run in shadow mode): float32 ``pre_gate``,

@@ -32,6 +32,7 @@ VariantName = Literal[
     "scale-adaptive",
     "nearest-type",
     "nearest-type+geometry-terminal",
+    "full+confirm",
 ]
 PathLike = Union[str, "os.PathLike[str]"]
 Points = Union[npt.NDArray[np.floating[Any]], Sequence[Sequence[float]]]

@@ -23,6 +23,7 @@
 //! [`crate::models`] (names, thresholds, the per-run handle) and the runtime's lower modules.
 
 pub mod boundary;
+pub mod confirm;
 pub mod context;
 pub mod pre;
 pub(crate) mod row;
@@ -30,6 +31,7 @@ pub mod selector;
 pub mod terminal;
 
 pub use boundary::{BOUNDARY_GATE, BoundaryDecision, BoundaryState};
+pub use confirm::{CONFIRM, ConfirmDecision, ConfirmOutcome, ConfirmState};
 pub use context::{AnchorSet, AnchorStats, EpisodeContext};
 pub use pre::{PRE_GATE, PRE_RANKER, PreDecision};
 pub use selector::{SELECTOR_SCALARS, selector_features};
