@@ -34,7 +34,7 @@ from .tables import DataArgs, calibration_mask, clean, runtime
 
 CONFIRM_FILE = "confirm.onnx"
 TAU_CONFIRM_GRID = tuple(round(x, 2) for x in np.arange(0.0, 1.0001, 0.05))
-TAU_REAPPROACH_GRID = (1.0, 0.9, 0.8, 0.7, 0.5)
+TAU_REAPPROACH_GRID = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
 POSITIVE_WEIGHT = 3.0
 
 
@@ -52,8 +52,8 @@ def confirm_model():
 def _per_episode(doc: dict, key: str, ids: list[str]) -> dict[str, np.ndarray]:
     by = {e["episode_id"]: e for e in doc["scores"][key]["episodes"]}
     out = {}
-    for m in ("sr", "zone_sr", "osa", "isr", "fvr"):
-        out[m] = np.array([float(bool(by[i][m])) for i in ids])
+    for m, k in (("sr", "sr"), ("zone_sr", "zone"), ("osa", "osa"), ("isr", "isr"), ("fvr", "fvr")):
+        out[m] = np.array([float(bool(by[i][k])) for i in ids])
     return out
 
 
@@ -175,7 +175,8 @@ def fit_confirm(bundle: Path, data: DataArgs, seed: int = 17, work: Path | None 
         shutil.copyfile(path, base_bundle / CONFIRM_FILE)
         ref = {m: float(full[m].mean()) for m in ("sr", "zone_sr", "osa", "isr", "fvr")}
         probes = []
-        for tau_r in TAU_REAPPROACH_GRID:
+        # τ_r < τ_confirm would act like τ_confirm (only a confirmed object is re-approached).
+        for tau_r in [r for r in TAU_REAPPROACH_GRID if r >= tau_c or r == 1.0]:
             probe = work / f"probe_{tau_r}"
             _write_bundle(base_bundle, probe, probe_manifest, tau_c, tau_r)
             d = runtime(data, probe).evaluate("train_seen", "full+confirm", bootstrap=1)
