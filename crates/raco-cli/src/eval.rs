@@ -413,14 +413,25 @@ fn print_tables(s: &Setup, a: &EvalArgs, sc: &Scored, r: &Report) -> anyhow::Res
         )
     )?;
     let claims = r.claims;
-    outln!(
-        "RACO names an object in {} of {} episodes (terminal {}, boundary {}, pre-stage {}); elsewhere ô follows the rule",
-        claims.named,
-        claims.episodes,
-        claims.terminal,
-        claims.boundary,
-        claims.pre
-    )?;
+    if a.variant.plan().confirm {
+        // The confirmation stage replaces the other claims: it names its confirmed object or none.
+        outln!(
+            "RACO names an object in {} of {} episodes (the confirmation stage, re-approaching in {}; it abstains in {}, where ô follows the rule)",
+            claims.named,
+            claims.episodes,
+            claims.confirm_reapproached,
+            claims.confirm_abstained
+        )?;
+    } else {
+        outln!(
+            "RACO names an object in {} of {} episodes (terminal {}, boundary {}, pre-stage {}); elsewhere ô follows the rule",
+            claims.named,
+            claims.episodes,
+            claims.terminal,
+            claims.boundary,
+            claims.pre
+        )?;
+    }
     outln!()?;
     out!(
         "{}",

@@ -272,6 +272,12 @@ pub struct ClaimCounts {
     /// Named by the confirmation stage (`full+confirm`; written only when nonzero).
     #[serde(skip_serializing_if = "is_zero")]
     pub confirm: usize,
+    /// Of those, re-approached (flew toward the confirmed object's zone).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm_reapproached: usize,
+    /// Episodes where the confirmation stage ran and abstained.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm_abstained: usize,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -280,11 +286,20 @@ fn is_zero(n: &usize) -> bool {
 
 pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
     use crate::runner::ClaimSource;
+    use crate::stages::ConfirmOutcome;
     let mut c = ClaimCounts {
         episodes: runs.len(),
         ..ClaimCounts::default()
     };
+    let (mut c_reapproached, mut c_abstained) = (0, 0);
     for (_, r) in runs {
+        if let Some(c) = &r.confirm {
+            match c.outcome {
+                ConfirmOutcome::Reapproached => c_reapproached += 1,
+                ConfirmOutcome::Abstained => c_abstained += 1,
+                ConfirmOutcome::Confirmed => {}
+            }
+        }
         match r.claim {
             ClaimSource::Terminal => c.terminal += 1,
             ClaimSource::Boundary => c.boundary += 1,
@@ -294,6 +309,8 @@ pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
         }
         c.named += 1;
     }
+    c.confirm_reapproached = c_reapproached;
+    c.confirm_abstained = c_abstained;
     c
 }
 

@@ -352,3 +352,141 @@ pub fn reapproach(flight: &mut Flight, o: &MapObject) -> usize {
     }
     steps
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashMap;
+
+    use lguvi_core::model::{ObjectType, Pose, Scene, SceneObject};
+
+    use super::*;
+    use crate::anchors::AnchorIndex;
+    use crate::stages::context::EpisodeContext;
+    use crate::view::SceneView;
+
+    fn object(id: i64, t: ObjectType, at: [f64; 2], size: [f64; 3]) -> SceneObject {
+        let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+        let contour = if t.is_region() {
+            vec![
+                [at[0] - hx, at[1] - hy],
+                [at[0] + hx, at[1] - hy],
+                [at[0] + hx, at[1] + hy],
+                [at[0] - hx, at[1] + hy],
+            ]
+        } else {
+            Vec::new()
+        };
+        SceneObject {
+            id,
+            name: String::new(),
+            object_type: t,
+            position: [at[0], at[1], size[2] / 2.0],
+            dimension: size,
+            descriptions: Vec::new(),
+            contour,
+        }
+    }
+
+    /// A hand-built map (ground at 0, flights at 50 m): cars 1 and 2 in view, a 40 m building
+    /// 3 in view, car 4 behind that building (occluded from x_T = the origin), car 5 outside
+    /// the 100 m footprint.
+    fn scene() -> SceneView {
+        let car = [4.0, 2.0, 1.5];
+        let objects = vec![
+            object(1, ObjectType::Car, [10.0, 0.0], car),
+            object(2, ObjectType::Car, [30.0, 5.0], car),
+            object(3, ObjectType::Building, [-20.0, 0.0], [10.0, 10.0, 40.0]),
+            object(4, ObjectType::Car, [-32.0, 0.0], car),
+            object(5, ObjectType::Car, [200.0, 0.0], car),
+        ];
+        SceneView::from_scene(&Scene::new("hand_built".into(), objects), None)
+    }
+
+    #[test]
+    fn candidates_are_the_visible_objects_and_the_decision_follows_the_thresholds() {
+        let view = scene();
+        assert_eq!(view.flight_z, 50.0);
+        let index = AnchorIndex::new(&view);
+        let parsed = crate::parser::parse("the white car near the tall building");
+        assert_eq!(parsed.cue, Some(ObjectType::Car));
+        let ctx = EpisodeContext {
+            scene: &view,
+            index: &index,
+            parsed: &parsed,
+            start: [0.0, 0.0],
+            g0: [0.0, 0.0],
+            object_scores: HashMap::new(),
+            text: None,
+            landmarks: Vec::new(),
+            image_dim: 0,
+        };
+        let set = AnchorSet::new(ctx, true);
+        let start = Pose {
+            xyz: [0.0, 0.0, 50.0],
+            yaw_rad: 0.0,
+            pitch_rad: 0.0,
+        };
+        let mut flight = Flight::new(start, 50.0, 20);
+        let percept = crate::learned::perception_scene(&view);
+        let (pre, boundary, terminal) = Default::default();
+        let state = ConfirmState {
+            flight: &flight,
+            percept: &percept,
+            pre: &pre,
+            boundary: &boundary,
+            terminal: &terminal,
+            sel: &[],
+            claim: None,
+        };
+        let c = rows(&set, &state);
+        assert_eq!(
+            c.object_ids,
+            vec![1, 2, 3],
+            "occluded car 4, out-of-view car 5"
+        );
+        assert_eq!(c.rows.len(), 3 * CONFIRM.len());
+        let col = |name: &str, k: usize| {
+            c.rows[k * CONFIRM.len() + CONFIRM.iter().position(|n| *n == name).unwrap()]
+        };
+        assert_eq!((col("type_match", 0), col("type_match", 2)), (1.0, 0.0));
+        assert_eq!(
+            (col("in_zone", 0), col("in_zone", 1), col("in_zone", 2)),
+            (1.0, 0.0, 1.0)
+        );
+        assert_eq!(col("n_visible", 0), 3.0);
+
+        // Abstain below τ_confirm: no id, nothing flown.
+        let (d, fly) = decide(&set, &c, &[0.2, 0.6, 0.1], flight.xy(), 0.7, 0.5);
+        assert_eq!(
+            (d.outcome, d.object_id, fly),
+            (ConfirmOutcome::Abstained, None, None)
+        );
+        assert_eq!(d.candidates.len(), 3);
+        assert!((d.score - 0.6).abs() < 1e-6);
+        // Confirm car 2 (outside its zone) without re-approach at τ_reapproach 1.
+        let (d, fly) = decide(&set, &c, &[0.2, 0.6, 0.1], flight.xy(), 0.5, 1.0);
+        assert_eq!(
+            (d.outcome, d.object_id, d.in_zone, fly),
+            (ConfirmOutcome::Confirmed, Some(2), false, None)
+        );
+        // ... and with it: at most two coarse steps, ending inside car 2's 20 m disc.
+        let (d, fly) = decide(&set, &c, &[0.2, 0.6, 0.1], flight.xy(), 0.5, 0.5);
+        assert_eq!(d.object_id, Some(2));
+        let obj = fly.expect("a re-approach");
+        let used = flight.actions_used;
+        let steps = reapproach(&mut flight, &view.objects[obj]);
+        assert!((1..=REAPPROACH_MAX_STEPS).contains(&steps));
+        assert_eq!(flight.actions_used, used + steps);
+        assert!(in_zone(&view.objects[obj], flight.xy()));
+        // Already in the zone, or no budget: nothing flown.
+        assert_eq!(reapproach(&mut flight, &view.objects[obj]), 0);
+        // A tie goes to the smaller id.
+        let (d, _) = decide(&set, &c, &[0.6, 0.6, 0.1], [0.0, 0.0], 0.5, 1.0);
+        assert_eq!(d.object_id, Some(1));
+        // Zones: a region's footprint buffered by 20 m (0 inside), a car's disc about its centre.
+        let b = &view.objects[2];
+        assert_eq!(zone_distance(b, [-20.0, 0.0]), 0.0);
+        assert!(in_zone(b, [-5.0, 0.0]) && !in_zone(b, [5.1, 0.0]));
+        assert!(in_zone(&view.objects[0], [29.9, 0.0]) && !in_zone(&view.objects[0], [30.1, 0.0]));
+    }
+}
