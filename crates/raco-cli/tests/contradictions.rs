@@ -285,3 +285,31 @@ fn a_bundle_with_missing_or_partial_thresholds_is_refused() {
         ],
     );
 }
+
+/// `full+confirm` needs the confirmation verifier: a bundle without `confirm.onnx` serves every
+/// other variant and refuses this one naming the bundle and the model; a malformed `confirm`
+/// entry (a feature list of the wrong length) is refused naming the manifest's field.
+#[test]
+fn full_confirm_needs_the_verifier_and_a_bad_confirm_entry_is_named() {
+    let c = Case::new();
+    c.edit_manifest(|m| {
+        m["models"].as_object_mut().unwrap().remove("confirm");
+        let t = m["thresholds"].as_object_mut().unwrap();
+        t.remove("confirm");
+        t.remove("confirm_reapproach");
+    });
+    let mut a = c.eval();
+    a.extend(args(&["--variant", "full+confirm"]));
+    let line = c.refused(&a, &["variant full+confirm", "models confirm", "lacks"]);
+    assert!(line.contains(&s(&c.bundle())), "{line}");
+    let o = run(&c.eval());
+    assert_eq!(o.status.code(), Some(0), "full runs without the verifier");
+    let c = Case::new();
+    c.edit_manifest(|m| {
+        m["models"]["confirm"]["features"]
+            .as_array_mut()
+            .unwrap()
+            .pop();
+    });
+    c.refused(&c.eval(), &["confirm", "manifest.json"]);
+}

@@ -788,6 +788,10 @@ impl PyRuntime {
             hashes.set_item(name, hash(&names))?;
             feats.set_item(name, names)?;
         }
+        // The confirmation verifier's rows (`confirm_table`, not part of `feature_tables`).
+        let confirm: Vec<String> = features::CONFIRM.iter().map(|s| s.to_string()).collect();
+        hashes.set_item("confirm", hash(&confirm))?;
+        feats.set_item("confirm", confirm)?;
         let d = PyDict::new(py);
         d.set_item("features", feats)?;
         d.set_item("schema_hash", hashes)?;

@@ -63,7 +63,7 @@ def top_candidates(p: np.ndarray, group: np.ndarray, label: np.ndarray, n: int):
 
     >>> s, ok = top_candidates(np.array([0.2, 0.7, 0.7, 0.1]), np.array([0, 0, 0, 2]), np.array([0, 0, 1, 1]), 3)
     >>> s.tolist(), ok.tolist()
-    [0.699999988079071, -1.0, 0.10000000149011612], [False, False, True]
+    ([0.699999988079071, -1.0, 0.10000000149011612], [False, False, True])
     """
     score = np.full(n, -1.0)
     ok = np.zeros(n, dtype=bool)

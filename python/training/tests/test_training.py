@@ -298,6 +298,28 @@ def test_fit_without_torch_names_the_extra_and_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_confirm_sweep_keeps_full_outcomes_and_has_a_fallback():
+    from raco_training.confirm import sweep_confirm, top_candidates
+
+    # Three episodes: the top candidate is the target in 0 and 2 (scores 0.9, 0.3), wrong in 1 (0.6).
+    score, ok = top_candidates(np.array([0.9, 0.1, 0.6, 0.3]), np.array([0, 0, 1, 2]), np.array([1, 0, 0, 1]), 3)
+    assert score.tolist() == pytest.approx([0.9, 0.6, 0.3]) and ok.tolist() == [True, False, True]
+    # full's claim is right in episodes 0 and 1 (OSA 2/3); the rule only in 1.
+    full = {"osa": np.array([1.0, 1.0, 0.0]), "isr": np.array([1.0, 1.0, 0.0]), "zone_sr": np.array([1.0, 1.0, 1.0])}
+    rule = {"osa": np.array([0.0, 1.0, 0.0])}
+    s = sweep_confirm(score, ok, full, rule)
+    # τ ≤ 0.3 confirms all three (OSA 2/3, as full); (0.3, 0.6] confirms 0 and 1 (1/3: harm);
+    # (0.6, 0.9] confirms 0, the rule keeps 1 (2/3); above 0.9 the rule alone (1/3: harm).
+    # The best no-harm OSA + ISR, 4/3, is reached twice: the tie goes to the larger τ, 0.85 (the
+    # scores are float32 as the runtime reads them, and float32(0.9) < 0.9).
+    assert s["fallback"] is None and s["chosen"]["tau"] == 0.85 and s["chosen"]["osa"] == pytest.approx(2 / 3)
+    harmful = [r for r in s["rows"] if 0.3 < r["tau"] <= 0.6 or r["tau"] > 0.9]
+    assert harmful and not any(r["no_harm"] for r in harmful)
+    # Nothing passes: τ = 1 and a fallback note.
+    s = sweep_confirm(score, ok, {**full, "osa": np.ones(3), "isr": np.ones(3)}, {"osa": np.zeros(3)})
+    assert s["chosen"]["tau"] == 1.0 and s["fallback"]
+
+
 # --- end to end ------------------------------------------------------------------------------
 
 
@@ -322,7 +344,7 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
     manifest = json.loads((out / "manifest.json").read_text())
-    assert sorted(manifest["models"]) == ["boundary_gate", "pre_gate", "pre_ranker", "selector", "terminal"]
+    assert sorted(manifest["models"]) == ["boundary_gate", "confirm", "pre_gate", "pre_ranker", "selector", "terminal"]
     import raco_py
 
     ds = raco_py.Dataset.embedded(scale=float(SCALE))
@@ -333,7 +355,9 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
         assert m["sha256"] == bundle.sha256_file(out / m["file"])
     assert manifest["models"]["selector"]["max_candidates"] == 32
     th = manifest["thresholds"]
-    assert set(th) == {"pre_gate", "pre_rank", "pre_margin", "boundary_gate", "terminal_prob", "terminal_score"}
+    assert set(th) == {"pre_gate", "pre_rank", "pre_margin", "boundary_gate", "terminal_prob", "terminal_score",
+                       "confirm", "confirm_reapproach"}
+    assert 0.0 <= th["confirm"] <= th["confirm_reapproach"] <= 1.0
     assert th["terminal_score"] == 0.0
     assert 0.0 < th["terminal_prob"] < 1.0 and 0.0 < th["boundary_gate"] < 1.0
     report = json.loads((out / "training_report.json").read_text())
@@ -350,6 +374,29 @@ def test_fit_quick_then_eval(tmp_path, raco_cli):
     )
     assert ev.returncode == 0, ev.stderr[-4000:]
     assert "RACO (full)" in ev.stdout
+
+    # The confirmation verifier (issue 16): in the report, and flown by full+confirm with a
+    # decision record per episode.
+    rep = report["confirm"]
+    assert rep["parity"] <= 1e-5 and rep["training_rows"] > 0
+    assert rep["thresholds"] == {"confirm": th["confirm"], "confirm_reapproach": th["confirm_reapproach"]}
+    runs = tmp_path / "runs.jsonl"
+    ev = subprocess.run(
+        [raco_cli, "eval", "--split", "val_seen", "--variant", "full+confirm", "--bundle", str(out),
+         "--embedded-scale", SCALE, "--bootstrap", "10", "--runs", str(runs)],
+        capture_output=True, text=True,
+    )
+    assert ev.returncode == 0, ev.stderr[-4000:]
+    assert "RACO (full+confirm)" in ev.stdout
+    lines = [json.loads(x) for x in runs.read_text().splitlines()[1:]]
+    decisions = [x["extra"]["confirm"] for x in lines]
+    assert {d["outcome"] for d in decisions} <= {"confirmed", "reapproached", "abstained"}
+    for x, d in zip(lines, decisions):
+        assert x["predicted_object_id"] == d["object_id"]
+        assert all(0.0 <= c["score"] <= 1.0 for c in d["candidates"])
+        assert (d["object_id"] is None) == (d["outcome"] == "abstained")
+        assert d["reapproach_steps"] <= 2
+    (tmp_path / "runs.jsonl").unlink()
 
 
 def test_fit_refuses_bad_data_and_leaves_nothing(tmp_path):
