@@ -204,6 +204,28 @@ fn scrambled_ground_truth_gives_identical_decisions_full() {
     leakage_case(Variant::Full, Some(&m.models()));
 }
 
+/// The confirmation stage reads the runtime map and RACO's own flight only: scrambled ground
+/// truth gives the same confirmations, re-approaches and claims (issue 16).
+#[test]
+fn scrambled_ground_truth_gives_identical_decisions_full_confirm() {
+    let Some(m) = bundle() else {
+        panic!("models/embedded is missing: the committed bundle is part of the repository");
+    };
+    assert!(
+        m.present().iter().any(|n| n == "confirm"),
+        "models/embedded has the confirmation verifier"
+    );
+    leakage_case(Variant::FullConfirm, Some(&m.models()));
+}
+
+#[test]
+fn the_target_reaches_raco_only_through_the_backbone_full_confirm() {
+    let Some(m) = bundle() else {
+        panic!("models/embedded is missing: the committed bundle is part of the repository");
+    };
+    target_only_case(Variant::FullConfirm, Some(&m.models()));
+}
+
 #[test]
 fn same_bytes_at_any_thread_count() {
     let w = world();
@@ -213,6 +235,7 @@ fn same_bytes_at_any_thread_count() {
         Variant::Base,
         Variant::NearestTypeGeometryTerminal,
         Variant::Full,
+        Variant::FullConfirm,
     ] {
         let models = if variant.needs_models() {
             models.as_ref()
@@ -248,11 +271,15 @@ fn same_bytes_at_any_chunk_size_and_thread_count() {
     };
     let models = m.models();
     let thinned = runtime_scenes(&w.views, &Perturbation::parse("delete=0.9", 1).unwrap());
-    for (what, maps) in [("clean", &w.maps), ("thinned", &thinned)] {
+    for (what, maps, variant) in [
+        ("clean", &w.maps, Variant::Full),
+        ("thinned", &thinned, Variant::Full),
+        ("clean", &w.maps, Variant::FullConfirm),
+    ] {
         let run_at = |chunk: usize, threads: usize| {
             let opts = RunOptions {
                 chunk,
-                ..RunOptions::new(Variant::Full, true)
+                ..RunOptions::new(variant, true)
             };
             rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)

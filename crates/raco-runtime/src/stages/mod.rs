@@ -50,6 +50,7 @@ mod tests {
             BOUNDARY_GATE,
             TERMINAL,
             SELECTOR_SCALARS,
+            CONFIRM,
         ] {
             let set: std::collections::BTreeSet<_> = names.iter().collect();
             assert_eq!(set.len(), names.len());
@@ -59,6 +60,7 @@ mod tests {
         assert_eq!(BOUNDARY_GATE.len(), 40);
         assert_eq!(TERMINAL.len(), 31);
         assert_eq!(SELECTOR_SCALARS.len(), 21);
+        assert_eq!(CONFIRM.len(), 36);
     }
 
     /// The schema hashes of the committed bundle (`models/embedded/manifest.json`): the name
@@ -69,6 +71,7 @@ mod tests {
         assert_eq!(schema_hash(PRE_RANKER), "47029d5800f0cd08");
         assert_eq!(schema_hash(BOUNDARY_GATE), "96c07c8e3809be73");
         assert_eq!(schema_hash(TERMINAL), "1461a9213823475d");
+        assert_eq!(schema_hash(CONFIRM), "12df3b852896e2f3");
         let sel = selector_features(lguvi_core::synth::APPEARANCE_DIM);
         let sel: Vec<&str> = sel.iter().map(String::as_str).collect();
         assert_eq!(schema_hash(&sel), "eafc2557664f2bc6");
