@@ -899,9 +899,13 @@ fn events(
                 c.object_id
                     .map_or(String::new(), |id| format!(", object {id}"))
             ),
+            // Values are scalars (raco.Event): the candidates as `id:score` pairs in one string.
             json!({"outcome": outcome, "object_id": c.object_id, "score": c.score,
                    "in_zone": c.in_zone, "reapproach_steps": c.reapproach_steps,
-                   "candidates": c.candidates}),
+                   "n_candidates": c.candidates.len(),
+                   "candidates": c.candidates.iter()
+                       .map(|x| format!("{}:{:.4}", x.object_id, x.score))
+                       .collect::<Vec<_>>().join(" ")}),
         ));
     }
     out
