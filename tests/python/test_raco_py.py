@@ -321,9 +321,10 @@ def test_runtime_properties_and_schema(ds, rt):
     assert rt.dataset.data_hash == ds.data_hash
     assert HEURISTIC in raco_py.Runtime.variants() and "full" in raco_py.Runtime.variants()
     s = rt.schema()
-    assert set(s["features"]) == {"pre_gate", "pre_ranker", "boundary_gate", "terminal", "selector"}
-    assert [len(s["features"][k]) for k in ("pre_gate", "pre_ranker", "boundary_gate", "terminal")] \
-        == [24, 32, 40, 31]
+    assert set(s["features"]) == {"pre_gate", "pre_ranker", "boundary_gate", "terminal", "selector", "confirm"}
+    assert [len(s["features"][k]) for k in ("pre_gate", "pre_ranker", "boundary_gate", "terminal", "confirm")] \
+        == [24, 32, 40, 31, 36]
+    assert "full+confirm" in raco_py.Runtime.variants()
     assert len(s["features"]["selector"]) == 21 + 4 * rt.image_dim
     for name, feats in s["features"].items():
         assert len(set(feats)) == len(feats)
@@ -503,7 +504,10 @@ def check_tables(t: dict, schema: dict, n: int) -> None:
     assert t["terminal"].shape[0] == t["terminal_group"].shape[0] == t["terminal_outcome"].shape[0]
     for k in ("ne", "s0", "c0", "teacher_class", "y_boundary", "selector_target"):
         assert t[k].shape == (n,), k
-    assert t["features"] == schema["features"] and t["schema_hash"] == schema["schema_hash"]
+    # schema() also lists the confirmation verifier's rows, which come from confirm_table().
+    tables = {k: v for k, v in schema["features"].items() if k != "confirm"}
+    hashes = {k: v for k, v in schema["schema_hash"].items() if k != "confirm"}
+    assert t["features"] == tables and t["schema_hash"] == hashes
     # Labels are consistent with each other.
     assert np.array_equal(t["s0"], (t["ne"] <= 20.0).astype(np.int64))
     assert np.array_equal(t["y_boundary"], (t["ne"] > 25.0).astype(np.int64))
