@@ -83,7 +83,7 @@ fn run_dicts<'py>(py: Python<'py>, runs: &[(EpisodeId, EpisodeRun)]) -> Result<B
 /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
 /// >>> rt = raco_py.Runtime(ds, bundle="models/embedded")  # run from the repository root
 /// >>> rt.backbone, rt.models
-/// ('simulated-hett (seed 0)', ['pre_gate', 'pre_ranker', 'boundary_gate', 'terminal', 'selector'])
+/// ('simulated-hett (seed 0)', ['pre_gate', 'pre_ranker', 'boundary_gate', 'terminal', 'selector', 'confirm'])
 /// >>> ev = rt.evaluate("val_seen", "full", bootstrap=100)
 /// >>> base, full = (ev["scores"][k]["aggregate"]["SR"]["mean"] for k in ("base", "variant"))
 /// >>> 0.0 <= base <= 1.0 and 0.0 <= full <= 1.0
