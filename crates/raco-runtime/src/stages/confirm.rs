@@ -223,18 +223,7 @@ pub fn rows(set: &AnchorSet<'_>, s: &ConfirmState<'_>) -> ConfirmRows {
         let t = type_onehot(o.object_type);
         let (dx, dy) = (o.reference[0] - xt[0], o.reference[1] - xt[1]);
         let bearing = dy.atan2(dx) - f.yaw_rad;
-        let sim_gap = sim[c]
-            - (0..n)
-                .filter(|&m| m != c)
-                .map(|m| sim[m])
-                .fold(f64::NEG_INFINITY, f64::max);
-        let lookalikes = (0..n)
-            .filter(|&m| {
-                m != c
-                    && scene.objects[seen[m].0].object_type == o.object_type
-                    && (sim[m] - sim[c]).abs() < 0.05
-            })
-            .count();
+        let (sim_gap, lookalikes) = gap_and_lookalikes(set, &seen, &sim, c);
         let k = anchor_of(i);
         ConfirmRow {
             type_match: flag(matches(i)),
@@ -284,6 +273,31 @@ pub fn rows(set: &AnchorSet<'_>, s: &ConfirmState<'_>) -> ConfirmRows {
         .push_to(&mut out.rows);
     }
     out
+}
+
+/// Candidate `c`'s similarity minus the best other visible object's, and its visible
+/// look-alikes (same type, similarity within 0.05).
+fn gap_and_lookalikes(
+    set: &AnchorSet<'_>,
+    seen: &[(usize, f64)],
+    sim: &[f64],
+    c: usize,
+) -> (f64, usize) {
+    let n = seen.len();
+    let objects = &set.ctx.scene.objects;
+    let gap = sim[c]
+        - (0..n)
+            .filter(|&m| m != c)
+            .map(|m| sim[m])
+            .fold(f64::NEG_INFINITY, f64::max);
+    let lookalikes = (0..n)
+        .filter(|&m| {
+            m != c
+                && objects[seen[m].0].object_type == objects[seen[c].0].object_type
+                && (sim[m] - sim[c]).abs() < 0.05
+        })
+        .count();
+    (gap, lookalikes)
 }
 
 /// The verifier's probabilities for the candidates of every episode of a chunk (one call).
