@@ -20,7 +20,7 @@ use pyo3::types::{PyDict, PyList};
 use raco_runtime::backbone::Backbone;
 use raco_runtime::eval::{claim_counts, diagnose, path_change, trajectories, trigger_rates};
 use raco_runtime::features;
-use raco_runtime::offline::build_tables;
+use raco_runtime::offline::{build_confirm_table, build_tables};
 use raco_runtime::record::{Recording, RunRecording, bundle_provenance, record_mcap};
 use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 use raco_runtime::session::{
@@ -83,7 +83,7 @@ fn run_dicts<'py>(py: Python<'py>, runs: &[(EpisodeId, EpisodeRun)]) -> Result<B
 /// >>> ds = raco_py.Dataset.embedded(scale=0.03)
 /// >>> rt = raco_py.Runtime(ds, bundle="models/embedded")  # run from the repository root
 /// >>> rt.backbone, rt.models
-/// ('simulated-hett (seed 0)', ['pre_gate', 'pre_ranker', 'boundary_gate', 'terminal', 'selector'])
+/// ('simulated-hett (seed 0)', ['pre_gate', 'pre_ranker', 'boundary_gate', 'terminal', 'selector', 'confirm'])
 /// >>> ev = rt.evaluate("val_seen", "full", bootstrap=100)
 /// >>> base, full = (ev["scores"][k]["aggregate"]["SR"]["mean"] for k in ("base", "variant"))
 /// >>> 0.0 <= base <= 1.0 and 0.0 <= full <= 1.0
@@ -738,6 +738,57 @@ impl PyRuntime {
         Ok(d)
     }
 
+    /// The confirmation verifier's training table (issue 16) from runs of `variant` (default
+    /// `full`: the verifier scores the objects seen where full RACO stops): `confirm` [rows,
+    /// features] float32 (one row per object visible from x_T after the terminal step),
+    /// `confirm_group` (the episode's index), `confirm_object_id`, `confirm_label` (1: the
+    /// target; labels come from ground truth after the runs), `target_visible` per episode,
+    /// `episode_ids`, `features`, `schema_hash` and `meta`.
+    ///
+    /// ```python
+    /// >>> t = raco_py.Runtime(raco_py.Dataset.embedded(scale=0.03)).confirm_table("train_seen", "base")
+    /// >>> t["confirm"].shape[1] == len(t["features"]), t["confirm"].shape[0] == t["confirm_label"].shape[0]
+    /// (True, True)
+    ///
+    /// ```
+    #[pyo3(signature = (split = "train_seen", variant = "full"))]
+    fn confirm_table<'py>(
+        &self,
+        py: Python<'py>,
+        split: &str,
+        variant: &str,
+    ) -> Result<Bound<'py, PyDict>> {
+        let (s, runs) = self.runs(py, split, variant, true)?;
+        let (_, eps) = self.ds().split_episodes(split)?;
+        let truth: BTreeMap<EpisodeId, &Episode> = eps.iter().map(|e| (e.id.clone(), e)).collect();
+        let t = py.detach(|| build_confirm_table(&runs, &truth))?;
+        let d = PyDict::new(py);
+        d.set_item(
+            "confirm",
+            f32_array(py, t.rows.data, &[t.rows.rows, t.rows.cols])?,
+        )?;
+        let n = t.episode_ids.len();
+        for (name, v) in [
+            ("confirm_group", t.group),
+            ("confirm_object_id", t.object_id),
+            ("confirm_label", t.label),
+        ] {
+            let len = v.len();
+            d.set_item(name, i64_array(py, v, &[len])?)?;
+        }
+        d.set_item("target_visible", i64_array(py, t.target_visible, &[n])?)?;
+        d.set_item("episode_ids", t.episode_ids)?;
+        let names: Vec<String> = features::CONFIRM.iter().map(|s| s.to_string()).collect();
+        d.set_item("schema_hash", hash(&names))?;
+        d.set_item("features", names)?;
+        let mut meta = self.meta(s, variant);
+        if let Some(m) = meta.as_object_mut() {
+            m.insert("shadow_models".into(), json!(self.models()));
+        }
+        d.set_item("meta", json_to_py(py, &meta)?)?;
+        Ok(d)
+    }
+
     /// The feature lists and schema hashes of every table, without running anything:
     /// `{"features": {table: [names]}, "schema_hash": {table: hash}, "image_dim": d}`.
     fn schema<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -746,6 +797,10 @@ impl PyRuntime {
             hashes.set_item(name, hash(&names))?;
             feats.set_item(name, names)?;
         }
+        // The confirmation verifier's rows (`confirm_table`, not part of `feature_tables`).
+        let confirm: Vec<String> = features::CONFIRM.iter().map(|s| s.to_string()).collect();
+        hashes.set_item("confirm", hash(&confirm))?;
+        feats.set_item("confirm", confirm)?;
         let d = PyDict::new(py);
         d.set_item("features", feats)?;
         d.set_item("schema_hash", hashes)?;

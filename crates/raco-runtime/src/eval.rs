@@ -269,23 +269,48 @@ pub struct ClaimCounts {
     pub terminal: usize,
     pub boundary: usize,
     pub pre: usize,
+    /// Named by the confirmation stage (`full+confirm`; written only when nonzero).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm: usize,
+    /// Of those, re-approached (flew toward the confirmed object's zone).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm_reapproached: usize,
+    /// Episodes where the confirmation stage ran and abstained.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub confirm_abstained: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 pub fn claim_counts(runs: &[(EpisodeId, EpisodeRun)]) -> ClaimCounts {
     use crate::runner::ClaimSource;
+    use crate::stages::ConfirmOutcome;
     let mut c = ClaimCounts {
         episodes: runs.len(),
         ..ClaimCounts::default()
     };
+    let (mut c_reapproached, mut c_abstained) = (0, 0);
     for (_, r) in runs {
+        if let Some(c) = &r.confirm {
+            match c.outcome {
+                ConfirmOutcome::Reapproached => c_reapproached += 1,
+                ConfirmOutcome::Abstained => c_abstained += 1,
+                ConfirmOutcome::Confirmed => {}
+            }
+        }
         match r.claim {
             ClaimSource::Terminal => c.terminal += 1,
             ClaimSource::Boundary => c.boundary += 1,
             ClaimSource::Pre => c.pre += 1,
+            ClaimSource::Confirm => c.confirm += 1,
             ClaimSource::None => continue,
         }
         c.named += 1;
     }
+    c.confirm_reapproached = c_reapproached;
+    c.confirm_abstained = c_abstained;
     c
 }
 

@@ -23,6 +23,7 @@
 //! [`crate::models`] (names, thresholds, the per-run handle) and the runtime's lower modules.
 
 pub mod boundary;
+pub mod confirm;
 pub mod context;
 pub mod pre;
 pub(crate) mod row;
@@ -30,6 +31,7 @@ pub mod selector;
 pub mod terminal;
 
 pub use boundary::{BOUNDARY_GATE, BoundaryDecision, BoundaryState};
+pub use confirm::{CONFIRM, ConfirmDecision, ConfirmOutcome, ConfirmState};
 pub use context::{AnchorSet, AnchorStats, EpisodeContext};
 pub use pre::{PRE_GATE, PRE_RANKER, PreDecision};
 pub use selector::{SELECTOR_SCALARS, selector_features};
@@ -48,6 +50,7 @@ mod tests {
             BOUNDARY_GATE,
             TERMINAL,
             SELECTOR_SCALARS,
+            CONFIRM,
         ] {
             let set: std::collections::BTreeSet<_> = names.iter().collect();
             assert_eq!(set.len(), names.len());
@@ -57,6 +60,7 @@ mod tests {
         assert_eq!(BOUNDARY_GATE.len(), 40);
         assert_eq!(TERMINAL.len(), 31);
         assert_eq!(SELECTOR_SCALARS.len(), 21);
+        assert_eq!(CONFIRM.len(), 36);
     }
 
     /// The schema hashes of the committed bundle (`models/embedded/manifest.json`): the name
@@ -67,6 +71,7 @@ mod tests {
         assert_eq!(schema_hash(PRE_RANKER), "47029d5800f0cd08");
         assert_eq!(schema_hash(BOUNDARY_GATE), "96c07c8e3809be73");
         assert_eq!(schema_hash(TERMINAL), "1461a9213823475d");
+        assert_eq!(schema_hash(CONFIRM), "12df3b852896e2f3");
         let sel = selector_features(lguvi_core::synth::APPEARANCE_DIM);
         let sel: Vec<&str> = sel.iter().map(String::as_str).collect();
         assert_eq!(schema_hash(&sel), "eafc2557664f2bc6");
