@@ -131,7 +131,8 @@ fn reproduce_writes_every_table_and_reruns_from_the_cache_identically() {
     }
     // Table 2 has four rows of 12 numbers, rates within [0, 100].
     let main = json["tables"]["main"]["rows"].as_array().expect("rows");
-    assert_eq!(main.len(), 4);
+    // Random, teacher, base, full and full+confirm (models/embedded has the verifier).
+    assert_eq!(main.len(), 5);
     for row in main {
         let row = row.as_array().expect("row");
         assert_eq!(row.len(), 13);
@@ -201,7 +202,10 @@ fn the_cache_key_covers_the_settings() {
     let n = std::fs::read_dir(out.join("cache"))
         .expect("cache/")
         .count();
-    assert_eq!(n, 27, "one cache entry per run");
+    assert_eq!(
+        n, 30,
+        "one cache entry per run (27, and full+confirm on the 3 main splits)"
+    );
     // Other bootstrap settings change the scored files: nothing may come from the cache.
     let other = reproduce_with(&out, "60");
     let err = String::from_utf8_lossy(&other.stderr);
@@ -213,7 +217,7 @@ fn the_cache_key_covers_the_settings() {
         std::fs::read_dir(out.join("cache"))
             .expect("cache/")
             .count(),
-        54
+        60
     );
 }
 

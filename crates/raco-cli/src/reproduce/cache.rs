@@ -31,6 +31,14 @@ pub struct Triggers {
     pub terminal: f64,
     pub boundary_gate_fired: f64,
     pub terminal_eligible: f64,
+    /// The confirmation stage (`full+confirm`): shares of episodes where it named an object,
+    /// re-approached it, abstained (0 for every other variant and in older cache entries).
+    #[serde(default)]
+    pub confirm: f64,
+    #[serde(default)]
+    pub confirm_reapproached: f64,
+    #[serde(default)]
+    pub confirm_abstained: f64,
 }
 
 /// What Fig. 3 needs of one episode's run.
@@ -180,6 +188,34 @@ impl<'a> RunCache<'a> {
             .map_or(&[], |r| r.score_rule.episodes.as_slice())
     }
 
+    /// Whether the run was made (a variant the bundle cannot fly is left out).
+    pub fn has(&self, sp: Split, v: Variant) -> bool {
+        self.runs.contains_key(&(sp, v.as_str(), "none"))
+    }
+
+    /// `b` − `a` on `sp`, paired, both on the clean map; both under the rule when `rule`.
+    pub fn pair_between(
+        &self,
+        sp: Split,
+        a: Variant,
+        b: Variant,
+        rule: bool,
+    ) -> BTreeMap<String, PairedDelta> {
+        if rule {
+            paired(
+                self.eps_rule(sp, a, "none"),
+                self.eps_rule(sp, b, "none"),
+                self.a.boot(),
+            )
+        } else {
+            paired(
+                self.eps(sp, a, "none"),
+                self.eps(sp, b, "none"),
+                self.a.boot(),
+            )
+        }
+    }
+
     /// `v` − RACO-Base on `sp`, paired, both on the clean map (claim protocol).
     pub fn pair(&self, sp: Split, v: Variant) -> BTreeMap<String, PairedDelta> {
         paired(
@@ -245,6 +281,8 @@ impl<'a> RunCache<'a> {
         let score = self.score(split, &trajs, &method, Association::Claim)?;
         let score_rule = self.score(split, &trajs, &method, Association::Rule)?;
         let tr = trigger_rates(&runs);
+        let cc = raco_runtime::eval::claim_counts(&runs);
+        let share = |k: usize| k as f64 / runs.len().max(1) as f64;
         // Trajectories only where Fig. 3 draws them.
         let keep = split == Split::ValUnseen
             && perturb == "none"
@@ -262,6 +300,9 @@ impl<'a> RunCache<'a> {
                 terminal: tr.terminal,
                 boundary_gate_fired: tr.boundary_gate_fired,
                 terminal_eligible: tr.terminal_eligible,
+                confirm: share(cc.confirm),
+                confirm_reapproached: share(cc.confirm_reapproached),
+                confirm_abstained: share(cc.confirm_abstained),
             },
             decisions: runs.iter().map(|(_, r)| decision(r, keep)).collect(),
             score,

@@ -137,6 +137,13 @@ fn run_all(c: &mut RunCache<'_>) -> anyhow::Result<()> {
         c.run(sp, Variant::Base, "none")?;
         c.run(sp, Variant::Full, "none")?;
     }
+    // full+confirm (issue 16) when the bundle has the confirmation verifier.
+    if c.s.session.check(Variant::FullConfirm, false).is_ok() {
+        log::info!("      full+confirm: the bundle has the confirmation verifier");
+        for sp in MAIN_SPLITS {
+            c.run(sp, Variant::FullConfirm, "none")?;
+        }
+    }
     log::info!("[3/5] module and terminal ablations (Table 5, S2)");
     let ablation = [
         Variant::PreOnly,

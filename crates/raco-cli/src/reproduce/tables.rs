@@ -68,19 +68,25 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
         &head_ref,
         "NE in metres, SR / OSR / SPL in %. Random, Human (teacher), RACO-Base and RACO run on the same episodes.",
     );
-    for (name, which) in [
+    let confirm = c.has(MAIN_SPLITS[0], Variant::FullConfirm);
+    let mut models = vec![
         ("Random", 0),
         ("Human (teacher)", 1),
         ("RACO-Base", 2),
         ("RACO (full)", 3),
-    ] {
+    ];
+    if confirm {
+        models.push(("RACO (full+confirm)", 4));
+    }
+    for (name, which) in models {
         let mut row = vec![name.to_string()];
         for sp in MAIN_SPLITS {
             let f = match which {
                 0 => &reference[&sp].0,
                 1 => &reference[&sp].1,
                 2 => &c.get(sp, Variant::Base, "none")?.score,
-                _ => &c.get(sp, Variant::Full, "none")?.score,
+                3 => &c.get(sp, Variant::Full, "none")?.score,
+                _ => &c.get(sp, Variant::FullConfirm, "none")?.score,
             };
             for m in &ALL_METRICS[..4] {
                 row.push(val(f, m));
@@ -103,10 +109,40 @@ pub fn table2(c: &RunCache<'_>, reference: &Reference) -> anyhow::Result<Section
         row.extend(ALL_METRICS.iter().map(|m| delta(&d, m)));
         t2d.push(row);
     }
-    Ok(section("main", "Main results (Table 2)", vec![t2, t2d]))
+    let mut tables = vec![t2, t2d];
+    if confirm {
+        let mut ch = vec!["Split".to_string(), "ô".to_string()];
+        ch.extend(ALL_METRICS.iter().map(|m| format!("Δ{}", m.name)));
+        let ch_ref: Vec<&str> = ch.iter().map(String::as_str).collect();
+        let mut tc = Table::new(
+            "confirm_deltas",
+            "Paired differences RACO (full+confirm) − RACO (full) [95% CI]",
+            &ch_ref,
+            "The confirmation stage (docs/raco.md) against full RACO on the same episodes; [claim]: each variant's predicted_object_id where it names one, [rule]: the post-hoc rule for both. Paired bootstrap 95% intervals: [..] over episodes, {..} over maps.",
+        );
+        for sp in MAIN_SPLITS {
+            let claim = c.pair_between(sp, Variant::Full, Variant::FullConfirm, false);
+            let rule = c.pair_between(sp, Variant::Full, Variant::FullConfirm, true);
+            for (name, d) in [("claim", claim), ("rule", rule)] {
+                let mut row = vec![sp.to_string(), name.to_string()];
+                row.extend(ALL_METRICS.iter().map(|m| delta(&d, m)));
+                tc.push(row);
+            }
+        }
+        tables.push(tc);
+    }
+    Ok(section("main", "Main results (Table 2)", tables))
 }
 
 /// Table 3: the inspection diagnostics under both association protocols.
+/// A Table 3 row: its name, the variant, whether under the rule, its deltas vs base.
+type InspectionRow<'a> = (
+    &'static str,
+    Variant,
+    bool,
+    Option<&'a BTreeMap<String, PairedDelta>>,
+);
+
 pub fn table3(c: &RunCache<'_>) -> anyhow::Result<Section> {
     // The inspection metrics and the perception diagnostics (Visible, VISR), then their deltas.
     let mut header = vec!["Split".to_string(), "Model".to_string()];
@@ -123,18 +159,41 @@ pub fn table3(c: &RunCache<'_>) -> anyhow::Result<Section> {
         &header,
         "In %; Δ paired against RACO-Base with its 95% intervals, [..] over episodes and {..} over maps. ô: [claim] RACO's predicted_object_id where it names one (the paper's protocol; elsewhere the rule), [rule] the post-hoc same-type rule for every episode. RACO-Base names no object, so its ô is the rule's under both.",
     );
+    let confirm = c.has(MAIN_SPLITS[0], Variant::FullConfirm);
     for sp in MAIN_SPLITS {
         let d = c.pair(sp, Variant::Full);
         let d_rule = c.pair_rule(sp, Variant::Full);
-        let rows: [(&str, Option<&BTreeMap<String, PairedDelta>>); 3] = [
-            ("RACO-Base", None),
-            ("RACO (full) [claim]", Some(&d)),
-            ("RACO (full) [rule]", Some(&d_rule)),
+        let (dc, dc_rule) = if confirm {
+            (
+                c.pair(sp, Variant::FullConfirm),
+                c.pair_rule(sp, Variant::FullConfirm),
+            )
+        } else {
+            (BTreeMap::new(), BTreeMap::new())
+        };
+        // (row name, variant, under the rule, deltas vs base).
+        let mut rows: Vec<InspectionRow<'_>> = vec![
+            ("RACO-Base", Variant::Base, false, None),
+            ("RACO (full) [claim]", Variant::Full, false, Some(&d)),
+            ("RACO (full) [rule]", Variant::Full, true, Some(&d_rule)),
         ];
-        for (k, (name, deltas)) in rows.into_iter().enumerate() {
-            let v = if k == 0 { Variant::Base } else { Variant::Full };
+        if confirm {
+            rows.push((
+                "RACO (full+confirm) [claim]",
+                Variant::FullConfirm,
+                false,
+                Some(&dc),
+            ));
+            rows.push((
+                "RACO (full+confirm) [rule]",
+                Variant::FullConfirm,
+                true,
+                Some(&dc_rule),
+            ));
+        }
+        for (name, v, rule, deltas) in rows {
             let r = c.get(sp, v, "none")?;
-            let f = if k == 2 { &r.score_rule } else { &r.score };
+            let f = if rule { &r.score_rule } else { &r.score };
             let mut row = vec![sp.to_string(), name.to_string()];
             row.extend(ALL_METRICS[4..].iter().map(|m| val(f, m)));
             row.extend(
@@ -212,7 +271,11 @@ pub fn table5(c: &RunCache<'_>) -> anyhow::Result<Section> {
         ],
         "",
     );
-    for (name, v) in ABLATION {
+    let mut variants: Vec<(&str, Variant)> = ABLATION.to_vec();
+    if c.has(ABLATION_SPLITS[0], Variant::FullConfirm) {
+        variants.push(("Full + confirmation", Variant::FullConfirm));
+    }
+    for (name, v) in variants.iter().copied() {
         let mut row = vec![name.to_string()];
         for sp in ABLATION_SPLITS {
             let f = &c.get(sp, v, "none")?.score;
@@ -221,7 +284,7 @@ pub fn table5(c: &RunCache<'_>) -> anyhow::Result<Section> {
         t5.push(row);
     }
     for sp in ABLATION_SPLITS {
-        for (name, v) in &ABLATION[1..] {
+        for (name, v) in &variants[1..] {
             let d = c.pair(sp, *v);
             let mut row = vec![sp.to_string(), name.to_string()];
             row.extend(t5_metrics.iter().map(|m| delta(&d, m)));
@@ -363,9 +426,45 @@ pub fn table_s5(c: &RunCache<'_>) -> anyhow::Result<Section> {
             format!("{}/{}", pc.unchanged, pc.episodes),
         ]);
     }
+    let mut tables = vec![s5];
+    if c.has(MAIN_SPLITS[0], Variant::FullConfirm) {
+        let mut s5c = Table::new(
+            "triggers_confirm",
+            "Table S5 (continued): the confirmation stage (full+confirm)",
+            &[
+                "Split",
+                "Confirmed",
+                "Re-approached",
+                "Abstained",
+                "Pre-stage",
+                "Boundary",
+                "Terminal",
+                "Path Δ mean (m)",
+                "Unchanged",
+            ],
+            "Shares of episodes: the confirmation stage named an object (Confirmed; Re-approached: and flew toward its inspection zone) or abstained (no object named); path Δ paired against RACO-Base.",
+        );
+        for sp in MAIN_SPLITS {
+            let r = c.get(sp, Variant::FullConfirm, "none")?;
+            let t = r.triggers;
+            let pc = path_change(c.eps(sp, Variant::Base, "none"), &r.score.episodes);
+            s5c.push(vec![
+                sp.to_string(),
+                pct(t.confirm),
+                pct(t.confirm_reapproached),
+                pct(t.confirm_abstained),
+                pct(t.pre),
+                pct(t.boundary),
+                pct(t.terminal),
+                format!("{:+.2}", pc.mean_m),
+                format!("{}/{}", pc.unchanged, pc.episodes),
+            ]);
+        }
+        tables.push(s5c);
+    }
     Ok(section(
         "triggers",
         "Trigger rates and path length (S5)",
-        vec![s5],
+        tables,
     ))
 }
