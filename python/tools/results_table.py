@@ -22,7 +22,9 @@ ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 # The multi-seed summary (`reproduce --seeds`, which `make reproduce` passes).
 SEEDS_BEGIN, SEEDS_END = "<!-- seeds:begin -->", "<!-- seeds:end -->"
-TABLES = ("main", "main_deltas", "inspection", "heuristics", "ablation")
+TABLES = ("main", "main_deltas", "confirm_deltas", "inspection", "heuristics", "ablation")
+# Present only when the bundle has the confirmation verifier (full+confirm).
+OPTIONAL = {"confirm_deltas"}
 
 
 def markdown(table: dict) -> str:
@@ -44,6 +46,8 @@ def render(report: dict) -> str:
         f"report (Tables 1–3, 5, S2–S5, Fig. 1, Fig. 3) is `out/reproduce/report.html`."
     ]
     for key in TABLES:
+        if key in OPTIONAL and key not in report["tables"]:
+            continue
         t = report["tables"][key]
         out += ["", f"**{t['title']}**", "", markdown(t)]
         if t.get("note"):
