@@ -8,6 +8,7 @@ instead of hanging the suite.
 from __future__ import annotations
 
 import _thread
+import signal
 import threading
 import time
 
@@ -82,6 +83,10 @@ def test_ctrl_c_interrupts_a_long_run_between_chunks():
     rt = raco_py.Runtime(ds, backbone=Slow())
     n = len(ds.episodes("train_seen"))
     timer = threading.Timer(0.3, _thread.interrupt_main)
+    # interrupt_main does nothing unless Python's own SIGINT handler is installed; in the full
+    # suite it failed twice (DID NOT RAISE) and passed alone, so the test installs it itself
+    # rather than trust what earlier tests and imported packages left.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     t0 = time.monotonic()
     timer.start()
     try:
@@ -89,6 +94,7 @@ def test_ctrl_c_interrupts_a_long_run_between_chunks():
             rt.run("train_seen", "base")
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     elapsed = time.monotonic() - t0
     # The whole split is n episodes of about 5 calls of 2 ms (over 20 s at scale 0.1); one chunk
     # is 32 episodes. A generous liveness bound, not a speed test.
