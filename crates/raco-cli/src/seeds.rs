@@ -459,7 +459,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             if k == 0 {
                 world_records.push(World {
                     world_seed: w,
-                    data: format!("embedded(seed={w}, scale={})", a.embedded_scale),
+                    data: s0.ds.source.clone(),
                     data_hash: s0.ds.data_hash.clone(),
                 });
             }
@@ -666,6 +666,8 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
             u * x.max
         )
     };
+    // "[episodes] {maps}": how many cells have each interval on that side of zero.
+    let counts = |episodes: usize, maps: usize| format!("[{episodes}] {{{maps}}}");
     for sp in &o.summary {
         let m = |k: &str| &sp.metrics[k];
         summary.push(vec![
@@ -674,24 +676,21 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
             ms(&m("SR").base, 100.0),
             ms(&m("SR").variant, 100.0),
             md(&m("SR").delta, 100.0),
-            format!(
-                "[{}] {{{}}}",
+            counts(
                 m("SR").cells_episode_ci_above_0,
-                m("SR").cells_map_ci_above_0
+                m("SR").cells_map_ci_above_0,
             ),
-            format!(
-                "[{}] {{{}}}",
+            counts(
                 m("SR").cells_episode_ci_below_0,
-                m("SR").cells_map_ci_below_0
+                m("SR").cells_map_ci_below_0,
             ),
             md(&m("Zone-SR").delta, 100.0),
             md(&m("OSA").delta, 100.0),
             md(&m("ISR").delta, 100.0),
             md(&m("FVR").delta, 100.0),
-            format!(
-                "[{}] {{{}}}",
+            counts(
                 m("FVR").cells_episode_ci_below_0,
-                m("FVR").cells_map_ci_below_0
+                m("FVR").cells_map_ci_below_0,
             ),
             md(&m("NE").delta, 1.0),
         ]);
