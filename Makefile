@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all seeds train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all results-all train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -45,6 +45,11 @@ train-all: setup ## Retrain every bundle of `raco-cli seeds`: models/embedded an
 seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x simulator x training seeds at scale 1)
 	PYTHON=$(PYTHON) $(CLI) seeds --out $(OUT)/seeds
 
+SEEDS_ALSO = pre-only,boundary-only,pre+boundary,full-no-type-filter,full+confirm,nearest-type,nearest-type+geometry-terminal
+
+seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json}
+	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
+
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
 	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
@@ -52,8 +57,10 @@ train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on s
 reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
 	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce
 
-results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json
-	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json
+results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json (and out/seeds-all, if there)
+	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json --seeds-all $(OUT)/seeds-all/seeds.md
+
+results-all: seeds-all results ## make results with the every-variant grid of make seeds-all first
 
 demo: cli ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) synth --force --out $(DATA)

@@ -9,6 +9,11 @@ module ablation (Table 5) into the text between `<!-- results:begin -->` and
 `<!-- results:end -->` of the README, and the seeds summary between `<!-- seeds:begin -->` and
 `<!-- seeds:end -->`. Nothing in the tables is typed or computed here: the cells
 are report.json's, rendered as Markdown exactly as report.md renders them.
+
+With `--seeds-all FILE` (default `out/seeds-all/seeds.md`, written by `make seeds-all`, i.e.
+`raco-cli seeds --also ...`), its every-variant and margin tables are copied between
+`<!-- seeds-all:begin -->` and `<!-- seeds-all:end -->` as seeds.md renders them; without that
+file the block is left as it is (`make results-all` runs both).
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 # The multi-seed summary (`reproduce --seeds`, which `make reproduce` passes).
 SEEDS_BEGIN, SEEDS_END = "<!-- seeds:begin -->", "<!-- seeds:end -->"
+# The every-variant grid (`raco-cli seeds --also ...`, `make seeds-all`): the titles of its tables.
+SEEDS_ALL_BEGIN, SEEDS_ALL_END = "<!-- seeds-all:begin -->", "<!-- seeds-all:end -->"
+SEEDS_ALL_TITLES = ("Over seeds: every variant against RACO-Base", "Over seeds: raco-full's margin over each map-aware heuristic")
 TABLES = ("main", "main_deltas", "confirm_deltas", "inspection", "heuristics", "ablation")
 # Present only when the bundle has the confirmation verifier (full+confirm).
 OPTIONAL = {"confirm_deltas"}
@@ -65,6 +73,27 @@ def render_seeds(report: dict) -> str | None:
     return "\n".join(out)
 
 
+def render_seeds_all(md: str) -> str | None:
+    """The every-variant and margin sections of seeds.md (`### title`, the table, its note)."""
+    sections: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    for line in md.splitlines():
+        if line.startswith("### "):
+            current = sections.setdefault(line[4:].strip(), [])
+        elif current is not None:
+            current.append(line)
+    if not all(t in sections for t in SEEDS_ALL_TITLES):
+        return None
+    out: list[str] = []
+    for title in SEEDS_ALL_TITLES:
+        body = [l for l in sections[title] if l.strip()]
+        rows = [l for l in body if l.startswith("|")]
+        notes = [l for l in body if not l.startswith("|")]
+        out += ([""] if out else []) + [f"**{title}**", "", *rows]
+        out += ["", *(f"*{n}*" for n in notes)] if notes else []
+    return "\n".join(out)
+
+
 def replace_between(text: str, begin: str, end: str, body: str) -> str:
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
@@ -75,6 +104,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--report", default=str(ROOT / "out/reproduce/report.json"))
     ap.add_argument("--readme", default=str(ROOT / "README.md"))
+    ap.add_argument("--seeds-all", default=str(ROOT / "out/seeds-all/seeds.md"))
     a = ap.parse_args()
     report_path = Path(a.report)
     if not report_path.is_file():
@@ -95,6 +125,17 @@ def main() -> int:
             return 1
         text = replace_between(text, SEEDS_BEGIN, SEEDS_END, seeds)
         table += "\n\n" + seeds
+    if SEEDS_ALL_BEGIN in text and SEEDS_ALL_END in text:
+        all_path = Path(a.seeds_all)
+        if not all_path.is_file():
+            print(f"{all_path}: absent (run `make seeds-all`); the README's every-variant tables are left as they are", file=sys.stderr)
+        else:
+            seeds_all = render_seeds_all(all_path.read_text())
+            if seeds_all is None:
+                print(f"{all_path}: no every-variant tables; run `raco-cli seeds --also ...` (make seeds-all)", file=sys.stderr)
+                return 1
+            text = replace_between(text, SEEDS_ALL_BEGIN, SEEDS_ALL_END, seeds_all)
+            table += "\n\n" + seeds_all
     readme.write_text(text)
     print(table)
     return 0

@@ -11,6 +11,13 @@
 //! grid without a bundle trained on it is refused, and so is a bundle trained on a dataset
 //! that is not the embedded one. The base flights depend on the world and simulator seed only,
 //! so each is flown once and paired with every bundle of its world.
+//!
+//! `--also V,...` adds more variants over the same grid (the ablations, `full+confirm`, the
+//! map-aware heuristics): each is paired with the same base flights, and a variant without
+//! models (a heuristic, the same for every bundle) is flown once per world and simulator seed.
+//! For each such heuristic the `--variant`'s margin over it is paired per cell too. Every
+//! variant's OSA, ISR and FVR are reported under both protocols: ô by RACO's claim and by the
+//! post-hoc rule (`[rule]`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -23,7 +30,7 @@ use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::Split;
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
 use lguvi_core::source::write_atomic;
-use lguvi_core::stats::{Bootstrap, PairedDelta, paired};
+use lguvi_core::stats::{Bootstrap, paired};
 use raco_runtime::eval::trajectories;
 use raco_runtime::runner::Variant;
 
@@ -35,6 +42,29 @@ use crate::table::{self, Table};
 const SPLITS: [Split; 3] = [Split::ValSeen, Split::ValUnseen, Split::TestUnseen];
 /// The metrics reported per cell and aggregated (the paired deltas carry every metric).
 const REPORTED: [&str; 6] = ["SR", "Zone-SR", "OSA", "ISR", "FVR", "NE"];
+/// The metrics that depend on which object ô is, reported again with ô by the post-hoc rule
+/// under the key `M[rule]` (the base names no object: its ô is the rule's under both).
+const RULE_REPORTED: [&str; 3] = ["OSA", "ISR", "FVR"];
+
+/// The key of a metric scored with ô by the post-hoc rule.
+fn rule_key(m: &str) -> String {
+    format!("{m}[rule]")
+}
+
+/// Every metric key of a variant's cell: [`REPORTED`] by the claim, then [`RULE_REPORTED`] by
+/// the rule.
+fn variant_keys() -> Vec<String> {
+    REPORTED
+        .iter()
+        .map(|m| m.to_string())
+        .chain(RULE_REPORTED.iter().map(|m| rule_key(m)))
+        .collect()
+}
+
+/// The metric keys of a margin's cell (both sides by the claim).
+fn margin_keys() -> Vec<String> {
+    REPORTED.iter().map(|m| m.to_string()).collect()
+}
 
 /// A comma-separated list of seeds (`0,1,2`), one value on the command line and in a config
 /// file; a repeated seed is refused (it would count a cell twice).
@@ -75,6 +105,25 @@ fn parse_dir_list(s: &str) -> Result<DirList, String> {
     Ok(DirList(dirs))
 }
 
+/// A comma-separated list of variants (`pre-only,boundary-only`); a repeated one is refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct VariantList(pub Vec<Variant>);
+
+fn parse_variant_list(s: &str) -> Result<VariantList, String> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim) {
+        let v = parse_variant(part)?;
+        if v == Variant::Base {
+            return Err("base is what every variant is compared with; list the others".to_string());
+        }
+        if out.contains(&v) {
+            return Err(format!("variant {part} is listed twice"));
+        }
+        out.push(v);
+    }
+    Ok(VariantList(out))
+}
+
 #[derive(Args, Debug)]
 pub struct SeedsArgs {
     /// World seeds: the embedded dataset's --embedded-seed values (comma-separated).
@@ -94,6 +143,11 @@ pub struct SeedsArgs {
     /// The RACO variant compared with RACO-Base (one that uses the bundle's models).
     #[arg(long, default_value = "full", value_parser = parse_variant)]
     pub variant: Variant,
+    /// More variants compared with RACO-Base over the same grid (comma-separated), in a table
+    /// of their own; one without models (a map-aware heuristic) is flown once per world and
+    /// simulator seed, and the --variant's margin over it is paired per cell.
+    #[arg(long, value_parser = parse_variant_list, value_name = "V,...")]
+    pub also: Option<VariantList>,
     /// The simulated backbone's parameter file (default: the compiled-in one).
     #[arg(long, value_name = "FILE")]
     pub sim_params: Option<PathBuf>,
@@ -128,6 +182,7 @@ impl SeedsArgs {
             bundles: None,
             embedded_scale,
             variant: Variant::Full,
+            also: None,
             sim_params,
             allow_backbone_mismatch: false,
             build,
@@ -168,8 +223,9 @@ struct CellMetric {
 struct Cell {
     world_seed: u64,
     sim_seed: u64,
-    training_seed: u64,
-    bundle: String,
+    /// None (null) for a variant without models: it is flown once per world and simulator seed.
+    training_seed: Option<u64>,
+    bundle: Option<String>,
     split: Split,
     episodes: usize,
     metrics: BTreeMap<String, CellMetric>,
@@ -242,6 +298,31 @@ pub struct SeedsOut {
     profile: &'static str,
     association: &'static str,
     bootstrap: Bootstrap,
+    summary: Vec<SplitSummary>,
+    cells: Vec<Cell>,
+    /// The variants of `--also` (absent without it).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    also: Vec<AlsoOut>,
+    /// The `--variant` minus each model-free variant of `--also`, paired per cell.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    margins: Vec<MarginOut>,
+}
+
+/// One variant of `--also`: its cells against RACO-Base and their summary per split.
+#[derive(Serialize)]
+struct AlsoOut {
+    variant: String,
+    /// Flown once per world and simulator seed (no models, so the same for every bundle).
+    model_free: bool,
+    summary: Vec<SplitSummary>,
+    cells: Vec<Cell>,
+}
+
+/// The `--variant` against one model-free variant: in each cell `base` is the heuristic and
+/// `variant` the `--variant` (both with ô by the claim).
+#[derive(Serialize)]
+struct MarginOut {
+    against: String,
     summary: Vec<SplitSummary>,
     cells: Vec<Cell>,
 }
@@ -420,6 +501,14 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             a.variant.as_str()
         );
     }
+    if let Some(VariantList(also)) = &a.also
+        && also.contains(&a.variant)
+    {
+        bail!(
+            "--also {}: it is the --variant already; list the other variants",
+            a.variant.as_str()
+        );
+    }
     let bundles = grid_bundles(a)?;
     let mut plan = crate::paths::Plan::new();
     for b in &bundles {
@@ -443,17 +532,31 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         association: Association::Claim,
     };
     let (worlds, sims) = (&a.world_seeds.0, &a.sim_seeds.0);
+    let also: &[Variant] = a.also.as_ref().map_or(&[], |l| l.0.as_slice());
+    let free: Vec<Variant> = also.iter().copied().filter(|v| !v.needs_models()).collect();
     let t0 = std::time::Instant::now();
     // Every bundle is opened (and refused, if it is refused) before anything flies.
     for b in &bundles {
-        setup(&runtime_args(a, b.world_seed, sims[0], Some(&b.dir)))
+        let s = setup(&runtime_args(a, b.world_seed, sims[0], Some(&b.dir)))
             .with_context(|| format!("bundle {}", b.label))?;
+        for v in std::iter::once(&a.variant).chain(also) {
+            s.session
+                .check(*v, false)
+                .map_err(|e| anyhow::anyhow!("bundle {}, --variant/--also {}: {e}", b.label, v))?;
+        }
     }
+    let keys = variant_keys();
+    let mkeys = margin_keys();
     let mut cells = Vec::new();
+    // By position in `also` and in `free`.
+    let mut also_cells: Vec<Vec<Cell>> = vec![Vec::new(); also.len()];
+    let mut margin_cells: Vec<Vec<Cell>> = vec![Vec::new(); free.len()];
+    let at = |v: Variant| also.iter().position(|x| *x == v).unwrap_or(0);
     let mut world_records = Vec::new();
     for &w in worlds {
         for (k, &sim) in sims.iter().enumerate() {
-            // The base flights of this world and simulator seed, once.
+            // The base flights of this world and simulator seed, once, and the model-free
+            // variants' (the same for every bundle).
             let rt = runtime_args(a, w, sim, None);
             let s0 = setup(&rt)?;
             if k == 0 {
@@ -464,53 +567,81 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                 });
             }
             let mut base: BTreeMap<Split, ScoreFile> = BTreeMap::new();
+            let mut heuristic: BTreeMap<(usize, Split), ScoreFile> = BTreeMap::new();
             for sp in SPLITS {
                 crate::data::split_episodes(&s0.ds, sp, &rt.data)?;
-                let runs = run_variant(&s0, sp, Variant::Base, false, s0.backbone()?)?;
-                let f = score_split(
-                    &s0.ds,
-                    &s0.scenes,
-                    sp,
-                    &trajectories(&runs, "raco-base"),
-                    "raco-base",
-                    &opts,
-                )?;
-                base.insert(sp, f);
+                let (b0, _) = fly_scored(&s0, sp, Variant::Base, &opts, false)?;
+                for (i, v) in free.iter().enumerate() {
+                    let what = format!("world seed {w}, simulator seed {sim}, {v}, {sp}");
+                    let (f, rule) = fly_scored(&s0, sp, *v, &opts, true)?;
+                    let c = cell(w, sim, None, sp, &b0, &f, rule.as_ref(), boot, &keys, &what)?;
+                    also_cells[at(*v)].push(c);
+                    heuristic.insert((i, sp), f);
+                }
+                base.insert(sp, b0);
             }
             drop(s0);
             for b in bundles.iter().filter(|b| b.world_seed == w) {
                 let s = setup(&runtime_args(a, w, sim, Some(&b.dir)))
                     .with_context(|| format!("bundle {}", b.label))?;
                 for sp in SPLITS {
-                    let runs = run_variant(&s, sp, a.variant, false, s.backbone()?)?;
-                    let name = format!("raco-{}", a.variant.as_str());
-                    let f = score_split(
-                        &s.ds,
-                        &s.scenes,
-                        sp,
-                        &trajectories(&runs, &name),
-                        &name,
-                        &opts,
-                    )?;
-                    let what = format!(
-                        "world seed {w}, simulator seed {sim}, bundle {}, {sp}",
-                        b.label
-                    );
+                    let what = |v: Variant| {
+                        format!(
+                            "world seed {w}, simulator seed {sim}, bundle {}, {v}, {sp}",
+                            b.label
+                        )
+                    };
                     let b0 = base
                         .get(&sp)
-                        .with_context(|| format!("{what}: no base flights"))?;
-                    // The pairing is by position: both sides must be the same episodes in order.
-                    if b0.episodes.len() != f.episodes.len()
-                        || b0
-                            .episodes
-                            .iter()
-                            .zip(&f.episodes)
-                            .any(|(x, y)| x.episode_id != y.episode_id)
-                    {
-                        bail!("{what}: the base and the variant were flown on different episodes");
+                        .with_context(|| format!("{}: no base flights", what(a.variant)))?;
+                    let (f, rule) = fly_scored(&s, sp, a.variant, &opts, true)?;
+                    let c = cell(
+                        w,
+                        sim,
+                        Some(b),
+                        sp,
+                        b0,
+                        &f,
+                        rule.as_ref(),
+                        boot,
+                        &keys,
+                        &what(a.variant),
+                    )?;
+                    cells.push(c);
+                    for (i, v) in free.iter().enumerate() {
+                        let h = heuristic
+                            .get(&(i, sp))
+                            .with_context(|| format!("{}: no {v} flights", what(a.variant)))?;
+                        let c = cell(
+                            w,
+                            sim,
+                            Some(b),
+                            sp,
+                            h,
+                            &f,
+                            None,
+                            boot,
+                            &mkeys,
+                            &what(a.variant),
+                        )?;
+                        margin_cells[i].push(c);
                     }
-                    let d = paired(&b0.episodes, &f.episodes, boot);
-                    cells.push(cell(w, sim, b, sp, f.episodes.len(), &d, &what)?);
+                    for v in also.iter().filter(|v| v.needs_models()) {
+                        let (g, rule) = fly_scored(&s, sp, *v, &opts, true)?;
+                        let c = cell(
+                            w,
+                            sim,
+                            Some(b),
+                            sp,
+                            b0,
+                            &g,
+                            rule.as_ref(),
+                            boot,
+                            &keys,
+                            &what(*v),
+                        )?;
+                        also_cells[at(*v)].push(c);
+                    }
                 }
                 log::info!(
                     "world {w}, simulator {sim}, training seed {}: done ({:.0} s so far)",
@@ -520,7 +651,33 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             }
         }
     }
-    let summary: Vec<SplitSummary> = SPLITS.iter().map(|sp| summarise(*sp, &cells)).collect();
+    let summaries = |cells: &[Cell], keys: &[String]| -> Vec<SplitSummary> {
+        SPLITS
+            .iter()
+            .map(|sp| summarise(*sp, cells, keys))
+            .collect()
+    };
+    let summary = summaries(&cells, &keys);
+    // In the order of --also.
+    let also_out: Vec<AlsoOut> = also
+        .iter()
+        .zip(also_cells)
+        .map(|(v, cells)| AlsoOut {
+            variant: v.as_str().to_string(),
+            model_free: !v.needs_models(),
+            summary: summaries(&cells, &keys),
+            cells,
+        })
+        .collect();
+    let margins: Vec<MarginOut> = free
+        .iter()
+        .zip(margin_cells)
+        .map(|(v, cells)| MarginOut {
+            against: v.as_str().to_string(),
+            summary: summaries(&cells, &mkeys),
+            cells,
+        })
+        .collect();
     log::info!(
         "seeds: {} cells flown and scored in {:.1} s",
         cells.len() / SPLITS.len(),
@@ -538,25 +695,80 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         bootstrap: boot,
         summary,
         cells,
+        also: also_out,
+        margins,
     })
 }
 
+/// Flies one split with `variant` and scores it with ô by the claim and, with `rule`, again by
+/// the post-hoc rule.
+fn fly_scored(
+    s: &crate::setup::Setup,
+    split: Split,
+    variant: Variant,
+    opts: &ScoreOptions,
+    rule: bool,
+) -> anyhow::Result<(ScoreFile, Option<ScoreFile>)> {
+    let runs = run_variant(s, split, variant, false, s.backbone()?)?;
+    let name = format!("raco-{}", variant.as_str());
+    let trajs = trajectories(&runs, &name);
+    let claim = score_split(&s.ds, &s.scenes, split, &trajs, &name, opts)?;
+    let by_rule = if rule {
+        let o = ScoreOptions {
+            association: Association::Rule,
+            ..*opts
+        };
+        Some(score_split(&s.ds, &s.scenes, split, &trajs, &name, &o)?)
+    } else {
+        None
+    };
+    Ok((claim, by_rule))
+}
+
+/// One cell: `f` (and, for the `M[rule]` keys, `rule`) paired with `b0` over the same episodes.
+#[allow(clippy::too_many_arguments)]
 fn cell(
     w: u64,
     sim: u64,
-    b: &GridBundle,
+    b: Option<&GridBundle>,
     split: Split,
-    episodes: usize,
-    d: &BTreeMap<String, PairedDelta>,
+    b0: &ScoreFile,
+    f: &ScoreFile,
+    rule: Option<&ScoreFile>,
+    boot: Bootstrap,
+    keys: &[String],
     what: &str,
 ) -> anyhow::Result<Cell> {
+    // The pairing is by position: both sides must be the same episodes in order.
+    for g in std::iter::once(f).chain(rule) {
+        if b0.episodes.len() != g.episodes.len()
+            || b0
+                .episodes
+                .iter()
+                .zip(&g.episodes)
+                .any(|(x, y)| x.episode_id != y.episode_id)
+        {
+            bail!("{what}: the two sides were flown on different episodes");
+        }
+    }
+    let d = paired(&b0.episodes, &f.episodes, boot);
+    let d_rule = rule.map(|r| paired(&b0.episodes, &r.episodes, boot));
     let mut metrics = BTreeMap::new();
-    for m in REPORTED {
-        let x = d
+    for key in keys {
+        let (m, deltas) = match key.strip_suffix("[rule]") {
+            Some(m) => (
+                m,
+                d_rule
+                    .as_ref()
+                    .with_context(|| format!("{what}: {key} without a rule-scored side"))?,
+            ),
+            None => (key.as_str(), &d),
+        };
+        let x = deltas
             .get(m)
             .with_context(|| format!("{what}: the paired comparison has no {m}"))?;
         metrics.insert(
-            m.to_string(),
+            key.clone(),
             CellMetric {
                 base: x.a,
                 variant: x.b,
@@ -569,18 +781,18 @@ fn cell(
     Ok(Cell {
         world_seed: w,
         sim_seed: sim,
-        training_seed: b.training_seed,
-        bundle: b.label.clone(),
+        training_seed: b.map(|b| b.training_seed),
+        bundle: b.map(|b| b.label.clone()),
         split,
-        episodes,
+        episodes: f.episodes.len(),
         metrics,
     })
 }
 
-fn summarise(split: Split, cells: &[Cell]) -> SplitSummary {
+fn summarise(split: Split, cells: &[Cell], keys: &[String]) -> SplitSummary {
     let of: Vec<&Cell> = cells.iter().filter(|c| c.split == split).collect();
     let mut metrics = BTreeMap::new();
-    for m in REPORTED {
+    for m in keys {
         let get = |f: &dyn Fn(&CellMetric) -> f64| -> Vec<f64> {
             of.iter().map(|c| f(&c.metrics[m])).collect()
         };
@@ -594,7 +806,7 @@ fn summarise(split: Split, cells: &[Cell]) -> SplitSummary {
             .map(|c| c.metrics[m].base)
             .collect();
         metrics.insert(
-            m.to_string(),
+            m.clone(),
             MetricSummary {
                 base: spread(&base),
                 variant: spread(&get(&|x| x.variant)),
@@ -657,17 +869,8 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
         ),
     );
     let ms = |x: &Spread, u: f64| format!("{:.2} ± {:.2}", u * x.mean, u * x.sd);
-    let md = |x: &Spread, u: f64| {
-        format!(
-            "{:+.2} ± {:.2} [{:+.2}, {:+.2}]",
-            u * x.mean,
-            u * x.sd,
-            u * x.min,
-            u * x.max
-        )
-    };
-    // "[episodes] {maps}": how many cells have each interval on that side of zero.
-    let counts = |episodes: usize, maps: usize| format!("[{episodes}] {{{maps}}}");
+    let md = signed_spread;
+    let counts = ci_counts;
     for sp in &o.summary {
         let m = |k: &str| &sp.metrics[k];
         summary.push(vec![
@@ -728,7 +931,8 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
         each.push(vec![
             c.world_seed.to_string(),
             c.sim_seed.to_string(),
-            c.training_seed.to_string(),
+            c.training_seed
+                .map_or_else(|| "—".to_string(), |t| t.to_string()),
             c.split.to_string(),
             c.episodes.to_string(),
             format!("{:.2}", 100.0 * x("SR").base),
@@ -742,10 +946,160 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
     (summary, each)
 }
 
-/// seeds.md: both tables (the summary's note says what the grid is).
+/// `{mean} ± {sd} [{min}, {max}]` of a delta, signed, times `u`.
+fn signed_spread(x: &Spread, u: f64) -> String {
+    format!(
+        "{:+.2} ± {:.2} [{:+.2}, {:+.2}]",
+        u * x.mean,
+        u * x.sd,
+        u * x.min,
+        u * x.max
+    )
+}
+
+/// `[episodes] {maps}`: how many cells have each interval on one side of zero.
+fn ci_counts(episodes: usize, maps: usize) -> String {
+    format!("[{episodes}] {{{maps}}}")
+}
+
+/// With `--also`: every variant against RACO-Base (the `--variant` first), and the
+/// `--variant`'s margin over each model-free one. Empty without `--also`.
+pub fn also_tables(o: &SeedsOut) -> Vec<Table> {
+    if o.also.is_empty() {
+        return Vec::new();
+    }
+    let mut t = Table::new(
+        "seeds_variants",
+        "Over seeds: every variant against RACO-Base",
+        &[
+            "Variant",
+            "Split",
+            "cells",
+            "SR",
+            "ΔSR",
+            "ΔSR CI > 0 [episodes] {maps}",
+            "ΔSR CI < 0",
+            "ΔZone-SR",
+            "ΔOSA",
+            "ΔFVR",
+            "ΔOSA [rule]",
+            "ΔFVR [rule]",
+            "ΔFVR [rule] CI < 0",
+        ],
+        &format!(
+            "The grid of the table above ({} cells per split for a variant with models; a variant without models, the same for every bundle, over the {} world × simulator pairs). In %: mean ± sample SD over the cells [min, max]; ΔOSA and ΔFVR with ô by RACO's claim where the variant names an object, [rule] by the post-hoc rule for every episode; \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero.",
+            o.cells.len() / SPLITS.len(),
+            o.world_seeds.len() * o.sim_seeds.len()
+        ),
+    );
+    let rows = std::iter::once((o.variant.as_str(), &o.summary))
+        .chain(o.also.iter().map(|x| (x.variant.as_str(), &x.summary)));
+    for (v, summary) in rows {
+        for sp in summary {
+            let m = |k: &str| &sp.metrics[k];
+            let fvr_rule = m(&rule_key("FVR"));
+            t.push(vec![
+                v.to_string(),
+                sp.split.to_string(),
+                sp.cells.to_string(),
+                format!(
+                    "{:.2} ± {:.2}",
+                    100.0 * m("SR").variant.mean,
+                    100.0 * m("SR").variant.sd
+                ),
+                signed_spread(&m("SR").delta, 100.0),
+                ci_counts(
+                    m("SR").cells_episode_ci_above_0,
+                    m("SR").cells_map_ci_above_0,
+                ),
+                ci_counts(
+                    m("SR").cells_episode_ci_below_0,
+                    m("SR").cells_map_ci_below_0,
+                ),
+                signed_spread(&m("Zone-SR").delta, 100.0),
+                signed_spread(&m("OSA").delta, 100.0),
+                signed_spread(&m("FVR").delta, 100.0),
+                signed_spread(&m(&rule_key("OSA")).delta, 100.0),
+                signed_spread(&fvr_rule.delta, 100.0),
+                ci_counts(
+                    fvr_rule.cells_episode_ci_below_0,
+                    fvr_rule.cells_map_ci_below_0,
+                ),
+            ]);
+        }
+    }
+    let mut out = vec![t];
+    if !o.margins.is_empty() {
+        let mut m = Table::new(
+            "seeds_margins",
+            &format!(
+                "Over seeds: raco-{}'s margin over each map-aware heuristic",
+                o.variant
+            ),
+            &[
+                "Heuristic",
+                "Split",
+                "cells",
+                "Heuristic SR",
+                "RACO SR",
+                "ΔSR",
+                "ΔSR CI > 0 [episodes] {maps}",
+                "ΔSR CI < 0",
+                "ΔZone-SR",
+                "ΔOSA",
+                "ΔFVR",
+            ],
+            &format!(
+                "raco-{} minus the heuristic in each cell (the heuristic uses the same runtime object map and is the same for every bundle), paired over the same episodes; in %, mean ± sample SD over the cells [min, max]; ô by the claim where a method names an object.",
+                o.variant
+            ),
+        );
+        for x in &o.margins {
+            for sp in &x.summary {
+                let k = |k: &str| &sp.metrics[k];
+                m.push(vec![
+                    x.against.clone(),
+                    sp.split.to_string(),
+                    sp.cells.to_string(),
+                    format!(
+                        "{:.2} ± {:.2}",
+                        100.0 * k("SR").base.mean,
+                        100.0 * k("SR").base.sd
+                    ),
+                    format!(
+                        "{:.2} ± {:.2}",
+                        100.0 * k("SR").variant.mean,
+                        100.0 * k("SR").variant.sd
+                    ),
+                    signed_spread(&k("SR").delta, 100.0),
+                    ci_counts(
+                        k("SR").cells_episode_ci_above_0,
+                        k("SR").cells_map_ci_above_0,
+                    ),
+                    ci_counts(
+                        k("SR").cells_episode_ci_below_0,
+                        k("SR").cells_map_ci_below_0,
+                    ),
+                    signed_spread(&k("Zone-SR").delta, 100.0),
+                    signed_spread(&k("OSA").delta, 100.0),
+                    signed_spread(&k("FVR").delta, 100.0),
+                ]);
+            }
+        }
+        out.push(m);
+    }
+    out
+}
+
+/// seeds.md: the summary, every cell, and with `--also` the variants' and margins' tables
+/// (the summary's note says what the grid is).
 pub fn markdown(o: &SeedsOut) -> String {
     let (summary, each) = tables(o);
-    format!("{}{}", table::markdown(&summary), table::markdown(&each))
+    let mut md = format!("{}{}", table::markdown(&summary), table::markdown(&each));
+    for t in also_tables(o) {
+        md.push_str(&table::markdown(&t));
+    }
+    md
 }
 
 #[cfg(test)]

@@ -203,3 +203,91 @@ fn the_grid_survives_show_config_and_config() {
     );
     assert_eq!(String::from_utf8_lossy(&again.stdout), toml);
 }
+
+#[test]
+fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let bundle = repo_root().join("models/embedded");
+    let b = bundle.to_str().unwrap();
+    let grid = ["--world-seeds", "0", "--sim-seeds", "0,1", "--bundles", b];
+    let plain = seeds(&d.path().join("plain"), &grid);
+    assert!(
+        plain.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plain.stderr)
+    );
+    let mut args = grid.to_vec();
+    args.extend(["--also", "pre-only,nearest-type"]);
+    let out = seeds(&d.path().join("also"), &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let read = |dir: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.path().join(dir).join("seeds.json")).unwrap())
+            .unwrap()
+    };
+    let (j, p) = (read("also"), read("plain"));
+    // The --variant's cells are the same with or without --also, and carry the rule's metrics.
+    assert_eq!(j["cells"], p["cells"]);
+    assert!(p.get("also").is_none() && p.get("margins").is_none());
+    let c0 = &j["cells"][0];
+    for k in ["OSA[rule]", "ISR[rule]", "FVR[rule]"] {
+        assert!(c0["metrics"][k]["delta"].is_f64(), "{k}");
+    }
+    let also = j["also"].as_array().unwrap();
+    assert_eq!(also.len(), 2);
+    assert_eq!(also[0]["variant"], "pre-only");
+    assert_eq!(also[0]["model_free"], false);
+    assert_eq!(also[0]["cells"].as_array().unwrap().len(), 2 * 3);
+    assert_eq!(also[1]["variant"], "nearest-type");
+    assert_eq!(also[1]["model_free"], true);
+    // A heuristic is flown once per world and simulator seed, with no bundle.
+    let h = also[1]["cells"].as_array().unwrap();
+    assert_eq!(h.len(), 2 * 3);
+    assert!(
+        h.iter()
+            .all(|c| c["bundle"].is_null() && c["training_seed"].is_null())
+    );
+    // Every variant is paired with the same base flights.
+    for (x, y) in j["cells"].as_array().unwrap().iter().zip(h) {
+        assert_eq!(x["split"], y["split"]);
+        assert_eq!(x["metrics"]["SR"]["base"], y["metrics"]["SR"]["base"]);
+    }
+    // The margin: full minus the heuristic, cell by cell.
+    let m = &j["margins"][0];
+    assert_eq!(m["against"], "nearest-type");
+    for (c, (x, y)) in m["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(j["cells"].as_array().unwrap().iter().zip(h))
+    {
+        let sr = &c["metrics"]["SR"];
+        assert_eq!(sr["variant"], x["metrics"]["SR"]["variant"]);
+        assert_eq!(sr["base"], y["metrics"]["SR"]["variant"]);
+    }
+    let md = std::fs::read_to_string(d.path().join("also/seeds.md")).unwrap();
+    assert!(
+        md.contains("every variant against RACO-Base")
+            && md.contains("| pre-only | test_unseen | 2 |")
+            && md.contains("| nearest-type | test_unseen | 2 |")
+            && md.contains("margin over each map-aware heuristic"),
+        "{md}"
+    );
+    // Refusals: the variant itself, base, a repeat.
+    for (also, msg) in [
+        ("full", "it is the --variant already"),
+        ("base", "base is what every variant is compared with"),
+        ("pre-only,pre-only", "variant pre-only is listed twice"),
+    ] {
+        let mut args = grid.to_vec();
+        args.extend(["--also", also]);
+        let out = seeds(&d.path().join("refused"), &args);
+        assert_eq!(out.status.code(), Some(1), "{also}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(msg), "{also}: {err}");
+        assert!(!d.path().join("refused").exists(), "nothing written");
+    }
+}
