@@ -5,6 +5,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -46,11 +48,11 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("fit-confirm", help="add the confirmation verifier (confirm.onnx, its thresholds) to a finished bundle")
     c.add_argument("--bundle", required=True, type=Path, metavar="DIR", help="the finished bundle (its five models are kept as they are)")
     c.add_argument("--data", metavar="DIR", help="CityNav/CityRefer data root (default: the embedded dataset)")
-    c.add_argument("--embedded-scale", type=float, metavar="S", help="scale of the embedded dataset (raco-cli's default 0.1)")
-    c.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset")
-    c.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")
+    c.add_argument("--embedded-scale", type=float, metavar="S", help="scale of the embedded dataset (default: the one the bundle's manifest names)")
+    c.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (default: the bundle's)")
+    c.add_argument("--sim-seed", type=int, metavar="N", help="seed of the simulated backbone (default: the bundle's, else 0)")
     c.add_argument("--backbone", default="simulated", metavar="B", help="as for fit (simulated, learned:DIR, replay:FILE)")
-    c.add_argument("--seed", type=int, default=17, metavar="N", help="the calibration split's seed (default 17, fit's)")
+    c.add_argument("--seed", type=int, metavar="N", help="the calibration split's seed (default: the bundle's training seed, provenance.seed)")
     from .robustness import add_parser
 
     add_parser(sub)
@@ -91,10 +93,54 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _embedded_world(data: str) -> tuple[int, float] | None:
+    """`embedded(seed=N, scale=S)` -> (N, S); None for anything else (a data folder)."""
+    m = re.fullmatch(r"embedded\(seed=(\d+), scale=([0-9.eE+-]+)\)", data)
+    return (int(m.group(1)), float(m.group(2))) if m else None
+
+
+def _confirm_defaults(args) -> str | None:
+    """Fills fit-confirm's unset data options from the bundle's manifest (the world, scale,
+    simulator seed and training seed it was fitted with) and refuses a given one that differs:
+    a verifier calibrated on another world or split would silently not belong to the bundle.
+    Returns the error line, or None."""
+    path = args.bundle / "manifest.json"
+    try:
+        prov = json.loads(path.read_text())["provenance"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return f"{path}: cannot read field `provenance` ({e})"
+    given = {"--seed": args.seed}
+    own = {"--seed": prov.get("seed")}
+    world = _embedded_world(str(prov.get("data", ""))) if args.data is None else None
+    if world is not None:
+        given |= {"--embedded-seed": args.embedded_seed, "--embedded-scale": args.embedded_scale}
+        own |= {"--embedded-seed": world[0], "--embedded-scale": world[1]}
+    if args.backbone == "simulated":
+        given["--sim-seed"] = args.sim_seed
+        own["--sim-seed"] = prov.get("sim_seed", 0)
+    for flag, value in given.items():
+        if value is not None and own[flag] is not None and value != own[flag]:
+            field = "provenance.seed" if flag == "--seed" else "provenance.sim_seed" if flag == "--sim-seed" else "provenance.data"
+            return f"{flag} {value}: the bundle {args.bundle} was fitted with {own[flag]} ({path}, field `{field}`); a verifier must be calibrated on the bundle's own Train Seen"
+    args.seed = own["--seed"] if args.seed is None else args.seed
+    if args.seed is None:
+        return f"{path}, field `provenance.seed`: missing; pass --seed"
+    if world is not None:
+        args.embedded_seed = world[0] if args.embedded_seed is None else args.embedded_seed
+        args.embedded_scale = world[1] if args.embedded_scale is None else args.embedded_scale
+    if args.sim_seed is None:
+        args.sim_seed = prov.get("sim_seed", 0) if args.backbone == "simulated" else 0
+    return None
+
+
 def _fit_confirm(args) -> int:
     from .confirm import fit_confirm
     from .tables import DataArgs
 
+    err = _confirm_defaults(args)
+    if err is not None:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
     data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
     try:
         fit_confirm(args.bundle, data, seed=args.seed)

@@ -412,6 +412,37 @@ def test_fit_refuses_bad_data_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
+    """fit-confirm's data options default to the bundle's manifest; one that differs is refused
+    before anything runs, naming the manifest's field, and the bundle is left as it was."""
+    from raco_training.__main__ import _confirm_defaults
+
+    src = REPO_ROOT / "models" / "seeds" / "w1-t18"
+    b = tmp_path / "b"
+    b.mkdir()
+    (b / "manifest.json").write_bytes((src / "manifest.json").read_bytes())
+    import argparse
+
+    def ns(**kw):
+        base = dict(bundle=b, data=None, embedded_seed=None, embedded_scale=None, sim_seed=None, backbone="simulated", seed=None)
+        return argparse.Namespace(**(base | kw))
+
+    a = ns()
+    assert _confirm_defaults(a) is None
+    assert (a.embedded_seed, a.embedded_scale, a.sim_seed, a.seed) == (1, 1.0, 0, 18)
+    for kw, field in [({"embedded_seed": 0}, "provenance.data"), ({"seed": 17}, "provenance.seed"), ({"sim_seed": 2}, "provenance.sim_seed")]:
+        err = _confirm_defaults(ns(**kw))
+        assert err is not None and f"field `{field}`" in err and "manifest.json" in err, (kw, err)
+    env = dict(os.environ, PYTHONPATH=str(TRAINING))
+    proc = subprocess.run(
+        [sys.executable, "-m", "raco_training", "fit-confirm", "--bundle", str(b), "--embedded-seed", "2"],
+        env=env, capture_output=True, text=True,
+    )
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "--embedded-seed 2: the bundle" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in b.iterdir()) == ["manifest.json"]
+
+
 # --- a bundle for any backbone ---------------------------------------------------------------
 
 class ReplayInPython:
