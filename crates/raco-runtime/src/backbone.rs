@@ -243,8 +243,44 @@ impl<'b> Recorder<'b> {
         let mut g = self.records.lock().unwrap_or_else(|e| e.into_inner());
         f(&mut g)
     }
+
+    /// Records an episode's coarse goal (a new record: Stage 2 starts empty).
+    fn record_coarse(&self, ep: &RuntimeEpisode, out: &CoarseOutput) {
+        let text = self.inner.text_feature(ep);
+        self.with(|m| {
+            m.insert(
+                ep.key().to_string(),
+                BackboneRecord {
+                    key: ep.key().to_string(),
+                    coarse_goal: out.coarse_goal,
+                    object_scores: out.object_scores.clone(),
+                    text_feature: text,
+                    handoff: None,
+                    stage2: Vec::new(),
+                },
+            )
+        });
+    }
+
+    /// Records one Stage-2 action (the handoff with the first).
+    fn record_stage2(&self, ep: &RuntimeEpisode, ctx: &Stage2Context<'_>, a: Stage2Action) {
+        self.with(|m| {
+            if let Some(r) = m.get_mut(ep.key()) {
+                if ctx.step == 0 {
+                    r.handoff = Some(ctx.handoff);
+                    r.stage2.clear();
+                }
+                r.stage2.push(match a {
+                    Stage2Action::MoveTo(p) => Some(p),
+                    Stage2Action::Stop => None,
+                });
+            }
+        });
+    }
 }
 
+/// Passes every call on, batches included (a batching backbone stays batched while it is
+/// recorded), and records what came back.
 impl Backbone for Recorder<'_> {
     fn name(&self) -> &str {
         self.inner.name()
@@ -260,20 +296,7 @@ impl Backbone for Recorder<'_> {
         scene: &SceneView,
     ) -> Result<CoarseOutput, BackboneError> {
         let out = self.inner.coarse_goal(ep, scene)?;
-        let text = self.inner.text_feature(ep);
-        self.with(|m| {
-            m.insert(
-                ep.key().to_string(),
-                BackboneRecord {
-                    key: ep.key().to_string(),
-                    coarse_goal: out.coarse_goal,
-                    object_scores: out.object_scores.clone(),
-                    text_feature: text,
-                    handoff: None,
-                    stage2: Vec::new(),
-                },
-            )
-        });
+        self.record_coarse(ep, &out);
         Ok(out)
     }
 
@@ -284,19 +307,38 @@ impl Backbone for Recorder<'_> {
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
         let a = self.inner.stage2_action(ep, scene, ctx)?;
-        self.with(|m| {
-            if let Some(r) = m.get_mut(ep.key()) {
-                if ctx.step == 0 {
-                    r.handoff = Some(ctx.handoff);
-                    r.stage2.clear();
-                }
-                r.stage2.push(match a {
-                    Stage2Action::MoveTo(p) => Some(p),
-                    Stage2Action::Stop => None,
-                });
-            }
-        });
+        self.record_stage2(ep, ctx, a);
         Ok(a)
+    }
+
+    fn batches(&self) -> bool {
+        self.inner.batches()
+    }
+
+    fn coarse_goal_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView)],
+    ) -> Vec<Result<CoarseOutput, BackboneError>> {
+        let outs = self.inner.coarse_goal_batch(items);
+        for ((ep, _), out) in items.iter().zip(&outs) {
+            if let Ok(out) = out {
+                self.record_coarse(ep, out);
+            }
+        }
+        outs
+    }
+
+    fn stage2_action_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        let outs = self.inner.stage2_action_batch(items);
+        for ((ep, _, ctx), a) in items.iter().zip(&outs) {
+            if let Ok(a) = a {
+                self.record_stage2(ep, ctx, *a);
+            }
+        }
+        outs
     }
 
     fn text_feature(&self, ep: &RuntimeEpisode) -> Option<Vec<f32>> {

@@ -506,3 +506,93 @@ fn the_learned_backbone_gives_the_same_bytes_at_any_chunk_size() {
         assert_eq!(one, at(7, 2), "{variant:?}: chunk 7 differs from chunk 1");
     }
 }
+
+/// The simulator behind a batching interface that counts its batch calls.
+struct Batching<'a> {
+    inner: &'a SimulatedBackbone,
+    batch_calls: std::sync::atomic::AtomicUsize,
+}
+
+impl Backbone for Batching<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn identity(&self) -> raco_runtime::backbone::BackboneIdentity {
+        self.inner.identity()
+    }
+    fn coarse_goal(
+        &self,
+        ep: &raco_runtime::RuntimeEpisode,
+        scene: &SceneView,
+    ) -> Result<raco_runtime::backbone::CoarseOutput, raco_runtime::backbone::BackboneError> {
+        self.inner.coarse_goal(ep, scene)
+    }
+    fn stage2_action(
+        &self,
+        ep: &raco_runtime::RuntimeEpisode,
+        scene: &SceneView,
+        ctx: &raco_runtime::backbone::Stage2Context<'_>,
+    ) -> Result<raco_runtime::backbone::Stage2Action, raco_runtime::backbone::BackboneError> {
+        self.inner.stage2_action(ep, scene, ctx)
+    }
+    fn text_feature(&self, ep: &raco_runtime::RuntimeEpisode) -> Option<Vec<f32>> {
+        self.inner.text_feature(ep)
+    }
+    fn batches(&self) -> bool {
+        true
+    }
+    fn coarse_goal_batch(
+        &self,
+        items: &[(&raco_runtime::RuntimeEpisode, &SceneView)],
+    ) -> Vec<Result<raco_runtime::backbone::CoarseOutput, raco_runtime::backbone::BackboneError>>
+    {
+        self.batch_calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        items
+            .iter()
+            .map(|(ep, scene)| self.coarse_goal(ep, scene))
+            .collect()
+    }
+    fn stage2_action_batch(
+        &self,
+        items: &[(
+            &raco_runtime::RuntimeEpisode,
+            &SceneView,
+            raco_runtime::backbone::Stage2Context<'_>,
+        )],
+    ) -> Vec<Result<raco_runtime::backbone::Stage2Action, raco_runtime::backbone::BackboneError>>
+    {
+        self.batch_calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        items
+            .iter()
+            .map(|(ep, scene, ctx)| self.stage2_action(ep, scene, ctx))
+            .collect()
+    }
+}
+
+#[test]
+fn recording_a_batching_backbone_keeps_it_batched_and_records_the_same() {
+    let w = world();
+    let split = Split::ValUnseen;
+    let plain = Recorder::new(&w.sim);
+    let a = run(&w, &w.ds, split, &plain, None, Variant::Base);
+    let batching = Batching {
+        inner: &w.sim,
+        batch_calls: Default::default(),
+    };
+    let rec = Recorder::new(&batching);
+    assert!(rec.batches(), "the recorder passes batching on");
+    let b = run(&w, &w.ds, split, &rec, None, Variant::Base);
+    assert!(
+        batching
+            .batch_calls
+            .load(std::sync::atomic::Ordering::Relaxed)
+            > 0,
+        "the runner called the batch methods through the recorder"
+    );
+    assert_eq!(bytes(&a), bytes(&b));
+    let (ra, rb) = (plain.into_records(), rec.into_records());
+    assert!(!ra.is_empty() && ra.iter().any(|r| !r.stage2.is_empty()));
+    assert_eq!(ra, rb, "batched calls are recorded as single ones are");
+}
