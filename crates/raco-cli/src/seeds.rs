@@ -868,7 +868,7 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
             header(o)
         ),
     );
-    let ms = |x: &Spread, u: f64| format!("{:.2} ± {:.2}", u * x.mean, u * x.sd);
+    let ms = mean_sd;
     let md = signed_spread;
     let counts = ci_counts;
     for sp in &o.summary {
@@ -957,6 +957,20 @@ fn signed_spread(x: &Spread, u: f64) -> String {
     )
 }
 
+/// `{mean} ± {sd}` times `u`.
+fn mean_sd(x: &Spread, u: f64) -> String {
+    format!("{:.2} ± {:.2}", u * x.mean, u * x.sd)
+}
+
+/// A delta's spread (in %) and how many cells have each interval above / below zero.
+fn delta_cells(m: &MetricSummary) -> [String; 3] {
+    [
+        signed_spread(&m.delta, 100.0),
+        ci_counts(m.cells_episode_ci_above_0, m.cells_map_ci_above_0),
+        ci_counts(m.cells_episode_ci_below_0, m.cells_map_ci_below_0),
+    ]
+}
+
 /// `[episodes] {maps}`: how many cells have each interval on one side of zero.
 fn ci_counts(episodes: usize, maps: usize) -> String {
     format!("[{episodes}] {{{maps}}}")
@@ -998,24 +1012,14 @@ pub fn also_tables(o: &SeedsOut) -> Vec<Table> {
         for sp in summary {
             let m = |k: &str| &sp.metrics[k];
             let fvr_rule = m(&rule_key("FVR"));
-            t.push(vec![
+            let mut row = vec![
                 v.to_string(),
                 sp.split.to_string(),
                 sp.cells.to_string(),
-                format!(
-                    "{:.2} ± {:.2}",
-                    100.0 * m("SR").variant.mean,
-                    100.0 * m("SR").variant.sd
-                ),
-                signed_spread(&m("SR").delta, 100.0),
-                ci_counts(
-                    m("SR").cells_episode_ci_above_0,
-                    m("SR").cells_map_ci_above_0,
-                ),
-                ci_counts(
-                    m("SR").cells_episode_ci_below_0,
-                    m("SR").cells_map_ci_below_0,
-                ),
+                mean_sd(&m("SR").variant, 100.0),
+            ];
+            row.extend(delta_cells(m("SR")));
+            row.extend([
                 signed_spread(&m("Zone-SR").delta, 100.0),
                 signed_spread(&m("OSA").delta, 100.0),
                 signed_spread(&m("FVR").delta, 100.0),
@@ -1026,6 +1030,7 @@ pub fn also_tables(o: &SeedsOut) -> Vec<Table> {
                     fvr_rule.cells_map_ci_below_0,
                 ),
             ]);
+            t.push(row);
         }
     }
     let mut out = vec![t];
@@ -1057,33 +1062,20 @@ pub fn also_tables(o: &SeedsOut) -> Vec<Table> {
         for x in &o.margins {
             for sp in &x.summary {
                 let k = |k: &str| &sp.metrics[k];
-                m.push(vec![
+                let mut row = vec![
                     x.against.clone(),
                     sp.split.to_string(),
                     sp.cells.to_string(),
-                    format!(
-                        "{:.2} ± {:.2}",
-                        100.0 * k("SR").base.mean,
-                        100.0 * k("SR").base.sd
-                    ),
-                    format!(
-                        "{:.2} ± {:.2}",
-                        100.0 * k("SR").variant.mean,
-                        100.0 * k("SR").variant.sd
-                    ),
-                    signed_spread(&k("SR").delta, 100.0),
-                    ci_counts(
-                        k("SR").cells_episode_ci_above_0,
-                        k("SR").cells_map_ci_above_0,
-                    ),
-                    ci_counts(
-                        k("SR").cells_episode_ci_below_0,
-                        k("SR").cells_map_ci_below_0,
-                    ),
+                    mean_sd(&k("SR").base, 100.0),
+                    mean_sd(&k("SR").variant, 100.0),
+                ];
+                row.extend(delta_cells(k("SR")));
+                row.extend([
                     signed_spread(&k("Zone-SR").delta, 100.0),
                     signed_spread(&k("OSA").delta, 100.0),
                     signed_spread(&k("FVR").delta, 100.0),
                 ]);
+                m.push(row);
             }
         }
         out.push(m);
