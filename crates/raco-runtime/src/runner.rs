@@ -423,7 +423,7 @@ pub fn run_chunk(
 
     // 2. Pre-stage: Stage 1 flies to p(a*) instead of g0 when Γ_pre accepts a*.
     let sets: Vec<_> = eps.iter().map(|e| &e.set).collect();
-    let pre = pre::decide_chunk(&sets, models, plan.nearest_type, plan.pre_acts())?;
+    let pre = pre::decide_chunk(&sets, models, plan.nearest_type, plan.pre_acts(), log)?;
 
     // 3. Stage 1: coarse steps toward the (corrected) goal until within 5 m.
     for (e, pre) in eps.iter_mut().zip(pre) {
@@ -432,7 +432,7 @@ pub fn run_chunk(
 
     // 4. Boundary: selector scores and the gate p_B at x1; the bounded replan toward a_B*.
     let queries: Vec<_> = eps.iter().map(|e| (&e.set, e.s1.x1)).collect();
-    let sel = selector::score_chunk(&queries, models)?;
+    let sel = selector::score_chunk(&queries, models, log)?;
     for (e, sel) in eps.iter_mut().zip(sel) {
         e.stages.sel = sel;
     }

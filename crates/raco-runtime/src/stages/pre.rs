@@ -139,17 +139,29 @@ pub fn decide_chunk(
     models: Option<&Models<'_>>,
     heuristic: bool,
     acts: bool,
+    log_rows: bool,
 ) -> Result<Vec<PreStage>, OrtError> {
+    let learned =
+        models.filter(|m| !heuristic && m.has(ModelName::PreGate) && m.has(ModelName::PreRanker));
+    // The rows are built only for the models that read them or for the feature log: without
+    // either (RACO-Base, a heuristic) they would be thrown away.
+    let rows = learned.is_some() || log_rows;
     let mut stages: Vec<PreStage> = sets
         .iter()
         .map(|set| PreStage {
             decision: PreDecision::default(),
-            gate_row: set.ctx.pre_gate(&set.anchors, &set.stats),
-            ranker_rows: set.ctx.pre_ranker(&set.anchors, &set.stats),
+            gate_row: if rows {
+                set.ctx.pre_gate(&set.anchors, &set.stats)
+            } else {
+                Vec::new()
+            },
+            ranker_rows: if rows {
+                set.ctx.pre_ranker(&set.anchors, &set.stats)
+            } else {
+                Vec::new()
+            },
         })
         .collect();
-    let learned =
-        models.filter(|m| !heuristic && m.has(ModelName::PreGate) && m.has(ModelName::PreRanker));
     if let Some(m) = learned {
         // An episode without anchors asks nothing (no rows).
         let asks = |set: &&AnchorSet<'_>| !set.anchors.is_empty();

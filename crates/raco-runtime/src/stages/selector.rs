@@ -110,16 +110,22 @@ pub struct SelectorScores {
 
 /// Scores the anchors of every episode of a chunk around its `query` (x1, the Stage-1
 /// endpoint): one selector call per group of episodes with equally many anchors
-/// ([`Models::score_chunk`]).
+/// ([`Models::score_chunk`]). Without a selector model the tokens are built only for the
+/// feature log (`log_tokens`); otherwise nothing reads them.
 pub fn score_chunk(
     queries: &[(&AnchorSet<'_>, [f64; 2])],
     models: Option<&Models<'_>>,
+    log_tokens: bool,
 ) -> Result<Vec<SelectorScores>, OrtError> {
+    let selector = models.filter(|m| m.has(ModelName::Selector));
+    if selector.is_none() && !log_tokens {
+        return Ok(vec![SelectorScores::default(); queries.len()]);
+    }
     let tokens: Vec<Vec<f32>> = queries
         .iter()
         .map(|(set, q)| set.ctx.selector_tokens(&set.anchors, &set.stats, *q))
         .collect();
-    let scores = match models.filter(|m| m.has(ModelName::Selector)) {
+    let scores = match selector {
         Some(m) => {
             let sets: Vec<(&[f32], usize)> = tokens
                 .iter()
