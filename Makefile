@@ -20,10 +20,10 @@ cli: ## Build the CLI (release): target/release/raco-cli
 	cargo build --release --locked -p raco-cli
 
 setup-run: cli ## Only what `make run` / `make reproduce` need: onnxruntime (pip) and the CLI
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements-run.txt
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements-run.txt -c python/constraints.txt
 
 setup: setup-run ## Everything: also the test and training packages, raco_py and raco_training
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt -c python/constraints.txt
 	CARGO_TARGET_DIR=target/maturin $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
