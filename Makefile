@@ -47,7 +47,7 @@ seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x 
 
 SEEDS_ALSO = pre-only,boundary-only,pre+boundary,full-no-type-filter,full+confirm,nearest-type,nearest-type+geometry-terminal
 
-seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json}
+seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json} (about 6x make seeds' time)
 	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
 
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
@@ -60,7 +60,8 @@ reproduce: setup-run ## Every paper table and figure and the seeds grid: out/rep
 results: reproduce ## Regenerate the README's results tables from out/reproduce/report.json (and out/seeds-all, if there)
 	$(PYTHON) python/tools/results_table.py --report $(OUT)/reproduce/report.json --seeds-all $(OUT)/seeds-all/seeds.md
 
-results-all: seeds-all results ## make results with the every-variant grid of make seeds-all first
+results-all: ## make results with the every-variant grid of make seeds-all first (in that order, also under -j)
+	$(MAKE) seeds-all && $(MAKE) results
 
 demo: cli ## LG-UVI alone: synth, build, stats, teacher score
 	$(CLI) synth --force --out $(DATA)

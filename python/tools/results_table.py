@@ -27,9 +27,11 @@ ROOT = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 # The multi-seed summary (`reproduce --seeds`, which `make reproduce` passes).
 SEEDS_BEGIN, SEEDS_END = "<!-- seeds:begin -->", "<!-- seeds:end -->"
-# The every-variant grid (`raco-cli seeds --also ...`, `make seeds-all`): the titles of its tables.
+# The every-variant grid (`raco-cli seeds --also ...`, `make seeds-all`): its tables' titles
+# (the margins' names the --variant, and it is there only when --also lists a heuristic).
 SEEDS_ALL_BEGIN, SEEDS_ALL_END = "<!-- seeds-all:begin -->", "<!-- seeds-all:end -->"
-SEEDS_ALL_TITLES = ("Over seeds: every variant against RACO-Base", "Over seeds: raco-full's margin over each map-aware heuristic")
+SEEDS_ALL_VARIANTS = "Over seeds: every variant against RACO-Base"
+SEEDS_ALL_MARGINS = "'s margin over each map-aware heuristic"
 TABLES = ("main", "main_deltas", "confirm_deltas", "inspection", "heuristics", "ablation")
 # Present only when the bundle has the confirmation verifier (full+confirm).
 OPTIONAL = {"confirm_deltas"}
@@ -74,7 +76,8 @@ def render_seeds(report: dict) -> str | None:
 
 
 def render_seeds_all(md: str) -> str | None:
-    """The every-variant and margin sections of seeds.md (`### title`, the table, its note)."""
+    """The every-variant section of seeds.md and, when there, the margins' (`### title`, the
+    table, its note), as seeds.md renders them; None without the every-variant table."""
     sections: dict[str, list[str]] = {}
     current: list[str] | None = None
     for line in md.splitlines():
@@ -82,10 +85,11 @@ def render_seeds_all(md: str) -> str | None:
             current = sections.setdefault(line[4:].strip(), [])
         elif current is not None:
             current.append(line)
-    if not all(t in sections for t in SEEDS_ALL_TITLES):
+    if SEEDS_ALL_VARIANTS not in sections:
         return None
+    titles = [SEEDS_ALL_VARIANTS] + [t for t in sections if t.startswith("Over seeds: raco-") and t.endswith(SEEDS_ALL_MARGINS)]
     out: list[str] = []
-    for title in SEEDS_ALL_TITLES:
+    for title in titles:
         body = [l for l in sections[title] if l.strip()]
         rows = [l for l in body if l.startswith("|")]
         notes = [l for l in body if not l.startswith("|")]
@@ -125,8 +129,10 @@ def main() -> int:
             return 1
         text = replace_between(text, SEEDS_BEGIN, SEEDS_END, seeds)
         table += "\n\n" + seeds
+    all_path = Path(a.seeds_all)
+    if all_path.is_file() and not (SEEDS_ALL_BEGIN in text and SEEDS_ALL_END in text):
+        print(f"{readme}: no {SEEDS_ALL_BEGIN} … {SEEDS_ALL_END} markers; {all_path} is not copied", file=sys.stderr)
     if SEEDS_ALL_BEGIN in text and SEEDS_ALL_END in text:
-        all_path = Path(a.seeds_all)
         if not all_path.is_file():
             print(f"{all_path}: absent (run `make seeds-all`); the README's every-variant tables are left as they are", file=sys.stderr)
         else:

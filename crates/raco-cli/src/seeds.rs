@@ -533,7 +533,13 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     };
     let (worlds, sims) = (&a.world_seeds.0, &a.sim_seeds.0);
     let also: &[Variant] = a.also.as_ref().map_or(&[], |l| l.0.as_slice());
-    let free: Vec<Variant> = also.iter().copied().filter(|v| !v.needs_models()).collect();
+    // The model-free variants of --also, with their position in it.
+    let free: Vec<(usize, Variant)> = also
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, v)| !v.needs_models())
+        .collect();
     let t0 = std::time::Instant::now();
     // Every bundle is opened (and refused, if it is refused) before anything flies.
     for b in &bundles {
@@ -551,7 +557,6 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     // By position in `also` and in `free`.
     let mut also_cells: Vec<Vec<Cell>> = vec![Vec::new(); also.len()];
     let mut margin_cells: Vec<Vec<Cell>> = vec![Vec::new(); free.len()];
-    let at = |v: Variant| also.iter().position(|x| *x == v).unwrap_or(0);
     let mut world_records = Vec::new();
     for &w in worlds {
         for (k, &sim) in sims.iter().enumerate() {
@@ -566,17 +571,17 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                     data_hash: s0.ds.data_hash.clone(),
                 });
             }
-            let mut base: BTreeMap<Split, ScoreFile> = BTreeMap::new();
-            let mut heuristic: BTreeMap<(usize, Split), ScoreFile> = BTreeMap::new();
+            let mut base: BTreeMap<Split, Scored> = BTreeMap::new();
+            let mut heuristic: BTreeMap<(usize, Split), Scored> = BTreeMap::new();
             for sp in SPLITS {
                 crate::data::split_episodes(&s0.ds, sp, &rt.data)?;
-                let (b0, _) = fly_scored(&s0, sp, Variant::Base, &opts, false)?;
-                for (i, v) in free.iter().enumerate() {
+                let b0 = fly_scored(&s0, sp, Variant::Base, &opts)?;
+                for (j, (i, v)) in free.iter().enumerate() {
                     let what = format!("world seed {w}, simulator seed {sim}, {v}, {sp}");
-                    let (f, rule) = fly_scored(&s0, sp, *v, &opts, true)?;
-                    let c = cell(w, sim, None, sp, &b0, &f, rule.as_ref(), boot, &keys, &what)?;
-                    also_cells[at(*v)].push(c);
-                    heuristic.insert((i, sp), f);
+                    let f = fly_scored(&s0, sp, *v, &opts)?;
+                    let c = cell(w, sim, None, sp, &b0, &f, boot, &keys, &what)?;
+                    also_cells[*i].push(c);
+                    heuristic.insert((j, sp), f);
                 }
                 base.insert(sp, b0);
             }
@@ -594,53 +599,21 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                     let b0 = base
                         .get(&sp)
                         .with_context(|| format!("{}: no base flights", what(a.variant)))?;
-                    let (f, rule) = fly_scored(&s, sp, a.variant, &opts, true)?;
-                    let c = cell(
-                        w,
-                        sim,
-                        Some(b),
-                        sp,
-                        b0,
-                        &f,
-                        rule.as_ref(),
-                        boot,
-                        &keys,
-                        &what(a.variant),
-                    )?;
+                    let f = fly_scored(&s, sp, a.variant, &opts)?;
+                    let c = cell(w, sim, Some(b), sp, b0, &f, boot, &keys, &what(a.variant))?;
                     cells.push(c);
-                    for (i, v) in free.iter().enumerate() {
+                    for (j, (_, v)) in free.iter().enumerate() {
+                        let margin = format!("{}: margin over {v}", what(a.variant));
                         let h = heuristic
-                            .get(&(i, sp))
-                            .with_context(|| format!("{}: no {v} flights", what(a.variant)))?;
-                        let c = cell(
-                            w,
-                            sim,
-                            Some(b),
-                            sp,
-                            h,
-                            &f,
-                            None,
-                            boot,
-                            &mkeys,
-                            &what(a.variant),
-                        )?;
-                        margin_cells[i].push(c);
+                            .get(&(j, sp))
+                            .with_context(|| format!("{margin}: no {v} flights"))?;
+                        let c = cell(w, sim, Some(b), sp, h, &f, boot, &mkeys, &margin)?;
+                        margin_cells[j].push(c);
                     }
-                    for v in also.iter().filter(|v| v.needs_models()) {
-                        let (g, rule) = fly_scored(&s, sp, *v, &opts, true)?;
-                        let c = cell(
-                            w,
-                            sim,
-                            Some(b),
-                            sp,
-                            b0,
-                            &g,
-                            rule.as_ref(),
-                            boot,
-                            &keys,
-                            &what(*v),
-                        )?;
-                        also_cells[at(*v)].push(c);
+                    for (i, v) in also.iter().enumerate().filter(|(_, v)| v.needs_models()) {
+                        let g = fly_scored(&s, sp, *v, &opts)?;
+                        let c = cell(w, sim, Some(b), sp, b0, &g, boot, &keys, &what(*v))?;
+                        also_cells[i].push(c);
                     }
                 }
                 log::info!(
@@ -671,6 +644,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         .collect();
     let margins: Vec<MarginOut> = free
         .iter()
+        .map(|(_, v)| v)
         .zip(margin_cells)
         .map(|(v, cells)| MarginOut {
             against: v.as_str().to_string(),
@@ -679,8 +653,10 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         })
         .collect();
     log::info!(
-        "seeds: {} cells flown and scored in {:.1} s",
+        "seeds: {} cells of {} and {} more variants flown and scored in {:.1} s",
         cells.len() / SPLITS.len(),
+        a.variant.as_str(),
+        also.len(),
         t0.elapsed().as_secs_f64()
     );
     Ok(SeedsOut {
@@ -700,59 +676,61 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     })
 }
 
-/// Flies one split with `variant` and scores it with ô by the claim and, with `rule`, again by
-/// the post-hoc rule.
+/// One side of a paired cell: a split's flights scored with ô by the claim and by the rule.
+struct Scored {
+    claim: ScoreFile,
+    rule: ScoreFile,
+}
+
+/// Flies one split with `variant` and scores it with ô by the claim and by the post-hoc rule.
 fn fly_scored(
     s: &crate::setup::Setup,
     split: Split,
     variant: Variant,
     opts: &ScoreOptions,
-    rule: bool,
-) -> anyhow::Result<(ScoreFile, Option<ScoreFile>)> {
+) -> anyhow::Result<Scored> {
     let runs = run_variant(s, split, variant, false, s.backbone()?)?;
     let name = format!("raco-{}", variant.as_str());
     let trajs = trajectories(&runs, &name);
     let claim = score_split(&s.ds, &s.scenes, split, &trajs, &name, opts)?;
-    let by_rule = if rule {
-        let o = ScoreOptions {
-            association: Association::Rule,
-            ..*opts
-        };
-        Some(score_split(&s.ds, &s.scenes, split, &trajs, &name, &o)?)
-    } else {
-        None
+    let o = ScoreOptions {
+        association: Association::Rule,
+        ..*opts
     };
-    Ok((claim, by_rule))
+    let rule = score_split(&s.ds, &s.scenes, split, &trajs, &name, &o)?;
+    Ok(Scored { claim, rule })
 }
 
-/// One cell: `f` (and, for the `M[rule]` keys, `rule`) paired with `b0` over the same episodes.
+/// One cell: `rhs` paired with `lhs` over the same episodes, each `M[rule]` key with both sides
+/// scored by the rule, the others with both by the claim.
 #[allow(clippy::too_many_arguments)]
 fn cell(
     w: u64,
     sim: u64,
     b: Option<&GridBundle>,
     split: Split,
-    b0: &ScoreFile,
-    f: &ScoreFile,
-    rule: Option<&ScoreFile>,
+    lhs: &Scored,
+    rhs: &Scored,
     boot: Bootstrap,
     keys: &[String],
     what: &str,
 ) -> anyhow::Result<Cell> {
-    // The pairing is by position: both sides must be the same episodes in order.
-    for g in std::iter::once(f).chain(rule) {
-        if b0.episodes.len() != g.episodes.len()
-            || b0
-                .episodes
+    // The pairing is by position: every side must be the same episodes in order.
+    let same = |f: &ScoreFile| {
+        f.episodes.len() == lhs.claim.episodes.len()
+            && f.episodes
                 .iter()
-                .zip(&g.episodes)
-                .any(|(x, y)| x.episode_id != y.episode_id)
-        {
-            bail!("{what}: the two sides were flown on different episodes");
-        }
+                .zip(&lhs.claim.episodes)
+                .all(|(x, y)| x.episode_id == y.episode_id)
+    };
+    if ![&lhs.rule, &rhs.claim, &rhs.rule].into_iter().all(same) {
+        bail!("{what}: the two sides were flown on different episodes");
     }
-    let d = paired(&b0.episodes, &f.episodes, boot);
-    let d_rule = rule.map(|r| paired(&b0.episodes, &r.episodes, boot));
+    let d = paired(&lhs.claim.episodes, &rhs.claim.episodes, boot);
+    let d_rule = keys
+        .iter()
+        .any(|k| k.ends_with("[rule]"))
+        .then(|| paired(&lhs.rule.episodes, &rhs.rule.episodes, boot));
     let mut metrics = BTreeMap::new();
     for key in keys {
         let (m, deltas) = match key.strip_suffix("[rule]") {
@@ -784,7 +762,7 @@ fn cell(
         training_seed: b.map(|b| b.training_seed),
         bundle: b.map(|b| b.label.clone()),
         split,
-        episodes: f.episodes.len(),
+        episodes: rhs.claim.episodes.len(),
         metrics,
     })
 }
@@ -868,34 +846,31 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
             header(o)
         ),
     );
-    let ms = mean_sd;
-    let md = signed_spread;
-    let counts = ci_counts;
     for sp in &o.summary {
         let m = |k: &str| &sp.metrics[k];
         summary.push(vec![
             sp.split.to_string(),
             sp.cells.to_string(),
-            ms(&m("SR").base, 100.0),
-            ms(&m("SR").variant, 100.0),
-            md(&m("SR").delta, 100.0),
-            counts(
+            mean_sd(&m("SR").base, 100.0),
+            mean_sd(&m("SR").variant, 100.0),
+            signed_spread(&m("SR").delta, 100.0),
+            ci_counts(
                 m("SR").cells_episode_ci_above_0,
                 m("SR").cells_map_ci_above_0,
             ),
-            counts(
+            ci_counts(
                 m("SR").cells_episode_ci_below_0,
                 m("SR").cells_map_ci_below_0,
             ),
-            md(&m("Zone-SR").delta, 100.0),
-            md(&m("OSA").delta, 100.0),
-            md(&m("ISR").delta, 100.0),
-            md(&m("FVR").delta, 100.0),
-            counts(
+            signed_spread(&m("Zone-SR").delta, 100.0),
+            signed_spread(&m("OSA").delta, 100.0),
+            signed_spread(&m("ISR").delta, 100.0),
+            signed_spread(&m("FVR").delta, 100.0),
+            ci_counts(
                 m("FVR").cells_episode_ci_below_0,
                 m("FVR").cells_map_ci_below_0,
             ),
-            md(&m("NE").delta, 1.0),
+            signed_spread(&m("NE").delta, 1.0),
         ]);
     }
     let mut each = Table::new(

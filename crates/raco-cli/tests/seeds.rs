@@ -207,9 +207,21 @@ fn the_grid_survives_show_config_and_config() {
 #[test]
 fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
     let d = tempfile::tempdir().expect("tempdir");
-    let bundle = repo_root().join("models/embedded");
-    let b = bundle.to_str().unwrap();
-    let grid = ["--world-seeds", "0", "--sim-seeds", "0,1", "--bundles", b];
+    // Two bundles of world 0, so a heuristic flown once per bundle (or paired with the wrong
+    // bundle) would show.
+    let b = format!(
+        "{},{}",
+        repo_root().join("models/embedded").display(),
+        repo_root().join("models/seeds/w0-t18").display()
+    );
+    let grid = [
+        "--world-seeds",
+        "0",
+        "--sim-seeds",
+        "0,1",
+        "--bundles",
+        b.as_str(),
+    ];
     let plain = seeds(&d.path().join("plain"), &grid);
     assert!(
         plain.status.success(),
@@ -232,15 +244,21 @@ fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
     // The --variant's cells are the same with or without --also, and carry the rule's metrics.
     assert_eq!(j["cells"], p["cells"]);
     assert!(p.get("also").is_none() && p.get("margins").is_none());
-    let c0 = &j["cells"][0];
+    let cells = j["cells"].as_array().unwrap();
+    assert_eq!(
+        cells.len(),
+        2 * 2 * 3,
+        "2 bundles x 2 simulator seeds x 3 splits"
+    );
     for k in ["OSA[rule]", "ISR[rule]", "FVR[rule]"] {
-        assert!(c0["metrics"][k]["delta"].is_f64(), "{k}");
+        assert!(cells[0]["metrics"][k]["delta"].is_f64(), "{k}");
     }
     let also = j["also"].as_array().unwrap();
     assert_eq!(also.len(), 2);
     assert_eq!(also[0]["variant"], "pre-only");
     assert_eq!(also[0]["model_free"], false);
-    assert_eq!(also[0]["cells"].as_array().unwrap().len(), 2 * 3);
+    let pre = also[0]["cells"].as_array().unwrap();
+    assert_eq!(pre.len(), 2 * 2 * 3);
     assert_eq!(also[1]["variant"], "nearest-type");
     assert_eq!(also[1]["model_free"], true);
     // A heuristic is flown once per world and simulator seed, with no bundle.
@@ -250,28 +268,57 @@ fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
         h.iter()
             .all(|c| c["bundle"].is_null() && c["training_seed"].is_null())
     );
-    // Every variant is paired with the same base flights.
-    for (x, y) in j["cells"].as_array().unwrap().iter().zip(h) {
-        assert_eq!(x["split"], y["split"]);
-        assert_eq!(x["metrics"]["SR"]["base"], y["metrics"]["SR"]["base"]);
+    // Cells are matched by what they are, not by position.
+    let key = |c: &serde_json::Value| {
+        (
+            c["world_seed"].as_u64().unwrap(),
+            c["sim_seed"].as_u64().unwrap(),
+            c["split"].as_str().unwrap().to_string(),
+        )
+    };
+    let find = |xs: &[serde_json::Value],
+                c: &serde_json::Value,
+                bundle: bool|
+     -> serde_json::Value {
+        let hits: Vec<&serde_json::Value> = xs
+            .iter()
+            .filter(|x| key(x) == key(c) && (!bundle || x["training_seed"] == c["training_seed"]))
+            .collect();
+        assert_eq!(hits.len(), 1, "{c}");
+        hits[0].clone()
+    };
+    for c in cells {
+        let sr = |x: &serde_json::Value, side: &str| x["metrics"]["SR"][side].clone();
+        // Every variant is paired with the same base flights of its world and simulator seed.
+        let hc = find(h, c, false);
+        let pc = find(pre, c, true);
+        assert_eq!(sr(c, "base"), sr(&hc, "base"));
+        assert_eq!(sr(c, "base"), sr(&pc, "base"));
+        // The margin: this cell's variant minus the heuristic of its world and simulator seed.
+        let m = find(j["margins"][0]["cells"].as_array().unwrap(), c, true);
+        assert_eq!(sr(&m, "variant"), sr(c, "variant"));
+        assert_eq!(sr(&m, "base"), sr(&hc, "variant"));
+        let delta = sr(&m, "variant").as_f64().unwrap() - sr(&m, "base").as_f64().unwrap();
+        assert!((sr(&m, "delta").as_f64().unwrap() - delta).abs() < 1e-12);
     }
-    // The margin: full minus the heuristic, cell by cell.
-    let m = &j["margins"][0];
-    assert_eq!(m["against"], "nearest-type");
-    for (c, (x, y)) in m["cells"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(j["cells"].as_array().unwrap().iter().zip(h))
-    {
-        let sr = &c["metrics"]["SR"];
-        assert_eq!(sr["variant"], x["metrics"]["SR"]["variant"]);
-        assert_eq!(sr["base"], y["metrics"]["SR"]["variant"]);
-    }
+    assert_eq!(j["margins"][0]["against"], "nearest-type");
+    assert_eq!(
+        j["margins"][0]["cells"].as_array().unwrap().len(),
+        2 * 2 * 3
+    );
+    // Both bundles' cells differ somewhere (two bundles, not one counted twice).
+    let by_seed = |t: u64| -> Vec<serde_json::Value> {
+        cells
+            .iter()
+            .filter(|c| c["training_seed"] == t)
+            .map(|c| c["metrics"].clone())
+            .collect()
+    };
+    assert_ne!(by_seed(17), by_seed(18));
     let md = std::fs::read_to_string(d.path().join("also/seeds.md")).unwrap();
     assert!(
         md.contains("every variant against RACO-Base")
-            && md.contains("| pre-only | test_unseen | 2 |")
+            && md.contains("| pre-only | test_unseen | 4 |")
             && md.contains("| nearest-type | test_unseen | 2 |")
             && md.contains("margin over each map-aware heuristic"),
         "{md}"
