@@ -94,42 +94,75 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _embedded_world(data: str) -> tuple[int, float] | None:
-    """`embedded(seed=N, scale=S)` -> (N, S); None for anything else (a data folder)."""
-    m = re.fullmatch(r"embedded\(seed=(\d+), scale=([0-9.eE+-]+)\)", data)
-    return (int(m.group(1)), float(m.group(2))) if m else None
+    """`embedded(seed=N, scale=S)` (spaces anywhere) -> (N, S); None for anything else (a data
+    folder), as raco-cli's seeds reads it."""
+    m = re.fullmatch(r"\s*embedded\(\s*seed\s*=\s*(\d+)\s*,\s*scale\s*=\s*([0-9.eE+-]+)\s*\)\s*", data)
+    if m is None:
+        return None
+    try:
+        return int(m.group(1)), float(m.group(2))
+    except ValueError:
+        return None
 
 
 def _confirm_defaults(args) -> str | None:
     """Fills fit-confirm's unset data options from the bundle's manifest (the world, scale,
     simulator seed and training seed it was fitted with) and refuses a given one that differs:
     a verifier calibrated on another world or split would silently not belong to the bundle.
-    Returns the error line, or None."""
+    Returns the error line, or None. (The dataset's hash is checked after it is opened:
+    `_check_data_hash`.)"""
     path = args.bundle / "manifest.json"
     try:
         prov = json.loads(path.read_text())["provenance"]
+        if not isinstance(prov, dict):
+            raise TypeError("not an object")
     except (OSError, ValueError, KeyError, TypeError) as e:
         return f"{path}: cannot read field `provenance` ({e})"
-    given = {"--seed": args.seed}
-    own = {"--seed": prov.get("seed")}
-    world = _embedded_world(str(prov.get("data", ""))) if args.data is None else None
+    fitted_on = str(prov.get("data", ""))
+    world = _embedded_world(fitted_on)
+    if world is None and args.data is None:
+        return f"the bundle {args.bundle} was fitted on `{fitted_on}` ({path}, field `provenance.data`), not on the embedded dataset: pass --data DIR"
+    if world is not None and args.data is not None:
+        return f"--data {args.data}: the bundle {args.bundle} was fitted on `{fitted_on}` ({path}, field `provenance.data`); leave --data out"
+    given: dict[str, object] = {"--seed": args.seed}
+    own: dict[str, object] = {"--seed": prov.get("seed")}
     if world is not None:
         given |= {"--embedded-seed": args.embedded_seed, "--embedded-scale": args.embedded_scale}
         own |= {"--embedded-seed": world[0], "--embedded-scale": world[1]}
-    if args.backbone == "simulated":
+    # The simulator and the learned backbone (its observation noise) both take the seed; a
+    # replayed backbone ignores it.
+    seeded = not args.backbone.startswith("replay:")
+    sim_seed = prov.get("sim_seed")
+    sim_seed = 0 if sim_seed is None else sim_seed
+    if seeded:
         given["--sim-seed"] = args.sim_seed
-        own["--sim-seed"] = prov.get("sim_seed", 0)
+        own["--sim-seed"] = sim_seed
+    fields = {"--seed": "provenance.seed", "--sim-seed": "provenance.sim_seed"}
     for flag, value in given.items():
         if value is not None and own[flag] is not None and value != own[flag]:
-            field = "provenance.seed" if flag == "--seed" else "provenance.sim_seed" if flag == "--sim-seed" else "provenance.data"
+            field = fields.get(flag, "provenance.data")
             return f"{flag} {value}: the bundle {args.bundle} was fitted with {own[flag]} ({path}, field `{field}`); a verifier must be calibrated on the bundle's own Train Seen"
     args.seed = own["--seed"] if args.seed is None else args.seed
-    if args.seed is None:
-        return f"{path}, field `provenance.seed`: missing; pass --seed"
+    if not isinstance(args.seed, int):
+        return f"{path}, field `provenance.seed`: missing or not a whole number; pass --seed"
     if world is not None:
         args.embedded_seed = world[0] if args.embedded_seed is None else args.embedded_seed
         args.embedded_scale = world[1] if args.embedded_scale is None else args.embedded_scale
     if args.sim_seed is None:
-        args.sim_seed = prov.get("sim_seed", 0) if args.backbone == "simulated" else 0
+        args.sim_seed = sim_seed if seeded else 0
+    return None
+
+
+def _check_data_hash(args, data) -> str | None:
+    """The dataset fit-confirm opened must be the one the bundle was fitted on: its sha256
+    against the manifest's `provenance.data_hash` (when the manifest has one)."""
+    from .tables import open_dataset
+
+    path = args.bundle / "manifest.json"
+    want = json.loads(path.read_text())["provenance"].get("data_hash")
+    got = open_dataset(data).data_hash
+    if want is not None and got != want:
+        return f"the dataset opened ({got[:12]}…) is not the one the bundle {args.bundle} was fitted on ({path}, field `provenance.data_hash`: {str(want)[:12]}…)"
     return None
 
 
@@ -143,6 +176,10 @@ def _fit_confirm(args) -> int:
         return 1
     data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
     try:
+        err = _check_data_hash(args, data)
+        if err is not None:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
         fit_confirm(args.bundle, data, seed=args.seed)
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)

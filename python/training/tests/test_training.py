@@ -433,13 +433,41 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     for kw, field in [({"embedded_seed": 0}, "provenance.data"), ({"seed": 17}, "provenance.seed"), ({"sim_seed": 2}, "provenance.sim_seed")]:
         err = _confirm_defaults(ns(**kw))
         assert err is not None and f"field `{field}`" in err and "manifest.json" in err, (kw, err)
+    # --data for an embedded bundle; a learned backbone's seed (its observation noise) too.
+    assert "leave --data out" in (_confirm_defaults(ns(data="/some/citynav")) or "")
+    assert "provenance.sim_seed" in (_confirm_defaults(ns(backbone="learned:x", sim_seed=1)) or "")
+    a = ns(backbone="replay:r.jsonl", sim_seed=5)
+    assert _confirm_defaults(a) is None and a.sim_seed == 5, "a replay ignores the seed"
+    # A manifest spelled with other spacing is still the embedded world.
+    m = json.loads((b / "manifest.json").read_text())
+    m["provenance"]["data"] = "embedded(seed=1,scale=1)"
+    (b / "manifest.json").write_text(json.dumps(m))
+    a = ns()
+    assert _confirm_defaults(a) is None and (a.embedded_seed, a.embedded_scale) == (1, 1.0)
+    # A bundle fitted on real data needs --data.
+    m["provenance"]["data"] = "/data/citynav"
+    (b / "manifest.json").write_text(json.dumps(m))
+    err = _confirm_defaults(ns())
+    assert err is not None and "pass --data DIR" in err and "field `provenance.data`" in err, err
+    (b / "manifest.json").write_bytes((src / "manifest.json").read_bytes())
     env = dict(os.environ, PYTHONPATH=str(TRAINING))
-    proc = subprocess.run(
-        [sys.executable, "-m", "raco_training", "fit-confirm", "--bundle", str(b), "--embedded-seed", "2"],
-        env=env, capture_output=True, text=True,
-    )
+
+    def fit_confirm(*extra):
+        return subprocess.run(
+            [sys.executable, "-m", "raco_training", "fit-confirm", "--bundle", str(b), *extra],
+            env=env, capture_output=True, text=True,
+        )
+
+    proc = fit_confirm("--embedded-seed", "2")
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
     assert "--embedded-seed 2: the bundle" in proc.stderr, proc.stderr
+    # The dataset opened must hash to the manifest's: a tampered hash is refused before fitting.
+    m = json.loads((b / "manifest.json").read_text())
+    m["provenance"]["data_hash"] = "0" * 64
+    (b / "manifest.json").write_text(json.dumps(m))
+    proc = fit_confirm()
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "field `provenance.data_hash`" in proc.stderr, proc.stderr
     assert sorted(p.name for p in b.iterdir()) == ["manifest.json"]
 
 
