@@ -596,3 +596,37 @@ fn recording_a_batching_backbone_keeps_it_batched_and_records_the_same() {
     assert!(!ra.is_empty() && ra.iter().any(|r| !r.stage2.is_empty()));
     assert_eq!(ra, rb, "batched calls are recorded as single ones are");
 }
+
+/// The pre-stage rows and selector tokens are built only for a model or the feature log; a run
+/// that does not log them decides and flies exactly as one that does, with and without models.
+#[test]
+fn runs_are_the_same_with_and_without_the_feature_log() {
+    let w = world();
+    let m = bundle().expect("the committed bundle models/embedded");
+    let models = m.models();
+    for (variant, with_models) in [
+        (Variant::Base, false),
+        (Variant::NearestType, false),
+        (Variant::NearestTypeGeometryTerminal, false),
+        (Variant::Full, true),
+    ] {
+        let models = with_models.then_some(&models);
+        let at = |log: bool| {
+            run_split(
+                &w.ds,
+                Split::ValUnseen,
+                &w.views,
+                &w.maps,
+                &w.sim,
+                models,
+                &RunOptions::new(variant, log),
+                &|| {},
+            )
+            .unwrap()
+        };
+        let (plain, logged) = (at(false), at(true));
+        assert!(logged.iter().all(|(_, r)| r.features.is_some()));
+        assert!(plain.iter().all(|(_, r)| r.features.is_none()));
+        assert_eq!(bytes(&plain), bytes(&logged), "{variant:?}");
+    }
+}
