@@ -407,8 +407,8 @@ pub fn stop_visible(
     traj: &MethodTrajectory,
 ) -> bool {
     stop_camera(traj)
-        .and_then(|pose| perception.view_object(pose, rec.object_id))
-        .is_some_and(|s| s.visible())
+        .and_then(|pose| perception.object_visible(pose, rec.object_id))
+        .unwrap_or(false)
 }
 
 /// How a metric is shown: a rate in [0, 1] as a percentage (×100), or metres as they are.

@@ -421,7 +421,20 @@ impl PerceptionScene {
         self.index(id).map(|i| self.seen(pose, i))
     }
 
+    /// Whether `pose` sees object `id` ([`Seen::visible`] of [`PerceptionScene::view_object`]);
+    /// `None` for an id not in the scene. Stops at the first unoccluded sample.
+    pub fn object_visible(&self, pose: CameraPose, id: i64) -> Option<bool> {
+        self.index(id)
+            .map(|i| self.seen_until(pose, i, true).visible())
+    }
+
     fn seen(&self, pose: CameraPose, i: usize) -> Seen {
+        self.seen_until(pose, i, false)
+    }
+
+    /// [`PerceptionScene::seen`]; with `first_clear`, the sample counts stop at the first
+    /// unoccluded sample (enough for [`Seen::visible`], not for the fraction).
+    fn seen_until(&self, pose: CameraPose, i: usize, first_clear: bool) -> Seen {
         let p = &self.prisms[i];
         let out = Seen {
             object_id: p.id,
@@ -441,23 +454,29 @@ impl PerceptionScene {
         let k = n.min(MAX_VERTEX_SAMPLES);
         let c = centroid(&ring.points);
         let near = nearest_point(ring, [cam[0], cam[1]]);
-        let mut samples: Vec<[f64; 3]> = Vec::with_capacity(k + 4);
-        samples.push([c[0], c[1], p.top]);
-        for z in [p.top, (p.top + self.ground_z) / 2.0, self.ground_z] {
-            samples.push([near[0], near[1], z]);
-        }
-        samples.extend((0..k).map(|j| {
+        // The samples in order: the roof centroid, the nearest point at roof, half height and
+        // ground, then `k` strided footprint vertices at roof height.
+        let fixed = [
+            [c[0], c[1], p.top],
+            [near[0], near[1], p.top],
+            [near[0], near[1], (p.top + self.ground_z) / 2.0],
+            [near[0], near[1], self.ground_z],
+        ];
+        let vertices = (0..k).map(|j| {
             let v = ring.points[j * n / k];
             [v[0], v[1], p.top]
-        }));
+        });
         let (mut counted, mut clear) = (0_u32, 0_u32);
-        for s3 in samples {
+        for s3 in fixed.into_iter().chain(vertices) {
             if !pose.sees_point(s3) {
                 continue;
             }
             counted += 1;
             if !self.blocked(cam, s3, i) {
                 clear += 1;
+                if first_clear {
+                    break;
+                }
             }
         }
         Seen {
@@ -483,16 +502,22 @@ impl PerceptionScene {
         if ring.contains([cam[0], cam[1]]) {
             return true;
         }
-        let local: Vec<[f64; 2]> = ring
-            .points
-            .iter()
-            .map(|q| {
-                let l = pose.local([q[0], q[1], cam[2]]);
-                [l.x, l.y]
-            })
-            .collect();
-        let n = local.len();
-        (0..n).any(|j| segment_meets_square(local[j], local[(j + 1) % n], h))
+        let local = |q: &[f64; 2]| {
+            let l = pose.local([q[0], q[1], cam[2]]);
+            [l.x, l.y]
+        };
+        let Some(first) = ring.points.first().map(local) else {
+            return false;
+        };
+        let mut prev = first;
+        for q in ring.points.iter().skip(1) {
+            let cur = local(q);
+            if segment_meets_square(prev, cur, h) {
+                return true;
+            }
+            prev = cur;
+        }
+        segment_meets_square(prev, first, h)
     }
 
     /// Whether another object's prism than `own` blocks the segment `from` → `to`.
