@@ -187,7 +187,7 @@ fn skip_string(bytes: &[u8], start: usize) -> Option<usize> {
     let mut i = start + 1;
     loop {
         let rest = bytes.get(i..)?;
-        let k = rest.iter().position(|&b| b == b'"' || b == b'\\')?;
+        let k = memchr::memchr2(b'"', b'\\', rest)?;
         i += k;
         if bytes.get(i) == Some(&b'\\') {
             // The escaped byte can never close the string; `\uXXXX` digits are plain bytes.
@@ -484,21 +484,34 @@ pub fn sanitize(value: &[u8]) -> Result<Cow<'_, str>, BadBytes> {
     let mut out: Option<String> = None;
     let mut copied = 0;
     let mut i = 0;
-    while let Some(&b) = bytes.get(i) {
-        match b {
-            b'"' => i = skip_string(bytes, i).unwrap_or(bytes.len()),
-            b'N' | b'I' | b'-' => match bare_token_len(bytes, i) {
-                Some(len) => {
-                    let s = out.get_or_insert_with(|| String::with_capacity(text.len() + 16));
-                    // `copied` and `i` sit on ASCII bytes, so these are char boundaries.
-                    s.push_str(text.get(copied..i).unwrap_or_default());
-                    s.push_str("null");
-                    i += len;
-                    copied = i;
-                }
-                None => i += 1,
-            },
-            _ => i += 1,
+    // Only a string, `NaN` or `Infinity` (`-Infinity` is found by its `I`) matters: jump from one
+    // such byte to the next.
+    while let Some(k) = bytes
+        .get(i..)
+        .and_then(|rest| memchr::memchr3(b'"', b'N', b'I', rest))
+    {
+        i += k;
+        if bytes.get(i) == Some(&b'"') {
+            i = skip_string(bytes, i).unwrap_or(bytes.len());
+            continue;
+        }
+        // A `-` right before the `I` starts the token; `Infinity` after a `-` that does not
+        // make `-Infinity` is not a token either (a `-` is no delimiter).
+        let start = if i > 0 && bytes.get(i - 1) == Some(&b'-') {
+            i - 1
+        } else {
+            i
+        };
+        match bare_token_len(bytes, start) {
+            Some(len) => {
+                let s = out.get_or_insert_with(|| String::with_capacity(text.len() + 16));
+                // `copied` and `start` sit on ASCII bytes, so these are char boundaries.
+                s.push_str(text.get(copied..start).unwrap_or_default());
+                s.push_str("null");
+                i = start + len;
+                copied = i;
+            }
+            None => i += 1,
         }
     }
     Ok(match out {

@@ -9,7 +9,8 @@ use serde::Deserialize;
 use serde::de::{self, Deserializer, Visitor};
 
 use super::records::{
-    Coord, FileData, Finite, LoadError, LoadOptions, Problem, parse_object_record, report, xyz,
+    Coords, FileData, Finite, First, FirstString, LoadError, LoadOptions, Problem,
+    parse_object_record, report, xyz_of,
 };
 use crate::jsonscan;
 use crate::maps;
@@ -55,13 +56,17 @@ impl<'de> Deserialize<'de> for Block {
 struct RawEpisode {
     area: String,
     block: Block,
-    object_ids: Vec<i64>,
-    ann_ids: Vec<i64>,
+    /// Only the first id is used (every one is still read as an integer).
+    object_ids: First<i64>,
+    ann_ids: First<i64>,
+    /// Only the first is used (every one is still read as a string).
     #[serde(default)]
-    descriptions: Option<Vec<String>>,
-    trajectory: Vec<Vec<Coord>>,
-    marker_positions: Vec<Vec<Coord>>,
-    target_positions: Vec<Vec<Coord>>,
+    descriptions: Option<FirstString>,
+    /// Poses read without a list per pose; one of another length than 5 or 6 is reported after
+    /// the record parsed.
+    trajectory: Vec<Coords<6>>,
+    marker_positions: Vec<Coords<3>>,
+    target_positions: Vec<Coords<3>>,
     total_score: Finite,
     dist_marker_to_target: Finite,
     split: String,
@@ -117,35 +122,35 @@ struct Ctx<'a> {
     opts: &'a LoadOptions,
 }
 
-fn pose(p: &[Coord], i: usize) -> Result<Pose, Problem> {
-    match p {
-        [x, y, z, yaw, pitch] => Ok(Pose {
-            xyz: [x.0, y.0, z.0],
-            yaw_rad: yaw.0,
-            pitch_rad: pitch.0,
+fn pose(p: &Coords<6>, i: usize) -> Result<Pose, Problem> {
+    match p.get() {
+        Some(&[x, y, z, yaw, pitch]) => Ok(Pose {
+            xyz: [x, y, z],
+            yaw_rad: yaw,
+            pitch_rad: pitch,
         }),
-        [x, y, z, dx, dy, dz] => Ok(Pose {
-            xyz: [x.0, y.0, z.0],
-            yaw_rad: dy.0.atan2(dx.0),
-            pitch_rad: dz.0.atan2(dx.0.hypot(dy.0)),
+        Some(&[x, y, z, dx, dy, dz]) => Ok(Pose {
+            xyz: [x, y, z],
+            yaw_rad: dy.atan2(dx),
+            pitch_rad: dz.atan2(dx.hypot(dy)),
         }),
         _ => Err(Problem::new(
             format!("trajectory[{i}]"),
             format!(
                 "pose has {} numbers, expected 5 [x, y, z, yaw, pitch] or 6 [x, y, z, dx, dy, dz]",
-                p.len()
+                p.len
             ),
         )),
     }
 }
 
-fn points(v: &[Vec<Coord>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
+fn points(v: &[Coords<3>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
     if v.is_empty() {
         return Err(Problem::new(name, "must not be empty"));
     }
     v.iter()
         .enumerate()
-        .map(|(i, p)| xyz(p, || format!("{name}[{i}]")))
+        .map(|(i, p)| xyz_of(p, || format!("{name}[{i}]")))
         .collect()
 }
 
@@ -153,7 +158,7 @@ fn points(v: &[Vec<Coord>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
 /// objects.json's `descriptions[desc_id]` of the target object.
 fn instruction(
     ctx: &Ctx<'_>,
-    descriptions: Option<&[String]>,
+    descriptions: Option<FirstString>,
     object: &crate::model::SceneObject,
     (object_id, desc_id): (i64, i64),
 ) -> Result<String, Problem> {
@@ -175,8 +180,8 @@ fn instruction(
     }
     match descriptions {
         None => Err(Problem::new("descriptions", "missing field")),
-        Some([]) => Err(Problem::new("descriptions", "must not be empty")),
-        Some([first, ..]) => Ok(first.clone()),
+        Some(FirstString(None)) => Err(Problem::new("descriptions", "must not be empty")),
+        Some(FirstString(Some(first))) => Ok(first),
     }
 }
 
@@ -205,16 +210,17 @@ fn parse_episode(
     })?;
     let block = raw.block.0;
     let map_name = format!("{}_block_{}", raw.area, block);
-    let key = match (raw.object_ids.first(), raw.ann_ids.first()) {
-        (Some(&object_id), Some(&desc_id)) => Some(EpisodeId {
-            map_name: map_name.clone(),
-            object_id,
-            desc_id,
-        }),
-        _ => None,
-    };
+    let (first_object, first_ann) = (raw.object_ids.0, raw.ann_ids.0);
+    // The key is only written for a failing record.
     let fail = |problem: Problem| Failed {
-        key: key.as_ref().map(|k| k.to_string()),
+        key: first_object.zip(first_ann).map(|(object_id, desc_id)| {
+            EpisodeId {
+                map_name: map_name.clone(),
+                object_id,
+                desc_id,
+            }
+            .to_string()
+        }),
         problem,
     };
     if maps::meta(&map_name).is_none() {
@@ -226,10 +232,10 @@ fn parse_episode(
             ),
         )));
     }
-    let Some(&object_id) = raw.object_ids.first() else {
+    let Some(object_id) = first_object else {
         return Err(fail(Problem::new("object_ids", "must not be empty")));
     };
-    let Some(&desc_id) = raw.ann_ids.first() else {
+    let Some(desc_id) = first_ann else {
         return Err(fail(Problem::new("ann_ids", "must not be empty")));
     };
     let Some(object) = ctx.scenes.get(&map_name).and_then(|s| s.get(object_id)) else {
@@ -238,13 +244,8 @@ fn parse_episode(
             format!("object id {object_id} not in objects.json for map {map_name}"),
         )));
     };
-    let instruction = instruction(
-        ctx,
-        raw.descriptions.as_deref(),
-        object,
-        (object_id, desc_id),
-    )
-    .map_err(&fail)?;
+    let instruction =
+        instruction(ctx, raw.descriptions, object, (object_id, desc_id)).map_err(&fail)?;
     if raw.trajectory.is_empty() {
         return Err(fail(Problem::new("trajectory", "must not be empty")));
     }
@@ -256,10 +257,14 @@ fn parse_episode(
         .collect::<Result<Vec<_>, _>>()
         .map_err(&fail)?;
     let marker_positions = points(&raw.marker_positions, "marker_positions").map_err(&fail)?;
-    let targets = points(&raw.target_positions, "target_positions").map_err(&fail)?;
-    let Some(&target_position) = targets.last() else {
+    // Every target position is checked as `points` does; only the last is kept.
+    if raw.target_positions.is_empty() {
         return Err(fail(Problem::new("target_positions", "must not be empty")));
-    };
+    }
+    let mut target_position = [0.0; 3];
+    for (i, p) in raw.target_positions.iter().enumerate() {
+        target_position = xyz_of(p, || format!("target_positions[{i}]")).map_err(&fail)?;
+    }
     if raw.split != ctx.split.as_str() {
         return Err(fail(Problem::new(
             "split",

@@ -273,6 +273,130 @@ impl<'de> serde::Deserialize<'de> for Finite {
     }
 }
 
+/// A list of coordinates read without allocating: the first `N` values and how many there
+/// were. Every value is read as a [`Coord`] (so a bad one names its index, as a `Vec<Coord>`
+/// would), and anything but a list fails with serde's "expected a sequence", as a `Vec` does.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Coords<const N: usize> {
+    pub len: usize,
+    pub v: [f64; N],
+}
+
+impl<const N: usize> Coords<N> {
+    /// The values, when there were at most `N`.
+    pub fn get(&self) -> Option<&[f64]> {
+        self.v.get(..self.len)
+    }
+}
+
+impl<'de, const N: usize> serde::Deserialize<'de> for Coords<N> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for V<N> {
+            type Value = Coords<N>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<Coords<N>, A::Error> {
+                let mut out = Coords {
+                    len: 0,
+                    v: [0.0; N],
+                };
+                while let Some(Coord(c)) = seq.next_element::<Coord>()? {
+                    if let Some(slot) = out.v.get_mut(out.len) {
+                        *slot = c;
+                    }
+                    out.len += 1;
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_seq(V::<N>)
+    }
+}
+
+/// `[x, y, z]` from [`Coords`], or the problem with it (as [`xyz`]).
+pub(crate) fn xyz_of(v: &Coords<3>, field: impl FnOnce() -> String) -> Result<[f64; 3], Problem> {
+    match v.get() {
+        Some(&[x, y, z]) => Ok([x, y, z]),
+        _ => Err(Problem::new(
+            field(),
+            format!("expected 3 numbers [x, y, z], got {}", v.len),
+        )),
+    }
+}
+
+/// A list whose first element is all that is kept; every element is still read as a `T` (so a
+/// bad one names its index, as a `Vec<T>` would). `None` inside: the list was empty.
+pub(crate) struct First<T>(pub Option<T>);
+
+impl<'de, T: serde::Deserialize<'de>> serde::Deserialize<'de> for First<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V<T>(std::marker::PhantomData<T>);
+        impl<'de, T: serde::Deserialize<'de>> Visitor<'de> for V<T> {
+            type Value = First<T>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<First<T>, A::Error> {
+                let first = seq.next_element::<T>()?;
+                while seq.next_element::<T>()?.is_some() {}
+                Ok(First(first))
+            }
+        }
+        d.deserialize_seq(V(std::marker::PhantomData))
+    }
+}
+
+/// A list of strings whose first is kept; the others are checked to be strings (serde's
+/// "expected a string", as for a `Vec<String>`) without being copied.
+pub(crate) struct FirstString(pub Option<String>);
+
+/// A string, read and dropped.
+struct AnyStr;
+
+impl<'de> serde::Deserialize<'de> for AnyStr {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = AnyStr;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a string")
+            }
+            fn visit_str<E: de::Error>(self, _: &str) -> Result<AnyStr, E> {
+                Ok(AnyStr)
+            }
+            fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<AnyStr, E> {
+                match std::str::from_utf8(v) {
+                    Ok(_) => Ok(AnyStr),
+                    Err(_) => Err(E::invalid_value(de::Unexpected::Bytes(v), &self)),
+                }
+            }
+        }
+        d.deserialize_string(V)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for FirstString {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = FirstString;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a sequence")
+            }
+            fn visit_seq<A: de::SeqAccess<'de>>(self, mut seq: A) -> Result<FirstString, A::Error> {
+                let first = seq.next_element::<String>()?;
+                if first.is_some() {
+                    while seq.next_element::<AnyStr>()?.is_some() {}
+                }
+                Ok(FirstString(first))
+            }
+        }
+        d.deserialize_seq(V)
+    }
+}
+
 /// `[x, y, z]` from a list of coordinates, or the problem with it.
 pub(crate) fn xyz(v: &[Coord], field: impl FnOnce() -> String) -> Result<[f64; 3], Problem> {
     match v {
