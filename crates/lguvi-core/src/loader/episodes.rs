@@ -2,78 +2,18 @@
 
 use std::collections::BTreeMap;
 use std::collections::HashMap;
-use std::fmt;
 
 use rayon::prelude::*;
 use serde::Deserialize;
-use serde::de::{self, Deserializer, Visitor};
 
+use super::raw::RawEpisode;
 use super::records::{
-    Coords, FileData, Finite, First, FirstString, LoadError, LoadOptions, Problem,
-    parse_object_record, report, xyz_of,
+    Coords, FileData, FirstString, LoadError, LoadOptions, Problem, parse_object_record, report,
+    xyz_of,
 };
 use crate::jsonscan;
 use crate::maps;
 use crate::model::{Episode, EpisodeId, Pose, RecordIssue, Scene, Split, SplitEpisodes};
-
-/// CityNav's `block`: `5`, `"5"` or `"block_5"`, kept as the bare string `"5"`.
-struct Block(String);
-
-impl<'de> Deserialize<'de> for Block {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Block;
-            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str("a block number (integer or string)")
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> Result<Block, E> {
-                // `"13 "` used to be read as block 13: a value is used as written or refused.
-                if v.trim() != v {
-                    return Err(E::custom(format!(
-                        "block `{v}` has leading or trailing spaces"
-                    )));
-                }
-                let v = v.strip_prefix("block_").unwrap_or(v);
-                if v.is_empty() {
-                    return Err(E::custom("empty block"));
-                }
-                Ok(Block(v.to_string()))
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Block, E> {
-                Ok(Block(v.to_string()))
-            }
-            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Block, E> {
-                Ok(Block(v.to_string()))
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-#[derive(Deserialize)]
-#[serde(expecting = "an episode record (a JSON object)")]
-struct RawEpisode {
-    area: String,
-    block: Block,
-    /// Only the first id is used (every one is still read as an integer).
-    object_ids: First<i64>,
-    ann_ids: First<i64>,
-    /// Only the first is used (every one is still read as a string).
-    #[serde(default)]
-    descriptions: Option<FirstString>,
-    /// Poses read without a list per pose; one of another length than 5 or 6 is reported after
-    /// the record parsed.
-    trajectory: Vec<Coords<6>>,
-    marker_positions: Vec<Coords<3>>,
-    target_positions: Vec<Coords<3>>,
-    total_score: Finite,
-    dist_marker_to_target: Finite,
-    split: String,
-    /// Absent or `null` → `None`.
-    #[serde(default)]
-    dist_start_to_target: Option<Finite>,
-}
 
 /// The record's key, best effort, for records that fail to parse: any of the four fields may
 /// be missing or of the wrong type.
@@ -204,10 +144,14 @@ fn parse_episode(
             });
         }
     };
-    let raw: RawEpisode = parse_object_record(&text).map_err(|problem| Failed {
-        key: probe_key(&text),
-        problem,
-    })?;
+    // Plain records are read by the fast path; anything else (and every error) by serde.
+    let raw: RawEpisode = match super::fast::episode(&text) {
+        Some(raw) => raw,
+        None => parse_object_record(&text).map_err(|problem| Failed {
+            key: probe_key(&text),
+            problem,
+        })?,
+    };
     let block = raw.block.0;
     let map_name = format!("{}_block_{}", raw.area, block);
     let (first_object, first_ann) = (raw.object_ids.0, raw.ann_ids.0);

@@ -11,7 +11,9 @@
 //! - A split file is required only when its split is requested in [`LoadOptions::splits`].
 
 mod episodes;
+mod fast;
 mod objects;
+mod raw;
 mod records;
 
 use std::collections::{BTreeMap, BTreeSet};
