@@ -15,14 +15,16 @@
 //! Cost per episode is linear in the number of same-type objects of its map: no step compares
 //! episodes with episodes or builds all pairs of objects.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
+use std::sync::OnceLock;
 
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::geometry::{ContourStatus, Ring, buffer_rings, repair_contour};
 use crate::model::{Dataset, Episode, EpisodeId, ObjectType, Scene, Split, xy_distance_m};
-use crate::rng::{fnv1a64, fnv1a64_continue};
+use crate::rng::fnv1a64_continue;
 
 /// Builder parameters. The defaults are the paper's (pool cap 32, 20 m zones) and ours
 /// (15 nearest neighbours in the pool and as hard distractors, seed 0).
@@ -76,6 +78,40 @@ pub struct PreparedScene {
     pub map_name: String,
     pub objects: Vec<PreparedObject>,
     by_type: BTreeMap<ObjectType, Vec<usize>>,
+    /// Per object, the decimal digits of its id (the bytes the pool's hashed tail hashes).
+    digits: Vec<Digits>,
+    /// Per object, its same-type neighbours as the builder needs them ([`Neighbours`]),
+    /// computed on first use and shared by every episode of the object.
+    neighbours: Vec<OnceLock<Neighbours>>,
+}
+
+/// An object's same-type neighbours (see [`PreparedScene::neighbours`]).
+#[derive(Debug, Clone)]
+struct Neighbours {
+    n_sorted: usize,
+    order: Box<[usize]>,
+}
+
+/// A number's decimal digits, as `to_string` writes them.
+#[derive(Debug, Clone, Copy)]
+struct Digits {
+    buf: [u8; 20],
+    start: u8,
+}
+
+impl Digits {
+    fn of(v: i64) -> Digits {
+        let mut buf = [0u8; 20];
+        let start = buf.len() - decimal(v, &mut buf).len();
+        Digits {
+            buf,
+            start: start as u8,
+        }
+    }
+
+    fn bytes(&self) -> &[u8] {
+        self.buf.get(usize::from(self.start)..).unwrap_or_default()
+    }
 }
 
 impl PreparedScene {
@@ -105,10 +141,60 @@ impl PreparedScene {
         for (i, o) in objects.iter().enumerate() {
             by_type.entry(o.object_type).or_default().push(i);
         }
+        let digits = objects.iter().map(|o| Digits::of(o.id)).collect();
+        let neighbours = objects.iter().map(|_| OnceLock::new()).collect();
         PreparedScene {
             map_name: scene.map_name.clone(),
             objects,
             by_type,
+            digits,
+            neighbours,
+        }
+    }
+
+    /// The other objects of object `ti`'s type as object indices: the `n_sorted` nearest
+    /// first (2-D distance between `position`s, ties by smaller id), then the others in an
+    /// order that does not matter (the pool's hashed tail is sorted by hash). Cached for the
+    /// first `n_sorted` asked; a larger one is computed afresh.
+    fn neighbours(&self, ti: usize, n_sorted: usize) -> std::borrow::Cow<'_, [usize]> {
+        let cached = self
+            .neighbours
+            .get(ti)
+            .map(|cell| cell.get_or_init(|| self.compute_neighbours(ti, n_sorted)));
+        match cached {
+            Some(c) if c.n_sorted >= n_sorted.min(c.order.len()) => {
+                std::borrow::Cow::Borrowed(&c.order)
+            }
+            _ => std::borrow::Cow::Owned(self.compute_neighbours(ti, n_sorted).order.into()),
+        }
+    }
+
+    fn compute_neighbours(&self, ti: usize, n_sorted: usize) -> Neighbours {
+        let Some(target) = self.objects.get(ti) else {
+            return Neighbours {
+                n_sorted: 0,
+                order: Box::default(),
+            };
+        };
+        let mut near: Vec<(f64, i64, usize)> = self
+            .of_type(target.object_type)
+            .iter()
+            .filter(|&&i| i != ti)
+            .map(|&i| {
+                let o = &self.objects[i];
+                (xy_distance_m(o.xy, target.xy), o.id, i)
+            })
+            .collect();
+        let by_distance =
+            |a: &(f64, i64, usize), b: &(f64, i64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        let n = n_sorted.min(near.len());
+        if n < near.len() && n > 0 {
+            near.select_nth_unstable_by(n - 1, by_distance);
+        }
+        near[..n].sort_by(by_distance);
+        Neighbours {
+            n_sorted: n,
+            order: near.into_iter().map(|c| c.2).collect(),
         }
     }
 
@@ -199,6 +285,11 @@ pub enum BuildError {
     },
 }
 
+thread_local! {
+    /// The hashed tail's running selection, kept per thread so that no episode allocates it.
+    static TAIL: RefCell<Vec<(u64, i64)>> = const { RefCell::new(Vec::new()) };
+}
+
 /// Builds one episode's record.
 pub fn build_record(
     scene: &PreparedScene,
@@ -215,30 +306,14 @@ pub fn build_record(
             object_id: id.object_id,
         })?;
     let target = &scene.objects[ti];
-    let mut near: Vec<(f64, i64)> = scene
-        .of_type(target.object_type)
-        .iter()
-        .filter(|&&i| i != ti)
-        .map(|&i| {
-            (
-                xy_distance_m(scene.objects[i].xy, target.xy),
-                scene.objects[i].id,
-            )
-        })
-        .collect();
-    let by_distance = |a: &(f64, i64), b: &(f64, i64)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-    let n_near = cfg
-        .pool_nearest
-        .max(cfg.max_hard_distractors)
-        .min(near.len());
-    if n_near < near.len() && n_near > 0 {
-        near.select_nth_unstable_by(n_near - 1, by_distance);
-    }
-    near[..n_near].sort_by(by_distance);
+    // Every same-type object but the target, the nearest `n_near` first by (distance, id).
+    let want = cfg.pool_nearest.max(cfg.max_hard_distractors);
+    let near = scene.neighbours(ti, want);
+    let n_near = want.min(near.len());
     let hard_distractors: Vec<i64> = near
         .iter()
         .take(cfg.max_hard_distractors.min(n_near))
-        .map(|c| c.1)
+        .map(|&i| scene.objects[i].id)
         .collect();
 
     let mut pool = Vec::with_capacity(cfg.pool_cap);
@@ -249,26 +324,40 @@ pub fn build_record(
         .pool_nearest
         .min(n_near)
         .min(cfg.pool_cap.saturating_sub(1));
-    pool.extend(near[..take_near].iter().map(|c| c.1));
+    pool.extend(near[..take_near].iter().map(|&i| scene.objects[i].id));
     let need = cfg.pool_cap.saturating_sub(pool.len());
     if need > 0 {
-        // FNV-1a is a stream: hash the shared prefix once, then each candidate's id.
-        let prefix = format!(
-            "{}|{}|{}|{}|",
-            cfg.seed, id.map_name, id.object_id, id.desc_id
-        );
-        let base = fnv1a64(prefix.as_bytes());
-        let mut digits = [0u8; 20];
-        let mut rest: Vec<(u64, i64)> = near[take_near..]
-            .iter()
-            .map(|c| (fnv1a64_continue(base, decimal(c.1, &mut digits)), c.1))
-            .collect();
-        if need < rest.len() {
-            rest.select_nth_unstable(need - 1);
-            rest.truncate(need);
-        }
-        rest.sort_unstable();
-        pool.extend(rest.iter().map(|c| c.1));
+        // FNV-1a is a stream: hash the shared prefix `{seed}|{map}|{obj}|{desc}|` once, then
+        // each candidate's id.
+        let mut buf = [0u8; 20];
+        let mut base = fnv1a64_continue(0xcbf2_9ce4_8422_2325, decimal_u64(cfg.seed, &mut buf));
+        base = fnv1a64_continue(base, b"|");
+        base = fnv1a64_continue(base, id.map_name.as_bytes());
+        base = fnv1a64_continue(base, b"|");
+        base = fnv1a64_continue(base, decimal(id.object_id, &mut buf));
+        base = fnv1a64_continue(base, b"|");
+        base = fnv1a64_continue(base, decimal(id.desc_id, &mut buf));
+        base = fnv1a64_continue(base, b"|");
+        // The `need` smallest (hash, id) of the rest, ascending: an insertion into a sorted
+        // run, which most candidates leave at one comparison with its largest.
+        TAIL.with_borrow_mut(|tail| {
+            tail.clear();
+            for &i in &near[take_near..] {
+                let c = (
+                    fnv1a64_continue(base, scene.digits[i].bytes()),
+                    scene.objects[i].id,
+                );
+                if tail.len() == need {
+                    if tail.last().is_some_and(|&last| c >= last) {
+                        continue;
+                    }
+                    tail.pop();
+                }
+                let at = tail.partition_point(|&t| t < c);
+                tail.insert(at, c);
+            }
+            pool.extend(tail.iter().map(|c| c.1));
+        });
     }
 
     let zone = match &target.ring {
@@ -297,6 +386,21 @@ pub fn build_record(
         zone,
         target_index: ti,
     })
+}
+
+/// The decimal digits of `v` (as `to_string` writes them), without allocating.
+fn decimal_u64(v: u64, buf: &mut [u8; 20]) -> &[u8] {
+    let mut n = v;
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    &buf[i..]
 }
 
 /// The decimal digits of `v` (as `to_string` writes them), without allocating.

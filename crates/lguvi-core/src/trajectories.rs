@@ -19,6 +19,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use rayon::prelude::*;
 use serde::Deserialize;
 use serde_json::Value;
 
@@ -326,31 +327,36 @@ fn parse_citynav_result(logs: &[u8], path: &str) -> Result<TrajectorySet, Trajec
 /// The human flights of the dataset scored as a method: the recorded poses, then the last
 /// marker (where the annotator said the target is) as the terminal point.
 pub fn teacher(episodes: &[Episode]) -> TrajectorySet {
-    let mut set = TrajectorySet {
+    // Built in parallel, then as one sorted run: `BTreeMap::from_iter` sorts stably and keeps
+    // the last of equal keys, as inserting one by one does.
+    let entries: Vec<(EpisodeId, MethodTrajectory)> = episodes
+        .par_iter()
+        .map(|ep| {
+            let mut points: Vec<[f64; 3]> = Vec::with_capacity(ep.trajectory.len() + 1);
+            points.extend(ep.trajectory.iter().map(|p| p.xyz));
+            if let Some(m) = ep.marker_positions.last() {
+                points.push(*m);
+            }
+            // The marker is not a UAV pose: the camera stays at the last recorded pose's
+            // altitude and yaw, above the marker.
+            let last = ep.trajectory.last();
+            (
+                ep.id.clone(),
+                MethodTrajectory {
+                    stop_yaw_rad: last.map(|p| p.yaw_rad),
+                    stop_camera_z: last
+                        .filter(|_| !ep.marker_positions.is_empty())
+                        .map(|p| p.xyz[2]),
+                    ..MethodTrajectory::new(points, None)
+                },
+            )
+        })
+        .collect();
+    TrajectorySet {
         format: "teacher",
         source: "dataset teacher trajectories".into(),
-        ..Default::default()
-    };
-    for ep in episodes {
-        let mut points: Vec<[f64; 3]> = ep.trajectory.iter().map(|p| p.xyz).collect();
-        if let Some(m) = ep.marker_positions.last() {
-            points.push(*m);
-        }
-        // The marker is not a UAV pose: the camera stays at the last recorded pose's altitude
-        // and yaw, above the marker.
-        let last = ep.trajectory.last();
-        set.by_episode.insert(
-            ep.id.clone(),
-            MethodTrajectory {
-                stop_yaw_rad: last.map(|p| p.yaw_rad),
-                stop_camera_z: last
-                    .filter(|_| !ep.marker_positions.is_empty())
-                    .map(|p| p.xyz[2]),
-                ..MethodTrajectory::new(points, None)
-            },
-        );
+        by_episode: entries.into_iter().collect(),
     }
-    set
 }
 
 #[cfg(test)]
