@@ -200,6 +200,18 @@ fn skip_string(bytes: &[u8], start: usize) -> Option<usize> {
 
 type KindAt = (usize, ScanErrorKind);
 
+/// The bytes [`skip_value`] stops at inside a container: `"`, `[`, `]`, `{` and `}` (a table,
+/// one load per byte, instead of five comparisons).
+static STRUCTURAL: [bool; 256] = {
+    let mut t = [false; 256];
+    t[b'"' as usize] = true;
+    t[b'[' as usize] = true;
+    t[b']' as usize] = true;
+    t[b'{' as usize] = true;
+    t[b'}' as usize] = true;
+    t
+};
+
 /// `start` is at the first byte of a value; returns the index just past it.
 fn skip_value(bytes: &[u8], start: usize) -> Result<usize, KindAt> {
     let Some(&first) = bytes.get(start) else {
@@ -213,10 +225,7 @@ fn skip_value(bytes: &[u8], start: usize) -> Result<usize, KindAt> {
             let mut i = start + 1;
             loop {
                 let rest = bytes.get(i..).unwrap_or_default();
-                let Some(k) = rest
-                    .iter()
-                    .position(|&b| matches!(b, b'"' | b'[' | b']' | b'{' | b'}'))
-                else {
+                let Some(k) = rest.iter().position(|&b| STRUCTURAL[usize::from(b)]) else {
                     return Err((bytes.len(), ScanErrorKind::Truncated));
                 };
                 i += k;

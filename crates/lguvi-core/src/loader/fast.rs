@@ -74,51 +74,46 @@ impl<'a> Reader<'a> {
         std::str::from_utf8(s).ok()
     }
 
+    /// The digits from `i` on, appended to `m` (wrapping: callers refuse more than 15).
+    #[inline]
+    fn digits(&self, mut i: usize, mut m: u64) -> (usize, u64) {
+        while let Some(&c) = self.b.get(i) {
+            let d = c.wrapping_sub(b'0');
+            if d > 9 {
+                break;
+            }
+            m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+            i += 1;
+        }
+        (i, m)
+    }
+
     fn num(&mut self) -> Option<Num> {
         self.ws();
         let neg = self.b.get(self.i) == Some(&b'-');
         if neg {
             self.i += 1;
         }
-        let (mut m, mut digits) = (0_u64, 0_usize);
         let int_start = self.i;
-        while let Some(&c) = self.b.get(self.i) {
-            if !c.is_ascii_digit() {
-                break;
-            }
-            m = m * 10 + u64::from(c - b'0');
-            digits += 1;
-            self.i += 1;
-            if digits > 15 {
-                return None;
-            }
-        }
-        let int_len = self.i - int_start;
+        let (int_end, m) = self.digits(int_start, 0);
+        let int_len = int_end - int_start;
         // JSON: at least one digit, and no leading zero before another digit.
-        if int_len == 0 || (int_len > 1 && self.b.get(int_start) == Some(&b'0')) {
+        if int_len == 0 || int_len > 15 || (int_len > 1 && self.b.get(int_start) == Some(&b'0')) {
             return None;
         }
-        let mut frac = 0_usize;
-        if self.b.get(self.i) == Some(&b'.') {
-            self.i += 1;
-            while let Some(&c) = self.b.get(self.i) {
-                if !c.is_ascii_digit() {
-                    break;
-                }
-                m = m * 10 + u64::from(c - b'0');
-                digits += 1;
-                frac += 1;
-                self.i += 1;
-                if digits > 15 {
-                    return None;
-                }
-            }
-            if frac == 0 {
+        let (end, m, frac) = if self.b.get(int_end) == Some(&b'.') {
+            let (end, m) = self.digits(int_end + 1, m);
+            let frac = end - int_end - 1;
+            if frac == 0 || int_len + frac > 15 {
                 return None;
             }
-        }
+            (end, m, frac)
+        } else {
+            (int_end, m, 0)
+        };
+        self.i = end;
         // An exponent, or anything glued to the number, is left to serde.
-        if let Some(&c) = self.b.get(self.i)
+        if let Some(&c) = self.b.get(end)
             && !matches!(c, b',' | b']' | b'}' | b' ' | b'\t' | b'\n' | b'\r')
         {
             return None;
@@ -182,8 +177,8 @@ impl<'a> Reader<'a> {
         Some(out)
     }
 
-    fn coords_list<const N: usize>(&mut self) -> Option<Vec<Coords<N>>> {
-        let mut v = Vec::new();
+    fn coords_list<const N: usize>(&mut self, capacity: usize) -> Option<Vec<Coords<N>>> {
+        let mut v = Vec::with_capacity(capacity);
         self.list(|r| {
             v.push(r.coords::<N>()?);
             Some(())
@@ -270,9 +265,9 @@ pub(super) fn episode(text: &str) -> Option<RawEpisode> {
                     })?;
                     set(&mut descriptions, Some(FirstString(first)))?;
                 }
-                "trajectory" => set(&mut trajectory, r.coords_list::<6>()?)?,
-                "marker_positions" => set(&mut marker_positions, r.coords_list::<3>()?)?,
-                "target_positions" => set(&mut target_positions, r.coords_list::<3>()?)?,
+                "trajectory" => set(&mut trajectory, r.coords_list::<6>(32)?)?,
+                "marker_positions" => set(&mut marker_positions, r.coords_list::<3>(1)?)?,
+                "target_positions" => set(&mut target_positions, r.coords_list::<3>(1)?)?,
                 "total_score" => set(&mut total_score, r.finite()?)?,
                 "dist_marker_to_target" => set(&mut dist_marker_to_target, r.finite()?)?,
                 "split" => set(&mut split, r.str()?.to_string())?,
