@@ -192,9 +192,37 @@ impl PreparedScene {
             near.select_nth_unstable_by(n - 1, by_distance);
         }
         near[..n].sort_by(by_distance);
+        // The rest grouped by the number of digits of their ids (a counting sort, stable), so
+        // that the hashing loop over them runs the same number of steps case after case.
+        let mut order: Vec<usize> = near.iter().map(|c| c.2).collect();
+        let rest = order.get(n..).unwrap_or_default();
+        let len_of = |i: usize| self.digits[i].bytes().len();
+        let mut start = [0_usize; 21];
+        for &i in rest {
+            if let Some(c) = start.get_mut(len_of(i)) {
+                *c += 1;
+            }
+        }
+        let mut at = n;
+        for c in &mut start {
+            let count = *c;
+            *c = at;
+            at += count;
+        }
+        let mut grouped = vec![0_usize; rest.len()];
+        for &i in rest {
+            if let Some(c) = start.get_mut(len_of(i)) {
+                if let Some(slot) = grouped.get_mut(*c - n) {
+                    *slot = i;
+                }
+                *c += 1;
+            }
+        }
+        order.truncate(n);
+        order.extend(grouped);
         Neighbours {
             n_sorted: n,
-            order: near.into_iter().map(|c| c.2).collect(),
+            order: order.into(),
         }
     }
 
