@@ -125,12 +125,9 @@ fn instruction(
     }
 }
 
-fn parse_episode(
-    ctx: &Ctx<'_>,
-    index: usize,
-    raw_bytes: &[u8],
-    offset: usize,
-) -> Result<Episode, Failed> {
+/// A record the fast path left: sanitized, then parsed by serde (which names the field of an
+/// error).
+fn parse_slow(raw_bytes: &[u8], offset: usize) -> Result<RawEpisode, Failed> {
     let text = match jsonscan::sanitize(raw_bytes) {
         Ok(t) => t,
         Err(b) => {
@@ -144,13 +141,24 @@ fn parse_episode(
             });
         }
     };
-    // Plain records are read by the fast path; anything else (and every error) by serde.
-    let raw: RawEpisode = match super::fast::episode(&text) {
+    parse_object_record(&text).map_err(|problem| Failed {
+        key: probe_key(&text),
+        problem,
+    })
+}
+
+fn parse_episode(
+    ctx: &Ctx<'_>,
+    index: usize,
+    raw_bytes: &[u8],
+    offset: usize,
+) -> Result<Episode, Failed> {
+    // Plain records are read by the fast path, straight from the bytes (such a record is one
+    // sanitize would pass through unchanged); anything else, and every error, by sanitize and
+    // serde.
+    let raw: RawEpisode = match super::fast::episode(raw_bytes) {
         Some(raw) => raw,
-        None => parse_object_record(&text).map_err(|problem| Failed {
-            key: probe_key(&text),
-            problem,
-        })?,
+        None => parse_slow(raw_bytes, offset)?,
     };
     let block = raw.block.0;
     let map_name = format!("{}_block_{}", raw.area, block);

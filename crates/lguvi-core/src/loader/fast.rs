@@ -60,7 +60,7 @@ impl<'a> Reader<'a> {
         (self.peek()? == c).then(|| self.i += 1)
     }
 
-    /// A string without escapes or control bytes (the record is valid UTF-8 already).
+    /// A string without escapes or control bytes, and valid UTF-8.
     fn str(&mut self) -> Option<&'a str> {
         self.eat(b'"')?;
         let start = self.i;
@@ -216,12 +216,12 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// The record, when it is plain enough to read here; `None`: parse it with serde.
-pub(super) fn episode(text: &str) -> Option<RawEpisode> {
-    let mut r = Reader {
-        b: text.as_bytes(),
-        i: 0,
-    };
+/// The record, when it is plain enough to read here; `None`: sanitize it and parse it with
+/// serde. Read from the raw bytes: outside strings only ASCII JSON is accepted (a bare `NaN` or
+/// `Infinity` is not a number here) and every string is checked to be UTF-8, so a record read
+/// here is one [`crate::jsonscan::sanitize`] would have passed through unchanged.
+pub(super) fn episode(bytes: &[u8]) -> Option<RawEpisode> {
+    let mut r = Reader { b: bytes, i: 0 };
     let mut area = None;
     let mut block = None;
     let mut object_ids = None;
@@ -354,7 +354,7 @@ mod tests {
 
     /// The fast path reads a record as serde does, or leaves it to serde.
     fn check(text: &str) -> bool {
-        let fast = episode(text);
+        let fast = episode(text.as_bytes());
         if let Some(f) = &fast {
             let s = serde(text)
                 .unwrap_or_else(|| panic!("serde refuses what the fast path read: {text}"));
@@ -443,6 +443,13 @@ mod tests {
             assert!(!check(&base.replace(from, to)), "{to}");
         }
         assert!(!check(&format!("{base}x")));
+        // What sanitize would change or refuse is never read here.
+        assert!(episode(base.replace("1.5", "NaN").as_bytes()).is_none());
+        assert!(episode(base.replace("1.5", "-Infinity").as_bytes()).is_none());
+        let mut bad = base.clone().into_bytes();
+        let at = base.find("a b").expect("description");
+        bad[at] = 0xFF;
+        assert!(episode(&bad).is_none());
         assert!(!check("[1]"));
         assert!(!check(""));
     }
