@@ -6,7 +6,9 @@
 //! `BENCH_SCALE` (default 1), `BENCH_REPEATS` (default 5; the median is reported),
 //! `BENCH_PYTHON` (default `python3`), `BENCH_SKIP_REFERENCE=1` to time Rust alone,
 //! `BENCH_JSON=FILE` to write every run's time (and min/median/max) as JSON (`make bench` reads
-//! it: python/tools/bench_report.py).
+//! it: python/tools/bench_report.py), `BENCH_NO_VISIBLE=1` to leave the Visible diagnostic out of
+//! the score phase (the Python reference does not compute it; off by default, and the header line
+//! then says so).
 //! Timings are wall-clock medians; the ratio is what to compare across machines.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
@@ -62,7 +64,7 @@ impl Phases {
 
 /// LG-UVI records for every split, then teacher metrics for every episode (no bootstrap), Visible
 /// and VISR included.
-fn build_and_score(ds: &Dataset) -> (usize, Phases) {
+fn build_and_score(ds: &Dataset, visible: bool) -> (usize, Phases) {
     let mut ph = Phases::default();
     let t = Instant::now();
     let scenes = PreparedScenes::new(ds);
@@ -97,7 +99,9 @@ fn build_and_score(ds: &Dataset) -> (usize, Phases) {
                     &scenes.scenes[&r.map_name],
                     traj,
                 );
-                m.set_visible(stop_visible(r, &perception[r.map_name.as_str()], traj));
+                if visible {
+                    m.set_visible(stop_visible(r, &perception[r.map_name.as_str()], traj));
+                }
                 m
             })
             .collect();
@@ -118,6 +122,7 @@ fn main() {
         .unwrap_or(5)
         .max(1);
     let python = std::env::var("BENCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let visible = !std::env::var("BENCH_NO_VISIBLE").is_ok_and(|v| v == "1");
     let tmp = tempfile::tempdir().expect("tempdir");
     let dir = tmp.path();
     let t = Instant::now();
@@ -132,7 +137,7 @@ fn main() {
         let t = Instant::now();
         let ds = load_dataset(&src, &LoadOptions::default()).expect("loads");
         parse.push(t.elapsed());
-        let (n, ph) = build_and_score(&ds);
+        let (n, ph) = build_and_score(&ds, visible);
         episodes = n;
         work.push(ph);
     }
@@ -143,6 +148,7 @@ fn main() {
         "episodes": 0,
         "threads": rayon::current_num_threads(),
         "repeats": repeats,
+        "visible": visible,
         "parse": spread(&parse),
         "build_score": spread(&totals),
         "parse_build_score": spread(&with_parse),
@@ -165,11 +171,16 @@ fn main() {
         eps
     );
     println!(
-        "  of which: prepare scenes {:.3} s, perception scenes {:.3} s, build {:.3} s, teacher trajectories {:.3} s, score (Visible included) {:.3} s",
+        "  of which: prepare scenes {:.3} s, perception scenes {:.3} s, build {:.3} s, teacher trajectories {:.3} s, score ({}) {:.3} s",
         phases.prepare.as_secs_f64(),
         phases.perception.as_secs_f64(),
         phases.build.as_secs_f64(),
         phases.trajectories.as_secs_f64(),
+        if visible {
+            "Visible included"
+        } else {
+            "without Visible: BENCH_NO_VISIBLE=1"
+        },
         phases.score.as_secs_f64()
     );
     println!(
