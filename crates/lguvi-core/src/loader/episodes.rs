@@ -248,16 +248,21 @@ fn parse_episode(
 
 /// Loads one split file: parses records in parallel, then (in file order) applies the policy,
 /// the duplicate check and the marker filter.
+/// Splits one split file into its records (done beside the objects, which it does not need).
+pub(super) fn scan_split(file: &FileData) -> Result<Vec<std::ops::Range<usize>>, LoadError> {
+    jsonscan::split_array(&file.bytes).map_err(|error| LoadError::Scan {
+        file: file.display.clone(),
+        error,
+    })
+}
+
 pub(super) fn load_split(
     file: &FileData,
+    ranges: Vec<std::ops::Range<usize>>,
     split: Split,
     scenes: &BTreeMap<String, Scene>,
     opts: &LoadOptions,
 ) -> Result<SplitEpisodes, LoadError> {
-    let ranges = jsonscan::split_array(&file.bytes).map_err(|error| LoadError::Scan {
-        file: file.display.clone(),
-        error,
-    })?;
     let ctx = Ctx {
         file,
         split,

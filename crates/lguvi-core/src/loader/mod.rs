@@ -18,6 +18,8 @@ mod records;
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use rayon::prelude::*;
+
 use crate::model::{Dataset, RecordIssue, Split};
 use crate::source::{FileSource, paths};
 use records::FileData;
@@ -65,19 +67,33 @@ fn parse_all(
     split_files: &[(Split, FileData)],
     opts: &LoadOptions,
 ) -> Result<Dataset, LoadError> {
-    let objs = objects::load_objects(objects, opts.on_bad_record)?;
+    // The split files are split into records beside the objects (the scan needs no scene);
+    // errors are still returned in file order: objects, descriptions, then each split.
+    let (cityrefer, scans) = rayon::join(
+        || -> Result<_, LoadError> {
+            let objs = objects::load_objects(objects, opts.on_bad_record)?;
+            let processed = match processed {
+                Some(f) => Some(objects::load_processed(f, opts.on_bad_record)?),
+                None => None,
+            };
+            Ok((objs, processed))
+        },
+        || {
+            split_files
+                .par_iter()
+                .map(|(_, file)| episodes::scan_split(file))
+                .collect::<Vec<_>>()
+        },
+    );
+    let (objs, processed) = cityrefer?;
     let mut object_issues = objs.issues;
-    let processed_descriptions = match processed {
-        Some(f) => {
-            let pd = objects::load_processed(f, opts.on_bad_record)?;
-            object_issues.extend(pd.issues);
-            Some(pd.entries)
-        }
-        None => None,
-    };
+    let processed_descriptions = processed.map(|pd| {
+        object_issues.extend(pd.issues);
+        pd.entries
+    });
     let mut splits = BTreeMap::new();
-    for (split, file) in split_files {
-        let eps = episodes::load_split(file, *split, &objs.scenes, opts)?;
+    for ((split, file), ranges) in split_files.iter().zip(scans) {
+        let eps = episodes::load_split(file, ranges?, *split, &objs.scenes, opts)?;
         splits.insert(*split, eps);
     }
     Ok(Dataset {
