@@ -2,73 +2,18 @@
 
 use std::collections::BTreeMap;
 use std::collections::HashMap;
-use std::fmt;
 
 use rayon::prelude::*;
 use serde::Deserialize;
-use serde::de::{self, Deserializer, Visitor};
 
+use super::raw::RawEpisode;
 use super::records::{
-    Coord, FileData, Finite, LoadError, LoadOptions, Problem, parse_object_record, report, xyz,
+    Coords, FileData, FirstString, LoadError, LoadOptions, Problem, parse_object_record, report,
+    xyz_of,
 };
 use crate::jsonscan;
 use crate::maps;
 use crate::model::{Episode, EpisodeId, Pose, RecordIssue, Scene, Split, SplitEpisodes};
-
-/// CityNav's `block`: `5`, `"5"` or `"block_5"`, kept as the bare string `"5"`.
-struct Block(String);
-
-impl<'de> Deserialize<'de> for Block {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Block;
-            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str("a block number (integer or string)")
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> Result<Block, E> {
-                // `"13 "` used to be read as block 13: a value is used as written or refused.
-                if v.trim() != v {
-                    return Err(E::custom(format!(
-                        "block `{v}` has leading or trailing spaces"
-                    )));
-                }
-                let v = v.strip_prefix("block_").unwrap_or(v);
-                if v.is_empty() {
-                    return Err(E::custom("empty block"));
-                }
-                Ok(Block(v.to_string()))
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Block, E> {
-                Ok(Block(v.to_string()))
-            }
-            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Block, E> {
-                Ok(Block(v.to_string()))
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-#[derive(Deserialize)]
-#[serde(expecting = "an episode record (a JSON object)")]
-struct RawEpisode {
-    area: String,
-    block: Block,
-    object_ids: Vec<i64>,
-    ann_ids: Vec<i64>,
-    #[serde(default)]
-    descriptions: Option<Vec<String>>,
-    trajectory: Vec<Vec<Coord>>,
-    marker_positions: Vec<Vec<Coord>>,
-    target_positions: Vec<Vec<Coord>>,
-    total_score: Finite,
-    dist_marker_to_target: Finite,
-    split: String,
-    /// Absent or `null` → `None`.
-    #[serde(default)]
-    dist_start_to_target: Option<Finite>,
-}
 
 /// The record's key, best effort, for records that fail to parse: any of the four fields may
 /// be missing or of the wrong type.
@@ -117,35 +62,35 @@ struct Ctx<'a> {
     opts: &'a LoadOptions,
 }
 
-fn pose(p: &[Coord], i: usize) -> Result<Pose, Problem> {
-    match p {
-        [x, y, z, yaw, pitch] => Ok(Pose {
-            xyz: [x.0, y.0, z.0],
-            yaw_rad: yaw.0,
-            pitch_rad: pitch.0,
+fn pose(p: &Coords<6>, i: usize) -> Result<Pose, Problem> {
+    match p.get() {
+        Some(&[x, y, z, yaw, pitch]) => Ok(Pose {
+            xyz: [x, y, z],
+            yaw_rad: yaw,
+            pitch_rad: pitch,
         }),
-        [x, y, z, dx, dy, dz] => Ok(Pose {
-            xyz: [x.0, y.0, z.0],
-            yaw_rad: dy.0.atan2(dx.0),
-            pitch_rad: dz.0.atan2(dx.0.hypot(dy.0)),
+        Some(&[x, y, z, dx, dy, dz]) => Ok(Pose {
+            xyz: [x, y, z],
+            yaw_rad: dy.atan2(dx),
+            pitch_rad: dz.atan2(dx.hypot(dy)),
         }),
         _ => Err(Problem::new(
             format!("trajectory[{i}]"),
             format!(
                 "pose has {} numbers, expected 5 [x, y, z, yaw, pitch] or 6 [x, y, z, dx, dy, dz]",
-                p.len()
+                p.len
             ),
         )),
     }
 }
 
-fn points(v: &[Vec<Coord>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
+fn points(v: &[Coords<3>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
     if v.is_empty() {
         return Err(Problem::new(name, "must not be empty"));
     }
     v.iter()
         .enumerate()
-        .map(|(i, p)| xyz(p, || format!("{name}[{i}]")))
+        .map(|(i, p)| xyz_of(p, || format!("{name}[{i}]")))
         .collect()
 }
 
@@ -153,7 +98,7 @@ fn points(v: &[Vec<Coord>], name: &str) -> Result<Vec<[f64; 3]>, Problem> {
 /// objects.json's `descriptions[desc_id]` of the target object.
 fn instruction(
     ctx: &Ctx<'_>,
-    descriptions: Option<&[String]>,
+    descriptions: Option<FirstString>,
     object: &crate::model::SceneObject,
     (object_id, desc_id): (i64, i64),
 ) -> Result<String, Problem> {
@@ -175,17 +120,14 @@ fn instruction(
     }
     match descriptions {
         None => Err(Problem::new("descriptions", "missing field")),
-        Some([]) => Err(Problem::new("descriptions", "must not be empty")),
-        Some([first, ..]) => Ok(first.clone()),
+        Some(FirstString(None)) => Err(Problem::new("descriptions", "must not be empty")),
+        Some(FirstString(Some(first))) => Ok(first),
     }
 }
 
-fn parse_episode(
-    ctx: &Ctx<'_>,
-    index: usize,
-    raw_bytes: &[u8],
-    offset: usize,
-) -> Result<Episode, Failed> {
+/// A record the fast path left: sanitized, then parsed by serde (which names the field of an
+/// error).
+fn parse_slow(raw_bytes: &[u8], offset: usize) -> Result<RawEpisode, Failed> {
     let text = match jsonscan::sanitize(raw_bytes) {
         Ok(t) => t,
         Err(b) => {
@@ -199,22 +141,38 @@ fn parse_episode(
             });
         }
     };
-    let raw: RawEpisode = parse_object_record(&text).map_err(|problem| Failed {
+    parse_object_record(&text).map_err(|problem| Failed {
         key: probe_key(&text),
         problem,
-    })?;
+    })
+}
+
+fn parse_episode(
+    ctx: &Ctx<'_>,
+    index: usize,
+    raw_bytes: &[u8],
+    offset: usize,
+) -> Result<Episode, Failed> {
+    // Plain records are read by the fast path, straight from the bytes (such a record is one
+    // sanitize would pass through unchanged); anything else, and every error, by sanitize and
+    // serde.
+    let raw: RawEpisode = match super::fast::episode(raw_bytes) {
+        Some(raw) => raw,
+        None => parse_slow(raw_bytes, offset)?,
+    };
     let block = raw.block.0;
     let map_name = format!("{}_block_{}", raw.area, block);
-    let key = match (raw.object_ids.first(), raw.ann_ids.first()) {
-        (Some(&object_id), Some(&desc_id)) => Some(EpisodeId {
-            map_name: map_name.clone(),
-            object_id,
-            desc_id,
-        }),
-        _ => None,
-    };
+    let (first_object, first_ann) = (raw.object_ids.0, raw.ann_ids.0);
+    // The key is only written for a failing record.
     let fail = |problem: Problem| Failed {
-        key: key.as_ref().map(|k| k.to_string()),
+        key: first_object.zip(first_ann).map(|(object_id, desc_id)| {
+            EpisodeId {
+                map_name: map_name.clone(),
+                object_id,
+                desc_id,
+            }
+            .to_string()
+        }),
         problem,
     };
     if maps::meta(&map_name).is_none() {
@@ -226,10 +184,10 @@ fn parse_episode(
             ),
         )));
     }
-    let Some(&object_id) = raw.object_ids.first() else {
+    let Some(object_id) = first_object else {
         return Err(fail(Problem::new("object_ids", "must not be empty")));
     };
-    let Some(&desc_id) = raw.ann_ids.first() else {
+    let Some(desc_id) = first_ann else {
         return Err(fail(Problem::new("ann_ids", "must not be empty")));
     };
     let Some(object) = ctx.scenes.get(&map_name).and_then(|s| s.get(object_id)) else {
@@ -238,13 +196,8 @@ fn parse_episode(
             format!("object id {object_id} not in objects.json for map {map_name}"),
         )));
     };
-    let instruction = instruction(
-        ctx,
-        raw.descriptions.as_deref(),
-        object,
-        (object_id, desc_id),
-    )
-    .map_err(&fail)?;
+    let instruction =
+        instruction(ctx, raw.descriptions, object, (object_id, desc_id)).map_err(&fail)?;
     if raw.trajectory.is_empty() {
         return Err(fail(Problem::new("trajectory", "must not be empty")));
     }
@@ -256,10 +209,14 @@ fn parse_episode(
         .collect::<Result<Vec<_>, _>>()
         .map_err(&fail)?;
     let marker_positions = points(&raw.marker_positions, "marker_positions").map_err(&fail)?;
-    let targets = points(&raw.target_positions, "target_positions").map_err(&fail)?;
-    let Some(&target_position) = targets.last() else {
+    // Every target position is checked as `points` does; only the last is kept.
+    if raw.target_positions.is_empty() {
         return Err(fail(Problem::new("target_positions", "must not be empty")));
-    };
+    }
+    let mut target_position = [0.0; 3];
+    for (i, p) in raw.target_positions.iter().enumerate() {
+        target_position = xyz_of(p, || format!("target_positions[{i}]")).map_err(&fail)?;
+    }
     if raw.split != ctx.split.as_str() {
         return Err(fail(Problem::new(
             "split",
@@ -291,16 +248,21 @@ fn parse_episode(
 
 /// Loads one split file: parses records in parallel, then (in file order) applies the policy,
 /// the duplicate check and the marker filter.
+/// Splits one split file into its records (done beside the objects, which it does not need).
+pub(super) fn scan_split(file: &FileData) -> Result<Vec<std::ops::Range<usize>>, LoadError> {
+    jsonscan::split_array(&file.bytes).map_err(|error| LoadError::Scan {
+        file: file.display.clone(),
+        error,
+    })
+}
+
 pub(super) fn load_split(
     file: &FileData,
+    ranges: Vec<std::ops::Range<usize>>,
     split: Split,
     scenes: &BTreeMap<String, Scene>,
     opts: &LoadOptions,
 ) -> Result<SplitEpisodes, LoadError> {
-    let ranges = jsonscan::split_array(&file.bytes).map_err(|error| LoadError::Scan {
-        file: file.display.clone(),
-        error,
-    })?;
     let ctx = Ctx {
         file,
         split,
