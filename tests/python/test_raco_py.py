@@ -821,11 +821,13 @@ def max_main_thread_gap(work) -> tuple[float, float]:
 
 def test_gil_is_released_around_parallel_work():
     big = raco_py.Dataset.embedded(seed=0, scale=0.1)
-    rt_big = raco_py.Runtime(big)
+    rt_big = raco_py.Runtime(big, bundle=str(REPO / "models" / "embedded"))
     teacher = big.teacher_trajectories("train_seen")
-    # Only the conversions of inputs and results hold the GIL; the work itself does not.
+    # Only the conversions of inputs and results hold the GIL; the work itself does not. The
+    # run is `full` (the models' work), not `base`: base got fast enough that converting its
+    # 2,188 runs to Python (0.1-0.25 s, GIL held, as it must be) came near half its duration.
     for work in (lambda: raco_py.Dataset.embedded(seed=2, scale=0.1),
-                 lambda: rt_big.run("train_seen", "base"),
+                 lambda: rt_big.run("train_seen", "full"),
                  lambda: rt_big.feature_tables("train_seen"),
                  lambda: big.score("train_seen", teacher, bootstrap=10000)):
         duration, gap = max_main_thread_gap(work)

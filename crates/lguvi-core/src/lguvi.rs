@@ -431,18 +431,10 @@ fn decimal_u64(v: u64, buf: &mut [u8; 20]) -> &[u8] {
     &buf[i..]
 }
 
-/// The decimal digits of `v` (as `to_string` writes them), without allocating.
+/// The decimal digits of `v` (as `to_string` writes them), without allocating: those of |v|
+/// (at most 19), after a `-` when negative.
 fn decimal(v: i64, buf: &mut [u8; 20]) -> &[u8] {
-    let mut n = v.unsigned_abs();
-    let mut i = buf.len();
-    loop {
-        i -= 1;
-        buf[i] = b'0' + (n % 10) as u8;
-        n /= 10;
-        if n == 0 {
-            break;
-        }
-    }
+    let mut i = buf.len() - decimal_u64(v.unsigned_abs(), buf).len();
     if v < 0 {
         i -= 1;
         buf[i] = b'-';
