@@ -14,8 +14,11 @@ help: ## List the targets
 # the test and training packages (python/requirements.txt includes requirements-{test,train}.txt),
 # the raco_py bindings and raco_training.
 # raco_py is installed as users install it: `pip install .` (the root pyproject.toml, maturin).
-# No build isolation: maturin comes from requirements-test.txt, so pip downloads nothing more; a
-# target dir of its own keeps this build and `cargo test` from rebuilding each other.
+# No build isolation: maturin comes from requirements-test.txt, so pip downloads nothing more.
+# It builds in the same target/ as the CLI and `cargo test`: crates/workspace-hack gives the three
+# builds one feature set, so maturin compiles only pyo3, numpy and raco-py (about 30 s) on top of
+# the CLI's build, and `cargo test` only the tests and their dev-dependencies. (pyo3 itself is
+# built twice in turn: maturin sets PYO3_BUILD_EXTENSION_MODULE, which changes how it links.)
 cli: ## Build the CLI (release): target/release/raco-cli
 	cargo build --release --locked -p raco-cli
 
@@ -24,7 +27,7 @@ setup-run: cli ## Only what `make run` / `make reproduce` need: onnxruntime (pip
 
 setup: setup-run ## Everything: also the test and training packages, raco_py and raco_training
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt -c python/constraints.txt
-	CARGO_TARGET_DIR=target/maturin $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
+	CARGO_TARGET_DIR=$(CURDIR)/target $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
 # PYTHON is passed on: the CLI finds ONNX Runtime in that interpreter's onnxruntime wheel.
