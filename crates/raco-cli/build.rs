@@ -29,7 +29,15 @@ fn main() {
     let revision = git(&["rev-parse", "HEAD"]).filter(|r| ours && !r.is_empty());
     let dirty = match &revision {
         None => "unknown",
-        Some(_) => match git(&["status", "--porcelain", "--untracked-files=no"]) {
+        // --no-optional-locks: `git status` would otherwise refresh the index's stat data and
+        // write the index, which is watched below, so the next build (make test right after
+        // make run, in a fresh clone) reran this script and recompiled the binary for nothing.
+        Some(_) => match git(&[
+            "--no-optional-locks",
+            "status",
+            "--porcelain",
+            "--untracked-files=no",
+        ]) {
             Some(s) if s.is_empty() => "false",
             Some(_) => "true",
             None => "unknown",
