@@ -29,11 +29,16 @@
 //!   point. Each call is one coarse step through the executor (forward 5 m / turn ±30°
 //!   primitives), as every backbone's Stage 2.
 //!
-//! It is a batching backbone ([`Backbone::batches`]): a chunk's Stage 2 flies in lock step and
-//! each step makes one Stage-2 call per group of episodes with the same token count, without
-//! padding, which gives each episode the bytes of a call of its own (tests/runtime.rs,
-//! `the_learned_backbone_gives_the_same_bytes_at_any_chunk_size`). Stage 1 runs one call per
-//! episode: batched, its scores' last bits changed.
+//! It is a batching backbone ([`Backbone::batches`]): a chunk's Stage 1 is one call per group of
+//! episodes with the same token count (the same map), and its Stage 2 flies in lock step, each
+//! step one Stage-2 call per group of equal token count, without padding. A call never has a
+//! batch of one: ONNX Runtime reduces a `[1, k, h]` tensor over `k` along another path than a
+//! `[b ≥ 2, k, h]` one (the size-1 axis is folded away), which changed the last bits of the
+//! scores and offsets for k ≥ 6; every batch of two or more gives each row the same bytes
+//! whatever its neighbours, so a lone episode is run twice in one call (`[2, k, t]`) and the first
+//! row kept. Each episode's outputs are thus the same at any chunk size and thread count
+//! (tests/runtime.rs, `the_learned_backbone_gives_the_same_bytes_at_any_chunk_size`, and
+//! `a_lone_episode_gets_the_bytes_it_gets_in_a_batch`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -602,7 +607,7 @@ impl Backbone for LearnedBackbone {
         true
     }
 
-    /// One ONNX call per episode (see the body for why Stage 1 is not batched).
+    /// One ONNX call per group of episodes with the same token count (see [`Self::run_grouped`]).
     fn coarse_goal_batch(
         &self,
         items: &[(&RuntimeEpisode, &SceneView)],
@@ -616,12 +621,7 @@ impl Backbone for LearnedBackbone {
                     .map_err(|e| self.error(e))
             })
             .collect();
-        // One call per episode: batching Stage 1's [b, k ≈ 200, t] calls changed the scores'
-        // last bits against a call of its own (the chunk-size test caught it), so it is not done.
-        let outputs: Vec<_> = inputs
-            .iter()
-            .flat_map(|x| self.run_grouped("stage1", std::slice::from_ref(x), s1_token(dim)))
-            .collect();
+        let outputs = self.run_grouped("stage1", &inputs, s1_token(dim));
         items
             .iter()
             .zip(outputs)
@@ -646,9 +646,12 @@ impl Backbone for LearnedBackbone {
 
 impl LearnedBackbone {
     /// Runs `model` once per group of inputs with the same token count `k` (`[b, k, t]`, no
-    /// padding, every token real), so that each input's scores and offsets are those of a call
-    /// of its own (`same_bytes_at_any_chunk_size` in tests/runtime.rs holds it to that). An
-    /// input with `k` = 0 gets empty outputs.
+    /// padding, every token real); a group of one is run as `[2, k, t]`, the input twice, and its
+    /// first row kept, because ONNX Runtime gives a batch of one other last bits than a batch of
+    /// two or more, while every batch of two or more gives each row the same bytes (module doc).
+    /// So each input's scores and offsets do not depend on which inputs share its call
+    /// (`same_bytes_at_any_chunk_size` in tests/runtime.rs holds it to that). An input with
+    /// `k` = 0 gets empty outputs.
     fn run_grouped(
         &self,
         model: &str,
@@ -666,16 +669,22 @@ impl LearnedBackbone {
             }
         }
         for (k, idx) in by_k {
-            let mut tokens = Vec::with_capacity(idx.len() * k * t);
-            for &i in &idx {
+            // A lone input twice: never a batch of one (see above).
+            let rows_of: Vec<usize> = if idx.len() == 1 {
+                vec![idx[0], idx[0]]
+            } else {
+                idx.clone()
+            };
+            let mut tokens = Vec::with_capacity(rows_of.len() * k * t);
+            for &i in &rows_of {
                 if let Ok((rows, _)) = &inputs[i] {
                     tokens.extend_from_slice(rows);
                 }
             }
-            let mask = vec![true; idx.len() * k];
+            let mask = vec![true; rows_of.len() * k];
             let result = self
                 .pool
-                .with(|w| w.policy_tokens(model, &tokens, &mask, [idx.len(), k, t]))
+                .with(|w| w.policy_tokens(model, &tokens, &mask, [rows_of.len(), k, t]))
                 .map_err(|e| self.error(e));
             for (b, &i) in idx.iter().enumerate() {
                 out[i] = Some(match &result {

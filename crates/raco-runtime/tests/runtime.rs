@@ -507,6 +507,83 @@ fn the_learned_backbone_gives_the_same_bytes_at_any_chunk_size() {
     }
 }
 
+/// The learned backbone's calls give an episode the same bytes alone and beside others: ONNX
+/// Runtime reduces a batch of one along another path than a batch of two or more (last bits of
+/// the scores and offsets for k ≥ 6 tokens), so a lone episode is run twice in one call. Stage 1
+/// on every test_unseen episode, all in one batch (grouped by map) and each alone; Stage 2 at
+/// each episode's coarse goal (where many objects are in view), each alone and in a batch that
+/// holds it twice, so every group has at least two rows.
+#[test]
+fn a_lone_episode_gets_the_bytes_it_gets_in_a_batch() {
+    use raco_runtime::RuntimeEpisode;
+    use raco_runtime::backbone::Stage2Context;
+    use raco_runtime::executor::Flight;
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
+        .expect("models/learned-hett is part of the repository");
+    let w = world();
+    let eps: Vec<RuntimeEpisode> = w.ds.splits[&Split::TestUnseen]
+        .episodes
+        .iter()
+        .map(RuntimeEpisode::from_episode)
+        .collect();
+    let items: Vec<(&RuntimeEpisode, &SceneView)> =
+        eps.iter().map(|e| (e, &w.maps[&e.map_name].view)).collect();
+    let together = learned.coarse_goal_batch(&items);
+    let goals: Vec<[f64; 3]> = items
+        .iter()
+        .zip(&together)
+        .map(|(item, out)| {
+            let alone = learned.coarse_goal_batch(std::slice::from_ref(item));
+            let (alone, out) = (alone[0].as_ref().unwrap(), out.as_ref().unwrap());
+            assert_eq!(
+                serde_json::to_vec(alone).unwrap(),
+                serde_json::to_vec(out).unwrap(),
+                "{}: Stage 1 alone differs from Stage 1 in a batch",
+                item.0.key()
+            );
+            out.coarse_goal
+        })
+        .collect();
+    let flights: Vec<Flight> = items
+        .iter()
+        .zip(&goals)
+        .map(|((e, v), g)| {
+            let mut f = Flight::new(e.start_pose, v.flight_z, 40);
+            f.displace([g[0], g[1]]);
+            f
+        })
+        .collect();
+    let ctx = |i: usize| Stage2Context {
+        flight: &flights[i],
+        handoff: [goals[i][0], goals[i][1]],
+        coarse_goal: goals[i],
+        step: 0,
+    };
+    let twice: Vec<_> = (0..items.len())
+        .flat_map(|i| [i, i])
+        .map(|i| (items[i].0, items[i].1, ctx(i)))
+        .collect();
+    let batched = learned.stage2_action_batch(&twice);
+    let mut moves = 0;
+    for i in 0..items.len() {
+        let alone = learned.stage2_action_batch(&[(items[i].0, items[i].1, ctx(i))]);
+        let (alone, inside) = (alone[0].as_ref().unwrap(), batched[2 * i].as_ref().unwrap());
+        assert_eq!(
+            format!("{alone:?}"),
+            format!("{inside:?}"),
+            "{}: Stage 2 alone differs from Stage 2 in a batch",
+            items[i].0.key()
+        );
+        moves += usize::from(matches!(
+            alone,
+            raco_runtime::backbone::Stage2Action::MoveTo(_)
+        ));
+    }
+    // The comparison must cover offsets, which only a move carries.
+    assert!(moves > 0, "no Stage-2 move among {} episodes", items.len());
+}
+
 /// The simulator behind a batching interface that counts its batch calls.
 struct Batching<'a> {
     inner: &'a SimulatedBackbone,
