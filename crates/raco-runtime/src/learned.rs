@@ -32,9 +32,9 @@
 //! It is a batching backbone ([`Backbone::batches`]): a chunk's Stage 1 is one call per group of
 //! episodes with the same token count (the same map), and its Stage 2 flies in lock step, each
 //! step one Stage-2 call per group of equal token count, without padding. A call never has a
-//! batch of one: ONNX Runtime reduces a `[1, k, h]` tensor over `k` along another path than a
-//! `[b ≥ 2, k, h]` one (the size-1 axis is folded away), which changed the last bits of the
-//! scores and offsets for k ≥ 6; every batch of two or more gives each row the same bytes
+//! batch of one: ONNX Runtime gives a batch of one other last bits of the scores and offsets
+//! than a batch of two or more for k ≥ 6 (measured; which kernel takes another path for a
+//! size-1 batch, probably the masked mean's reduction over `k`, was not pinned down); every batch of two or more gives each row the same bytes
 //! whatever its neighbours, so a lone episode is run twice in one call (`[2, k, t]`) and the first
 //! row kept. Each episode's outputs are thus the same at any chunk size and thread count
 //! (tests/runtime.rs, `the_learned_backbone_gives_the_same_bytes_at_any_chunk_size`, and

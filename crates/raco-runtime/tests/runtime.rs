@@ -508,8 +508,8 @@ fn the_learned_backbone_gives_the_same_bytes_at_any_chunk_size() {
 }
 
 /// The learned backbone's calls give an episode the same bytes alone and beside others: ONNX
-/// Runtime reduces a batch of one along another path than a batch of two or more (last bits of
-/// the scores and offsets for k ≥ 6 tokens), so a lone episode is run twice in one call. Stage 1
+/// Runtime gives a batch of one other last bits than a batch of two or more (the scores and
+/// offsets for k ≥ 6 tokens), so a lone episode is run twice in one call. Stage 1
 /// on every test_unseen episode, all in one batch (grouped by map) and each alone; Stage 2 at
 /// each episode's coarse goal (where many objects are in view), each alone and in a batch that
 /// holds it twice, so every group has at least two rows.
