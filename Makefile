@@ -27,7 +27,7 @@ setup-run: cli ## Only what `make run` / `make reproduce` need: onnxruntime (pip
 
 setup: setup-run ## Everything: also the test and training packages, raco_py and raco_training
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check -r python/requirements.txt -c python/constraints.txt
-	CARGO_TARGET_DIR=$(CURDIR)/target $(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-build-isolation --force-reinstall --no-deps .
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e python/training
 
 # PYTHON is passed on: the CLI finds ONNX Runtime in that interpreter's onnxruntime wheel.

@@ -670,13 +670,15 @@ impl LearnedBackbone {
         }
         for (k, idx) in by_k {
             // A lone input twice: never a batch of one (see above).
-            let rows_of: Vec<usize> = if idx.len() == 1 {
-                vec![idx[0], idx[0]]
+            let twice;
+            let rows_of: &[usize] = if idx.len() == 1 {
+                twice = [idx[0]; 2];
+                &twice
             } else {
-                idx.clone()
+                &idx
             };
             let mut tokens = Vec::with_capacity(rows_of.len() * k * t);
-            for &i in &rows_of {
+            for &i in rows_of {
                 if let Ok((rows, _)) = &inputs[i] {
                     tokens.extend_from_slice(rows);
                 }
