@@ -77,18 +77,59 @@ fn mean(v: &[f64]) -> f64 {
     }
 }
 
+/// Whether every value of `c` is a whole number small enough that any sum of `n` of them is
+/// exact in f64 (|partial sum| < 2^53). Such a column's sums do not depend on the order of the
+/// additions, so they can be taken in integers with the same bits as the f64 sum in draw order.
+fn whole_column(c: &[f64], n: usize) -> bool {
+    const LIMIT: f64 = (1u64 << 31) as f64;
+    let exact = (1u64 << 53) as f64;
+    c.iter().all(|v| v.fract() == 0.0 && v.abs() <= LIMIT) && (n as f64) * LIMIT < exact
+}
+
 /// Bootstrap means of several columns at once (the same resampled indices for all columns).
+///
+/// Each replicate draws `n` indices and sums every column over them. Columns of whole numbers
+/// (indicators and their paired differences) are summed in integers, the others in f64 in draw
+/// order, both from one row-major table so a draw reads one or two cache lines: the result is
+/// bit-identical to summing every column in f64 in draw order (integer sums below 2^53 are exact
+/// in any order; +0.0 and −0.0 only meet in an all-zero sum, which both give as +0.0).
 fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
+    let (whole, general): (Vec<usize>, Vec<usize>) =
+        (0..cols.len()).partition(|&k| whole_column(&cols[k][..n], n));
+    let (nw, ng) = (whole.len(), general.len());
+    let mut wrows = vec![0i32; n * nw];
+    let mut grows = vec![0.0f64; n * ng];
+    for i in 0..n {
+        for (j, &k) in whole.iter().enumerate() {
+            wrows[i * nw + j] = cols[k][i] as i32;
+        }
+        for (j, &k) in general.iter().enumerate() {
+            grows[i * ng + j] = cols[k][i];
+        }
+    }
     let reps: Vec<Vec<f64>> = (0..b.samples)
         .into_par_iter()
         .map(|r| {
             let mut rng = replicate_rng(b.seed, r);
-            let mut sums = vec![0.0; cols.len()];
+            let mut wsums = vec![0i64; nw];
+            let mut gsums = vec![0.0f64; ng];
             for _ in 0..n {
                 let i = rng.below(n);
-                for (s, c) in sums.iter_mut().zip(cols) {
-                    *s += c[i];
+                let w = &wrows[i * nw..(i + 1) * nw];
+                for (s, &x) in wsums.iter_mut().zip(w) {
+                    *s += i64::from(x);
                 }
+                let g = &grows[i * ng..(i + 1) * ng];
+                for (s, &x) in gsums.iter_mut().zip(g) {
+                    *s += x;
+                }
+            }
+            let mut sums = vec![0.0; cols.len()];
+            for (&k, &s) in whole.iter().zip(&wsums) {
+                sums[k] = s as f64;
+            }
+            for (&k, &s) in general.iter().zip(&gsums) {
+                sums[k] = s;
             }
             sums.into_iter().map(|s| s / n as f64).collect()
         })
@@ -337,6 +378,66 @@ mod tests {
         assert_eq!(percentile_interval(reps), [0.0, 1.0]);
         let ep = percentile_interval(bootstrap_means(&[&cols], 100, b).remove(0));
         assert!(ep[0] > 0.3 && ep[1] < 0.7, "{ep:?}");
+    }
+
+    /// The plain definition: every column summed in f64 in draw order.
+    fn bootstrap_means_in_draw_order(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
+        let reps: Vec<Vec<f64>> = (0..b.samples)
+            .map(|r| {
+                let mut rng = replicate_rng(b.seed, r);
+                let mut sums = vec![0.0; cols.len()];
+                for _ in 0..n {
+                    let i = rng.below(n);
+                    for (s, c) in sums.iter_mut().zip(cols) {
+                        *s += c[i];
+                    }
+                }
+                sums.into_iter().map(|s| s / n as f64).collect()
+            })
+            .collect();
+        (0..cols.len())
+            .map(|k| reps.iter().map(|r| r[k]).collect())
+            .collect()
+    }
+
+    #[test]
+    fn integer_sums_give_the_bits_of_the_sums_in_draw_order() {
+        let mut rng = Rng::new(7);
+        let n = 997;
+        let indicator: Vec<f64> = (0..n)
+            .map(|_| f64::from(u8::from(rng.bernoulli(0.3))))
+            .collect();
+        let diff: Vec<f64> = (0..n).map(|_| rng.below(3) as f64 - 1.0).collect();
+        let zeros: Vec<f64> = (0..n)
+            .map(|i| if i % 2 == 0 { -0.0 } else { 0.0 })
+            .collect();
+        let big: Vec<f64> = (0..n)
+            .map(|_| rng.below(1 << 30) as f64 - (1 << 29) as f64)
+            .collect();
+        let real: Vec<f64> = (0..n).map(|_| rng.range(-50.0, 150.0)).collect();
+        let mut with_nan = indicator.clone();
+        with_nan[5] = f64::NAN;
+        let mut too_big = indicator.clone();
+        too_big[9] = 1e12;
+        let mut half = indicator.clone();
+        half[3] = 0.5;
+        let cols: Vec<&[f64]> = vec![
+            &indicator, &real, &diff, &zeros, &big, &with_nan, &too_big, &half,
+        ];
+        assert!(whole_column(&indicator, n) && whole_column(&zeros, n) && whole_column(&big, n));
+        assert!(
+            !whole_column(&with_nan, n) && !whole_column(&too_big, n) && !whole_column(&half, n)
+        );
+        let b = Bootstrap {
+            samples: 64,
+            seed: 3,
+        };
+        let fast = bootstrap_means(&cols, n, b);
+        let plain = bootstrap_means_in_draw_order(&cols, n, b);
+        for (f, p) in fast.iter().zip(&plain) {
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(f), bits(p));
+        }
     }
 
     #[test]
