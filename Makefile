@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all results-all train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all seeds-learned results-all train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -52,6 +52,10 @@ SEEDS_ALSO = pre-only,boundary-only,pre+boundary,full-no-type-filter,full+confir
 
 seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json} (about 6x make seeds' time)
 	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
+
+SEEDS_LEARNED_ALSO = full+confirm,nearest-type+geometry-terminal
+seeds-learned: setup-run ## The grid with the learned backbones (models/learned-hett, models/learned-seeds/w*), each with its own bundle: out/seeds-learned/seeds.{md,json}
+	PYTHON=$(PYTHON) $(CLI) seeds --backbone learned --also $(SEEDS_LEARNED_ALSO) --out $(OUT)/seeds-learned
 
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1

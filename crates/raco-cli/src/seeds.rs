@@ -124,6 +124,26 @@ fn parse_variant_list(s: &str) -> Result<VariantList, String> {
     Ok(VariantList(out))
 }
 
+/// Which backbone the grid flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GridBackbone {
+    /// The simulated backbone; bundles from `--bundles` (or the committed ones).
+    Simulated,
+    /// One learned backbone per world (`--learned`), each with the bundle trained for it
+    /// (`DIR/raco`); `--sim-seeds` seed its observation noise.
+    Learned,
+}
+
+fn parse_grid_backbone(s: &str) -> Result<GridBackbone, String> {
+    match s {
+        "simulated" => Ok(GridBackbone::Simulated),
+        "learned" => Ok(GridBackbone::Learned),
+        _ => Err(format!(
+            "`{s}`: seeds flies `simulated` or `learned` (the learned backbones of --learned)"
+        )),
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct SeedsArgs {
     /// World seeds: the embedded dataset's --embedded-seed values (comma-separated).
@@ -155,6 +175,16 @@ pub struct SeedsArgs {
     /// --sim-params); every result then records the mismatch.
     #[arg(long)]
     pub allow_backbone_mismatch: bool,
+    /// `simulated` (default) or `learned`: each world's learned backbone of --learned, with
+    /// the RACO bundle trained for it (DIR/raco); --sim-seeds then seed its observation noise.
+    #[arg(long, default_value = "simulated", value_parser = parse_grid_backbone, value_name = "KIND")]
+    pub backbone: GridBackbone,
+    /// With --backbone learned: the learned backbone folders (comma-separated), one per world
+    /// seed, each with backbone.json (naming the world it was trained on) and raco/. Default:
+    /// models/learned-hett and every folder of models/learned-seeds of the repository this
+    /// binary was built from.
+    #[arg(long, value_parser = parse_dir_list, value_name = "DIR,...")]
+    pub learned: Option<DirList>,
     #[command(flatten)]
     pub build: BuildArgs,
     #[arg(long, default_value_t = 1000, value_parser = crate::commands::parse_bootstrap)]
@@ -185,6 +215,8 @@ impl SeedsArgs {
             also: None,
             sim_params,
             allow_backbone_mismatch: false,
+            backbone: GridBackbone::Simulated,
+            learned: None,
             build,
             bootstrap,
             bootstrap_seed,
@@ -206,6 +238,24 @@ struct GridBundle {
     /// The simulator seed its Train Seen was flown with.
     trained_sim_seed: Option<u64>,
     manifest_sha256: String,
+    /// With --backbone learned: the learned backbone it was trained for (its folder, as
+    /// labelled, and the sha256 of its backbone.json).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backbone: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backbone_json_sha256: Option<String>,
+    #[serde(skip)]
+    backbone_dir: Option<PathBuf>,
+}
+
+impl GridBundle {
+    /// The `--backbone` value its flights use.
+    fn backbone_arg(&self) -> String {
+        match &self.backbone_dir {
+            Some(d) => format!("learned:{}", d.display()),
+            None => "simulated".to_string(),
+        }
+    }
 }
 
 /// One metric of one cell: base, variant, the paired delta and its two intervals (fractions
@@ -291,6 +341,9 @@ struct World {
 pub struct SeedsOut {
     embedded_scale: f64,
     variant: String,
+    /// `learned` with --backbone learned (absent for the simulated backbone).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backbone: Option<&'static str>,
     world_seeds: Vec<u64>,
     sim_seeds: Vec<u64>,
     worlds: Vec<World>,
@@ -374,7 +427,62 @@ fn grid_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
         trained_scale: scale,
         trained_sim_seed: prov["sim_seed"].as_u64(),
         manifest_sha256: lguvi_core::hash::sha256_hex(&bytes),
+        backbone: None,
+        backbone_json_sha256: None,
+        backbone_dir: None,
     })
+}
+
+/// The default learned backbones, labelled relative to the repository: models/learned-hett
+/// and every folder of models/learned-seeds (sorted).
+fn default_learned() -> Vec<(PathBuf, String)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut out = vec![(
+        root.join("models/learned-hett"),
+        "models/learned-hett".to_string(),
+    )];
+    if let Ok(rd) = std::fs::read_dir(root.join("models/learned-seeds")) {
+        let mut dirs: Vec<(PathBuf, String)> = rd
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().join("backbone.json").is_file())
+            .map(|e| {
+                let label = format!("models/learned-seeds/{}", e.file_name().to_string_lossy());
+                (e.path(), label)
+            })
+            .collect();
+        dirs.sort();
+        out.extend(dirs);
+    }
+    out
+}
+
+/// A learned backbone of the grid and its bundle (`DIR/raco`): both must name the same world.
+fn learned_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
+    let path = dir.join("backbone.json");
+    let bytes = std::fs::read(&path)
+        .with_context(|| format!("learned backbone {label}: cannot read {}", path.display()))?;
+    let j: serde_json::Value = serde_json::from_slice(&bytes)
+        .with_context(|| format!("{label}/backbone.json: not JSON"))?;
+    let data = j["training"]["data"].as_str().with_context(|| {
+        format!("{label}/backbone.json, field `training.data`: missing or not a string")
+    })?;
+    let (world, _) = parse_embedded(data).with_context(|| {
+        format!(
+            "{label}/backbone.json, field `training.data`: `{data}` is not the embedded dataset (embedded(seed=N, scale=S)); seeds flies backbones trained on an embedded world"
+        )
+    })?;
+    let raco = dir.join("raco");
+    let mut b = grid_bundle(&raco, &format!("{label}/raco"))?;
+    if b.world_seed != world {
+        bail!(
+            "{label}/raco/manifest.json, field `provenance.data`: the bundle is trained on world seed {}, its backbone ({label}/backbone.json, `training.data` = `{data}`) on world seed {world}",
+            b.world_seed
+        );
+    }
+    b.backbone = Some(label.to_string());
+    b.backbone_json_sha256 = Some(lguvi_core::hash::sha256_hex(&bytes));
+    b.backbone_dir = Some(dir.to_path_buf());
+    Ok(b)
 }
 
 /// `embedded(seed=N, scale=S)` → (N, S).
@@ -393,7 +501,13 @@ fn parse_embedded(s: &str) -> Option<(u64, String)> {
     Some((seed?, scale?))
 }
 
-fn runtime_args(a: &SeedsArgs, world: u64, sim: u64, bundle: Option<&Path>) -> RuntimeArgs {
+fn runtime_args(
+    a: &SeedsArgs,
+    world: u64,
+    sim: u64,
+    bundle: Option<&Path>,
+    backbone: String,
+) -> RuntimeArgs {
     RuntimeArgs {
         data: DataArgs {
             data: None,
@@ -406,7 +520,7 @@ fn runtime_args(a: &SeedsArgs, world: u64, sim: u64, bundle: Option<&Path>) -> R
         build: a.build.clone(),
         bundle: bundle.map(Path::to_path_buf),
         no_bundle: bundle.is_none(),
-        backbone: "simulated".to_string(),
+        backbone,
         sim_seed: sim,
         sim_params: a.sim_params.clone(),
         perturb: "none".to_string(),
@@ -418,6 +532,12 @@ fn runtime_args(a: &SeedsArgs, world: u64, sim: u64, bundle: Option<&Path>) -> R
 /// The grid's bundles: every named (or default) bundle trained on a world of the grid, each
 /// (world, training seed) once; every world with at least one.
 fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
+    if a.backbone == GridBackbone::Learned {
+        return learned_bundles(a);
+    }
+    if a.learned.is_some() {
+        bail!("--learned names learned backbones: add --backbone learned to fly them");
+    }
     let named: Vec<(PathBuf, String)> = match &a.bundles {
         Some(DirList(dirs)) => dirs
             .iter()
@@ -453,6 +573,59 @@ fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
         if !bundles.iter().any(|b| b.world_seed == *w) {
             bail!(
                 "world seed {w}: no bundle trained on embedded(seed={w}, …) among {} (train one with `make train-all`, or pass --bundles DIR,...)",
+                named
+                    .iter()
+                    .map(|(_, l)| l.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+    Ok(bundles)
+}
+
+/// With --backbone learned: every named (or default) learned backbone of a world of the grid,
+/// with its bundle; exactly one per world (the base flights are that backbone's).
+fn learned_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
+    if a.bundles.is_some() {
+        bail!(
+            "--bundles: with --backbone learned each backbone flies the bundle trained for it (DIR/raco); name the backbones with --learned DIR,..."
+        );
+    }
+    if a.sim_params.is_some() {
+        bail!("--sim-params sets the simulated backbone; --backbone learned does not use it");
+    }
+    let named: Vec<(PathBuf, String)> = match &a.learned {
+        Some(DirList(dirs)) => dirs
+            .iter()
+            .map(|d| (d.clone(), d.display().to_string()))
+            .collect(),
+        None => default_learned(),
+    };
+    let worlds = &a.world_seeds.0;
+    let mut bundles: Vec<GridBundle> = Vec::new();
+    for (dir, label) in &named {
+        let b = learned_bundle(dir, label)?;
+        if !worlds.contains(&b.world_seed) {
+            log::info!(
+                "{label}: trained on world seed {}, not in --world-seeds; not used",
+                b.world_seed
+            );
+            continue;
+        }
+        if let Some(o) = bundles.iter().find(|o| o.world_seed == b.world_seed) {
+            bail!(
+                "learned backbones {} and {label} are both trained on world seed {}: the world's base flights would depend on which; name one",
+                o.backbone.as_deref().unwrap_or(&o.label),
+                b.world_seed
+            );
+        }
+        bundles.push(b);
+    }
+    for w in worlds {
+        if !bundles.iter().any(|b| b.world_seed == *w) {
+            bail!(
+                "world seed {w}: no learned backbone trained on embedded(seed={w}, …) among {} (train one with `python -m raco_training train-backbone --embedded-seed {w}` and its bundle with `fit`, docs/tasks/learned-backbone.md, or pass --learned DIR,...)",
                 named
                     .iter()
                     .map(|(_, l)| l.as_str())
@@ -543,8 +716,14 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     let t0 = std::time::Instant::now();
     // Every bundle is opened (and refused, if it is refused) before anything flies.
     for b in &bundles {
-        let s = setup(&runtime_args(a, b.world_seed, sims[0], Some(&b.dir)))
-            .with_context(|| format!("bundle {}", b.label))?;
+        let s = setup(&runtime_args(
+            a,
+            b.world_seed,
+            sims[0],
+            Some(&b.dir),
+            b.backbone_arg(),
+        ))
+        .with_context(|| format!("bundle {}", b.label))?;
         for v in std::iter::once(&a.variant).chain(also) {
             s.session
                 .check(*v, false)
@@ -562,7 +741,12 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         for (k, &sim) in sims.iter().enumerate() {
             // The base flights of this world and simulator seed, once, and the model-free
             // variants' (the same for every bundle).
-            let rt = runtime_args(a, w, sim, None);
+            // The world's backbone: the simulator, or its one learned backbone.
+            let world_backbone = bundles
+                .iter()
+                .find(|b| b.world_seed == w)
+                .map_or_else(|| "simulated".to_string(), GridBundle::backbone_arg);
+            let rt = runtime_args(a, w, sim, None, world_backbone);
             let s0 = setup(&rt)?;
             if k == 0 {
                 world_records.push(World {
@@ -587,7 +771,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             }
             drop(s0);
             for b in bundles.iter().filter(|b| b.world_seed == w) {
-                let s = setup(&runtime_args(a, w, sim, Some(&b.dir)))
+                let s = setup(&runtime_args(a, w, sim, Some(&b.dir), b.backbone_arg()))
                     .with_context(|| format!("bundle {}", b.label))?;
                 for sp in SPLITS {
                     let what = |v: Variant| {
@@ -662,6 +846,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     Ok(SeedsOut {
         embedded_scale: a.embedded_scale,
         variant: a.variant.as_str().to_string(),
+        backbone: (a.backbone == GridBackbone::Learned).then_some("learned"),
         world_seeds: worlds.clone(),
         sim_seeds: sims.clone(),
         worlds: world_records,
@@ -805,6 +990,26 @@ fn summarise(split: Split, cells: &[Cell], keys: &[String]) -> SplitSummary {
 
 /// The line that says what the grid is.
 pub fn header(o: &SeedsOut) -> String {
+    if o.backbone == Some("learned") {
+        return format!(
+            "RACO-Base vs raco-{} over {} cells: world seeds {:?} × observation-noise seeds {:?}, each world's learned backbone ({}) with the RACO bundle trained for it (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
+            o.variant,
+            o.cells.len() / SPLITS.len(),
+            o.world_seeds,
+            o.sim_seeds,
+            o.bundles
+                .iter()
+                .filter_map(|b| b.backbone.as_deref())
+                .collect::<Vec<_>>()
+                .join(", "),
+            o.bundles
+                .iter()
+                .map(|b| b.training_seed)
+                .collect::<std::collections::BTreeSet<_>>(),
+            o.embedded_scale,
+            o.bootstrap.samples
+        );
+    }
     format!(
         "RACO-Base vs raco-{} over {} cells: world seeds {:?} × simulator seeds {:?}, with {} bundles (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
         o.variant,
@@ -842,8 +1047,13 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
             "ΔNE (m)",
         ],
         &format!(
-            "{} In % (NE in m): mean ± sample SD over the cells [min, max] (Base SR over the world × simulator pairs); \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero. The cells are not independent: the bundles of a world share its base flights and its maps, so the SD describes the spread of the grid, not a sampling error.",
-            header(o)
+            "{} In % (NE in m): mean ± sample SD over the cells [min, max] (Base SR over the world × {} pairs); \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero. The cells are not independent: the bundles of a world share its base flights and its maps, so the SD describes the spread of the grid, not a sampling error.",
+            header(o),
+            if o.backbone == Some("learned") {
+                "noise seed"
+            } else {
+                "simulator"
+            }
         ),
     );
     for sp in &o.summary {
@@ -878,7 +1088,11 @@ pub fn tables(o: &SeedsOut) -> (Table, Table) {
         "Over seeds: every cell",
         &[
             "World",
-            "Simulator",
+            if o.backbone == Some("learned") {
+                "Noise seed"
+            } else {
+                "Simulator"
+            },
             "Training seed",
             "Split",
             "Episodes",

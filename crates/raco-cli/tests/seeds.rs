@@ -338,3 +338,152 @@ fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
         assert!(!d.path().join("refused").exists(), "nothing written");
     }
 }
+
+/// Copies a folder tree (a learned backbone with its bundle).
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let dest = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_tree(&p, &dest);
+        } else {
+            std::fs::copy(&p, &dest).unwrap();
+        }
+    }
+}
+
+#[test]
+fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundle() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let lb = repo_root().join("models/learned-hett");
+    let l = lb.to_str().unwrap();
+    let args = [
+        "--backbone",
+        "learned",
+        "--learned",
+        l,
+        "--world-seeds",
+        "0",
+        "--sim-seeds",
+        "0,1",
+    ];
+    let out = seeds(&d.path().join("a"), &args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("a/seeds.json")).unwrap()).unwrap();
+    assert_eq!(j["backbone"], "learned");
+    assert_eq!(j["cells"].as_array().unwrap().len(), 2 * 3);
+    let b = &j["bundles"][0];
+    assert_eq!(b["backbone"].as_str().unwrap(), l);
+    assert_eq!(b["backbone_json_sha256"].as_str().unwrap().len(), 64);
+    assert!(b["label"].as_str().unwrap().ends_with("learned-hett/raco"));
+    let md = std::fs::read_to_string(d.path().join("a/seeds.md")).unwrap();
+    assert!(
+        md.contains("observation-noise seeds [0, 1]") && md.contains("| World | Noise seed |"),
+        "{md}"
+    );
+    // The two noise seeds fly different base flights (the noise reaches the policy).
+    let cells = j["cells"].as_array().unwrap();
+    let base = |sim: u64| -> Vec<f64> {
+        cells
+            .iter()
+            .filter(|c| c["sim_seed"] == sim)
+            .map(|c| c["metrics"]["NE"]["base"].as_f64().unwrap())
+            .collect()
+    };
+    assert_ne!(base(0), base(1));
+    // The same grid again gives the same bytes.
+    let again = seeds(&d.path().join("b"), &args);
+    assert!(again.status.success());
+    assert_eq!(
+        md,
+        std::fs::read_to_string(d.path().join("b/seeds.md")).unwrap()
+    );
+}
+
+#[test]
+fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let lb = repo_root().join("models/learned-hett");
+    let l = lb.to_str().unwrap();
+    let refused = |extra: &[&str], says: &[&str]| {
+        let out = seeds(&d.path().join("o"), extra);
+        assert_eq!(out.status.code(), Some(1), "{extra:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        for s in says {
+            assert!(err.contains(s), "{extra:?}: {err}");
+        }
+        assert!(!d.path().join("o").exists(), "nothing written");
+    };
+    let embedded = repo_root().join("models/embedded");
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            l,
+            "--bundles",
+            embedded.to_str().unwrap(),
+        ],
+        &["--bundles: with --backbone learned each backbone flies the bundle trained for it"],
+    );
+    refused(
+        &["--learned", l],
+        &["--learned names learned backbones: add --backbone learned"],
+    );
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            l,
+            "--world-seeds",
+            "0,1",
+        ],
+        &[
+            "world seed 1: no learned backbone trained on embedded(seed=1",
+            "train-backbone --embedded-seed 1",
+        ],
+    );
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            &format!("{l},{l}"),
+            "--world-seeds",
+            "0",
+        ],
+        &["are both trained on world seed 0"],
+    );
+    let out = seeds(&d.path().join("o"), &["--backbone", "replay"]);
+    assert_eq!(out.status.code(), Some(1), "a usage error exits 1 like every refusal");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("seeds flies `simulated` or `learned`"));
+    // A backbone trained on world 1 with a bundle trained on world 0.
+    let other = d.path().join("w1");
+    copy_tree(&lb, &other);
+    let bj = other.join("backbone.json");
+    let text = std::fs::read_to_string(&bj)
+        .unwrap()
+        .replace("embedded(seed=0, scale=1)", "embedded(seed=1, scale=1)");
+    std::fs::write(&bj, text).unwrap();
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            other.to_str().unwrap(),
+            "--world-seeds",
+            "1",
+        ],
+        &[
+            "raco/manifest.json, field `provenance.data`: the bundle is trained on world seed 0",
+            "on world seed 1",
+        ],
+    );
+}
