@@ -14,6 +14,11 @@ With `--seeds-all FILE` (default `out/seeds-all/seeds.md`, written by `make seed
 `raco-cli seeds --also ...`), its every-variant and margin tables are copied between
 `<!-- seeds-all:begin -->` and `<!-- seeds-all:end -->` as seeds.md renders them; without that
 file the block is left as it is (`make results-all` runs both).
+
+With `--seeds-learned FILE` (default `out/seeds-learned/seeds.md`, written by `make
+seeds-learned`, i.e. `raco-cli seeds --backbone learned --also ...`), its summary, every-variant
+and margin tables are copied between `<!-- seeds-learned:begin -->` and
+`<!-- seeds-learned:end -->` the same way; without that file the block is left as it is.
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ SEEDS_BEGIN, SEEDS_END = "<!-- seeds:begin -->", "<!-- seeds:end -->"
 SEEDS_ALL_BEGIN, SEEDS_ALL_END = "<!-- seeds-all:begin -->", "<!-- seeds-all:end -->"
 SEEDS_ALL_VARIANTS = "Over seeds: every variant against RACO-Base"
 SEEDS_ALL_MARGINS = "'s margin over each map-aware heuristic"
+# The learned backbones' grid (`raco-cli seeds --backbone learned`, `make seeds-learned`).
+SEEDS_LEARNED_BEGIN, SEEDS_LEARNED_END = "<!-- seeds-learned:begin -->", "<!-- seeds-learned:end -->"
+SEEDS_SUMMARY = "Over seeds: mean ± SD over the cells"
 TABLES = ("main", "main_deltas", "confirm_deltas", "inspection", "heuristics", "ablation")
 # Present only when the bundle has the confirmation verifier (full+confirm).
 OPTIONAL = {"confirm_deltas"}
@@ -75,9 +83,8 @@ def render_seeds(report: dict) -> str | None:
     return "\n".join(out)
 
 
-def render_seeds_all(md: str) -> str | None:
-    """The every-variant section of seeds.md and, when there, the margins' (`### title`, the
-    table, its note), as seeds.md renders them; None without the every-variant table."""
+def md_sections(md: str) -> dict[str, list[str]]:
+    """seeds.md's `### title` sections, each with its lines."""
     sections: dict[str, list[str]] = {}
     current: list[str] | None = None
     for line in md.splitlines():
@@ -85,9 +92,32 @@ def render_seeds_all(md: str) -> str | None:
             current = sections.setdefault(line[4:].strip(), [])
         elif current is not None:
             current.append(line)
+    return sections
+
+
+def render_seeds_all(md: str) -> str | None:
+    """The every-variant section of seeds.md and, when there, the margins' (`### title`, the
+    table, its note), as seeds.md renders them; None without the every-variant table."""
+    sections = md_sections(md)
     if SEEDS_ALL_VARIANTS not in sections:
         return None
     titles = [SEEDS_ALL_VARIANTS] + [t for t in sections if t.startswith("Over seeds: raco-") and t.endswith(SEEDS_ALL_MARGINS)]
+    return render_sections(sections, titles)
+
+
+def render_seeds_learned(md: str) -> str | None:
+    """The summary of a learned-backbone seeds.md and its every-variant and margin sections
+    when there; None unless it is a learned-backbone grid."""
+    sections = md_sections(md)
+    summary = sections.get(SEEDS_SUMMARY)
+    if summary is None or not any("each world's learned backbone" in line for line in summary):
+        return None
+    rest = render_seeds_all(md)
+    head = render_sections(sections, [SEEDS_SUMMARY])
+    return head if rest is None else head + "\n\n" + rest
+
+
+def render_sections(sections: dict[str, list[str]], titles: list[str]) -> str:
     out: list[str] = []
     for title in titles:
         body = [l for l in sections[title] if l.strip()]
@@ -109,6 +139,7 @@ def main() -> int:
     ap.add_argument("--report", default=str(ROOT / "out/reproduce/report.json"))
     ap.add_argument("--readme", default=str(ROOT / "README.md"))
     ap.add_argument("--seeds-all", default=str(ROOT / "out/seeds-all/seeds.md"))
+    ap.add_argument("--seeds-learned", default=str(ROOT / "out/seeds-learned/seeds.md"))
     a = ap.parse_args()
     report_path = Path(a.report)
     if not report_path.is_file():
@@ -142,6 +173,19 @@ def main() -> int:
                 return 1
             text = replace_between(text, SEEDS_ALL_BEGIN, SEEDS_ALL_END, seeds_all)
             table += "\n\n" + seeds_all
+    learned_path = Path(a.seeds_learned)
+    if learned_path.is_file() and not (SEEDS_LEARNED_BEGIN in text and SEEDS_LEARNED_END in text):
+        print(f"{readme}: no {SEEDS_LEARNED_BEGIN} … {SEEDS_LEARNED_END} markers; {learned_path} is not copied", file=sys.stderr)
+    if SEEDS_LEARNED_BEGIN in text and SEEDS_LEARNED_END in text:
+        if not learned_path.is_file():
+            print(f"{learned_path}: absent (run `make seeds-learned`); the README's learned-backbone grid is left as it is", file=sys.stderr)
+        else:
+            learned = render_seeds_learned(learned_path.read_text())
+            if learned is None:
+                print(f"{learned_path}: not a learned-backbone grid; run `raco-cli seeds --backbone learned` (make seeds-learned)", file=sys.stderr)
+                return 1
+            text = replace_between(text, SEEDS_LEARNED_BEGIN, SEEDS_LEARNED_END, learned)
+            table += "\n\n" + learned
     readme.write_text(text)
     print(table)
     return 0

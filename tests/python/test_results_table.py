@@ -30,3 +30,24 @@ def test_the_every_variant_tables_of_seeds_md_are_copied_cell_for_cell(raco_cli,
     assert new.startswith("a\n") and new.endswith("\nb\n") and "old" not in new
     # A seeds.md without --also has no such tables.
     assert results_table.render_seeds_all(md.split("### Over seeds: every variant")[0]) is None
+
+
+def test_the_learned_grid_is_copied_with_its_summary_and_a_simulated_grid_is_not_taken_for_it(raco_cli, tmp_path: Path) -> None:
+    out = tmp_path / "l"
+    run_cli(raco_cli, "-q", "seeds", "--backbone", "learned", "--learned", REPO / "models" / "learned-hett",
+            "--embedded-scale", "0.03", "--bootstrap", "50", "--world-seeds", "0", "--sim-seeds", "0",
+            "--also", "nearest-type+geometry-terminal", "--out", out)
+    md = (out / "seeds.md").read_text()
+    body = results_table.render_seeds_learned(md)
+    assert body is not None
+    rows = [line for line in body.splitlines() if line.startswith("|")]
+    assert rows and all(line in md.splitlines() for line in rows)
+    assert body.startswith(f"**{results_table.SEEDS_SUMMARY}**")
+    assert any(line.startswith("| test_unseen | 1 |") for line in rows)
+    assert "**Over seeds: raco-full's margin over each map-aware heuristic**" in body
+    assert "every cell" not in body
+    # The simulated grid's seeds.md is not a learned one.
+    sim = tmp_path / "s"
+    run_cli(raco_cli, "-q", "seeds", "--embedded-scale", "0.03", "--bootstrap", "50", "--world-seeds", "0",
+            "--sim-seeds", "0", "--bundles", REPO / "models" / "embedded", "--out", sim)
+    assert results_table.render_seeds_learned((sim / "seeds.md").read_text()) is None
