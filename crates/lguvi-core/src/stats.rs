@@ -96,6 +96,9 @@ fn whole_column(c: &[f64], n: usize) -> bool {
 fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
     let (whole, general): (Vec<usize>, Vec<usize>) =
         (0..cols.len()).partition(|&k| whole_column(&cols[k][..n], n));
+    if let Some(reps) = bootstrap_lanes(cols, n, b, &whole, &general) {
+        return reps;
+    }
     let (nw, ng) = (whole.len(), general.len());
     let mut wrows = vec![0i32; n * nw];
     let mut grows = vec![0.0f64; n * ng];
@@ -134,8 +137,68 @@ fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
             sums.into_iter().map(|s| s / n as f64).collect()
         })
         .collect();
-    // Transpose to one vector of replicates per column.
-    (0..cols.len())
+    transpose(reps, cols.len())
+}
+
+/// Whole-number and general columns one row of fixed width holds (the paired comparison has
+/// 8 indicator metrics and 2 real ones).
+const WHOLE_LANES: usize = 16;
+const GENERAL_LANES: usize = 4;
+
+/// [`bootstrap_means`] with rows of fixed width, which the compiler vectorises (about 1.3× the
+/// speed of rows of the columns' own width, measured at 5,281 episodes): the padding lanes are
+/// zero and never read back. `None` when the columns do not fit.
+fn bootstrap_lanes(
+    cols: &[&[f64]],
+    n: usize,
+    b: Bootstrap,
+    whole: &[usize],
+    general: &[usize],
+) -> Option<Vec<Vec<f64>>> {
+    if whole.len() > WHOLE_LANES || general.len() > GENERAL_LANES {
+        return None;
+    }
+    let mut wrows = vec![[0i32; WHOLE_LANES]; n];
+    let mut grows = vec![[0.0f64; GENERAL_LANES]; n];
+    for i in 0..n {
+        for (j, &k) in whole.iter().enumerate() {
+            wrows[i][j] = cols[k][i] as i32;
+        }
+        for (j, &k) in general.iter().enumerate() {
+            grows[i][j] = cols[k][i];
+        }
+    }
+    let reps: Vec<Vec<f64>> = (0..b.samples)
+        .into_par_iter()
+        .map(|r| {
+            let mut rng = replicate_rng(b.seed, r);
+            let mut wsums = [0i64; WHOLE_LANES];
+            let mut gsums = [0.0f64; GENERAL_LANES];
+            for _ in 0..n {
+                let i = rng.below(n);
+                for (s, &x) in wsums.iter_mut().zip(&wrows[i]) {
+                    *s += i64::from(x);
+                }
+                for (s, &x) in gsums.iter_mut().zip(&grows[i]) {
+                    *s += x;
+                }
+            }
+            let mut sums = vec![0.0; cols.len()];
+            for (&k, &s) in whole.iter().zip(&wsums) {
+                sums[k] = s as f64;
+            }
+            for (&k, &s) in general.iter().zip(&gsums) {
+                sums[k] = s;
+            }
+            sums.into_iter().map(|s| s / n as f64).collect()
+        })
+        .collect();
+    Some(transpose(reps, cols.len()))
+}
+
+/// One vector of replicates per column.
+fn transpose(reps: Vec<Vec<f64>>, cols: usize) -> Vec<Vec<f64>> {
+    (0..cols)
         .map(|k| reps.iter().map(|r| r[k]).collect())
         .collect()
 }
@@ -432,11 +495,19 @@ mod tests {
             samples: 64,
             seed: 3,
         };
-        let fast = bootstrap_means(&cols, n, b);
-        let plain = bootstrap_means_in_draw_order(&cols, n, b);
-        for (f, p) in fast.iter().zip(&plain) {
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(f), bits(p));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        // Rows of fixed width (4 whole, 4 general columns), then the general layout (5 general).
+        let mut wide = cols.clone();
+        assert!(bootstrap_lanes(&cols, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7]).is_some());
+        wide.push(&real);
+        assert!(bootstrap_lanes(&wide, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7, 8]).is_none());
+        for cols in [&cols, &wide] {
+            let fast = bootstrap_means(cols, n, b);
+            let plain = bootstrap_means_in_draw_order(cols, n, b);
+            assert_eq!(fast.len(), cols.len());
+            for (f, p) in fast.iter().zip(&plain) {
+                assert_eq!(bits(f), bits(p));
+            }
         }
     }
 
