@@ -83,7 +83,7 @@ fn mean(v: &[f64]) -> f64 {
 fn whole_column(c: &[f64], n: usize) -> bool {
     const LIMIT: f64 = (1u64 << 31) as f64;
     let exact = (1u64 << 53) as f64;
-    c.iter().all(|v| v.fract() == 0.0 && v.abs() <= LIMIT) && (n as f64) * LIMIT < exact
+    c.iter().all(|v| v.fract() == 0.0 && v.abs() < LIMIT) && (n as f64) * LIMIT < exact
 }
 
 /// Bootstrap means of several columns at once (the same resampled indices for all columns).
@@ -484,6 +484,11 @@ mod tests {
         too_big[9] = 1e12;
         let mut half = indicator.clone();
         half[3] = 0.5;
+        // 2^31 is beyond i32 (and so summed as f64); -(2^31 - 1) is within.
+        let mut edge = indicator.clone();
+        edge[2] = 2147483648.0;
+        edge[4] = -2147483647.0;
+        let real2: Vec<f64> = (0..n).map(|_| rng.range(0.0, 1.0)).collect();
         let cols: Vec<&[f64]> = vec![
             &indicator, &real, &diff, &zeros, &big, &with_nan, &too_big, &half,
         ];
@@ -491,17 +496,20 @@ mod tests {
         assert!(
             !whole_column(&with_nan, n) && !whole_column(&too_big, n) && !whole_column(&half, n)
         );
+        assert!(!whole_column(&edge, n));
         let b = Bootstrap {
             samples: 64,
             seed: 3,
         };
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        // Rows of fixed width (4 whole, 4 general columns), then the general layout (5 general).
-        let mut wide = cols.clone();
+        // Rows of fixed width (4 whole, 4 general columns; and the edge column among them),
+        // then the general layout (6 general columns).
         assert!(bootstrap_lanes(&cols, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7]).is_some());
-        wide.push(&real);
-        assert!(bootstrap_lanes(&wide, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7, 8]).is_none());
-        for cols in [&cols, &wide] {
+        let small: Vec<&[f64]> = vec![&indicator, &edge, &diff];
+        let mut wide = cols.clone();
+        wide.extend([&edge[..], &real2[..]]);
+        assert!(bootstrap_lanes(&wide, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7, 8, 9]).is_none());
+        for cols in [&cols, &small, &wide] {
             let fast = bootstrap_means(cols, n, b);
             let plain = bootstrap_means_in_draw_order(cols, n, b);
             assert_eq!(fast.len(), cols.len());

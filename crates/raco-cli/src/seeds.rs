@@ -125,22 +125,36 @@ fn parse_variant_list(s: &str) -> Result<VariantList, String> {
 }
 
 /// Which backbone the grid flies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum GridBackbone {
     /// The simulated backbone; bundles from `--bundles` (or the committed ones).
     Simulated,
-    /// One learned backbone per world (`--learned`), each with the bundle trained for it
-    /// (`DIR/raco`); `--sim-seeds` seed its observation noise.
-    Learned,
+    /// One learned backbone per world (`--learned`, or the one of `learned:DIR`), each with
+    /// the bundle trained for it (`DIR/raco`); `--sim-seeds` seed its observation noise.
+    Learned(Option<PathBuf>),
 }
 
-fn parse_grid_backbone(s: &str) -> Result<GridBackbone, String> {
-    match s {
-        "simulated" => Ok(GridBackbone::Simulated),
-        "learned" => Ok(GridBackbone::Learned),
-        _ => Err(format!(
-            "`{s}`: seeds flies `simulated` or `learned` (the learned backbones of --learned)"
-        )),
+impl SeedsArgs {
+    /// `--backbone`: a plain string, as eval's (a configuration file's top-level `backbone`
+    /// serves both), read here: `simulated`, `learned`, or `learned:DIR` (= `--learned DIR`).
+    pub fn grid_backbone(&self) -> anyhow::Result<GridBackbone> {
+        match self.backbone.as_str() {
+            "simulated" => Ok(GridBackbone::Simulated),
+            "learned" => Ok(GridBackbone::Learned(None)),
+            b => match b.strip_prefix("learned:") {
+                Some(dir) if !dir.is_empty() => {
+                    if self.learned.is_some() {
+                        bail!(
+                            "--backbone {b} and --learned both name learned backbones: use --backbone learned with --learned DIR,..."
+                        );
+                    }
+                    Ok(GridBackbone::Learned(Some(PathBuf::from(dir))))
+                }
+                _ => bail!(
+                    "--backbone `{b}`: seeds flies `simulated`, `learned` (the backbones of --learned) or `learned:DIR`"
+                ),
+            },
+        }
     }
 }
 
@@ -149,7 +163,8 @@ pub struct SeedsArgs {
     /// World seeds: the embedded dataset's --embedded-seed values (comma-separated).
     #[arg(long, default_value = "0,1,2", value_parser = parse_seed_list, value_name = "N,...")]
     pub world_seeds: SeedList,
-    /// Simulator seeds: the simulated backbone's --sim-seed values (comma-separated).
+    /// Simulator seeds: the simulated backbone's --sim-seed values (comma-separated); with
+    /// --backbone learned, the learned backbone's observation-noise seeds.
     #[arg(long, default_value = "0,1,2", value_parser = parse_seed_list, value_name = "N,...")]
     pub sim_seeds: SeedList,
     /// Bundle folders (comma-separated); each manifest names the world seed and training seed it
@@ -175,10 +190,11 @@ pub struct SeedsArgs {
     /// --sim-params); every result then records the mismatch.
     #[arg(long)]
     pub allow_backbone_mismatch: bool,
-    /// `simulated` (default) or `learned`: each world's learned backbone of --learned, with
-    /// the RACO bundle trained for it (DIR/raco); --sim-seeds then seed its observation noise.
-    #[arg(long, default_value = "simulated", value_parser = parse_grid_backbone, value_name = "KIND")]
-    pub backbone: GridBackbone,
+    /// `simulated` (default), `learned` (each world's learned backbone of --learned, with the
+    /// RACO bundle trained for it, DIR/raco; --sim-seeds then seed its observation noise) or
+    /// `learned:DIR` (that one backbone).
+    #[arg(long, default_value = "simulated", value_name = "KIND")]
+    pub backbone: String,
     /// With --backbone learned: the learned backbone folders (comma-separated), one per world
     /// seed, each with backbone.json (naming the world it was trained on) and raco/. Default:
     /// models/learned-hett and every folder of models/learned-seeds of the repository this
@@ -215,7 +231,7 @@ impl SeedsArgs {
             also: None,
             sim_params,
             allow_backbone_mismatch: false,
-            backbone: GridBackbone::Simulated,
+            backbone: "simulated".to_string(),
             learned: None,
             build,
             bootstrap,
@@ -456,8 +472,9 @@ fn default_learned() -> Vec<(PathBuf, String)> {
     out
 }
 
-/// A learned backbone of the grid and its bundle (`DIR/raco`): both must name the same world.
-fn learned_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
+/// The world seed a learned backbone was trained on (`backbone.json`'s `training.data`), with
+/// the file's bytes.
+fn learned_world(dir: &Path, label: &str) -> anyhow::Result<(u64, String, Vec<u8>)> {
     let path = dir.join("backbone.json");
     let bytes = std::fs::read(&path)
         .with_context(|| format!("learned backbone {label}: cannot read {}", path.display()))?;
@@ -471,7 +488,23 @@ fn learned_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
             "{label}/backbone.json, field `training.data`: `{data}` is not the embedded dataset (embedded(seed=N, scale=S)); seeds flies backbones trained on an embedded world"
         )
     })?;
+    Ok((world, data.to_string(), bytes))
+}
+
+/// A learned backbone of the grid and its bundle (`DIR/raco`): both must name the same world.
+fn learned_bundle(
+    dir: &Path,
+    label: &str,
+    world: u64,
+    data: &str,
+    bytes: &[u8],
+) -> anyhow::Result<GridBundle> {
     let raco = dir.join("raco");
+    if !raco.join("manifest.json").is_file() {
+        bail!(
+            "learned backbone {label}: no bundle trained for it ({label}/raco/manifest.json is missing; fit one with `python -m raco_training fit --backbone learned:{label} --embedded-seed {world} --out {label}/raco`)"
+        );
+    }
     let mut b = grid_bundle(&raco, &format!("{label}/raco"))?;
     if b.world_seed != world {
         bail!(
@@ -480,7 +513,7 @@ fn learned_bundle(dir: &Path, label: &str) -> anyhow::Result<GridBundle> {
         );
     }
     b.backbone = Some(label.to_string());
-    b.backbone_json_sha256 = Some(lguvi_core::hash::sha256_hex(&bytes));
+    b.backbone_json_sha256 = Some(lguvi_core::hash::sha256_hex(bytes));
     b.backbone_dir = Some(dir.to_path_buf());
     Ok(b)
 }
@@ -532,8 +565,8 @@ fn runtime_args(
 /// The grid's bundles: every named (or default) bundle trained on a world of the grid, each
 /// (world, training seed) once; every world with at least one.
 fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
-    if a.backbone == GridBackbone::Learned {
-        return learned_bundles(a);
+    if let GridBackbone::Learned(one) = a.grid_backbone()? {
+        return learned_bundles(a, one);
     }
     if a.learned.is_some() {
         bail!("--learned names learned backbones: add --backbone learned to fly them");
@@ -586,7 +619,12 @@ fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
 
 /// With --backbone learned: every named (or default) learned backbone of a world of the grid,
 /// with its bundle; exactly one per world (the base flights are that backbone's).
-fn learned_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
+fn learned_bundles(a: &SeedsArgs, one: Option<PathBuf>) -> anyhow::Result<Vec<GridBundle>> {
+    if a.allow_backbone_mismatch {
+        bail!(
+            "--allow-backbone-mismatch: with --backbone learned every backbone flies the bundle trained for it; a mismatch is refused, not recorded"
+        );
+    }
     if a.bundles.is_some() {
         bail!(
             "--bundles: with --backbone learned each backbone flies the bundle trained for it (DIR/raco); name the backbones with --learned DIR,..."
@@ -595,24 +633,28 @@ fn learned_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
     if a.sim_params.is_some() {
         bail!("--sim-params sets the simulated backbone; --backbone learned does not use it");
     }
-    let named: Vec<(PathBuf, String)> = match &a.learned {
-        Some(DirList(dirs)) => dirs
+    let named: Vec<(PathBuf, String)> = match (&a.learned, one) {
+        (_, Some(d)) => vec![(d.clone(), d.display().to_string())],
+        (Some(DirList(dirs)), None) => dirs
             .iter()
             .map(|d| (d.clone(), d.display().to_string()))
             .collect(),
-        None => default_learned(),
+        (None, None) => default_learned(),
     };
     let worlds = &a.world_seeds.0;
     let mut bundles: Vec<GridBundle> = Vec::new();
-    for (dir, label) in &named {
-        let b = learned_bundle(dir, label)?;
-        if !worlds.contains(&b.world_seed) {
-            log::info!(
-                "{label}: trained on world seed {}, not in --world-seeds; not used",
-                b.world_seed
-            );
+    for (k, (dir, label)) in named.iter().enumerate() {
+        if named[..k].iter().any(|(d, _)| d == dir) {
+            bail!("--learned: {label} is listed twice");
+        }
+        // The world first: a backbone of another world is not opened further (its bundle may
+        // not be fitted yet).
+        let (world, data, bytes) = learned_world(dir, label)?;
+        if !worlds.contains(&world) {
+            log::info!("{label}: trained on world seed {world}, not in --world-seeds; not used");
             continue;
         }
+        let b = learned_bundle(dir, label, world, &data, &bytes)?;
         if let Some(o) = bundles.iter().find(|o| o.world_seed == b.world_seed) {
             bail!(
                 "learned backbones {} and {label} are both trained on world seed {}: the world's base flights would depend on which; name one",
@@ -846,7 +888,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
     Ok(SeedsOut {
         embedded_scale: a.embedded_scale,
         variant: a.variant.as_str().to_string(),
-        backbone: (a.backbone == GridBackbone::Learned).then_some("learned"),
+        backbone: matches!(a.grid_backbone()?, GridBackbone::Learned(_)).then_some("learned"),
         world_seeds: worlds.clone(),
         sim_seeds: sims.clone(),
         worlds: world_records,
@@ -1190,9 +1232,14 @@ pub fn also_tables(o: &SeedsOut) -> Vec<Table> {
             "ΔFVR [rule] CI < 0",
         ],
         &format!(
-            "The grid of the table above ({} cells per split for a variant with models; a variant without models, the same for every bundle, over the {} world × simulator pairs). In %: mean ± sample SD over the cells [min, max]; ΔOSA and ΔFVR with ô by RACO's claim where the variant names an object, [rule] by the post-hoc rule for every episode; \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero.",
+            "The grid of the table above ({} cells per split for a variant with models; a variant without models, the same for every bundle, over the {} world × {} pairs). In %: mean ± sample SD over the cells [min, max]; ΔOSA and ΔFVR with ô by RACO's claim where the variant names an object, [rule] by the post-hoc rule for every episode; \"CI > 0\" counts the cells whose paired 95% interval over episodes [..] / over maps {{..}} lies above zero.",
             o.cells.len() / SPLITS.len(),
-            o.world_seeds.len() * o.sim_seeds.len()
+            o.world_seeds.len() * o.sim_seeds.len(),
+            if o.backbone == Some("learned") {
+                "noise seed"
+            } else {
+                "simulator"
+            }
         ),
     );
     let rows = std::iter::once((o.variant.as_str(), &o.summary))

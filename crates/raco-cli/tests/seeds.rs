@@ -387,8 +387,51 @@ fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundle() {
         md.contains("observation-noise seeds [0, 1]") && md.contains("| World | Noise seed |"),
         "{md}"
     );
-    // The two noise seeds fly different base flights (the noise reaches the policy).
+    // The base of each cell is the learned backbone's own: eval with it and no bundle gives
+    // the same SR on that split and noise seed.
     let cells = j["cells"].as_array().unwrap();
+    for sim in ["0", "1"] {
+        let e = d.path().join(format!("e{sim}.json"));
+        let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+            .args([
+                "-q",
+                "eval",
+                "--embedded-scale",
+                "0.03",
+                "--split",
+                "test_unseen",
+            ])
+            .args([
+                "--variant",
+                "base",
+                "--no-bundle",
+                "--bootstrap",
+                "100",
+                "--sim-seed",
+                sim,
+            ])
+            .arg("--backbone")
+            .arg(format!("learned:{l}"))
+            .arg("--json")
+            .arg(&e)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let ej: serde_json::Value = serde_json::from_slice(&std::fs::read(&e).unwrap()).unwrap();
+        let cell = cells
+            .iter()
+            .find(|c| c["split"] == "test_unseen" && c["sim_seed"].to_string() == sim)
+            .unwrap();
+        assert_eq!(
+            cell["metrics"]["SR"]["base"], ej["scores"]["variant"]["aggregate"]["SR"]["mean"],
+            "noise seed {sim}"
+        );
+    }
+    // The two noise seeds fly different base flights (the noise reaches the policy).
     let base = |sim: u64| -> Vec<f64> {
         cells
             .iter()
@@ -459,11 +502,69 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
             "--world-seeds",
             "0",
         ],
-        &["are both trained on world seed 0"],
+        &["is listed twice"],
     );
-    let out = seeds(&d.path().join("o"), &["--backbone", "replay"]);
-    assert_eq!(out.status.code(), Some(1), "a usage error exits 1 like every refusal");
-    assert!(String::from_utf8_lossy(&out.stderr).contains("seeds flies `simulated` or `learned`"));
+    refused(
+        &["--backbone", "replay:x.jsonl"],
+        &["--backbone `replay:x.jsonl`: seeds flies `simulated`, `learned`"],
+    );
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            l,
+            "--sim-params",
+            "x.toml",
+        ],
+        &["--sim-params sets the simulated backbone; --backbone learned does not use it"],
+    );
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            l,
+            "--allow-backbone-mismatch",
+        ],
+        &[
+            "--allow-backbone-mismatch: with --backbone learned every backbone flies the bundle trained for it",
+        ],
+    );
+    refused(
+        &["--backbone", &format!("learned:{l}"), "--learned", l],
+        &["and --learned both name learned backbones"],
+    );
+    // A backbone without its bundle is named with the command that fits one, and a backbone
+    // of a world outside the grid is not opened beyond its backbone.json.
+    let bare = d.path().join("bare");
+    std::fs::create_dir(&bare).unwrap();
+    std::fs::copy(lb.join("backbone.json"), bare.join("backbone.json")).unwrap();
+    let b = bare.to_str().unwrap();
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            b,
+            "--world-seeds",
+            "0",
+        ],
+        &[
+            "raco/manifest.json is missing; fit one with `python -m raco_training fit --backbone learned:",
+        ],
+    );
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            &format!("{b},{l}"),
+            "--world-seeds",
+            "1",
+        ],
+        &["world seed 1: no learned backbone trained on embedded(seed=1"],
+    );
     // A backbone trained on world 1 with a bundle trained on world 0.
     let other = d.path().join("w1");
     copy_tree(&lb, &other);
@@ -485,5 +586,69 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
             "raco/manifest.json, field `provenance.data`: the bundle is trained on world seed 0",
             "on world seed 1",
         ],
+    );
+}
+
+#[test]
+fn a_config_files_top_level_backbone_serves_eval_and_seeds() {
+    let d = tempfile::tempdir().expect("tempdir");
+    let lb = repo_root().join("models/learned-hett");
+    let cfg = d.path().join("c.toml");
+    std::fs::write(&cfg, format!("backbone = \"learned:{}\"\n", lb.display())).unwrap();
+    let eval = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .arg("--config")
+        .arg(&cfg)
+        .args([
+            "-q",
+            "eval",
+            "--embedded-scale",
+            "0.03",
+            "--split",
+            "val_unseen",
+        ])
+        .args([
+            "--variant",
+            "base",
+            "--no-bundle",
+            "--bootstrap",
+            "50",
+            "--json",
+        ])
+        .arg(d.path().join("e.json"))
+        .output()
+        .unwrap();
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
+        .arg("--config")
+        .arg(&cfg)
+        .args([
+            "seeds",
+            "--embedded-scale",
+            "0.03",
+            "--bootstrap",
+            "50",
+            "-q",
+        ])
+        .args(["--world-seeds", "0", "--sim-seeds", "0", "--out"])
+        .arg(d.path().join("s"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("s/seeds.json")).unwrap()).unwrap();
+    assert_eq!(j["backbone"], "learned");
+    assert!(
+        j["bundles"][0]["label"]
+            .as_str()
+            .unwrap()
+            .ends_with("learned-hett/raco")
     );
 }
