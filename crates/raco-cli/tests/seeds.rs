@@ -424,7 +424,7 @@ fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundle() {
         let ej: serde_json::Value = serde_json::from_slice(&std::fs::read(&e).unwrap()).unwrap();
         let cell = cells
             .iter()
-            .find(|c| c["split"] == "test_unseen" && c["sim_seed"].to_string() == sim)
+            .find(|c| c["split"] == "test_unseen" && c["sim_seed"].as_u64() == sim.parse().ok())
             .unwrap();
         assert_eq!(
             cell["metrics"]["SR"]["base"], ej["scores"]["variant"]["aggregate"]["SR"]["mean"],
