@@ -19,11 +19,16 @@ With `--seeds-learned FILE` (default `out/seeds-learned/seeds.md`, written by `m
 seeds-learned`, i.e. `raco-cli seeds --backbone learned --also ...`), its summary, every-variant
 and margin tables are copied between `<!-- seeds-learned:begin -->` and
 `<!-- seeds-learned:end -->` the same way; without that file the block is left as it is.
+
+A grid is copied only while it is current: every bundle manifest (and learned backbone.json)
+its seeds.json names must still have the sha256 recorded there, else the script stops and says
+which one changed (rerun the grid).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -128,6 +133,25 @@ def render_sections(sections: dict[str, list[str]], titles: list[str]) -> str:
     return "\n".join(out)
 
 
+def stale(seeds_md: Path) -> str | None:
+    """Why the grid of `seeds_md` no longer describes the committed models (a bundle manifest or
+    a learned backbone.json whose sha256 is not the one its seeds.json recorded), or None."""
+    path = seeds_md.with_name("seeds.json")
+    if not path.is_file():
+        return f"{path}: missing (seeds writes it beside seeds.md); rerun the grid"
+    for b in json.loads(path.read_text()).get("bundles", []):
+        checks = [(b["label"], "manifest.json", b["manifest_sha256"])]
+        if b.get("backbone"):
+            checks.append((b["backbone"], "backbone.json", b["backbone_json_sha256"]))
+        for label, name, sha in checks:
+            f = (Path(label) if Path(label).is_absolute() else ROOT / label) / name
+            if not f.is_file():
+                return f"{path}: {label}/{name} is gone; rerun the grid"
+            if hashlib.sha256(f.read_bytes()).hexdigest() != sha:
+                return f"{path}: {label}/{name} changed since the grid ran (sha256 recorded {sha[:12]}…); rerun the grid"
+    return None
+
+
 def replace_between(text: str, begin: str, end: str, body: str) -> str:
     head, rest = text.split(begin, 1)
     _, tail = rest.split(end, 1)
@@ -167,6 +191,10 @@ def main() -> int:
         if not all_path.is_file():
             print(f"{all_path}: absent (run `make seeds-all`); the README's every-variant tables are left as they are", file=sys.stderr)
         else:
+            why = stale(all_path)
+            if why is not None:
+                print(why, file=sys.stderr)
+                return 1
             seeds_all = render_seeds_all(all_path.read_text())
             if seeds_all is None:
                 print(f"{all_path}: no every-variant tables; run `raco-cli seeds --also ...` (make seeds-all)", file=sys.stderr)
@@ -180,6 +208,10 @@ def main() -> int:
         if not learned_path.is_file():
             print(f"{learned_path}: absent (run `make seeds-learned`); the README's learned-backbone grid is left as it is", file=sys.stderr)
         else:
+            why = stale(learned_path)
+            if why is not None:
+                print(why, file=sys.stderr)
+                return 1
             learned = render_seeds_learned(learned_path.read_text())
             if learned is None:
                 print(f"{learned_path}: not a learned-backbone grid; run `raco-cli seeds --backbone learned` (make seeds-learned)", file=sys.stderr)

@@ -51,3 +51,21 @@ def test_the_learned_grid_is_copied_with_its_summary_and_a_simulated_grid_is_not
     run_cli(raco_cli, "-q", "seeds", "--embedded-scale", "0.03", "--bootstrap", "50", "--world-seeds", "0",
             "--sim-seeds", "0", "--bundles", REPO / "models" / "embedded", "--out", sim)
     assert results_table.render_seeds_learned((sim / "seeds.md").read_text()) is None
+
+
+def test_a_grid_whose_bundle_changed_since_it_ran_is_not_copied(raco_cli, tmp_path: Path) -> None:
+    import shutil
+    bundle = tmp_path / "b"
+    shutil.copytree(REPO / "models" / "embedded", bundle)
+    out = tmp_path / "s"
+    run_cli(raco_cli, "-q", "seeds", "--embedded-scale", "0.03", "--bootstrap", "50", "--world-seeds", "0",
+            "--sim-seeds", "0", "--bundles", bundle, "--also", "nearest-type", "--out", out)
+    assert results_table.stale(out / "seeds.md") is None
+    m = bundle / "manifest.json"
+    m.write_text(m.read_text().replace('"format"', '"format" ', 1))
+    why = results_table.stale(out / "seeds.md")
+    assert why is not None and "manifest.json changed since the grid ran" in why
+    m.unlink()
+    assert "is gone" in results_table.stale(out / "seeds.md")
+    (out / "seeds.json").unlink()
+    assert "missing" in results_table.stale(out / "seeds.md")
