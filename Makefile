@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all seeds-learned results-all train-backbone results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all seeds-learned results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -60,6 +60,11 @@ seeds-learned: setup-run ## The grid with the learned backbones (models/learned-
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
 	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
+
+train-backbone-seeds: setup ## Retrain the learned backbones of world seeds 1 and 2 (models/learned-seeds/wW) and the RACO bundle of each (its raco/)
+	for w in 1 2; do \
+	  $(PYTHON) -m raco_training train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
+	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; done
 
 reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
 	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce
