@@ -100,8 +100,48 @@ def onnx_proba(path: Path, x: np.ndarray) -> np.ndarray:
     return session(path).run(["probabilities"], {"input": x})[0][:, 1]
 
 
+def exact_thresholds(model, path: Path) -> int:
+    """Rewrites the ONNX file at `path` so that every split decides as scikit-learn does on
+    every float32 input; returns how many thresholds moved.
+
+    scikit-learn compares a float32 feature (widened to float64) with a float64 threshold;
+    skl2onnx stores the threshold rounded to the nearest float32. Where that rounding goes *up*
+    (to r > t), the one float32 input r goes left in ONNX and right in scikit-learn. A split
+    between two values one float32 apart (a threshold exactly halfway, rounded to the upper
+    value) does that to real rows. The largest float32 not above t decides exactly as t does for
+    every float32 x (x <= t iff x <= that float), so each threshold that went up is set to it.
+    """
+    import onnx
+
+    est = model.steps[-1][1] if isinstance(model, Pipeline) else model
+    m = onnx.load(str(path))
+    nodes = [n for n in m.graph.node if n.op_type == "TreeEnsembleClassifier"]
+    if len(nodes) != 1:
+        raise ValueError(f"{path}: expected one TreeEnsembleClassifier, found {len(nodes)}")
+    attrs = {a.name: a for a in nodes[0].attribute}
+    trees, ids, modes = attrs["nodes_treeids"].ints, attrs["nodes_nodeids"].ints, attrs["nodes_modes"].strings
+    values = attrs["nodes_values"].floats
+    moved = 0
+    for i, (tree, node, mode) in enumerate(zip(trees, ids, modes)):
+        if mode != b"BRANCH_LEQ":
+            continue
+        (pred,) = est._predictors[tree]  # one tree per iteration: a binary classifier
+        t = float(pred.nodes[node]["num_threshold"])
+        r = np.float32(t)
+        if np.float32(values[i]) != r:
+            raise ValueError(f"{path}: tree {tree} node {node}: threshold {values[i]} is not scikit-learn's {t} rounded")
+        if float(r) > t:
+            values[i] = float(np.nextafter(r, np.float32(-np.inf)))
+            moved += 1
+    path.write_bytes(m.SerializeToString())
+    return moved
+
+
 def parity(model, path: Path, x: np.ndarray, name: str) -> float:
     """Max |ONNX Runtime − scikit-learn| of P(class 1) on the same float32 rows; fails loudly.
+
+    When it differs, the file's thresholds are made exact ([`exact_thresholds`]) and the check
+    runs again: a model that agrees as exported is left byte for byte as skl2onnx wrote it.
 
     >>> import tempfile
     >>> rng = np.random.default_rng(0)
@@ -119,6 +159,11 @@ def parity(model, path: Path, x: np.ndarray, name: str) -> float:
     ref = model.predict_proba(x)[:, 1]
     got = onnx_proba(path, x).astype(np.float64)
     diff = float(np.max(np.abs(got - ref)))
+    if not diff <= PARITY_TOL and isinstance(model, (HistGradientBoostingClassifier, Pipeline)):
+        moved = exact_thresholds(model, path)
+        got = onnx_proba(path, x).astype(np.float64)
+        print(f"{name}: ONNX differed from scikit-learn by {diff:.3g}; {moved} thresholds rounded down to the float32 below, now {float(np.max(np.abs(got - ref))):.3g}", flush=True)
+        diff = float(np.max(np.abs(got - ref)))
     if not diff <= PARITY_TOL:
         raise AssertionError(f"{name}: ONNX Runtime differs from scikit-learn by {diff:.3g} (> {PARITY_TOL}): {path}")
     return diff

@@ -564,3 +564,33 @@ def test_fit_for_a_replay_and_a_python_backbone_binds_each_bundle_to_its_backbon
     allowed = raco_py.Runtime(ds, bundle=str(py_bundle), allow_backbone_mismatch=True)
     assert allowed.backbone_mismatch["trained_for"]["name"] == "python-replay"
     assert allowed.evaluate("val_seen", "full", bootstrap=20)["meta"]["backbone_mismatch"]["flown"]["name"] == "simulated-hett"
+
+
+def test_a_split_between_neighbouring_floats_is_exported_exactly(tmp_path):
+    """skl2onnx rounds a threshold halfway between two neighbouring float32 values to the upper
+    one, which sends that value the other way in ONNX; the parity check repairs such a file
+    (world seed 2's pre-ranker hit it) and leaves one that agrees byte for byte as exported."""
+    import numpy as np
+
+    from raco_training import hgb
+
+    a = np.float32(1.0) + np.float32(2.0**-23)  # odd last mantissa bit: the tie rounds up to b
+    b = np.nextafter(a, np.float32(np.inf))
+    rng = np.random.default_rng(0)
+    x = np.concatenate([np.full(300, a), np.full(300, b)]).astype(np.float32)[:, None]
+    x = np.hstack([x, rng.normal(size=(600, 1)).astype(np.float32)])
+    y = np.r_[np.zeros(300), np.ones(300)].astype(np.int64)
+    model = hgb.fit(hgb.pre_gate_model(), x, y, np.ones(600))
+    path = hgb.export(model, 2, tmp_path / "m.onnx", "m")
+    plain = hgb.onnx_proba(path, x)
+    ref = model.predict_proba(x)[:, 1]
+    assert np.max(np.abs(plain - ref)) > 0.1, "the export as skl2onnx writes it sends b left"
+    assert hgb.parity(model, path, x, "m") <= hgb.PARITY_TOL
+    assert np.max(np.abs(hgb.onnx_proba(path, x) - ref)) <= hgb.PARITY_TOL
+    # A model that agrees is not rewritten.
+    x2 = rng.normal(size=(600, 2)).astype(np.float32)
+    ok = hgb.fit(hgb.pre_gate_model(), x2, (x2[:, 1] > 0).astype(np.int64), np.ones(600))
+    p2 = hgb.export(ok, 2, tmp_path / "ok.onnx", "ok")
+    before = p2.read_bytes()
+    hgb.parity(ok, p2, x2, "ok")
+    assert p2.read_bytes() == before
