@@ -184,40 +184,30 @@ def main() -> int:
             return 1
         text = replace_between(text, SEEDS_BEGIN, SEEDS_END, seeds)
         table += "\n\n" + seeds
-    all_path = Path(a.seeds_all)
-    if all_path.is_file() and not (SEEDS_ALL_BEGIN in text and SEEDS_ALL_END in text):
-        print(f"{readme}: no {SEEDS_ALL_BEGIN} … {SEEDS_ALL_END} markers; {all_path} is not copied", file=sys.stderr)
-    if SEEDS_ALL_BEGIN in text and SEEDS_ALL_END in text:
-        if not all_path.is_file():
-            print(f"{all_path}: absent (run `make seeds-all`); the README's every-variant tables are left as they are", file=sys.stderr)
-        else:
-            why = stale(all_path)
-            if why is not None:
-                print(why, file=sys.stderr)
-                return 1
-            seeds_all = render_seeds_all(all_path.read_text())
-            if seeds_all is None:
-                print(f"{all_path}: no every-variant tables; run `raco-cli seeds --also ...` (make seeds-all)", file=sys.stderr)
-                return 1
-            text = replace_between(text, SEEDS_ALL_BEGIN, SEEDS_ALL_END, seeds_all)
-            table += "\n\n" + seeds_all
-    learned_path = Path(a.seeds_learned)
-    if learned_path.is_file() and not (SEEDS_LEARNED_BEGIN in text and SEEDS_LEARNED_END in text):
-        print(f"{readme}: no {SEEDS_LEARNED_BEGIN} … {SEEDS_LEARNED_END} markers; {learned_path} is not copied", file=sys.stderr)
-    if SEEDS_LEARNED_BEGIN in text and SEEDS_LEARNED_END in text:
-        if not learned_path.is_file():
-            print(f"{learned_path}: absent (run `make seeds-learned`); the README's learned-backbone grid is left as it is", file=sys.stderr)
-        else:
-            why = stale(learned_path)
-            if why is not None:
-                print(why, file=sys.stderr)
-                return 1
-            learned = render_seeds_learned(learned_path.read_text())
-            if learned is None:
-                print(f"{learned_path}: not a learned-backbone grid; run `raco-cli seeds --backbone learned` (make seeds-learned)", file=sys.stderr)
-                return 1
-            text = replace_between(text, SEEDS_LEARNED_BEGIN, SEEDS_LEARNED_END, learned)
-            table += "\n\n" + learned
+    grids = [
+        (Path(a.seeds_all), SEEDS_ALL_BEGIN, SEEDS_ALL_END, render_seeds_all, "make seeds-all", "the README's every-variant tables are left as they are",
+         "no every-variant tables; run `raco-cli seeds --also ...` (make seeds-all)"),
+        (Path(a.seeds_learned), SEEDS_LEARNED_BEGIN, SEEDS_LEARNED_END, render_seeds_learned, "make seeds-learned",
+         "the README's learned-backbone grid is left as it is", "not a learned-backbone grid; run `raco-cli seeds --backbone learned` (make seeds-learned)"),
+    ]
+    for path, begin, end, render_md, make, what, wrong in grids:
+        if begin not in text or end not in text:
+            if path.is_file():
+                print(f"{readme}: no {begin} … {end} markers; {path} is not copied", file=sys.stderr)
+            continue
+        if not path.is_file():
+            print(f"{path}: absent (run `{make}`); {what}", file=sys.stderr)
+            continue
+        why = stale(path)
+        if why is not None:
+            print(why, file=sys.stderr)
+            return 1
+        body = render_md(path.read_text())
+        if body is None:
+            print(f"{path}: {wrong}", file=sys.stderr)
+            return 1
+        text = replace_between(text, begin, end, body)
+        table += "\n\n" + body
     readme.write_text(text)
     print(table)
     return 0

@@ -96,7 +96,8 @@ fn whole_column(c: &[f64], n: usize) -> bool {
 fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
     let (whole, general): (Vec<usize>, Vec<usize>) =
         (0..cols.len()).partition(|&k| whole_column(&cols[k][..n], n));
-    if let Some(reps) = bootstrap_lanes(cols, n, b, &whole, &general) {
+    let (whole, general) = (whole.as_slice(), general.as_slice());
+    if let Some(reps) = bootstrap_lanes(cols, n, b, whole, general) {
         return reps;
     }
     let (nw, ng) = (whole.len(), general.len());
@@ -127,14 +128,7 @@ fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
                     *s += x;
                 }
             }
-            let mut sums = vec![0.0; cols.len()];
-            for (&k, &s) in whole.iter().zip(&wsums) {
-                sums[k] = s as f64;
-            }
-            for (&k, &s) in general.iter().zip(&gsums) {
-                sums[k] = s;
-            }
-            sums.into_iter().map(|s| s / n as f64).collect()
+            replicate_means(cols.len(), n, whole, &wsums, general, &gsums)
         })
         .collect();
     transpose(reps, cols.len())
@@ -183,17 +177,29 @@ fn bootstrap_lanes(
                     *s += x;
                 }
             }
-            let mut sums = vec![0.0; cols.len()];
-            for (&k, &s) in whole.iter().zip(&wsums) {
-                sums[k] = s as f64;
-            }
-            for (&k, &s) in general.iter().zip(&gsums) {
-                sums[k] = s;
-            }
-            sums.into_iter().map(|s| s / n as f64).collect()
+            replicate_means(cols.len(), n, whole, &wsums, general, &gsums)
         })
         .collect();
     Some(transpose(reps, cols.len()))
+}
+
+/// One replicate's means, in column order, from the sums of its whole and general columns.
+fn replicate_means(
+    cols: usize,
+    n: usize,
+    whole: &[usize],
+    wsums: &[i64],
+    general: &[usize],
+    gsums: &[f64],
+) -> Vec<f64> {
+    let mut sums = vec![0.0; cols];
+    for (&k, &s) in whole.iter().zip(wsums) {
+        sums[k] = s as f64;
+    }
+    for (&k, &s) in general.iter().zip(gsums) {
+        sums[k] = s;
+    }
+    sums.into_iter().map(|s| s / n as f64).collect()
 }
 
 /// One vector of replicates per column.
@@ -230,9 +236,7 @@ fn cluster_bootstrap_means(cols: &[&[f64]], groups: &[Vec<usize>], b: Bootstrap)
             total.into_iter().map(|t| t / n.max(1) as f64).collect()
         })
         .collect();
-    (0..cols.len())
-        .map(|k| reps.iter().map(|r| r[k]).collect())
-        .collect()
+    transpose(reps, cols.len())
 }
 
 /// The episodes of each map, maps in name order.

@@ -602,19 +602,34 @@ fn grid_bundles(a: &SeedsArgs) -> anyhow::Result<Vec<GridBundle>> {
         }
         bundles.push(b);
     }
-    for w in worlds {
-        if !bundles.iter().any(|b| b.world_seed == *w) {
-            bail!(
-                "world seed {w}: no bundle trained on embedded(seed={w}, …) among {} (train one with `make train-all`, or pass --bundles DIR,...)",
-                named
-                    .iter()
-                    .map(|(_, l)| l.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-        }
-    }
+    every_world_has_one(worlds, &bundles, &named, |w, among| {
+        format!(
+            "world seed {w}: no bundle trained on embedded(seed={w}, …) among {among} (train one with `make train-all`, or pass --bundles DIR,...)"
+        )
+    })?;
     Ok(bundles)
+}
+
+/// Refuses a world of the grid that none of `bundles` belongs to; `missing(world, the named
+/// folders)` says so.
+fn every_world_has_one(
+    worlds: &[u64],
+    bundles: &[GridBundle],
+    named: &[(PathBuf, String)],
+    missing: impl Fn(u64, &str) -> String,
+) -> anyhow::Result<()> {
+    let among = named
+        .iter()
+        .map(|(_, l)| l.as_str())
+        .collect::<Vec<_>>()
+        .join(", ");
+    match worlds
+        .iter()
+        .find(|w| !bundles.iter().any(|b| b.world_seed == **w))
+    {
+        Some(&w) => bail!("{}", missing(w, &among)),
+        None => Ok(()),
+    }
 }
 
 /// With --backbone learned: every named (or default) learned backbone of a world of the grid,
@@ -664,18 +679,11 @@ fn learned_bundles(a: &SeedsArgs, one: Option<PathBuf>) -> anyhow::Result<Vec<Gr
         }
         bundles.push(b);
     }
-    for w in worlds {
-        if !bundles.iter().any(|b| b.world_seed == *w) {
-            bail!(
-                "world seed {w}: no learned backbone trained on embedded(seed={w}, …) among {} (train one with `python -m raco_training train-backbone --embedded-seed {w}` and its bundle with `fit`, docs/tasks/learned-backbone.md, or pass --learned DIR,...)",
-                named
-                    .iter()
-                    .map(|(_, l)| l.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-        }
-    }
+    every_world_has_one(worlds, &bundles, &named, |w, among| {
+        format!(
+            "world seed {w}: no learned backbone trained on embedded(seed={w}, …) among {among} (train one with `python -m raco_training train-backbone --embedded-seed {w}` and its bundle with `fit`, docs/tasks/learned-backbone.md, or pass --learned DIR,...)"
+        )
+    })?;
     Ok(bundles)
 }
 
