@@ -54,17 +54,19 @@ seeds-all: setup-run ## The same grid with every ablation, full+confirm and the 
 	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
 
 SEEDS_LEARNED_ALSO = full+confirm,nearest-type+geometry-terminal
-seeds-learned: setup-run ## The grid with the learned backbones (models/learned-hett, models/learned-seeds/w*), each with its own bundle: out/seeds-learned/seeds.{md,json}
+seeds-learned: setup-run ## The grid with the learned backbones (models/learned-hett, models/learned-seeds/w*), each with its own bundles: out/seeds-learned/seeds.{md,json}
 	PYTHON=$(PYTHON) $(CLI) seeds --backbone learned --also $(SEEDS_LEARNED_ALSO) --out $(OUT)/seeds-learned
 
-train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundle trained for it (its raco/)
+train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundles trained for it (its raco/ and raco-t18/, training seeds 17 and 18)
 	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
 	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
+	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --seed 18 --out models/learned-hett/raco-t18
 
-train-backbone-seeds: setup ## Retrain the learned backbones of world seeds 1 and 2 (models/learned-seeds/wW) and the RACO bundle of each (its raco/)
+train-backbone-seeds: setup ## Retrain the learned backbones of world seeds 1 and 2 (models/learned-seeds/wW) and the RACO bundles of each (its raco/ and raco-t18/)
 	for w in 1 2; do \
 	  $(PYTHON) -m raco_training train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
-	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; done
+	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; \
+	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --seed 18 --out models/learned-seeds/w$$w/raco-t18 || exit 1; done
 
 reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
 	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce

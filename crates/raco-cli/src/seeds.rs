@@ -130,7 +130,8 @@ pub enum GridBackbone {
     /// The simulated backbone; bundles from `--bundles` (or the committed ones).
     Simulated,
     /// One learned backbone per world (`--learned`, or the one of `learned:DIR`), each with
-    /// the bundle trained for it (`DIR/raco`); `--sim-seeds` seed its observation noise.
+    /// the bundles trained for it (`DIR/raco` and every `DIR/raco-*`); `--sim-seeds` seed its
+    /// observation noise.
     Learned(Option<PathBuf>),
 }
 
@@ -191,12 +192,14 @@ pub struct SeedsArgs {
     #[arg(long)]
     pub allow_backbone_mismatch: bool,
     /// `simulated` (default), `learned` (each world's learned backbone of --learned, with the
-    /// RACO bundle trained for it, DIR/raco; --sim-seeds then seed its observation noise) or
-    /// `learned:DIR` (that one backbone).
+    /// RACO bundles trained for it: DIR/raco and every DIR/raco-* folder, e.g. raco-t18 for
+    /// another training seed; --sim-seeds then seed its observation noise) or `learned:DIR`
+    /// (that one backbone).
     #[arg(long, default_value = "simulated", value_name = "KIND")]
     pub backbone: String,
     /// With --backbone learned: the learned backbone folders (comma-separated), one per world
-    /// seed, each with backbone.json (naming the world it was trained on) and raco/. Default:
+    /// seed, each with backbone.json (naming the world it was trained on), raco/ and any
+    /// raco-*/ bundles. Default:
     /// models/learned-hett and every folder of models/learned-seeds of the repository this
     /// binary was built from.
     #[arg(long, value_parser = parse_dir_list, value_name = "DIR,...")]
@@ -491,31 +494,59 @@ fn learned_world(dir: &Path, label: &str) -> anyhow::Result<(u64, String, Vec<u8
     Ok((world, data.to_string(), bytes))
 }
 
-/// A learned backbone of the grid and its bundle (`DIR/raco`): both must name the same world.
-fn learned_bundle(
+/// The bundles of a learned backbone: `DIR/raco` (required), then every `DIR/raco-*` folder
+/// with a manifest (sorted; e.g. `raco-t18`, another training seed). Each must name the
+/// backbone's world, and no two the same training seed.
+fn learned_bundles_of(
     dir: &Path,
     label: &str,
     world: u64,
     data: &str,
     bytes: &[u8],
-) -> anyhow::Result<GridBundle> {
-    let raco = dir.join("raco");
-    if !raco.join("manifest.json").is_file() {
+) -> anyhow::Result<Vec<GridBundle>> {
+    if !dir.join("raco/manifest.json").is_file() {
         bail!(
             "learned backbone {label}: no bundle trained for it ({label}/raco/manifest.json is missing; fit one with `python -m raco_training fit --backbone learned:{label} --embedded-seed {world} --out {label}/raco`)"
         );
     }
-    let mut b = grid_bundle(&raco, &format!("{label}/raco"))?;
-    if b.world_seed != world {
-        bail!(
-            "{label}/raco/manifest.json, field `provenance.data`: the bundle is trained on world seed {}, its backbone ({label}/backbone.json, `training.data` = `{data}`) on world seed {world}",
-            b.world_seed
-        );
+    let mut names = vec!["raco".to_string()];
+    let rd = std::fs::read_dir(dir)
+        .with_context(|| format!("learned backbone {label}: cannot list {}", dir.display()))?;
+    let mut more: Vec<String> = Vec::new();
+    for e in rd {
+        let e =
+            e.with_context(|| format!("learned backbone {label}: cannot list {}", dir.display()))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("raco-") && e.path().join("manifest.json").is_file() {
+            more.push(name);
+        }
     }
-    b.backbone = Some(label.to_string());
-    b.backbone_json_sha256 = Some(lguvi_core::hash::sha256_hex(bytes));
-    b.backbone_dir = Some(dir.to_path_buf());
-    Ok(b)
+    more.sort();
+    names.extend(more);
+    let hash = lguvi_core::hash::sha256_hex(bytes);
+    let mut out: Vec<GridBundle> = Vec::new();
+    for name in names {
+        let mut b = grid_bundle(&dir.join(&name), &format!("{label}/{name}"))?;
+        if b.world_seed != world {
+            bail!(
+                "{label}/{name}/manifest.json, field `provenance.data`: the bundle is trained on world seed {}, its backbone ({label}/backbone.json, `training.data` = `{data}`) on world seed {world}",
+                b.world_seed
+            );
+        }
+        if let Some(o) = out.iter().find(|o| o.training_seed == b.training_seed) {
+            bail!(
+                "bundles {} and {} of learned backbone {label} are both trained with training seed {}: a cell would count twice; remove one",
+                o.label,
+                b.label,
+                b.training_seed
+            );
+        }
+        b.backbone = Some(label.to_string());
+        b.backbone_json_sha256 = Some(hash.clone());
+        b.backbone_dir = Some(dir.to_path_buf());
+        out.push(b);
+    }
+    Ok(out)
 }
 
 /// `embedded(seed=N, scale=S)` → (N, S).
@@ -633,7 +664,7 @@ fn every_world_has_one(
 }
 
 /// With --backbone learned: every named (or default) learned backbone of a world of the grid,
-/// with its bundle; exactly one per world (the base flights are that backbone's).
+/// with its bundles; exactly one backbone per world (the base flights are that backbone's).
 fn learned_bundles(a: &SeedsArgs, one: Option<PathBuf>) -> anyhow::Result<Vec<GridBundle>> {
     if a.allow_backbone_mismatch {
         bail!(
@@ -669,15 +700,13 @@ fn learned_bundles(a: &SeedsArgs, one: Option<PathBuf>) -> anyhow::Result<Vec<Gr
             log::info!("{label}: trained on world seed {world}, not in --world-seeds; not used");
             continue;
         }
-        let b = learned_bundle(dir, label, world, &data, &bytes)?;
-        if let Some(o) = bundles.iter().find(|o| o.world_seed == b.world_seed) {
+        if let Some(o) = bundles.iter().find(|o| o.world_seed == world) {
             bail!(
-                "learned backbones {} and {label} are both trained on world seed {}: the world's base flights would depend on which; name one",
+                "learned backbones {} and {label} are both trained on world seed {world}: the world's base flights would depend on which; name one",
                 o.backbone.as_deref().unwrap_or(&o.label),
-                b.world_seed
             );
         }
-        bundles.push(b);
+        bundles.extend(learned_bundles_of(dir, label, world, &data, &bytes)?);
     }
     every_world_has_one(worlds, &bundles, &named, |w, among| {
         format!(
@@ -1041,17 +1070,24 @@ fn summarise(split: Split, cells: &[Cell], keys: &[String]) -> SplitSummary {
 /// The line that says what the grid is.
 pub fn header(o: &SeedsOut) -> String {
     if o.backbone == Some("learned") {
+        let mut backbones: Vec<&str> = Vec::new();
+        for b in o.bundles.iter().filter_map(|b| b.backbone.as_deref()) {
+            if !backbones.contains(&b) {
+                backbones.push(b);
+            }
+        }
         return format!(
-            "RACO-Base vs raco-{} over {} cells: world seeds {:?} × observation-noise seeds {:?}, each world's learned backbone ({}) with the RACO bundle trained for it (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
+            "RACO-Base vs raco-{} over {} cells: world seeds {:?} × observation-noise seeds {:?}, each world's learned backbone ({}) with the RACO {} trained for it (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
             o.variant,
             o.cells.len() / SPLITS.len(),
             o.world_seeds,
             o.sim_seeds,
-            o.bundles
-                .iter()
-                .filter_map(|b| b.backbone.as_deref())
-                .collect::<Vec<_>>()
-                .join(", "),
+            backbones.join(", "),
+            if o.bundles.len() > backbones.len() {
+                "bundles"
+            } else {
+                "bundle"
+            },
             o.bundles
                 .iter()
                 .map(|b| b.training_seed)

@@ -353,10 +353,40 @@ fn copy_tree(from: &Path, to: &Path) {
     }
 }
 
+/// The committed learned backbone and its `raco/` bundle in `to`, without any other bundle of
+/// the repository's folder.
+fn learned_copy(to: &Path) {
+    copy_tree(&repo_root().join("models/learned-hett"), to);
+    for e in std::fs::read_dir(to).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir()
+            && p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("raco-")
+        {
+            std::fs::remove_dir_all(&p).unwrap();
+        }
+    }
+}
+
+/// `from` (a bundle) copied to `to` with its manifest's training seed set to `seed`.
+fn bundle_with_seed(from: &Path, to: &Path, seed: u64) {
+    copy_tree(from, to);
+    let m = to.join("manifest.json");
+    let mut j: serde_json::Value = serde_json::from_slice(&std::fs::read(&m).unwrap()).unwrap();
+    j["provenance"]["seed"] = seed.into();
+    std::fs::write(&m, serde_json::to_vec_pretty(&j).unwrap()).unwrap();
+}
+
 #[test]
-fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundle() {
+fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundles() {
     let d = tempfile::tempdir().expect("tempdir");
-    let lb = repo_root().join("models/learned-hett");
+    // The backbone with two bundles: raco/ (training seed 17) and raco-t99/, the same models
+    // with another training seed in its manifest, so its cells must equal raco/'s.
+    let lb = d.path().join("learned-hett");
+    learned_copy(&lb);
+    bundle_with_seed(&lb.join("raco"), &lb.join("raco-t99"), 99);
     let l = lb.to_str().unwrap();
     let args = [
         "--backbone",
@@ -377,19 +407,38 @@ fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundle() {
     let j: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path().join("a/seeds.json")).unwrap()).unwrap();
     assert_eq!(j["backbone"], "learned");
-    assert_eq!(j["cells"].as_array().unwrap().len(), 2 * 3);
-    let b = &j["bundles"][0];
-    assert_eq!(b["backbone"].as_str().unwrap(), l);
-    assert_eq!(b["backbone_json_sha256"].as_str().unwrap().len(), 64);
-    assert!(b["label"].as_str().unwrap().ends_with("learned-hett/raco"));
+    assert_eq!(j["cells"].as_array().unwrap().len(), 2 * 3 * 2);
+    for (b, (label, seed)) in j["bundles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip([("learned-hett/raco", 17), ("learned-hett/raco-t99", 99)])
+    {
+        assert_eq!(b["backbone"].as_str().unwrap(), l);
+        assert_eq!(b["backbone_json_sha256"].as_str().unwrap().len(), 64);
+        assert!(b["label"].as_str().unwrap().ends_with(label), "{b}");
+        assert_eq!(b["training_seed"], seed);
+    }
     let md = std::fs::read_to_string(d.path().join("a/seeds.md")).unwrap();
     assert!(
-        md.contains("observation-noise seeds [0, 1]") && md.contains("| World | Noise seed |"),
+        md.contains("observation-noise seeds [0, 1]")
+            && md.contains("| World | Noise seed |")
+            && md.contains("with the RACO bundles trained for it (training seeds {17, 99})"),
         "{md}"
     );
+    // Each bundle's cells: the same base flights, and the same models give the same results.
+    let cells = j["cells"].as_array().unwrap();
+    let of = |seed: u64| -> Vec<&serde_json::Value> {
+        cells
+            .iter()
+            .filter(|c| c["training_seed"] == seed)
+            .map(|c| &c["metrics"])
+            .collect()
+    };
+    assert_eq!(of(17).len(), 6);
+    assert_eq!(of(17), of(99));
     // The base of each cell is the learned backbone's own: eval with it and no bundle gives
     // the same SR on that split and noise seed.
-    let cells = j["cells"].as_array().unwrap();
     for sim in ["0", "1"] {
         let e = d.path().join(format!("e{sim}.json"));
         let out = Command::new(env!("CARGO_BIN_EXE_raco-cli"))
@@ -585,6 +634,47 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
         &[
             "raco/manifest.json, field `provenance.data`: the bundle is trained on world seed 0",
             "on world seed 1",
+        ],
+    );
+    // A second bundle with the first one's training seed, and one of another world.
+    let two = d.path().join("two");
+    learned_copy(&two);
+    bundle_with_seed(&two.join("raco"), &two.join("raco-again"), 17);
+    let t = two.to_str().unwrap();
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            t,
+            "--world-seeds",
+            "0",
+        ],
+        &[
+            "/raco and ",
+            "/raco-again of learned backbone ",
+            "are both trained with training seed 17: a cell would count twice",
+        ],
+    );
+    std::fs::remove_dir_all(two.join("raco-again")).unwrap();
+    bundle_with_seed(&two.join("raco"), &two.join("raco-w1"), 18);
+    let m = two.join("raco-w1/manifest.json");
+    let text = std::fs::read_to_string(&m)
+        .unwrap()
+        .replace("embedded(seed=0, scale=1)", "embedded(seed=1, scale=1)");
+    std::fs::write(&m, text).unwrap();
+    refused(
+        &[
+            "--backbone",
+            "learned",
+            "--learned",
+            t,
+            "--world-seeds",
+            "0",
+        ],
+        &[
+            "raco-w1/manifest.json, field `provenance.data`: the bundle is trained on world seed 1",
+            "on world seed 0",
         ],
     );
 }
