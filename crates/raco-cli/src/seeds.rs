@@ -495,7 +495,8 @@ fn learned_world(dir: &Path, label: &str) -> anyhow::Result<(u64, String, Vec<u8
 }
 
 /// The bundles of a learned backbone: `DIR/raco` (required), then every `DIR/raco-*` folder
-/// with a manifest (sorted; e.g. `raco-t18`, another training seed). Each must name the
+/// with a manifest (sorted; e.g. `raco-t18`, another training seed; not a `fit`'s unfinished
+/// `raco-*.partial`). Each must name the
 /// backbone's world, and no two the same training seed.
 fn learned_bundles_of(
     dir: &Path,
@@ -517,7 +518,11 @@ fn learned_bundles_of(
         let e =
             e.with_context(|| format!("learned backbone {label}: cannot list {}", dir.display()))?;
         let name = e.file_name().to_string_lossy().into_owned();
-        if name.starts_with("raco-") && e.path().join("manifest.json").is_file() {
+        // `NAME.partial` is a `fit` still writing (it renames the folder when done).
+        if name.starts_with("raco-")
+            && !name.ends_with(".partial")
+            && e.path().join("manifest.json").is_file()
+        {
             more.push(name);
         }
     }

@@ -387,6 +387,8 @@ fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundles() {
     let lb = d.path().join("learned-hett");
     learned_copy(&lb);
     bundle_with_seed(&lb.join("raco"), &lb.join("raco-t99"), 99);
+    // A `fit` still writing is not a bundle of the grid.
+    bundle_with_seed(&lb.join("raco"), &lb.join("raco-t5.partial"), 5);
     let l = lb.to_str().unwrap();
     let args = [
         "--backbone",
@@ -408,6 +410,7 @@ fn the_learned_backbone_grid_flies_each_worlds_backbone_with_its_own_bundles() {
         serde_json::from_slice(&std::fs::read(d.path().join("a/seeds.json")).unwrap()).unwrap();
     assert_eq!(j["backbone"], "learned");
     assert_eq!(j["cells"].as_array().unwrap().len(), 2 * 3 * 2);
+    assert_eq!(j["bundles"].as_array().unwrap().len(), 2);
     for (b, (label, seed)) in j["bundles"]
         .as_array()
         .unwrap()
