@@ -370,6 +370,26 @@ fn learned_copy(to: &Path) {
     }
 }
 
+/// The learned grid of the backbone in `dir` over world seed `world`.
+fn learned_grid<'a>(dir: &'a str, world: &'a str) -> [&'a str; 6] {
+    [
+        "--backbone",
+        "learned",
+        "--learned",
+        dir,
+        "--world-seeds",
+        world,
+    ]
+}
+
+/// Rewrites a backbone.json or manifest.json trained on world 0 as trained on world 1.
+fn move_to_world_1(file: &Path) {
+    let text = std::fs::read_to_string(file)
+        .unwrap()
+        .replace("embedded(seed=0, scale=1)", "embedded(seed=1, scale=1)");
+    std::fs::write(file, text).unwrap();
+}
+
 /// `from` (a bundle) copied to `to` with its manifest's training seed set to `seed`.
 fn bundle_with_seed(from: &Path, to: &Path, seed: u64) {
     copy_tree(from, to);
@@ -620,20 +640,9 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
     // A backbone trained on world 1 with a bundle trained on world 0.
     let other = d.path().join("w1");
     copy_tree(&lb, &other);
-    let bj = other.join("backbone.json");
-    let text = std::fs::read_to_string(&bj)
-        .unwrap()
-        .replace("embedded(seed=0, scale=1)", "embedded(seed=1, scale=1)");
-    std::fs::write(&bj, text).unwrap();
+    move_to_world_1(&other.join("backbone.json"));
     refused(
-        &[
-            "--backbone",
-            "learned",
-            "--learned",
-            other.to_str().unwrap(),
-            "--world-seeds",
-            "1",
-        ],
+        &learned_grid(other.to_str().unwrap(), "1"),
         &[
             "raco/manifest.json, field `provenance.data`: the bundle is trained on world seed 0",
             "on world seed 1",
@@ -645,14 +654,7 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
     bundle_with_seed(&two.join("raco"), &two.join("raco-again"), 17);
     let t = two.to_str().unwrap();
     refused(
-        &[
-            "--backbone",
-            "learned",
-            "--learned",
-            t,
-            "--world-seeds",
-            "0",
-        ],
+        &learned_grid(t, "0"),
         &[
             "/raco and ",
             "/raco-again of learned backbone ",
@@ -661,20 +663,9 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
     );
     std::fs::remove_dir_all(two.join("raco-again")).unwrap();
     bundle_with_seed(&two.join("raco"), &two.join("raco-w1"), 18);
-    let m = two.join("raco-w1/manifest.json");
-    let text = std::fs::read_to_string(&m)
-        .unwrap()
-        .replace("embedded(seed=0, scale=1)", "embedded(seed=1, scale=1)");
-    std::fs::write(&m, text).unwrap();
+    move_to_world_1(&two.join("raco-w1/manifest.json"));
     refused(
-        &[
-            "--backbone",
-            "learned",
-            "--learned",
-            t,
-            "--world-seeds",
-            "0",
-        ],
+        &learned_grid(t, "0"),
         &[
             "raco-w1/manifest.json, field `provenance.data`: the bundle is trained on world seed 1",
             "on world seed 0",
