@@ -69,6 +69,8 @@ struct Fit<'a> {
     scenes: lguvi_core::lguvi::PreparedScenes,
     world: Option<(raco_runtime::world::AttributeTable, u64)>,
     seed: u64,
+    /// Stage 2's perception, as the template file says (calibrate-sim sets values, not it).
+    view: raco_runtime::world::Stage2View,
     runs: usize,
 }
 
@@ -76,7 +78,8 @@ impl Fit<'_> {
     fn stats(&mut self, p: &SimParams) -> anyhow::Result<Stats> {
         self.runs += 1;
         let sim = SimulatedBackbone::new(self.ds, self.world.clone(), self.seed)
-            .with_params(*p, "calibration candidate".into());
+            .with_params(*p, "calibration candidate".into())
+            .with_view(self.view);
         let req = RunRequest {
             backbone: Some(&sim as &dyn Backbone),
             ..RunRequest::result(Variant::Base)
@@ -216,6 +219,7 @@ pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
         scenes: lguvi_core::lguvi::PreparedScenes::new(&ds),
         world,
         seed: a.sim_seed,
+        view: file.view(),
         runs: 0,
     };
     let mut p = file.params.values();
@@ -223,9 +227,15 @@ pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
     let reached = fit.stats(&p)?;
     file.params.set_values(&p);
     file.calibration = Some(raco_runtime::world::params::Calibration {
+        // The file it started from, as given (the compiled-in one is implied).
         command: format!(
-            "raco-cli calibrate-sim --embedded-seed {} --embedded-scale {} --sim-seed {}",
-            a.data.embedded_seed, a.data.embedded_scale, a.sim_seed
+            "raco-cli calibrate-sim --embedded-seed {} --embedded-scale {} --sim-seed {}{}",
+            a.data.embedded_seed,
+            a.data.embedded_scale,
+            a.sim_seed,
+            a.sim_params
+                .as_ref()
+                .map_or_else(String::new, |f| format!(" --sim-params {}", f.display()))
         ),
         data: format!("{} train_seen", ds.source),
         episodes,

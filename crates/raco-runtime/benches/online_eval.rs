@@ -90,7 +90,7 @@ fn main() -> Result<(), String> {
             let ep = RuntimeEpisode::from_episode(e);
             let v = &views[&e.id.map_name];
             let (_, g) = sim.coarse(&ep, v).map_err(|e| e.to_string())?;
-            sim.stage2_plan(&ep, v, g).map_err(|e| e.to_string())?;
+            sim.stage2_plan(&ep, v, g, 0.0).map_err(|e| e.to_string())?;
             Ok(())
         })
     })?;

@@ -44,7 +44,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use lguvi_core::model::{ObjectType, Scene, SceneObject};
+use lguvi_core::model::ObjectType;
 use lguvi_core::perception::{CameraPose, PerceptionScene};
 use lguvi_core::rng::{Rng, fnv1a64};
 use lguvi_core::source::{InputKind, read_input, sha256_input};
@@ -55,6 +55,7 @@ use crate::backbone::{
 };
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::onnx::{ModelKind, ModelPool, PoolModel};
+pub use crate::view::perception_scene;
 use crate::view::{MapObject, RuntimeEpisode, SceneView};
 
 /// The folder format `backbone.json` declares.
@@ -254,30 +255,6 @@ pub struct Stage2Tokens {
     pub width: usize,
     pub refs: Vec<[f64; 2]>,
     pub ids: Vec<Option<i64>>,
-}
-
-/// The target-agnostic perception scene of a runtime map: the objects' footprints (the repaired
-/// ring of region types; a car's box) extruded from the map's ground to their tops.
-pub fn perception_scene(scene: &SceneView) -> PerceptionScene {
-    let objects = scene
-        .objects
-        .iter()
-        .map(|o| SceneObject {
-            id: o.id,
-            name: String::new(),
-            object_type: o.object_type,
-            position: o.position,
-            dimension: o.dimension,
-            descriptions: Vec::new(),
-            contour: o
-                .ring
-                .as_ref()
-                .map(|r| r.points.clone())
-                .unwrap_or_default(),
-        })
-        .collect();
-    let ground = scene.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
-    PerceptionScene::with_ground(&Scene::new(scene.map_name.clone(), objects), ground)
 }
 
 /// Stage 2's tokens at `state` (see the module docs). The observation noise of each object is

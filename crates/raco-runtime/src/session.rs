@@ -286,8 +286,8 @@ impl Session {
                 }
                 let mut sim = SimulatedBackbone::new(ds, files, *seed);
                 if let Some(f) = params {
-                    let (p, sha) = SimParams::from_file(f)?;
-                    sim = sim.with_params(p, sha);
+                    let (p, view, sha) = SimParams::from_file(f)?;
+                    sim = sim.with_params(p, sha).with_view(view);
                 }
                 let identity = sim.identity();
                 (

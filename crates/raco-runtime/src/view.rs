@@ -9,7 +9,8 @@ use std::collections::BTreeMap;
 
 use lguvi_core::geometry::{Ring, repair_contour, shoelace};
 use lguvi_core::maps;
-use lguvi_core::model::{Episode, ObjectType, Pose, Scene};
+use lguvi_core::model::{Episode, ObjectType, Pose, Scene, SceneObject};
+use lguvi_core::perception::PerceptionScene;
 use lguvi_core::source::{FileSource, paths};
 
 /// What the agent is told at the start of an episode.
@@ -359,4 +360,30 @@ pub fn scene_views(
             )
         })
         .collect()
+}
+
+/// The target-agnostic perception scene of a map: the objects' footprints (the repaired ring of
+/// region types; a car's box) extruded from the map's ground to their tops. Every backbone that
+/// looks sees through it: the learned backbone's Stage 2, the simulated backbone's Stage 2 with
+/// `stage2_view = camera`, and RACO's confirmation stage.
+pub fn perception_scene(scene: &SceneView) -> PerceptionScene {
+    let objects = scene
+        .objects
+        .iter()
+        .map(|o| SceneObject {
+            id: o.id,
+            name: String::new(),
+            object_type: o.object_type,
+            position: o.position,
+            dimension: o.dimension,
+            descriptions: Vec::new(),
+            contour: o
+                .ring
+                .as_ref()
+                .map(|r| r.points.clone())
+                .unwrap_or_default(),
+        })
+        .collect();
+    let ground = scene.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
+    PerceptionScene::with_ground(&Scene::new(scene.map_name.clone(), objects), ground)
 }

@@ -707,3 +707,70 @@ fn runs_are_the_same_with_and_without_the_feature_log() {
         assert_eq!(bytes(&plain), bytes(&logged), "{variant:?}");
     }
 }
+
+#[test]
+fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
+    use lguvi_core::perception::CameraPose;
+    use raco_runtime::view::{RuntimeEpisode, perception_scene};
+    use raco_runtime::world::Stage2View;
+    let w = world();
+    let cam = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+    assert_eq!(w.sim.view(), Stage2View::Disc);
+    // Plans made; episodes whose plan turns with the camera's yaw; whose camera plan differs
+    // from the disc's; objects the camera sees beyond the disc's 50 m.
+    let (mut planned, mut yaw_matters, mut differ, mut beyond) = (0, 0, 0, 0);
+    let yaws = [0.0, std::f64::consts::FRAC_PI_4];
+    for e in &w.ds.splits[&Split::ValUnseen].episodes {
+        let ep = RuntimeEpisode::from_episode(e);
+        let v = &w.views[&e.id.map_name];
+        let percept = perception_scene(v);
+        let (_, g) = cam.coarse(&ep, v).unwrap();
+        let pose = |yaw: f64| CameraPose::new([g[0], g[1], v.flight_z], yaw);
+        let sees = |yaw: f64, id: i64| percept.object_visible(pose(yaw), id).unwrap_or(false);
+        beyond += v
+            .objects
+            .iter()
+            .filter(|o| (o.position[0] - g[0]).hypot(o.position[1] - g[1]) > 50.0)
+            .filter(|o| sees(0.0, o.id))
+            .count();
+        let plans: Vec<_> = yaws
+            .iter()
+            .map(|&yaw| {
+                let plan = cam.stage2_plan(&ep, v, g, yaw).unwrap();
+                if let Some((_, j)) = plan {
+                    planned += 1;
+                    let id = v.objects[j].id;
+                    assert!(
+                        sees(yaw, id),
+                        "{}: chose object {id}, which it cannot see",
+                        e.id
+                    );
+                }
+                plan
+            })
+            .collect();
+        yaw_matters += usize::from(plans[0] != plans[1]);
+        // The disc perceives by distance alone, whatever the yaw.
+        let disc = w.sim.stage2_plan(&ep, v, g, 0.0).unwrap();
+        assert_eq!(disc, w.sim.stage2_plan(&ep, v, g, 1.0).unwrap());
+        differ += usize::from(disc != plans[0]);
+    }
+    assert!(planned > 20, "{planned} plans");
+    assert!(
+        yaw_matters > 0 && differ > 0 && beyond > 0,
+        "yaw changes {yaw_matters} plans, the camera {differ}; {beyond} objects seen beyond 50 m"
+    );
+    // The camera changes the flights, and they are the same on every run.
+    let split = Split::ValUnseen;
+    let a = bytes(&run(&w, &w.ds, split, &cam, None, Variant::Base));
+    assert_ne!(
+        a,
+        bytes(&run(&w, &w.ds, split, &w.sim, None, Variant::Base))
+    );
+    let again =
+        SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+    assert_eq!(
+        a,
+        bytes(&run(&w, &w.ds, split, &again, None, Variant::Base))
+    );
+}

@@ -5,6 +5,7 @@
 use std::collections::BTreeSet;
 use std::path::PathBuf;
 
+use raco_runtime::world::Stage2View;
 use raco_runtime::world::params::{DEFAULT_FILE_TEXT, SimParamFile};
 
 /// The sha256 of `crates/raco-runtime/data/sim_hett.toml`. Changing the file means changing
@@ -38,6 +39,45 @@ fn the_parameter_file_changes_only_with_its_hash_and_its_doc() {
     assert!(
         f.calibration.is_some(),
         "the committed file records its calibration"
+    );
+}
+
+/// The sha256 of `crates/raco-runtime/data/sim_hett_camera.toml` (Stage 2 through the shared
+/// camera model, `--sim-params`), pinned like the default's.
+const CAMERA_SHA256: &str = "0426e90411db5caa5a18a3dc5c621601844e3f163ab4244bc48cd39d049abdd0";
+
+#[test]
+fn the_camera_file_is_the_default_with_a_camera_and_its_own_fit() {
+    let text = std::fs::read_to_string(root().join("data/sim_hett_camera.toml")).unwrap();
+    let sha = SimParamFile::sha256(&text);
+    assert_eq!(
+        sha, CAMERA_SHA256,
+        "sim_hett_camera.toml changed: pin its new sha256 here and in docs/raco.md, and say why in the commit"
+    );
+    let doc = std::fs::read_to_string(root().join("../../docs/raco.md")).unwrap();
+    assert!(doc.contains(&sha), "docs/raco.md does not name {sha}");
+    let cam = SimParamFile::parse(&text, "sim_hett_camera.toml").unwrap();
+    let default = SimParamFile::default_file();
+    assert_eq!(cam.view(), Stage2View::Camera);
+    assert_eq!(default.view(), Stage2View::Disc);
+    // Every value but the fitted one is the default's; the calibration names the file itself,
+    // which calibrate-sim reproduces byte for byte from it (docs/raco.md).
+    let (mut a, b) = (cam.params.values(), default.params.values());
+    assert_ne!(a.p_close_stop, b.p_close_stop);
+    a.p_close_stop = b.p_close_stop;
+    assert_eq!(a, b);
+    let fitted: Vec<&str> = cam
+        .params
+        .sources()
+        .into_iter()
+        .filter(|(_, _, fit)| fit.is_some())
+        .map(|(name, _, _)| name)
+        .collect();
+    assert_eq!(fitted, ["p_close_stop"]);
+    let command = &cam.calibration.as_ref().unwrap().command;
+    assert!(
+        command.ends_with("--sim-params crates/raco-runtime/data/sim_hett_camera.toml"),
+        "{command}"
     );
 }
 

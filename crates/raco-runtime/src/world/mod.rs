@@ -30,7 +30,9 @@
 //! object within `score_radius_m` of g0.
 //!
 //! # Stage 2, from the handoff h (perception noise from stream `sim-stage2/{key}/{h}`)
-//! It perceives every object within the camera footprint (`camera_radius_m`) through its image
+//! It perceives every object within the camera footprint (`camera_radius_m`; with the file's
+//! `[stage2_view]` = `camera`, every object the shared camera model sees from the handoff pose,
+//! [`crate::view::perception_scene`]) through its image
 //! feature plus observation noise (σ = `obs_noise`), scores cos(observation, text) −
 //! `distance_penalty` · d / radius (+ N(0, `choice_noise`²)) and flies toward the best. Its stop
 //! (stream `sim-stop/{key}/{object}`: the same choice stops the same way from any handoff) is
@@ -48,20 +50,24 @@
 pub mod language;
 pub mod params;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::sync::{Arc, Mutex};
 
 use lguvi_core::model::{Dataset, ObjectType};
+use lguvi_core::perception::{CameraPose, PerceptionScene};
 use lguvi_core::rng::Rng;
 use lguvi_core::source::{FileSource, paths};
 use lguvi_core::synth::APPEARANCE_DIM;
 use lguvi_core::synth::appearance::Directions;
 
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
-use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
-use crate::view::{MapObject, RuntimeEpisode, SceneView, SynthFileError, runtime_key};
+use crate::executor::{GOAL_TOLERANCE_M, Stage, xy_dist};
+use crate::view::{
+    MapObject, RuntimeEpisode, SceneView, SynthFileError, perception_scene, runtime_key,
+};
 
 use language::Lexicon;
-pub use params::{SimParamFile, SimParams, SimParamsError};
+pub use params::{SimParamFile, SimParams, SimParamsError, Stage2View};
 
 /// Object attributes per map and id, from the appearance file.
 pub type AttributeTable = BTreeMap<String, BTreeMap<i64, BTreeMap<String, String>>>;
@@ -130,6 +136,10 @@ pub struct SimulatedBackbone {
     truth: HashMap<String, Truth>,
     attrs: Option<AttributeTable>,
     lexicon: Lexicon,
+    /// What Stage 2 perceives (the file's `[stage2_view]`).
+    view: Stage2View,
+    /// With [`Stage2View::Camera`]: each map's perception scene, built on first use.
+    percept: Mutex<BTreeMap<String, Arc<PerceptionScene>>>,
 }
 
 fn next_instance() -> u64 {
@@ -138,8 +148,8 @@ fn next_instance() -> u64 {
 }
 
 /// The key of a Stage-2 plan: backbone instance, scene (address and size), map, episode key,
-/// instruction and handoff (bit-exact).
-type PlanKey = (u64, [usize; 2], String, String, String, [u64; 2]);
+/// instruction and handoff with the yaw there (bit-exact; the yaw 0 when nothing looks).
+type PlanKey = (u64, [usize; 2], String, String, String, [u64; 3]);
 type Plan = Option<([f64; 2], usize)>;
 
 thread_local! {
@@ -244,7 +254,33 @@ impl SimulatedBackbone {
             truth,
             attrs,
             lexicon,
+            view: Stage2View::Disc,
+            percept: Mutex::new(BTreeMap::new()),
         }
+    }
+
+    /// Stage 2 perceives as `view` says (a file's [`SimParamFile::view`]).
+    pub fn with_view(mut self, view: Stage2View) -> Self {
+        self.view = view;
+        self.instance = next_instance();
+        self
+    }
+
+    pub fn view(&self) -> Stage2View {
+        self.view
+    }
+
+    /// The map's perception scene (built once per map and shared across threads).
+    fn percept(&self, scene: &SceneView) -> Arc<PerceptionScene> {
+        // A poisoned lock only means another thread panicked while inserting; the map holds
+        // complete entries either way.
+        let mut m = self
+            .percept
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        m.entry(scene.map_name.clone())
+            .or_insert_with(|| Arc::new(perception_scene(scene)))
+            .clone()
     }
 
     /// Flies with `params`, identified by `sha256` (of the file they were read from).
@@ -394,12 +430,14 @@ impl SimulatedBackbone {
         self.lexicon.encode(instruction, self.params.word_decay)
     }
 
-    /// Stage 2's decision from handoff `h`: the waypoint it stops at and the object it chose.
+    /// Stage 2's decision from handoff `h`, facing `yaw_rad` there: the waypoint it stops at and
+    /// the object it chose. The yaw matters only with [`Stage2View::Camera`].
     pub fn stage2_plan(
         &self,
         ep: &RuntimeEpisode,
         scene: &SceneView,
         h: [f64; 2],
+        yaw_rad: f64,
     ) -> Result<Option<([f64; 2], usize)>, BackboneError> {
         let t = self.truth(ep)?;
         let u = usize::from(t.unseen);
@@ -409,10 +447,26 @@ impl SimulatedBackbone {
             &format!("sim-stage2/{}/{:.3},{:.3}", ep.key(), h[0], h[1]),
         );
         let text = self.text(&ep.instruction);
+        // With a camera: the objects it sees at the handoff, at flight altitude.
+        let seen: Option<BTreeSet<i64>> = match self.view {
+            Stage2View::Disc => None,
+            Stage2View::Camera => Some(
+                self.percept(scene)
+                    .view(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad))
+                    .into_iter()
+                    .filter(|s| s.visible())
+                    .map(|s| s.object_id)
+                    .collect(),
+            ),
+        };
         let mut best: Option<(f64, usize)> = None;
         for (j, o) in scene.objects.iter().enumerate() {
             let d = xy_dist(centre(o), h);
-            if d > p.camera_radius_m {
+            let unseen = match &seen {
+                None => d > p.camera_radius_m,
+                Some(ids) => !ids.contains(&o.id),
+            };
+            if unseen {
                 continue;
             }
             let sim = match (&text, &o.appearance) {
@@ -522,7 +576,22 @@ impl Backbone for SimulatedBackbone {
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
         let ids = [std::ptr::from_ref(scene) as usize, scene.objects.len()];
-        let bits = [ctx.handoff[0].to_bits(), ctx.handoff[1].to_bits()];
+        // The yaw at the handoff: the pose logged last before Stage 2 began (the same at every
+        // step of Stage 2, so every step asks for the same plan).
+        let yaw = match self.view {
+            Stage2View::Disc => 0.0,
+            Stage2View::Camera => ctx
+                .flight
+                .stage_start(Stage::Stage2)
+                .and_then(|i| i.checked_sub(1))
+                .and_then(|i| ctx.flight.poses.get(i))
+                .map_or(ctx.flight.yaw_rad, |p| p.yaw_rad),
+        };
+        let bits = [
+            ctx.handoff[0].to_bits(),
+            ctx.handoff[1].to_bits(),
+            yaw.to_bits(),
+        ];
         // Compared field by field: a hit (every step after the first) allocates nothing.
         let cached = LAST_PLAN.with(|c| {
             c.borrow()
@@ -540,7 +609,7 @@ impl Backbone for SimulatedBackbone {
         let plan = match cached {
             Some(p) => p,
             None => {
-                let p = self.stage2_plan(ep, scene, ctx.handoff)?;
+                let p = self.stage2_plan(ep, scene, ctx.handoff, yaw)?;
                 let key: PlanKey = (
                     self.instance,
                     ids,

@@ -45,6 +45,30 @@ pub struct Calibration {
     pub targets: std::collections::BTreeMap<String, [f64; 2]>,
 }
 
+/// What Stage 2 perceives from the handoff.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage2View {
+    /// Every object whose centre lies within `camera_radius_m` of the handoff (2-D), whatever
+    /// the yaw, and nothing occludes. What a file without `[stage2_view]` (the compiled-in one)
+    /// flies.
+    #[default]
+    Disc,
+    /// What the camera sees at the handoff pose: the footprint of the UAV's pose and yaw, with
+    /// occlusion by the buildings' volumes, through the perception model every looking backbone
+    /// shares ([`crate::view::perception_scene`], [`lguvi_core::perception`]).
+    Camera,
+}
+
+impl Stage2View {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stage2View::Disc => "disc",
+            Stage2View::Camera => "camera",
+        }
+    }
+}
+
 /// The file, as read and written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -53,6 +77,10 @@ pub struct SimParamFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration: Option<Calibration>,
     pub params: SourcedParams,
+    /// Stage 2's perception (absent: [`Stage2View::Disc`]). A table of its own, not one of
+    /// `params`, so that a file without it keeps its bytes, and its sha256, as it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stage2_view: Option<Sourced<Stage2View>>,
 }
 
 macro_rules! sim_params {
@@ -180,8 +208,24 @@ impl SimParamFile {
                 });
             }
         }
+        if let Some(v) = &parsed.stage2_view
+            && v.source.trim().is_empty()
+        {
+            return Err(SimParamsError::Invalid {
+                file: file.to_string(),
+                name: "stage2_view",
+                reason: "has no source (every parameter says where its value comes from)".into(),
+            });
+        }
         parsed.params.values().check(file)?;
         Ok(parsed)
+    }
+
+    /// Stage 2's perception: the file's `[stage2_view]`, else [`Stage2View::Disc`].
+    pub fn view(&self) -> Stage2View {
+        self.stage2_view
+            .as_ref()
+            .map_or(Stage2View::Disc, |v| v.value)
     }
 
     /// The compiled-in default.
@@ -207,15 +251,19 @@ impl SimParamFile {
 }
 
 impl SimParams {
-    /// Reads a parameter file: its values and the sha256 of its bytes.
-    pub fn from_file(path: &Path) -> Result<(SimParams, String), SimParamsError> {
+    /// Reads a parameter file: its values, Stage 2's perception and the sha256 of its bytes.
+    pub fn from_file(path: &Path) -> Result<(SimParams, Stage2View, String), SimParamsError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|error| SimParamsError::Read {
             file: file.clone(),
             error,
         })?;
         let parsed = SimParamFile::parse(&text, &file)?;
-        Ok((parsed.params.values(), SimParamFile::sha256(&text)))
+        Ok((
+            parsed.params.values(),
+            parsed.view(),
+            SimParamFile::sha256(&text),
+        ))
     }
 
     /// Probabilities in [0, 1], distances and scales finite and ≥ 0, bands ordered.
@@ -327,6 +375,22 @@ mod tests {
         let f = SimParamFile::default_file();
         let again = SimParamFile::parse(&f.to_toml(), "round-trip").unwrap();
         assert_eq!(*f, again);
+        assert_eq!(f.view(), Stage2View::Disc);
+        // With a camera, as written and read back.
+        let mut cam = f.clone();
+        cam.stage2_view = Some(Sourced {
+            value: Stage2View::Camera,
+            source: "the shared perception model".into(),
+            fit: None,
+        });
+        let text = cam.to_toml();
+        assert!(
+            text.contains("[stage2_view]") && text.contains("value = \"camera\""),
+            "{text}"
+        );
+        let again = SimParamFile::parse(&text, "round-trip").unwrap();
+        assert_eq!(again, cam);
+        assert_eq!(again.view(), Stage2View::Camera);
     }
 
     #[test]
@@ -361,5 +425,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("x.toml") && e.contains("typo"), "{e}");
+        let text = format!(
+            "{}\n[stage2_view]\nvalue = \"camera\"\nsource = \" \"\n",
+            f.to_toml()
+        );
+        let e = SimParamFile::parse(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("stage2_view") && e.contains("no source"), "{e}");
+        let text = format!(
+            "{}\n[stage2_view]\nvalue = \"fisheye\"\nsource = \"x\"\n",
+            f.to_toml()
+        );
+        let e = SimParamFile::parse(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.toml") && e.contains("fisheye"), "{e}");
     }
 }
