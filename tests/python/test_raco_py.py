@@ -562,7 +562,16 @@ def test_bundle_full_variant_and_shadow_features(ds, bundle_rt, raco_cli, tmp_pa
 
 
 EPISODE_KEYS = {"key", "map_name", "instruction", "start_xyz", "start_yaw_rad"}
-STATE_KEYS = {"position", "yaw_rad", "handoff", "coarse_goal", "step", "actions_left", "trajectory"}
+STATE_KEYS = {
+    "position",
+    "yaw_rad",
+    "handoff",
+    "handoff_yaw_rad",
+    "coarse_goal",
+    "step",
+    "actions_left",
+    "trajectory",
+}
 
 
 class Recording(StraightToGoal):

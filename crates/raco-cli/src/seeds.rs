@@ -678,7 +678,7 @@ fn learned_bundles(a: &SeedsArgs, one: Option<PathBuf>) -> anyhow::Result<Vec<Gr
     }
     if a.bundles.is_some() {
         bail!(
-            "--bundles: with --backbone learned each backbone flies the bundle trained for it (DIR/raco); name the backbones with --learned DIR,..."
+            "--bundles: with --backbone learned each backbone flies the bundles trained for it (DIR/raco and DIR/raco-*); name the backbones with --learned DIR,..."
         );
     }
     if a.sim_params.is_some() {

@@ -545,7 +545,7 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
             "--bundles",
             embedded.to_str().unwrap(),
         ],
-        &["--bundles: with --backbone learned each backbone flies the bundle trained for it"],
+        &["--bundles: with --backbone learned each backbone flies the bundles trained for it"],
     );
     refused(
         &["--learned", l],
@@ -676,7 +676,8 @@ fn the_learned_grid_refuses_what_would_mix_backbones_or_worlds() {
 #[test]
 fn a_config_files_top_level_backbone_serves_eval_and_seeds() {
     let d = tempfile::tempdir().expect("tempdir");
-    let lb = repo_root().join("models/learned-hett");
+    let lb = d.path().join("learned-hett");
+    learned_copy(&lb);
     let cfg = d.path().join("c.toml");
     std::fs::write(&cfg, format!("backbone = \"learned:{}\"\n", lb.display())).unwrap();
     let eval = Command::new(env!("CARGO_BIN_EXE_raco-cli"))

@@ -21,7 +21,8 @@
 //!   time, which may be another episode's than an unbatched run would name.
 //!
 //! `episode` holds only what the agent is told: `key`, `map_name`, `instruction`, `start_xyz`,
-//! `start_yaw_rad`. `state` holds `position` [x, y, z], `yaw_rad`, `handoff` [x, y],
+//! `start_yaw_rad`. `state` holds `position` [x, y, z], `yaw_rad`, `handoff` [x, y] and
+//! `handoff_yaw_rad` (where Stage 2 began, and the heading there),
 //! `coarse_goal` [x, y, z] (the goal in force: Stage 1's after any pre-stage correction, or the
 //! boundary anchor after a boundary replan), `step`
 //! (Stage-2 actions taken so far), `actions_left`, and `trajectory` (an (n, 3) float64 array of
@@ -484,6 +485,7 @@ fn state_dict<'py>(py: Python<'py>, ctx: &Stage2Context<'_>) -> PyResult<Bound<'
     st.set_item("position", f.pos.to_vec())?;
     st.set_item("yaw_rad", f.yaw_rad)?;
     st.set_item("handoff", ctx.handoff.to_vec())?;
+    st.set_item("handoff_yaw_rad", ctx.handoff_yaw)?;
     st.set_item("coarse_goal", ctx.coarse_goal.to_vec())?;
     st.set_item("step", ctx.step)?;
     st.set_item("actions_left", f.actions_left())?;

@@ -84,6 +84,8 @@ pub struct Stage2Context<'a> {
     pub flight: &'a Flight,
     /// Where Stage 2 began (the handoff, after any boundary replan).
     pub handoff: [f64; 2],
+    /// The UAV's heading there (radians, counter-clockwise from +x), the same at every step.
+    pub handoff_yaw: f64,
     /// The coarse goal in force: Stage 1's, or p(a_B*) after a boundary replan (S1.3).
     pub coarse_goal: [f64; 3],
     /// How many Stage-2 actions were taken so far.

@@ -722,6 +722,7 @@ fn fly_stage1(flight: &mut Flight, goal: [f64; 2]) -> Stage1Run {
 struct Stage2Run {
     from: usize,
     handoff: [f64; 2],
+    handoff_yaw: f64,
     steps: usize,
     x_t: [f64; 2],
 }
@@ -739,6 +740,7 @@ fn fly_stage2(
     flight.begin(Stage::Stage2);
     let from = flight.poses.len();
     let handoff = flight.xy();
+    let handoff_yaw = flight.yaw_rad;
     let mut step = 0;
     while flight.actions_left() > 0 && step < max_actions {
         let a = backbone.stage2_action(
@@ -747,6 +749,7 @@ fn fly_stage2(
             &Stage2Context {
                 flight,
                 handoff,
+                handoff_yaw,
                 coarse_goal: goal,
                 step,
             },
@@ -765,6 +768,7 @@ fn fly_stage2(
     Ok(Stage2Run {
         from,
         handoff,
+        handoff_yaw,
         steps: step,
         x_t: flight.xy(),
     })
@@ -785,6 +789,7 @@ fn fly_stage2_lockstep(
         e.s2 = Stage2Run {
             from: e.flight.poses.len(),
             handoff: e.flight.xy(),
+            handoff_yaw: e.flight.yaw_rad,
             steps: 0,
             x_t: e.flight.xy(),
         };
@@ -806,6 +811,7 @@ fn fly_stage2_lockstep(
                         Stage2Context {
                             flight: &e.flight,
                             handoff: e.s2.handoff,
+                            handoff_yaw: e.s2.handoff_yaw,
                             coarse_goal: goals[i],
                             step: e.s2.steps,
                         },

@@ -557,6 +557,7 @@ fn a_lone_episode_gets_the_bytes_it_gets_in_a_batch() {
     let ctx = |i: usize| Stage2Context {
         flight: &flights[i],
         handoff: [goals[i][0], goals[i][1]],
+        handoff_yaw: flights[i].yaw_rad,
         coarse_goal: goals[i],
         step: 0,
     };
@@ -760,17 +761,73 @@ fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
         yaw_matters > 0 && differ > 0 && beyond > 0,
         "yaw changes {yaw_matters} plans, the camera {differ}; {beyond} objects seen beyond 50 m"
     );
-    // The camera changes the flights, and they are the same on every run.
+    // The camera changes the flights, and they are the same on every run and at any thread
+    // count (each map's perception scene is built once, by whichever thread comes first).
     let split = Split::ValUnseen;
     let a = bytes(&run(&w, &w.ds, split, &cam, None, Variant::Base));
     assert_ne!(
         a,
         bytes(&run(&w, &w.ds, split, &w.sim, None, Variant::Base))
     );
-    let again =
-        SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
-    assert_eq!(
-        a,
-        bytes(&run(&w, &w.ds, split, &again, None, Variant::Base))
+    for n in [1, 2, 8] {
+        let again =
+            SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+        let b = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+            .install(|| bytes(&run(&w, &w.ds, split, &again, None, Variant::Base)));
+        assert_eq!(a, b, "{n} threads");
+    }
+}
+
+/// Stage 2 looks with the heading at the handoff, whatever the UAV does afterwards: a plan
+/// computed again at a later step, after turns, is the first step's.
+#[test]
+fn the_cameras_plan_is_the_handoffs_at_every_step() {
+    use raco_runtime::backbone::{Stage2Action, Stage2Context};
+    use raco_runtime::executor::{Flight, GOAL_TOLERANCE_M, Stage};
+    use raco_runtime::view::RuntimeEpisode;
+    use raco_runtime::world::Stage2View;
+    let w = world();
+    let cam = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+    let eps = &w.ds.splits[&Split::ValUnseen].episodes;
+    // Episodes checked; of those, how many would plan otherwise with the heading after the turn.
+    let (mut checked, mut turn_matters) = (0, 0);
+    for (k, e) in eps.iter().enumerate() {
+        let ep = RuntimeEpisode::from_episode(e);
+        let v = &w.views[&e.id.map_name];
+        let (_, g) = cam.coarse(&ep, v).unwrap();
+        let mut flight = Flight::new(*e.start_pose(), v.flight_z, 20);
+        flight.fly_to(g, GOAL_TOLERANCE_M, 10);
+        flight.begin(Stage::Stage2);
+        let (handoff, handoff_yaw) = (flight.xy(), flight.yaw_rad);
+        let act = |ep: &RuntimeEpisode, flight: &Flight, step: usize| {
+            let c = Stage2Context {
+                flight,
+                handoff,
+                handoff_yaw,
+                coarse_goal: [g[0], g[1], v.flight_z],
+                step,
+            };
+            cam.stage2_action(ep, v, &c).unwrap()
+        };
+        let Stage2Action::MoveTo(p) = act(&ep, &flight, 0) else {
+            continue;
+        };
+        // Turn away, then let another episode take the plan cache, and ask again.
+        flight.fly_to([handoff[0] - 30.0, handoff[1] + 40.0], GOAL_TOLERANCE_M, 3);
+        let other = RuntimeEpisode::from_episode(&eps[(k + 1) % eps.len()]);
+        let _ = act(&other, &flight, 0);
+        if let Stage2Action::MoveTo(q) = act(&ep, &flight, 1) {
+            assert_eq!(q, p, "{}", e.id);
+        }
+        let after = cam.stage2_plan(&ep, v, handoff, flight.yaw_rad).unwrap();
+        turn_matters += usize::from(after.map(|x| x.0) != Some(p));
+        checked += 1;
+    }
+    assert!(
+        checked > 10 && turn_matters > 0,
+        "{checked} checked, {turn_matters} would differ"
     );
 }

@@ -27,8 +27,8 @@ class Backbone(Protocol):
     ``episode`` holds only what the agent is told: ``key`` (opaque, stable), ``map_name``,
     ``instruction``, ``start_xyz``, ``start_yaw_rad`` — no ground truth.
 
-    ``state`` (Stage 2): ``position`` [x, y, z], ``yaw_rad``, ``handoff`` [x, y] (where Stage
-    2 began), ``coarse_goal`` [x, y, z] (the goal Stage 1 flew to, after any pre-stage
+    ``state`` (Stage 2): ``position`` [x, y, z], ``yaw_rad``, ``handoff`` [x, y] and
+    ``handoff_yaw_rad`` (where Stage 2 began, and the heading there), ``coarse_goal`` [x, y, z] (the goal Stage 1 flew to, after any pre-stage
     correction), ``step`` (Stage-2 actions so far), ``actions_left`` (of the episode budget
     of 20) and ``trajectory`` (an (n, 3) float64 array of the poses so far).
 

@@ -61,7 +61,7 @@ use lguvi_core::synth::APPEARANCE_DIM;
 use lguvi_core::synth::appearance::Directions;
 
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
-use crate::executor::{GOAL_TOLERANCE_M, Stage, xy_dist};
+use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::view::{
     MapObject, RuntimeEpisode, SceneView, SynthFileError, perception_scene, runtime_key,
 };
@@ -576,16 +576,11 @@ impl Backbone for SimulatedBackbone {
         ctx: &Stage2Context<'_>,
     ) -> Result<Stage2Action, BackboneError> {
         let ids = [std::ptr::from_ref(scene) as usize, scene.objects.len()];
-        // The yaw at the handoff: the pose logged last before Stage 2 began (the same at every
-        // step of Stage 2, so every step asks for the same plan).
+        // The heading at the handoff (the same at every step of Stage 2, so every step asks
+        // for the same plan); nothing looks with the disc.
         let yaw = match self.view {
             Stage2View::Disc => 0.0,
-            Stage2View::Camera => ctx
-                .flight
-                .stage_start(Stage::Stage2)
-                .and_then(|i| i.checked_sub(1))
-                .and_then(|i| ctx.flight.poses.get(i))
-                .map_or(ctx.flight.yaw_rad, |p| p.yaw_rad),
+            Stage2View::Camera => ctx.handoff_yaw,
         };
         let bits = [
             ctx.handoff[0].to_bits(),
