@@ -43,7 +43,8 @@ def test_the_learned_grid_is_copied_with_its_summary_and_a_simulated_grid_is_not
     rows = [line for line in body.splitlines() if line.startswith("|")]
     assert rows and all(line in md.splitlines() for line in rows)
     assert body.startswith(f"**{results_table.SEEDS_SUMMARY}**")
-    assert any(line.startswith("| test_unseen | 1 |") for line in rows)
+    # One cell per bundle of the committed folder (raco/ and raco-t18/, training seeds 17 and 18).
+    assert any(line.startswith("| test_unseen | 2 |") for line in rows)
     assert "**Over seeds: raco-full's margin over each map-aware heuristic**" in body
     assert "every cell" not in body
     # The simulated grid's seeds.md is not a learned one.

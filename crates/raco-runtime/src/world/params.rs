@@ -416,30 +416,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("sim-hett/1"), "{e}");
-        let text = f.to_toml().replacen(
+        let refused = |text: &str| SimParamFile::parse(text, "x.toml").unwrap_err().to_string();
+        let e = refused(&f.to_toml().replacen(
             "[params.word_decay]",
             "[params.typo]\nvalue = 1\nsource = \"x\"\n[params.word_decay]",
             1,
-        );
-        let e = SimParamFile::parse(&text, "x.toml")
-            .unwrap_err()
-            .to_string();
+        ));
         assert!(e.contains("x.toml") && e.contains("typo"), "{e}");
-        let text = format!(
-            "{}\n[stage2_view]\nvalue = \"camera\"\nsource = \" \"\n",
-            f.to_toml()
-        );
-        let e = SimParamFile::parse(&text, "x.toml")
-            .unwrap_err()
-            .to_string();
+        let view = |value: &str, source: &str| {
+            format!(
+                "{}\n[stage2_view]\nvalue = \"{value}\"\nsource = \"{source}\"\n",
+                f.to_toml()
+            )
+        };
+        let e = refused(&view("camera", " "));
         assert!(e.contains("stage2_view") && e.contains("no source"), "{e}");
-        let text = format!(
-            "{}\n[stage2_view]\nvalue = \"fisheye\"\nsource = \"x\"\n",
-            f.to_toml()
-        );
-        let e = SimParamFile::parse(&text, "x.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused(&view("fisheye", "x"));
         assert!(e.contains("x.toml") && e.contains("fisheye"), "{e}");
     }
 }
