@@ -125,7 +125,7 @@ pub fn learned_stage2_table<'py>(
         let percepts: std::collections::BTreeMap<&str, _> = maps
             .par_iter()
             .filter(|(k, _)| used.contains(k.as_str()))
-            .map(|(k, v)| (k.as_str(), learned::perception_scene(v)))
+            .map(|(k, v)| (k.as_str(), raco_runtime::view::perception_scene(v)))
             .collect();
         states
             .par_iter()

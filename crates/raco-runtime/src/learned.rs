@@ -42,7 +42,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 
 use lguvi_core::model::ObjectType;
 use lguvi_core::perception::{CameraPose, PerceptionScene};
@@ -55,8 +54,7 @@ use crate::backbone::{
 };
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::onnx::{ModelKind, ModelPool, PoolModel};
-pub use crate::view::perception_scene;
-use crate::view::{MapObject, RuntimeEpisode, SceneView};
+use crate::view::{MapObject, PerceptionCache, RuntimeEpisode, SceneView};
 
 /// The folder format `backbone.json` declares.
 pub const FORMAT: &str = "raco-learned-backbone/1";
@@ -387,7 +385,7 @@ pub struct LearnedBackbone {
     sha256: String,
     pool: ModelPool,
     seed: u64,
-    percept: Mutex<BTreeMap<String, Arc<PerceptionScene>>>,
+    percept: PerceptionCache,
 }
 
 fn load_error(dir: &Path, message: impl std::fmt::Display) -> BackboneError {
@@ -471,7 +469,7 @@ impl LearnedBackbone {
             dir: dir.to_path_buf(),
             pool,
             seed,
-            percept: Mutex::new(BTreeMap::new()),
+            percept: PerceptionCache::default(),
         })
     }
 
@@ -507,13 +505,6 @@ impl LearnedBackbone {
             backbone: self.config.name.clone(),
             message: message.to_string(),
         }
-    }
-
-    fn percept(&self, scene: &SceneView) -> Arc<PerceptionScene> {
-        let mut m = self.percept.lock().unwrap_or_else(|p| p.into_inner());
-        m.entry(scene.map_name.clone())
-            .or_insert_with(|| Arc::new(perception_scene(scene)))
-            .clone()
     }
 
     /// Stage 2's tokens at the state a [`Stage2Context`] describes.
@@ -689,7 +680,7 @@ impl LearnedBackbone {
         let prepared: Vec<Result<Stage2Tokens, BackboneError>> = items
             .iter()
             .map(|(ep, scene, state)| {
-                let percept = self.percept(scene);
+                let percept = self.percept.get(scene);
                 stage2_tokens(
                     ep,
                     scene,

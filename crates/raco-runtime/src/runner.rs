@@ -350,10 +350,10 @@ impl RuntimeScene {
         }
     }
 
-    /// What a camera sees of this map ([`crate::learned::perception_scene`]; built once).
+    /// What a camera sees of this map ([`crate::view::perception_scene`]; built once).
     pub fn percept(&self) -> &PerceptionScene {
         self.percept
-            .get_or_init(|| crate::learned::perception_scene(&self.view))
+            .get_or_init(|| crate::view::perception_scene(&self.view))
     }
 }
 

@@ -6,6 +6,7 @@
 //! instruction), so it neither names the target nor changes when ground truth does.
 
 use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, PoisonError};
 
 use lguvi_core::geometry::{Ring, repair_contour, shoelace};
 use lguvi_core::maps;
@@ -386,4 +387,21 @@ pub fn perception_scene(scene: &SceneView) -> PerceptionScene {
         .collect();
     let ground = scene.flight_z - lguvi_core::maps::FLIGHT_ALTITUDE_AGL_M;
     PerceptionScene::with_ground(&Scene::new(scene.map_name.clone(), objects), ground)
+}
+
+/// Each map's [`perception_scene`], built on first use and shared across threads (the scene of
+/// a map is the same whichever thread builds it, so results do not depend on the thread count).
+/// Keyed by map name: the backbones that hold one see the true world, one scene per map.
+#[derive(Debug, Default)]
+pub struct PerceptionCache(Mutex<BTreeMap<String, Arc<PerceptionScene>>>);
+
+impl PerceptionCache {
+    pub fn get(&self, scene: &SceneView) -> Arc<PerceptionScene> {
+        // A poisoned lock only means another thread panicked while inserting; the map holds
+        // complete entries either way.
+        let mut m = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        m.entry(scene.map_name.clone())
+            .or_insert_with(|| Arc::new(perception_scene(scene)))
+            .clone()
+    }
 }

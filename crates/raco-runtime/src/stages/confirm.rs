@@ -441,7 +441,7 @@ mod tests {
             pitch_rad: 0.0,
         };
         let mut flight = Flight::new(start, 50.0, 20);
-        let percept = crate::learned::perception_scene(&view);
+        let percept = crate::view::perception_scene(&view);
         let (pre, boundary, terminal) = Default::default();
         let state = ConfirmState {
             flight: &flight,

@@ -51,10 +51,9 @@ pub mod language;
 pub mod params;
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::sync::{Arc, Mutex};
 
 use lguvi_core::model::{Dataset, ObjectType};
-use lguvi_core::perception::{CameraPose, PerceptionScene};
+use lguvi_core::perception::CameraPose;
 use lguvi_core::rng::Rng;
 use lguvi_core::source::{FileSource, paths};
 use lguvi_core::synth::APPEARANCE_DIM;
@@ -63,7 +62,7 @@ use lguvi_core::synth::appearance::Directions;
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::executor::{GOAL_TOLERANCE_M, xy_dist};
 use crate::view::{
-    MapObject, RuntimeEpisode, SceneView, SynthFileError, perception_scene, runtime_key,
+    MapObject, PerceptionCache, RuntimeEpisode, SceneView, SynthFileError, runtime_key,
 };
 
 use language::Lexicon;
@@ -139,7 +138,7 @@ pub struct SimulatedBackbone {
     /// What Stage 2 perceives (the file's `[stage2_view]`).
     view: Stage2View,
     /// With [`Stage2View::Camera`]: each map's perception scene, built on first use.
-    percept: Mutex<BTreeMap<String, Arc<PerceptionScene>>>,
+    percept: PerceptionCache,
 }
 
 fn next_instance() -> u64 {
@@ -255,7 +254,7 @@ impl SimulatedBackbone {
             attrs,
             lexicon,
             view: Stage2View::Disc,
-            percept: Mutex::new(BTreeMap::new()),
+            percept: PerceptionCache::default(),
         }
     }
 
@@ -268,19 +267,6 @@ impl SimulatedBackbone {
 
     pub fn view(&self) -> Stage2View {
         self.view
-    }
-
-    /// The map's perception scene (built once per map and shared across threads).
-    fn percept(&self, scene: &SceneView) -> Arc<PerceptionScene> {
-        // A poisoned lock only means another thread panicked while inserting; the map holds
-        // complete entries either way.
-        let mut m = self
-            .percept
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        m.entry(scene.map_name.clone())
-            .or_insert_with(|| Arc::new(perception_scene(scene)))
-            .clone()
     }
 
     /// Flies with `params`, identified by `sha256` (of the file they were read from).
@@ -451,7 +437,8 @@ impl SimulatedBackbone {
         let seen: Option<BTreeSet<i64>> = match self.view {
             Stage2View::Disc => None,
             Stage2View::Camera => Some(
-                self.percept(scene)
+                self.percept
+                    .get(scene)
                     .view(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad))
                     .into_iter()
                     .filter(|s| s.visible())

@@ -60,15 +60,6 @@ pub enum Stage2View {
     Camera,
 }
 
-impl Stage2View {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Stage2View::Disc => "disc",
-            Stage2View::Camera => "camera",
-        }
-    }
-}
-
 /// The file, as read and written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
