@@ -34,14 +34,25 @@ setup: setup-run ## Everything: also the test and training packages, raco_py and
 run: setup-run ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
 	PYTHON=$(PYTHON) $(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
 
-train: setup ## Retrain the embedded dataset's bundle into models/embedded
-	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+# models/embedded's torch and onnx (python/constraints-embedded.txt), installed beside the pinned
+# rest into one folder that goes first on PYTHONPATH for its fit alone (about 5 GB, once).
+EMBEDDED_ENV := target/train-embedded
+$(EMBEDDED_ENV)/.installed: python/constraints.txt python/constraints-embedded.txt
+	rm -rf $(EMBEDDED_ENV) && mkdir -p $(EMBEDDED_ENV)
+	grep -v -E '^(torch|onnx)==' python/constraints.txt > $(EMBEDDED_ENV).constraints.txt
+	grep -E '^[a-z]' python/constraints-embedded.txt >> $(EMBEDDED_ENV).constraints.txt
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --target $(EMBEDDED_ENV) torch onnx -c $(EMBEDDED_ENV).constraints.txt
+	touch $@
+FIT_EMBEDDED = PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+
+train: setup $(EMBEDDED_ENV)/.installed ## Retrain the embedded dataset's bundle into models/embedded (with the torch and onnx it was trained with: python/constraints-embedded.txt)
+	$(FIT_EMBEDDED)
 
 # World seeds 0-2 x training seeds 17, 18; w0-t17 is models/embedded (`make train`), not trained twice.
 SEED_BUNDLES = w0-t18 w1-t17 w1-t18 w2-t17 w2-t18
 
-train-all: setup ## Retrain every bundle of `raco-cli seeds`: models/embedded and models/seeds/w{W}-t{T} (world seed W, training seed T; scale-1 Train Seen)
-	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+train-all: setup $(EMBEDDED_ENV)/.installed ## Retrain every bundle of `raco-cli seeds`: models/embedded and models/seeds/w{W}-t{T} (world seed W, training seed T; scale-1 Train Seen)
+	$(FIT_EMBEDDED)
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
 	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds/$$b || exit 1; done
 
