@@ -36,12 +36,18 @@ run: setup-run ## The main job: RACO online on test_unseen of the embedded datas
 
 # models/embedded's torch and onnx (python/constraints-embedded.txt), installed beside the pinned
 # rest into one folder that goes first on PYTHONPATH for its fit alone (about 5 GB, once).
+# EMBEDDED_PINS holds the pins alone (no comments) and is rewritten only when they change, so an
+# edit of constraints.txt's comments does not reinstall the folder.
 EMBEDDED_ENV := target/train-embedded
-$(EMBEDDED_ENV)/.installed: python/constraints.txt python/constraints-embedded.txt
+EMBEDDED_PINS := $(EMBEDDED_ENV).pins.txt
+$(EMBEDDED_PINS): python/constraints.txt python/constraints-embedded.txt
+	mkdir -p target
+	grep -v -E '^(torch|onnx)==' python/constraints.txt | grep -E '^[a-z]' > $@.new
+	grep -E '^[a-z]' python/constraints-embedded.txt >> $@.new
+	if cmp -s $@.new $@; then rm $@.new; else mv $@.new $@; fi
+$(EMBEDDED_ENV)/.installed: $(EMBEDDED_PINS) | setup
 	rm -rf $(EMBEDDED_ENV) && mkdir -p $(EMBEDDED_ENV)
-	grep -v -E '^(torch|onnx)==' python/constraints.txt > $(EMBEDDED_ENV).constraints.txt
-	grep -E '^[a-z]' python/constraints-embedded.txt >> $(EMBEDDED_ENV).constraints.txt
-	$(PYTHON) -m pip install --quiet --disable-pip-version-check --target $(EMBEDDED_ENV) torch onnx -c $(EMBEDDED_ENV).constraints.txt
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --target $(EMBEDDED_ENV) torch onnx -c $(EMBEDDED_PINS)
 	touch $@
 FIT_EMBEDDED = PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
 
