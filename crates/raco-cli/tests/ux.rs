@@ -648,3 +648,42 @@ fn eval_selection_flies_only_the_selected_episodes() {
     assert_eq!(sv["meta"]["extra_trajectories"], 0);
     assert_eq!(sv["aggregate"], v["scores"]["variant"]["aggregate"]);
 }
+
+/// RACO-Base with the default bundle never calls a model, so it neither looks for ONNX Runtime
+/// nor starts it (issue 18: that was a Python subprocess and six sessions per eval); a variant
+/// that calls the models still fails before any flight, with one error naming what was tried.
+#[test]
+fn the_base_needs_no_onnx_runtime_but_a_model_variant_does() {
+    let d = tempfile::tempdir().unwrap();
+    let json = d.path().join("base.json");
+    let eval = |variant: &str, more: &[&str]| {
+        let head = ["-q", "eval", "--split", "val_unseen", "--variant", variant];
+        let args = with(
+            &with(&head, &SMALL)
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>(),
+            more,
+        );
+        cli(&repo())
+            .args(refs(&args))
+            .env("PYTHON", "/nonexistent/python")
+            .env_remove("ORT_DYLIB_PATH")
+            .output()
+            .unwrap()
+    };
+    let out = eval("base", &["--json", s(&json)]);
+    assert!(out.status.success(), "base eval: {}", stderr(&out));
+    let v: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert!(
+        v["meta"]["bundle"]
+            .as_str()
+            .is_some_and(|b| b.contains("models/embedded")),
+        "the bundle is still named: {}",
+        v["meta"]["bundle"]
+    );
+    assert!(v["meta"]["bundle_manifest_sha256"].is_string());
+    let out = eval("full", &[]);
+    one_error_line(&out, "/nonexistent/python");
+    assert!(stderr(&out).contains("ORT_DYLIB_PATH"), "{}", stderr(&out));
+}

@@ -607,8 +607,17 @@ impl Bundle {
     /// Initialises ONNX Runtime and opens the bundle's models once on this thread (so that a bad
     /// file fails now, not mid-run); rayon workers then get their own sessions from the pool.
     pub fn open_pool(&self) -> Result<ModelPool, OrtError> {
-        let specs = self
-            .models
+        ModelPool::open(self.pool_models(), &self.dir)
+    }
+
+    /// The pool of [`Bundle::open_pool`], opened only when first asked for
+    /// ([`ModelPool::deferred`]).
+    pub fn deferred_pool(&self) -> ModelPool {
+        ModelPool::deferred(self.pool_models(), &self.dir)
+    }
+
+    fn pool_models(&self) -> Vec<PoolModel> {
+        self.models
             .values()
             .map(|m| PoolModel {
                 name: m.name.clone(),
@@ -616,8 +625,7 @@ impl Bundle {
                 kind: m.kind,
                 n_features: m.features.len(),
             })
-            .collect();
-        ModelPool::open(specs, &self.dir)
+            .collect()
     }
 }
 

@@ -800,6 +800,33 @@ impl ModelPool {
         })
     }
 
+    /// A pool that opens nothing yet: ONNX Runtime is initialised (which may run `$PYTHON` to find
+    /// the library) and the first set of sessions opened by [`ModelPool::ensure_open`] or the
+    /// first [`ModelPool::with`]. For a run that may never call a model (RACO-Base with a bundle
+    /// named only for its identity), which then pays for none of it.
+    pub fn deferred(specs: Vec<PoolModel>, dir: &Path) -> ModelPool {
+        ModelPool {
+            specs,
+            dir: dir.to_path_buf(),
+            free: Mutex::new(Vec::new()),
+            created: AtomicUsize::new(0),
+        }
+    }
+
+    /// Opens the first set of sessions on the calling thread if none is open yet, so that a bad
+    /// model file fails before a run starts, not inside it. A no-op for a pool made by
+    /// [`ModelPool::open`].
+    pub fn ensure_open(&self) -> Result<(), OrtError> {
+        let mut free = self.free.lock().unwrap_or_else(|p| p.into_inner());
+        if self.created.load(Ordering::Relaxed) > 0 {
+            return Ok(());
+        }
+        init()?;
+        free.push(WorkerModels::open(&self.specs, &self.dir)?);
+        self.created.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
     /// Runs `f` with a set of sessions that no other thread uses meanwhile.
     pub fn with<R>(
         &self,
@@ -811,6 +838,7 @@ impl ModelPool {
         let mut worker = match taken {
             Some(worker) => worker,
             None => {
+                init()?;
                 let worker = WorkerModels::open(&self.specs, &self.dir)?;
                 self.created.fetch_add(1, Ordering::Relaxed);
                 worker

@@ -129,6 +129,33 @@ impl LoadedModels {
         image_dim: usize,
         require_all: bool,
     ) -> Result<LoadedModels, ModelsError> {
+        Self::load(dir, image_dim, require_all, false)
+    }
+
+    /// [`LoadedModels::open`] with every check of the bundle (files, hashes, feature lists,
+    /// thresholds) but no ONNX Runtime session yet: [`LoadedModels::ensure_open`] opens them, or
+    /// the first model call. A session uses it so that a run that never calls a model (RACO-Base
+    /// with a bundle) neither starts ONNX Runtime nor looks for it.
+    pub fn open_deferred(
+        dir: &std::path::Path,
+        image_dim: usize,
+        require_all: bool,
+    ) -> Result<LoadedModels, ModelsError> {
+        Self::load(dir, image_dim, require_all, true)
+    }
+
+    /// Opens the sessions of a deferred bundle (a no-op once open), so that a bad model file fails
+    /// before a run, with the error [`LoadedModels::open`] gives.
+    pub fn ensure_open(&self) -> Result<(), ModelsError> {
+        Ok(self.pool.ensure_open()?)
+    }
+
+    fn load(
+        dir: &std::path::Path,
+        image_dim: usize,
+        require_all: bool,
+        deferred: bool,
+    ) -> Result<LoadedModels, ModelsError> {
         let sel = selector_features(image_dim);
         let sel_refs: Vec<&str> = sel.iter().map(String::as_str).collect();
         let expected = expected_models(&sel_refs, require_all);
@@ -177,7 +204,11 @@ impl LoadedModels {
                 path: bundle.manifest_path().display().to_string(),
             });
         }
-        let pool = bundle.open_pool()?;
+        let pool = if deferred {
+            bundle.deferred_pool()
+        } else {
+            bundle.open_pool()?
+        };
         let thresholds = Thresholds::from_bundle(&bundle);
         Ok(LoadedModels {
             bundle,

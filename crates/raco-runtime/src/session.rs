@@ -320,7 +320,9 @@ impl Session {
             }
         };
         let models = match &options.bundle {
-            Some(b) => Some(LoadedModels::open(
+            // Checked now, its sessions opened by `check` or `run_episodes` once a run will call a
+            // model: RACO-Base with a bundle (named for its identity) never starts ONNX Runtime.
+            Some(b) => Some(LoadedModels::open_deferred(
                 &b.dir,
                 image_dim,
                 options.require_all_models,
@@ -394,6 +396,9 @@ impl Session {
                 });
             }
         }
+        if variant.needs_models() || log_features {
+            m.ensure_open()?;
+        }
         Ok(())
     }
 
@@ -416,6 +421,9 @@ impl Session {
             ModelUse::Needed => req.variant.needs_models() || req.log_features,
         };
         let models = loaded.as_ref().filter(|_| consult);
+        if consult && let Some(m) = &self.models {
+            m.ensure_open()?;
+        }
         let opts = RunOptions {
             variant: req.variant,
             log_features: req.log_features,
