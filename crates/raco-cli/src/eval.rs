@@ -234,6 +234,7 @@ fn score_all(
 
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     crate::paths::check_eval(a)?;
+    crate::setup::start_onnx_runtime_early(&a.rt, a.variant.needs_models());
     let mut s = setup(&a.rt)?;
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;

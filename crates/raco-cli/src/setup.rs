@@ -109,6 +109,19 @@ pub struct Setup {
 /// The bundle note of a run with `--no-bundle`.
 pub const NO_BUNDLE: &str = "no model bundle (--no-bundle)";
 
+/// Starts finding and loading ONNX Runtime on a thread of its own when the command will need it
+/// (`needed`; the learned backbone always does), so that the `$PYTHON` subprocess that finds the
+/// library runs while the dataset is read rather than after. The result is kept by
+/// `raco_runtime::onnx::init` and met again, error included, where the sessions open.
+pub fn start_onnx_runtime_early(a: &RuntimeArgs, needed: bool) {
+    let learned = a.backbone.starts_with("learned:");
+    if (needed && !a.no_bundle) || learned {
+        std::thread::spawn(|| {
+            let _ = raco_runtime::onnx::init();
+        });
+    }
+}
+
 pub fn setup(a: &RuntimeArgs) -> anyhow::Result<Setup> {
     setup_with(a, true)
 }
