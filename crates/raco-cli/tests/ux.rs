@@ -686,4 +686,22 @@ fn the_base_needs_no_onnx_runtime_but_a_model_variant_does() {
     let out = eval("full", &[]);
     one_error_line(&out, "/nonexistent/python");
     assert!(stderr(&out).contains("ORT_DYLIB_PATH"), "{}", stderr(&out));
+    // reproduce always calls the models: it fails at its start, before any flight is cached.
+    let rep = d.path().join("rep");
+    let out = cli(&repo())
+        .args([
+            "-q",
+            "reproduce",
+            "--embedded-scale",
+            "0.03",
+            "--out",
+            s(&rep),
+        ])
+        .env("PYTHON", "/nonexistent/python")
+        .env_remove("ORT_DYLIB_PATH")
+        .output()
+        .unwrap();
+    one_error_line(&out, "/nonexistent/python");
+    let cached = std::fs::read_dir(rep.join("cache")).map_or(0, |d| d.count());
+    assert_eq!(cached, 0, "no run was flown");
 }

@@ -400,12 +400,16 @@ impl PyRuntime {
             },
         };
         let session = py.detach(|| {
-            Session::open(
+            let session = Session::open(
                 &ds.ds,
                 ds.appearance.as_ref(),
                 || Ok(ds.world_files.clone()),
                 options,
-            )
+            )?;
+            // Every run consults the models (shadow mode), so a broken ONNX Runtime or model file
+            // is refused here, as before sessions were opened lazily.
+            session.open_models()?;
+            Ok::<_, raco_runtime::session::SessionError>(session)
         })?;
         Ok(PyRuntime {
             dataset,

@@ -376,6 +376,17 @@ impl Session {
             .map(|b| format!("bundle {}", b.label))
     }
 
+    /// Opens the bundle's ONNX Runtime sessions now (a no-op without a bundle or once open), for a
+    /// caller that will call models whatever it runs and wants a broken ONNX Runtime or model file
+    /// to fail before anything else: `reproduce`, and `raco_py.Runtime`, which always runs the
+    /// models in shadow mode.
+    pub fn open_models(&self) -> Result<(), SessionError> {
+        if let Some(m) = &self.models {
+            m.ensure_open()?;
+        }
+        Ok(())
+    }
+
     /// Whether `variant` can run: it needs a bundle when it acts on models, and for a result
     /// (`log_features` false) the bundle must hold every model it acts on.
     pub fn check(&self, variant: Variant, log_features: bool) -> Result<(), SessionError> {

@@ -49,12 +49,18 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     }
     log::info!("[1/5] setup: dataset, world, backbone, bundle");
     let seeds_args = a.seeds.then(|| seeds_args(a)).transpose()?;
+    crate::setup::start_onnx_runtime_early(&a.rt, true);
     let s = setup(&a.rt)?;
     if s.session.models.is_none() {
         bail!(
             "reproduce needs a model bundle (--bundle DIR, or models/embedded in the current directory)"
         );
     }
+    // Every model opens now: a broken ONNX Runtime or model file fails before any flight, and the
+    // full+confirm check below then asks only whether the bundle has the verifier.
+    s.session
+        .open_models()
+        .map_err(|e| crate::setup::session_error(e, a.rt.no_bundle))?;
     for sp in MAIN_SPLITS {
         // reproduce needs val_seen, val_unseen and test_unseen, each with episodes.
         crate::data::split_episodes(&s.ds, sp, &a.rt.data)?;
