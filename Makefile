@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all seeds seeds-all seeds-learned results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all train-camera seeds seeds-all seeds-learned results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -61,6 +61,9 @@ train-all: setup $(EMBEDDED_ENV)/.installed ## Retrain every bundle of `raco-cli
 	$(FIT_EMBEDDED)
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
 	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds/$$b || exit 1; done
+
+train-camera: setup ## Retrain models/embedded-camera, the bundle for the simulator's camera Stage-2 view (crates/raco-runtime/data/sim_hett_camera.toml; world 0, training seed 17)
+	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params crates/raco-runtime/data/sim_hett_camera.toml --embedded-scale 1 --out models/embedded-camera
 
 seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x simulator x training seeds at scale 1)
 	PYTHON=$(PYTHON) $(CLI) seeds --out $(OUT)/seeds
