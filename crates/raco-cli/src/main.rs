@@ -295,7 +295,10 @@ fn exit_code(r: std::thread::Result<anyhow::Result<Outcome>>) -> u8 {
 
 fn main() -> ExitCode {
     let raw: Vec<OsString> = std::env::args_os().collect();
-    ExitCode::from(exit_code(std::panic::catch_unwind(|| parse_and_run(raw))))
+    let result = std::panic::catch_unwind(|| parse_and_run(raw));
+    // A command that ends early (an error) waits for ONNX Runtime's loading thread, if it started one.
+    setup::wait_for_onnx_runtime();
+    ExitCode::from(exit_code(result))
 }
 
 #[cfg(test)]

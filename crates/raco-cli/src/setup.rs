@@ -113,12 +113,27 @@ pub const NO_BUNDLE: &str = "no model bundle (--no-bundle)";
 /// (`needed`; the learned backbone always does), so that the `$PYTHON` subprocess that finds the
 /// library runs while the dataset is read rather than after. The result is kept by
 /// `raco_runtime::onnx::init` and met again, error included, where the sessions open.
+/// `main` waits for it before the process ends ([`wait_for_onnx_runtime`]): a command that fails
+/// early must not exit while that thread is inside the library's loading (which crashed with
+/// SIGSEGV).
 pub fn start_onnx_runtime_early(a: &RuntimeArgs, needed: bool) {
     let learned = a.backbone.starts_with("learned:");
     if (needed && !a.no_bundle) || learned {
-        std::thread::spawn(|| {
+        let handle = std::thread::spawn(|| {
             let _ = raco_runtime::onnx::init();
         });
+        *EARLY_ONNX.lock().unwrap_or_else(|p| p.into_inner()) = Some(handle);
+    }
+}
+
+static EARLY_ONNX: std::sync::Mutex<Option<std::thread::JoinHandle<()>>> =
+    std::sync::Mutex::new(None);
+
+/// Waits for the thread of [`start_onnx_runtime_early`], if one was started (a no-op otherwise).
+pub fn wait_for_onnx_runtime() {
+    let handle = EARLY_ONNX.lock().unwrap_or_else(|p| p.into_inner()).take();
+    if let Some(h) = handle {
+        let _ = h.join();
     }
 }
 
