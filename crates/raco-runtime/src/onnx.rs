@@ -790,14 +790,9 @@ impl ModelPool {
     /// Initialises ONNX Runtime and opens one set of sessions on the calling thread, so that a
     /// bad model file fails here rather than mid-run. `dir` names the bundle in errors.
     pub fn open(specs: Vec<PoolModel>, dir: &Path) -> Result<ModelPool, OrtError> {
-        init()?;
-        let first = WorkerModels::open(&specs, dir)?;
-        Ok(ModelPool {
-            specs,
-            dir: dir.to_path_buf(),
-            free: Mutex::new(vec![first]),
-            created: AtomicUsize::new(1),
-        })
+        let pool = ModelPool::deferred(specs, dir);
+        pool.ensure_open()?;
+        Ok(pool)
     }
 
     /// A pool that opens nothing yet: ONNX Runtime is initialised (which may run `$PYTHON` to find
