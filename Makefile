@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all train-camera seeds seeds-all seeds-learned results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all train-camera seeds seeds-all seeds-learned seeds-camera results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -62,8 +62,15 @@ train-all: setup $(EMBEDDED_ENV)/.installed ## Retrain every bundle of `raco-cli
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
 	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds/$$b || exit 1; done
 
-train-camera: setup ## Retrain models/embedded-camera, the bundle for the simulator's camera Stage-2 view (crates/raco-runtime/data/sim_hett_camera.toml; world 0, training seed 17)
-	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params crates/raco-runtime/data/sim_hett_camera.toml --embedded-scale 1 --out models/embedded-camera
+comma := ,
+space := $(subst ,, )
+CAMERA_PARAMS = crates/raco-runtime/data/sim_hett_camera.toml
+CAMERA_BUNDLES = models/embedded-camera $(addprefix models/seeds-camera/,$(SEED_BUNDLES))
+
+train-camera: setup ## Retrain the bundles for the simulator's camera Stage-2 view (sim_hett_camera.toml): models/embedded-camera (world 0, training seed 17) and models/seeds-camera/w{W}-t{T}
+	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params $(CAMERA_PARAMS) --embedded-scale 1 --out models/embedded-camera
+	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
+	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params $(CAMERA_PARAMS) --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds-camera/$$b || exit 1; done
 
 seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x simulator x training seeds at scale 1)
 	PYTHON=$(PYTHON) $(CLI) seeds --out $(OUT)/seeds
@@ -72,6 +79,9 @@ SEEDS_ALSO = pre-only,boundary-only,pre+boundary,full-no-type-filter,full+confir
 
 seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json} (about 6x make seeds' time)
 	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
+
+seeds-camera: setup-run ## make seeds-all's grid with the simulator's camera Stage-2 view and the bundles trained for it: out/seeds-camera/seeds.{md,json}
+	PYTHON=$(PYTHON) $(CLI) seeds --sim-params $(CAMERA_PARAMS) --bundles $(subst $(space),$(comma),$(CAMERA_BUNDLES)) --also $(SEEDS_ALSO) --out $(OUT)/seeds-camera
 
 SEEDS_LEARNED_ALSO = full+confirm,nearest-type+geometry-terminal
 seeds-learned: setup-run ## The grid with the learned backbones (models/learned-hett, models/learned-seeds/w*), each with its own bundles: out/seeds-learned/seeds.{md,json}
