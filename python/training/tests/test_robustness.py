@@ -89,6 +89,20 @@ def test_the_statement_follows_the_intervals():
     assert rb.verdict([0.0, 0.02], "SR") == "neutral" and rb.verdict([0.01, 0.02], "FVR") == "hurts"
 
 
+def test_the_statement_names_the_base_parameter_file_it_was_swept_around():
+    def report(base: Path) -> dict:
+        sha = hashlib.sha256(base.read_text().encode()).hexdigest()
+        return {"cells": [], "splits": [], "metrics": [], "spec": {"dataset": {"scale": 0.1}},
+                "base_params": {"file": str(base), "sha256": sha}}
+
+    committed = rb.statement(report(rb.BASE_PARAMS))
+    assert committed.endswith("differs from the committed sim_hett.toml; `default` is the committed file.")
+    camera = rb.BASE_PARAMS.with_name("sim_hett_camera.toml")
+    other = rb.statement(report(camera))
+    sha = hashlib.sha256(camera.read_text().encode()).hexdigest()
+    assert f"the base parameter file sim_hett_camera.toml (sha256 {sha[:12]})" in other and "committed" not in other
+
+
 @pytest.mark.cli
 def test_two_cell_sweep_on_local_ray_then_cached(tmp_path):
     pytest.importorskip("ray")
