@@ -253,7 +253,9 @@ impl SimulatedBackbone {
             truth,
             attrs,
             lexicon,
-            view: Stage2View::Disc,
+            // The compiled-in file's own view, so that its identity (the sha256 above) and what
+            // Stage 2 flies can never disagree, whichever view that file names.
+            view: SimParamFile::default_file().view(),
             percept: PerceptionCache::default(),
         }
     }
@@ -269,7 +271,8 @@ impl SimulatedBackbone {
         self.view
     }
 
-    /// Flies with `params`, identified by `sha256` (of the file they were read from).
+    /// Flies with `params`, identified by `sha256` (of the file they were read from). The view is
+    /// not part of `params`: set it from the same file with [`Self::with_view`].
     pub fn with_params(mut self, params: SimParams, sha256: String) -> Self {
         self.params = params;
         self.params_sha256 = sha256;
