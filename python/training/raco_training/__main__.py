@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 import sys
@@ -52,6 +53,13 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--embedded-seed", type=int, metavar="N", help="seed of the embedded dataset (default: the bundle's)")
     c.add_argument("--sim-seed", type=int, metavar="N", help="seed of the simulated backbone (default: the bundle's, else 0)")
     c.add_argument("--backbone", default="simulated", metavar="B", help="as for fit (simulated, learned:DIR, replay:FILE)")
+    c.add_argument(
+        "--sim-params",
+        type=Path,
+        metavar="FILE",
+        help="the simulated backbone's parameter file the bundle was trained for (as fit --sim-params; default: the "
+        "compiled-in one); its sha256 must be the manifest's backbone.sha256",
+    )
     c.add_argument("--seed", type=int, metavar="N", help="the calibration split's seed (default: the bundle's training seed, provenance.seed)")
     from .robustness import add_parser
 
@@ -113,11 +121,26 @@ def _confirm_defaults(args) -> str | None:
     `_check_data_hash`.)"""
     path = args.bundle / "manifest.json"
     try:
-        prov = json.loads(path.read_text())["provenance"]
+        manifest = json.loads(path.read_text())
+        prov = manifest["provenance"]
         if not isinstance(prov, dict):
             raise TypeError("not an object")
     except (OSError, ValueError, KeyError, TypeError) as e:
         return f"{path}: cannot read field `provenance` ({e})"
+    sim_params = getattr(args, "sim_params", None)
+    if sim_params is not None:
+        if args.backbone != "simulated":
+            return f"--sim-params is the simulated backbone's parameter file; --backbone {args.backbone} does not read it"
+        try:
+            sha = hashlib.sha256(Path(sim_params).read_bytes()).hexdigest()
+        except OSError as e:
+            return f"--sim-params {sim_params}: cannot read it ({e.strerror or e})"
+        own_sha = (manifest.get("backbone") or {}).get("sha256") if isinstance(manifest, dict) else None
+        if own_sha is not None and sha != own_sha:
+            return (
+                f"--sim-params {sim_params} (sha256 {sha[:12]}…): the bundle {args.bundle} was trained for another "
+                f"simulator ({path}, field `backbone.sha256`: {str(own_sha)[:12]}…)"
+            )
     fitted_on = str(prov.get("data", ""))
     world = _embedded_world(fitted_on)
     if world is None and args.data is None:
@@ -174,7 +197,7 @@ def _fit_confirm(args) -> int:
     if err is not None:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone)
+    data = DataArgs(args.data, args.embedded_scale, args.embedded_seed, args.sim_seed, args.backbone, args.sim_params)
     try:
         err = _check_data_hash(args, data)
         if err is not None:

@@ -438,6 +438,19 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     assert "provenance.sim_seed" in (_confirm_defaults(ns(backbone="learned:x", sim_seed=1)) or "")
     a = ns(backbone="replay:r.jsonl", sim_seed=5)
     assert _confirm_defaults(a) is None and a.sim_seed == 5, "a replay ignores the seed"
+    # --sim-params must be the simulator the bundle was trained for (its backbone.sha256).
+    data_dir = REPO_ROOT / "crates" / "raco-runtime" / "data"
+    disc, camera = data_dir / "sim_hett.toml", data_dir / "sim_hett_camera.toml"
+    assert _confirm_defaults(ns(sim_params=disc)) is None
+    err = _confirm_defaults(ns(sim_params=camera)) or ""
+    assert "field `backbone.sha256`" in err and "sim_hett_camera.toml" in err and "manifest.json" in err, err
+    assert "does not read it" in (_confirm_defaults(ns(sim_params=disc, backbone="learned:x")) or "")
+    assert "cannot read it" in (_confirm_defaults(ns(sim_params=tmp_path / "none.toml")) or "")
+    cam = tmp_path / "cam"
+    cam.mkdir()
+    (cam / "manifest.json").write_bytes((REPO_ROOT / "models" / "embedded-camera" / "manifest.json").read_bytes())
+    assert _confirm_defaults(ns(bundle=cam, sim_params=camera)) is None
+    assert "field `backbone.sha256`" in (_confirm_defaults(ns(bundle=cam, sim_params=disc)) or "")
     # A manifest spelled with other spacing is still the embedded world.
     m = json.loads((b / "manifest.json").read_text())
     m["provenance"]["data"] = "embedded(seed=1,scale=1)"
@@ -461,6 +474,9 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     proc = fit_confirm("--embedded-seed", "2")
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
     assert "--embedded-seed 2: the bundle" in proc.stderr, proc.stderr
+    proc = fit_confirm("--sim-params", str(camera))
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "field `backbone.sha256`" in proc.stderr, proc.stderr
     # The dataset opened must hash to the manifest's: a tampered hash is refused before fitting.
     m = json.loads((b / "manifest.json").read_text())
     m["provenance"]["data_hash"] = "0" * 64
