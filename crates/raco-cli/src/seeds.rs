@@ -353,6 +353,9 @@ struct World {
     world_seed: u64,
     data: String,
     data_hash: String,
+    /// The backbone this world's cells were flown with: the simulator (the sha256 of its
+    /// parameter file) or the world's learned backbone (of its backbone.json).
+    backbone_identity: raco_runtime::backbone::BackboneIdentity,
 }
 
 /// The grid's result: what seeds.json holds (under its provenance).
@@ -837,6 +840,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                     world_seed: w,
                     data: s0.ds.source.clone(),
                     data_hash: s0.ds.data_hash.clone(),
+                    backbone_identity: s0.session.backbone_identity.clone(),
                 });
             }
             let mut base: BTreeMap<Split, Scored> = BTreeMap::new();
@@ -1101,8 +1105,23 @@ pub fn header(o: &SeedsOut) -> String {
             o.bootstrap.samples
         );
     }
+    // The simulator's file, where it is not the compiled-in one (whose results keep their text).
+    let default_sha = raco_runtime::world::params::SimParamFile::sha256(
+        raco_runtime::world::params::DEFAULT_FILE_TEXT,
+    );
+    let simulator = o
+        .worlds
+        .first()
+        .and_then(|w| w.backbone_identity.sha256.as_deref())
+        .filter(|sha| *sha != default_sha)
+        .map_or_else(String::new, |sha| {
+            format!(
+                " Simulator: the parameter file with sha256 {}… (--sim-params), not the compiled-in one.",
+                &sha[..sha.len().min(12)]
+            )
+        });
     format!(
-        "RACO-Base vs raco-{} over {} cells: world seeds {:?} × simulator seeds {:?}, with {} bundles (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.",
+        "RACO-Base vs raco-{} over {} cells: world seeds {:?} × simulator seeds {:?}, with {} bundles (training seeds {:?}); `embedded(scale={})`, profile hett_2d, ô by RACO's claim, paired bootstrap of {} resamples.{simulator}",
         o.variant,
         o.cells.len() / SPLITS.len(),
         o.world_seeds,

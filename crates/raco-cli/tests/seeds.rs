@@ -79,6 +79,49 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
         md,
         std::fs::read_to_string(d.path().join("b/seeds.md")).unwrap()
     );
+    // Each world records the backbone it was flown with: here the compiled-in simulator, the
+    // one the bundle was trained for, which the caption does not need to name.
+    let trained_for = |dir: &str| -> String {
+        let m: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(repo_root().join(dir).join("manifest.json")).unwrap(),
+        )
+        .unwrap();
+        m["backbone"]["sha256"].as_str().unwrap().to_string()
+    };
+    let sha = j["worlds"][0]["backbone_identity"]["sha256"].as_str().unwrap();
+    assert_eq!(sha, trained_for("models/embedded"));
+    assert_eq!(j["worlds"][0]["backbone_identity"]["kind"], "simulated");
+    assert!(!md.contains("Simulator:"), "{md}");
+    // With --sim-params (the camera file and its bundle) the record and the caption name it.
+    let camera = repo_root().join("crates/raco-runtime/data/sim_hett_camera.toml");
+    let cam_bundle = repo_root().join("models/embedded-camera");
+    let cam = seeds(
+        &d.path().join("c"),
+        &[
+            "--world-seeds",
+            "0",
+            "--sim-seeds",
+            "0",
+            "--bundles",
+            cam_bundle.to_str().unwrap(),
+            "--sim-params",
+            camera.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        cam.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cam.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("c/seeds.json")).unwrap()).unwrap();
+    let sha = j["worlds"][0]["backbone_identity"]["sha256"].as_str().unwrap();
+    assert_eq!(sha, trained_for("models/embedded-camera"));
+    let md = std::fs::read_to_string(d.path().join("c/seeds.md")).unwrap();
+    assert!(
+        md.contains(&format!("Simulator: the parameter file with sha256 {}…", &sha[..12])),
+        "{md}"
+    );
 }
 
 #[test]
