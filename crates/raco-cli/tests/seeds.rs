@@ -88,7 +88,9 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
         .unwrap();
         m["backbone"]["sha256"].as_str().unwrap().to_string()
     };
-    let sha = j["worlds"][0]["backbone_identity"]["sha256"].as_str().unwrap();
+    let sha = j["worlds"][0]["backbone_identity"]["sha256"]
+        .as_str()
+        .unwrap();
     assert_eq!(sha, trained_for("models/embedded"));
     assert_eq!(j["worlds"][0]["backbone_identity"]["kind"], "simulated");
     assert!(!md.contains("Simulator:"), "{md}");
@@ -115,11 +117,16 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
     );
     let j: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path().join("c/seeds.json")).unwrap()).unwrap();
-    let sha = j["worlds"][0]["backbone_identity"]["sha256"].as_str().unwrap();
+    let sha = j["worlds"][0]["backbone_identity"]["sha256"]
+        .as_str()
+        .unwrap();
     assert_eq!(sha, trained_for("models/embedded-camera"));
     let md = std::fs::read_to_string(d.path().join("c/seeds.md")).unwrap();
     assert!(
-        md.contains(&format!("Simulator: the parameter file with sha256 {}…", &sha[..12])),
+        md.contains(&format!(
+            "Simulator: the parameter file with sha256 {}…",
+            &sha[..12]
+        )),
         "{md}"
     );
 }
