@@ -716,6 +716,11 @@ fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
     use raco_runtime::world::Stage2View;
     let w = world();
     let cam = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+    // The backbone of the compiled-in file flies that file's view (the disc here).
+    assert_eq!(
+        w.sim.view(),
+        raco_runtime::world::params::SimParamFile::default_file().view()
+    );
     assert_eq!(w.sim.view(), Stage2View::Disc);
     // Plans made; episodes whose plan turns with the camera's yaw; whose camera plan differs
     // from the disc's; objects the camera sees beyond the disc's 50 m.

@@ -135,7 +135,8 @@ def _confirm_defaults(args) -> str | None:
             sha = hashlib.sha256(Path(sim_params).read_bytes()).hexdigest()
         except OSError as e:
             return f"--sim-params {sim_params}: cannot read it ({e.strerror or e})"
-        own_sha = (manifest.get("backbone") or {}).get("sha256") if isinstance(manifest, dict) else None
+        block = manifest.get("backbone") if isinstance(manifest, dict) else None
+        own_sha = block.get("sha256") if isinstance(block, dict) else None
         if own_sha is not None and sha != own_sha:
             return (
                 f"--sim-params {sim_params} (sha256 {sha[:12]}…): the bundle {args.bundle} was trained for another "
