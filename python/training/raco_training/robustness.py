@@ -700,7 +700,7 @@ def statement(report: dict) -> str:
         )
     base = report["base_params"]
     if base["sha256"] == hashlib.sha256(BASE_PARAMS.read_text().encode()).hexdigest():
-        named = "the committed sim_hett.toml; `default` is the committed file."
+        named = f"the committed {BASE_PARAMS.name}; `default` is the committed file."
     else:
         named = f"the base parameter file {Path(base['file']).name} (sha256 {base['sha256'][:12]}); `default` is that file."
     parts.append("A cell is named by the axis and level index (0 = lowest) of every value that differs from " + named)
