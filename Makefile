@@ -4,7 +4,7 @@ CLI := target/release/raco-cli
 DATA := data/embedded
 OUT := out
 
-.PHONY: help setup setup-run cli run demo train train-all train-camera seeds seeds-all seeds-learned seeds-camera results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
+.PHONY: help setup setup-run cli run demo train train-all train-disc seeds seeds-all seeds-learned seeds-disc results-all train-backbone train-backbone-seeds results reproduce test test-rust test-python test-types bench fuzz scale fmt lint clean
 
 help: ## List the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-12s %s\n", $$1, $$2}'
@@ -34,8 +34,8 @@ setup: setup-run ## Everything: also the test and training packages, raco_py and
 run: setup-run ## The main job: RACO online on test_unseen of the embedded dataset, with the committed bundle
 	PYTHON=$(PYTHON) $(CLI) eval --split test_unseen --json $(OUT)/eval_test_unseen.json
 
-# models/embedded's torch and onnx (python/constraints-embedded.txt), installed beside the pinned
-# rest into one folder that goes first on PYTHONPATH for its fit alone (about 5 GB, once).
+# models/disc/embedded's torch and onnx (python/constraints-embedded.txt), installed beside the
+# pinned rest into one folder that goes first on PYTHONPATH for its fit alone (about 5 GB, once).
 # EMBEDDED_PINS holds the pins alone (no comments) and is rewritten only when they change, so an
 # edit of constraints.txt's comments does not reinstall the folder.
 EMBEDDED_ENV := target/train-embedded
@@ -49,28 +49,32 @@ $(EMBEDDED_ENV)/.installed: $(EMBEDDED_PINS) | setup
 	rm -rf $(EMBEDDED_ENV) && mkdir -p $(EMBEDDED_ENV)
 	$(PYTHON) -m pip install --quiet --disable-pip-version-check --target $(EMBEDDED_ENV) torch onnx -c $(EMBEDDED_PINS)
 	touch $@
-FIT_EMBEDDED = PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --out models/embedded --embedded-scale 1
+# The compiled-in simulator is sim_hett_camera.toml (Stage 2 through the shared camera model);
+# sim_hett.toml is the same simulator with the yaw-free disc, the default until 2026-12-24, whose
+# bundles are kept under models/disc (docs/raco.md "Stage 2's view").
+DISC_PARAMS = crates/raco-runtime/data/sim_hett.toml
+FIT = PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-scale 1
 
-train: setup $(EMBEDDED_ENV)/.installed ## Retrain the embedded dataset's bundle into models/embedded (with the torch and onnx it was trained with: python/constraints-embedded.txt)
-	$(FIT_EMBEDDED)
+train: setup ## Retrain the embedded dataset's bundle into models/embedded (world 0, training seed 17, scale-1 Train Seen)
+	$(FIT) --out models/embedded
 
 # World seeds 0-2 x training seeds 17, 18; w0-t17 is models/embedded (`make train`), not trained twice.
 SEED_BUNDLES = w0-t18 w1-t17 w1-t18 w2-t17 w2-t18
 
-train-all: setup $(EMBEDDED_ENV)/.installed ## Retrain every bundle of `raco-cli seeds`: models/embedded and models/seeds/w{W}-t{T} (world seed W, training seed T; scale-1 Train Seen)
-	$(FIT_EMBEDDED)
+train-all: setup ## Retrain every bundle of `raco-cli seeds`: models/embedded and models/seeds/w{W}-t{T} (world seed W, training seed T; scale-1 Train Seen)
+	$(FIT) --out models/embedded
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
-	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds/$$b || exit 1; done
+	  $(FIT) --embedded-seed $$w --seed $$t --out models/seeds/$$b || exit 1; done
 
 comma := ,
 space := $(subst ,, )
-CAMERA_PARAMS = crates/raco-runtime/data/sim_hett_camera.toml
-CAMERA_BUNDLES = models/embedded-camera $(addprefix models/seeds-camera/,$(SEED_BUNDLES))
+DISC_BUNDLES = models/disc/embedded $(addprefix models/disc/seeds/,$(SEED_BUNDLES))
 
-train-camera: setup ## Retrain the bundles for the simulator's camera Stage-2 view (sim_hett_camera.toml): models/embedded-camera (world 0, training seed 17) and models/seeds-camera/w{W}-t{T}
-	PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params $(CAMERA_PARAMS) --embedded-scale 1 --out models/embedded-camera
+# models/disc/embedded with the torch and onnx it was trained with (python/constraints-embedded.txt).
+train-disc: setup $(EMBEDDED_ENV)/.installed ## Retrain the bundles for the disc Stage-2 view (sim_hett.toml): models/disc/embedded and models/disc/seeds/w{W}-t{T}
+	PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --embedded-scale 1 --sim-params $(DISC_PARAMS) --out models/disc/embedded
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
-	  PYTHONPATH=python/training $(PYTHON) -m raco_training fit --sim-params $(CAMERA_PARAMS) --embedded-seed $$w --seed $$t --embedded-scale 1 --out models/seeds-camera/$$b || exit 1; done
+	  $(FIT) --sim-params $(DISC_PARAMS) --embedded-seed $$w --seed $$t --out models/disc/seeds/$$b || exit 1; done
 
 seeds: setup-run ## The multi-seed headline: out/seeds/seeds.{md,json} (world x simulator x training seeds at scale 1)
 	PYTHON=$(PYTHON) $(CLI) seeds --out $(OUT)/seeds
@@ -80,8 +84,8 @@ SEEDS_ALSO = pre-only,boundary-only,pre+boundary,full-no-type-filter,full+confir
 seeds-all: setup-run ## The same grid with every ablation, full+confirm and the map-aware heuristics: out/seeds-all/seeds.{md,json} (about 6x make seeds' time)
 	PYTHON=$(PYTHON) $(CLI) seeds --also $(SEEDS_ALSO) --out $(OUT)/seeds-all
 
-seeds-camera: setup-run ## make seeds-all's grid with the simulator's camera Stage-2 view and the bundles trained for it: out/seeds-camera/seeds.{md,json}
-	PYTHON=$(PYTHON) $(CLI) seeds --sim-params $(CAMERA_PARAMS) --bundles $(subst $(space),$(comma),$(CAMERA_BUNDLES)) --also $(SEEDS_ALSO) --out $(OUT)/seeds-camera
+seeds-disc: setup-run ## make seeds-all's grid with the disc Stage-2 view (sim_hett.toml) and the bundles trained for it: out/seeds-disc/seeds.{md,json}
+	PYTHON=$(PYTHON) $(CLI) seeds --sim-params $(DISC_PARAMS) --bundles $(subst $(space),$(comma),$(DISC_BUNDLES)) --also $(SEEDS_ALSO) --out $(OUT)/seeds-disc
 
 SEEDS_LEARNED_ALSO = full+confirm,nearest-type+geometry-terminal
 seeds-learned: setup-run ## The grid with the learned backbones (models/learned-hett, models/learned-seeds/w*), each with its own bundles: out/seeds-learned/seeds.{md,json}

@@ -866,7 +866,7 @@ def test_a_partial_bundle_runs_only_the_variants_whose_models_it_has(ds, tmp_pat
 
 # --- sim_params: the simulated backbone's parameter file -------------------------------------
 
-SIM_PARAMS = REPO / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+SIM_PARAMS = REPO / "crates" / "raco-runtime" / "data" / "sim_hett_camera.toml"  # the compiled-in default
 
 
 def _changed_sim_params(tmp_path: Path, old: str, new: str) -> Path:
@@ -906,7 +906,7 @@ def test_sim_params_binds_the_bundle(ds, tmp_path):
 
 
 def test_sim_params_refusals_name_the_problem(ds, tmp_path):
-    f = _changed_sim_params(tmp_path, "value = [0.608, 0.4449]", "value = [1.608, 0.4449]")
+    f = _changed_sim_params(tmp_path, "value = [0.6051, 0.4428]", "value = [1.6051, 0.4428]")
     with pytest.raises(ValueError, match="p_close_stop.*not a probability"):
         raco_py.Runtime(ds, sim_params=f)
     with pytest.raises(ValueError, match="cannot read"):

@@ -51,7 +51,7 @@ def main() -> dict[str, float]:
     table_rows: int = raco_py.to_arrow(ev).num_rows
     assert len(frame) == table_rows == len(runs)
     assert METRIC_KEYS["Zone-SR"] == "zone"
-    params = Path(__file__).resolve().parents[2] / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+    params = Path(__file__).resolve().parents[2] / "crates" / "raco-runtime" / "data" / "sim_hett_camera.toml"
     assert raco_py.Runtime(ds, sim_params=params).backbone_identity["sha256"] is not None
     try:
         ds.episodes("val-seen")  # type: ignore[arg-type]

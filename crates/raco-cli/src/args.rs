@@ -102,7 +102,7 @@ pub struct RuntimeArgs {
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub sim_seed: u64,
     /// The simulated backbone's parameter file (default: the compiled-in
-    /// crates/raco-runtime/data/sim_hett.toml); results name it by its sha256.
+    /// crates/raco-runtime/data/sim_hett_camera.toml; sim_hett.toml is the disc view); results name it by its sha256.
     #[arg(long, value_name = "FILE")]
     pub sim_params: Option<PathBuf>,
     /// Perturb RACO's runtime map: `delete=0.1`, `position=5`, `category=0.2` (comma-separated).

@@ -49,7 +49,7 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub sim_seed: u64,
     /// The simulated backbone's parameter file to start from (its sources and free values are
-    /// kept). Default: the compiled-in crates/raco-runtime/data/sim_hett.toml.
+    /// kept). Default: the compiled-in crates/raco-runtime/data/sim_hett_camera.toml.
     #[arg(long, value_name = "FILE")]
     pub sim_params: Option<PathBuf>,
     /// Where to write the calibrated file.
@@ -227,15 +227,11 @@ pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
     let reached = fit.stats(&p)?;
     file.params.set_values(&p);
     file.calibration = Some(raco_runtime::world::params::Calibration {
-        // The file it started from, as given (the compiled-in one is implied).
+        // The file it started from, always named (the compiled-in one by its repository path),
+        // so that a record stays true when the default changes.
         command: format!(
-            "raco-cli calibrate-sim --embedded-seed {} --embedded-scale {} --sim-seed {}{}",
-            a.data.embedded_seed,
-            a.data.embedded_scale,
-            a.sim_seed,
-            a.sim_params
-                .as_ref()
-                .map_or_else(String::new, |f| format!(" --sim-params {}", f.display()))
+            "raco-cli calibrate-sim --embedded-seed {} --embedded-scale {} --sim-seed {} --sim-params {}",
+            a.data.embedded_seed, a.data.embedded_scale, a.sim_seed, template_name
         ),
         data: format!("{} train_seen", ds.source),
         episodes,

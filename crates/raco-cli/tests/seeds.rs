@@ -94,10 +94,10 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
     assert_eq!(sha, trained_for("models/embedded"));
     assert_eq!(j["worlds"][0]["backbone_identity"]["kind"], "simulated");
     assert!(!md.contains("Simulator:"), "{md}");
-    // With --sim-params (the camera file and its bundle) the record and the caption name it.
-    let camera = repo_root().join("crates/raco-runtime/data/sim_hett_camera.toml");
-    let cam_bundle = repo_root().join("models/embedded-camera");
-    let cam = seeds(
+    // With --sim-params (the disc file and its bundle) the record and the caption name it.
+    let disc = repo_root().join("crates/raco-runtime/data/sim_hett.toml");
+    let disc_bundle = repo_root().join("models/disc/embedded");
+    let alt = seeds(
         &d.path().join("c"),
         &[
             "--world-seeds",
@@ -105,22 +105,22 @@ fn a_reduced_grid_reports_every_cell_and_the_spread_and_reruns_identically() {
             "--sim-seeds",
             "0",
             "--bundles",
-            cam_bundle.to_str().unwrap(),
+            disc_bundle.to_str().unwrap(),
             "--sim-params",
-            camera.to_str().unwrap(),
+            disc.to_str().unwrap(),
         ],
     );
     assert!(
-        cam.status.success(),
+        alt.status.success(),
         "{}",
-        String::from_utf8_lossy(&cam.stderr)
+        String::from_utf8_lossy(&alt.stderr)
     );
     let j: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path().join("c/seeds.json")).unwrap()).unwrap();
     let sha = j["worlds"][0]["backbone_identity"]["sha256"]
         .as_str()
         .unwrap();
-    assert_eq!(sha, trained_for("models/embedded-camera"));
+    assert_eq!(sha, trained_for("models/disc/embedded"));
     let md = std::fs::read_to_string(d.path().join("c/seeds.md")).unwrap();
     assert!(
         md.contains(&format!(

@@ -307,7 +307,7 @@ impl PyRuntime {
     /// `position=5`, `category=0.2`, comma-separated). `threads` sizes a pool of its own
     /// (default: rayon's global pool); results do not depend on it. `sim_params` is a
     /// simulator parameter file (format `sim-hett/2`, `raco-cli --sim-params`) for the simulated
-    /// backbone (default: the compiled-in `sim_hett.toml`); the backbone's identity is then the
+    /// backbone (default: the compiled-in `sim_hett_camera.toml`); the backbone's identity is then the
     /// sha256 of that file's bytes. It is refused with any other backbone.
     #[new]
     #[pyo3(signature = (dataset, bundle = None, backbone = None, sim_seed = 0, perturb = "none", perturb_seed = 0, require_all_models = false, threads = None, allow_backbone_mismatch = false, sim_params = None))]

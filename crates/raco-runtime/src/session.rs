@@ -35,7 +35,7 @@ pub type WorldFiles = Option<(AttributeTable, u64)>;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum BackboneSpec {
     /// The embedded dataset's HETT-like simulated backbone, with the seed of its noise and its
-    /// parameter file (`None`: the compiled-in `sim_hett.toml`).
+    /// parameter file (`None`: the compiled-in `sim_hett_camera.toml`).
     Simulated { seed: u64, params: Option<PathBuf> },
     /// Recorded backbone outputs (JSONL, `raco-cli eval --record-backbone`).
     Replay(PathBuf),

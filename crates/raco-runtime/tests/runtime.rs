@@ -716,12 +716,14 @@ fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
     use raco_runtime::world::Stage2View;
     let w = world();
     let cam = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
-    // The backbone of the compiled-in file flies that file's view (the disc here).
+    let disc_sim =
+        SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Disc);
+    // The backbone of the compiled-in file flies that file's view (the camera).
     assert_eq!(
         w.sim.view(),
         raco_runtime::world::params::SimParamFile::default_file().view()
     );
-    assert_eq!(w.sim.view(), Stage2View::Disc);
+    assert_eq!(w.sim.view(), Stage2View::Camera);
     // Plans made; episodes whose plan turns with the camera's yaw; whose camera plan differs
     // from the disc's; objects the camera sees beyond the disc's 50 m.
     let (mut planned, mut yaw_matters, mut differ, mut beyond) = (0, 0, 0, 0);
@@ -757,8 +759,8 @@ fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
             .collect();
         yaw_matters += usize::from(plans[0] != plans[1]);
         // The disc perceives by distance alone, whatever the yaw.
-        let disc = w.sim.stage2_plan(&ep, v, g, 0.0).unwrap();
-        assert_eq!(disc, w.sim.stage2_plan(&ep, v, g, 1.0).unwrap());
+        let disc = disc_sim.stage2_plan(&ep, v, g, 0.0).unwrap();
+        assert_eq!(disc, disc_sim.stage2_plan(&ep, v, g, 1.0).unwrap());
         differ += usize::from(disc != plans[0]);
     }
     assert!(planned > 20, "{planned} plans");
@@ -771,6 +773,11 @@ fn a_simulator_with_a_camera_chooses_only_what_it_sees_at_the_handoff() {
     let split = Split::ValUnseen;
     let a = bytes(&run(&w, &w.ds, split, &cam, None, Variant::Base));
     assert_ne!(
+        a,
+        bytes(&run(&w, &w.ds, split, &disc_sim, None, Variant::Base))
+    );
+    // The default backbone flies the camera's flights.
+    assert_eq!(
         a,
         bytes(&run(&w, &w.ds, split, &w.sim, None, Variant::Base))
     );

@@ -8,9 +8,10 @@ use std::path::PathBuf;
 use raco_runtime::world::Stage2View;
 use raco_runtime::world::params::{DEFAULT_FILE_TEXT, SimParamFile};
 
-/// The sha256 of `crates/raco-runtime/data/sim_hett.toml`. Changing the file means changing
-/// this hash, the one in docs/raco.md, and saying why in the commit (results change).
-const PINNED_SHA256: &str = "ea72179b578c0c95f58ba0b6ea702fe209978b93f13c8ec187261419c4b3d2fd";
+/// The sha256 of `crates/raco-runtime/data/sim_hett_camera.toml`, the compiled-in default (Stage 2
+/// through the shared camera model). Changing the file means changing this hash, the one in
+/// docs/raco.md, and saying why in the commit (results change).
+const PINNED_SHA256: &str = "0426e90411db5caa5a18a3dc5c621601844e3f163ab4244bc48cd39d049abdd0";
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -21,14 +22,14 @@ fn the_parameter_file_changes_only_with_its_hash_and_its_doc() {
     let sha = SimParamFile::sha256(DEFAULT_FILE_TEXT);
     assert_eq!(
         sha, PINNED_SHA256,
-        "sim_hett.toml changed: pin its new sha256 here and in docs/raco.md, and say why in the commit"
+        "sim_hett_camera.toml changed: pin its new sha256 here and in docs/raco.md, and say why in the commit"
     );
     let doc = std::fs::read_to_string(root().join("../../docs/raco.md")).unwrap();
     assert!(
         doc.contains(&sha),
         "docs/raco.md does not name the simulator's parameter file hash {sha}"
     );
-    let f = SimParamFile::parse(DEFAULT_FILE_TEXT, "sim_hett.toml").unwrap();
+    let f = SimParamFile::parse(DEFAULT_FILE_TEXT, "sim_hett_camera.toml").unwrap();
     for (name, source, _) in f.params.sources() {
         let documented = doc.contains(&format!("`{name}`"));
         assert!(
@@ -42,27 +43,27 @@ fn the_parameter_file_changes_only_with_its_hash_and_its_doc() {
     );
 }
 
-/// The sha256 of `crates/raco-runtime/data/sim_hett_camera.toml` (Stage 2 through the shared
-/// camera model, `--sim-params`), pinned like the default's.
-const CAMERA_SHA256: &str = "0426e90411db5caa5a18a3dc5c621601844e3f163ab4244bc48cd39d049abdd0";
+/// The sha256 of `crates/raco-runtime/data/sim_hett.toml` (Stage 2 through the yaw-free disc,
+/// the default until 2026-12-24; `--sim-params`), pinned like the default's.
+const DISC_SHA256: &str = "ea72179b578c0c95f58ba0b6ea702fe209978b93f13c8ec187261419c4b3d2fd";
 
 #[test]
-fn the_camera_file_is_the_default_with_a_camera_and_its_own_fit() {
-    let text = std::fs::read_to_string(root().join("data/sim_hett_camera.toml")).unwrap();
+fn the_default_is_the_disc_file_with_a_camera_and_its_own_fit() {
+    let text = std::fs::read_to_string(root().join("data/sim_hett.toml")).unwrap();
     let sha = SimParamFile::sha256(&text);
     assert_eq!(
-        sha, CAMERA_SHA256,
-        "sim_hett_camera.toml changed: pin its new sha256 here and in docs/raco.md, and say why in the commit"
+        sha, DISC_SHA256,
+        "sim_hett.toml changed: pin its new sha256 here and in docs/raco.md, and say why in the commit"
     );
     let doc = std::fs::read_to_string(root().join("../../docs/raco.md")).unwrap();
     assert!(doc.contains(&sha), "docs/raco.md does not name {sha}");
-    let cam = SimParamFile::parse(&text, "sim_hett_camera.toml").unwrap();
-    let default = SimParamFile::default_file();
+    let disc = SimParamFile::parse(&text, "sim_hett.toml").unwrap();
+    let cam = SimParamFile::default_file();
     assert_eq!(cam.view(), Stage2View::Camera);
-    assert_eq!(default.view(), Stage2View::Disc);
-    // Every value but the fitted one is the default's; the calibration names the file itself,
+    assert_eq!(disc.view(), Stage2View::Disc);
+    // Every value but the fitted one is the disc file's; the calibration names the file itself,
     // which calibrate-sim reproduces byte for byte from it (docs/raco.md).
-    let (mut a, b) = (cam.params.values(), default.params.values());
+    let (mut a, b) = (cam.params.values(), disc.params.values());
     assert_ne!(a.p_close_stop, b.p_close_stop);
     a.p_close_stop = b.p_close_stop;
     assert_eq!(a, b);

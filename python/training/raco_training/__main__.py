@@ -26,7 +26,7 @@ def parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="FILE",
         help="the simulated backbone's parameter file (sim-hett/2, as raco-cli --sim-params; default: the compiled-in "
-        "sim_hett.toml); the bundle is bound to that file's sha256",
+        "sim_hett_camera.toml; sim_hett.toml is the disc view's); the bundle is bound to that file's sha256",
     )
     f.add_argument(
         "--backbone",

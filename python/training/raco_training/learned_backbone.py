@@ -53,7 +53,7 @@ class BackboneConfig:
     holdout_share: float = 0.1
     max_visible: int = 40
     # The per-object observation noise (norm of the noise vector on a unit image feature): the
-    # simulated backbone's seen-map value (sim_hett.toml obs_noise[0], "free"), so both
+    # simulated backbone's seen-map value (obs_noise[0] of sim_hett_camera.toml and sim_hett.toml, "free"), so both
     # backbones that look see through the same perception noise.
     obs_noise: float = 0.25
     # Handoffs for behaviour cloning: Stage 1's own g0 on each fit episode, and the teacher's

@@ -2,7 +2,7 @@
 structure (docs/tasks/robustness-sweep.md).
 
 Each cell of a grid is one simulator parameter file: the committed
-``crates/raco-runtime/data/sim_hett.toml`` with only the swept values changed (each changed
+``crates/raco-runtime/data/sim_hett_camera.toml`` (the simulator's compiled-in default) with only the swept values changed (each changed
 parameter's ``source`` names the cell). Per cell, RACO is retrained on that simulator's Train
 Seen (:func:`raco_training.fit.fit`, the pipeline of ``python -m raco_training fit``) and base
 and RACO ``full`` are flown and scored on the unseen splits (``raco_py.Runtime.evaluate``:
@@ -42,7 +42,7 @@ from .tables import REPO_ROOT
 GRID_FORMAT = "raco-robustness-grid/1"
 REPORT_FORMAT = "raco-robustness/1"
 CELL_FORMAT = "raco-robustness-cell/1"
-BASE_PARAMS = REPO_ROOT / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+BASE_PARAMS = REPO_ROOT / "crates" / "raco-runtime" / "data" / "sim_hett_camera.toml"
 SPLITS = ("val_unseen", "test_unseen")
 METRICS = ("SR", "Zone-SR", "FVR")
 LOWER_IS_BETTER = {"FVR"}
@@ -64,8 +64,10 @@ DEFAULT_GRID: dict[str, Any] = {
     "format": GRID_FORMAT,
     "axes": {
         # Stage 2's close-stop probability: the committed (fitted) value and about ±25 %, the
-        # unseen value kept at the fitted ratio 0.7318 of the seen one.
-        "p_close_stop": {"p_close_stop": [[0.45, 0.3293], [0.608, 0.4449], [0.75, 0.5489]]},
+        # unseen value kept at the fitted ratio 0.7318 of the seen one. The middle level is the
+        # camera file's own fit; the outer levels are those chosen around the disc file's
+        # [0.608, 0.4449] (docs/tasks/robustness-grid-disc.json, that file's grid).
+        "p_close_stop": {"p_close_stop": [[0.45, 0.3293], [0.6051, 0.4428], [0.75, 0.5489]]},
         # The near-miss band: the three bands of issue 15.
         "near_miss_m": {"near_miss_m": [[10.0, 30.0], [18.0, 40.0], [25.0, 50.0]]},
         # Look-alike drift: half, committed, double (base and per-look-alike together).
@@ -174,7 +176,7 @@ def parse_axes(grid: dict, base: dict[str, Any]) -> dict[str, Axis]:
             if param not in base:
                 raise GridError(
                     f"grid axis `{name}`: unknown simulator parameter `{param}` "
-                    f"(sim_hett.toml has: {', '.join(sorted(base))})"
+                    f"(the base file has: {', '.join(sorted(base))})"
                 )
             if not isinstance(values, list) or not values:
                 raise GridError(f"grid axis `{name}`: parameter `{param}`: expected a list of level values")
@@ -902,7 +904,7 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--grid", type=Path, metavar="FILE", help=f"grid JSON ({GRID_FORMAT}; default: the built-in grid, --print-grid)")
     s.add_argument("--print-grid", action="store_true", help="print the default grid as JSON and exit")
     s.add_argument("--dry-run", action="store_true", help="check the grid and list its cells (id, hash, changes) without running")
-    s.add_argument("--base-params", type=Path, default=BASE_PARAMS, metavar="FILE", help="the parameter file cells derive from (default: the committed sim_hett.toml)")
+    s.add_argument("--base-params", type=Path, default=BASE_PARAMS, metavar="FILE", help="the parameter file cells derive from (default: the committed sim_hett_camera.toml, the compiled-in default)")
     s.add_argument("--embedded-scale", type=float, default=0.1, metavar="S", help="scale of the embedded dataset (default 0.1)")
     s.add_argument("--embedded-seed", type=int, default=0, metavar="N", help="seed of the embedded dataset (default 0)")
     s.add_argument("--sim-seed", type=int, default=0, metavar="N", help="seed of the simulated backbone (default 0)")

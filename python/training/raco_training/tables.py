@@ -30,7 +30,7 @@ class DataArgs:
     takes: ``"simulated"`` (seeded by ``sim_seed``), ``"replay:FILE"`` (recorded outputs of
     Train Seen flights) or a Python object following ``raco_py.Backbone``; the bundle is
     trained for, and bound to, that backbone. ``sim_params`` is the simulated backbone's
-    parameter file (``sim-hett/2``; None: the compiled-in ``sim_hett.toml``): the backbone's
+    parameter file (``sim-hett/2``; None: the compiled-in ``sim_hett_camera.toml``): the backbone's
     identity, and so the bundle's binding, is the sha256 of that file's bytes.
 
     >>> DataArgs(embedded_scale=0.03).cli_args()  # the same data for raco-cli

@@ -96,11 +96,11 @@ def test_the_statement_names_the_base_parameter_file_it_was_swept_around():
                 "base_params": {"file": str(base), "sha256": sha}}
 
     committed = rb.statement(report(rb.BASE_PARAMS))
-    assert committed.endswith("differs from the committed sim_hett.toml; `default` is the committed file.")
-    camera = rb.BASE_PARAMS.with_name("sim_hett_camera.toml")
-    other = rb.statement(report(camera))
-    sha = hashlib.sha256(camera.read_text().encode()).hexdigest()
-    assert f"the base parameter file sim_hett_camera.toml (sha256 {sha[:12]})" in other and "committed" not in other
+    assert committed.endswith("differs from the committed sim_hett_camera.toml; `default` is the committed file.")
+    disc = rb.BASE_PARAMS.with_name("sim_hett.toml")
+    other = rb.statement(report(disc))
+    sha = hashlib.sha256(disc.read_text().encode()).hexdigest()
+    assert f"the base parameter file sim_hett.toml (sha256 {sha[:12]})" in other and "committed" not in other
 
 
 @pytest.mark.cli

@@ -417,7 +417,7 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     before anything runs, naming the manifest's field, and the bundle is left as it was."""
     from raco_training.__main__ import _confirm_defaults
 
-    src = REPO_ROOT / "models" / "seeds" / "w1-t18"
+    src = REPO_ROOT / "models" / "disc" / "seeds" / "w1-t18"  # trained for sim_hett.toml
     b = tmp_path / "b"
     b.mkdir()
     (b / "manifest.json").write_bytes((src / "manifest.json").read_bytes())
@@ -448,7 +448,7 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     assert "cannot read it" in (_confirm_defaults(ns(sim_params=tmp_path / "none.toml")) or "")
     cam = tmp_path / "cam"
     cam.mkdir()
-    (cam / "manifest.json").write_bytes((REPO_ROOT / "models" / "embedded-camera" / "manifest.json").read_bytes())
+    (cam / "manifest.json").write_bytes((REPO_ROOT / "models" / "embedded" / "manifest.json").read_bytes())
     assert _confirm_defaults(ns(bundle=cam, sim_params=camera)) is None
     assert "field `backbone.sha256`" in (_confirm_defaults(ns(bundle=cam, sim_params=disc)) or "")
     # A manifest spelled with other spacing is still the embedded world.

@@ -6,8 +6,8 @@
 //! stages (a test reads this module's imports), and it sits behind the same [`Backbone`] trait
 //! as any other backbone. RACO's own modules never see this type's data, only its outputs.
 //!
-//! Its parameters live in one data file, `crates/raco-runtime/data/sim_hett.toml`
-//! ([`params`]), each with its source; results name the file by its sha256. Pairs are
+//! Its parameters live in one data file, by default `crates/raco-runtime/data/sim_hett_camera.toml`
+//! ([`params`]; `sim_hett.toml` is the disc view's), each with its source; results name the file by its sha256. Pairs are
 //! `[seen maps, unseen maps]`; the values below are the parameters' names.
 //!
 //! # Reading the instruction ([`language`])
@@ -30,9 +30,9 @@
 //! object within `score_radius_m` of g0.
 //!
 //! # Stage 2, from the handoff h (perception noise from stream `sim-stage2/{key}/{h}`)
-//! It perceives every object within the camera footprint (`camera_radius_m`; with the file's
-//! `[stage2_view]` = `camera`, every object the shared camera model sees from the handoff pose,
-//! [`crate::view::perception_scene`]) through its image
+//! It perceives every object the shared camera model sees from the handoff pose (the default
+//! file's `[stage2_view]` = `camera`, [`crate::view::perception_scene`]; a file without it, like
+//! `sim_hett.toml`, sees every object within the yaw-free disc of radius `camera_radius_m`) through its image
 //! feature plus observation noise (σ = `obs_noise`), scores cos(observation, text) −
 //! `distance_penalty` · d / radius (+ N(0, `choice_noise`²)) and flies toward the best. Its stop
 //! (stream `sim-stop/{key}/{object}`: the same choice stops the same way from any handoff) is

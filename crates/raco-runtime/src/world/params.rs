@@ -1,6 +1,8 @@
 //! The simulated backbone's parameters: one versioned data file, every value with its source.
 //!
-//! The default is `crates/raco-runtime/data/sim_hett.toml`, compiled in; `--sim-params FILE`
+//! The default is `crates/raco-runtime/data/sim_hett_camera.toml` (Stage 2 sees through the
+//! shared camera model), compiled in; `sim_hett.toml` beside it is the same simulator with the
+//! yaw-free disc of the paper's first runs. `--sim-params FILE`
 //! (the CLI) or [`SimParams::from_file`] reads another file of the same format. Every result
 //! names the file through the backbone identity ([`SimParamFile::sha256`]: the sha256 of the
 //! file's bytes), so two results came from the same simulator exactly when that hash agrees.
@@ -15,9 +17,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 /// The compiled-in parameter file.
-pub const DEFAULT_FILE_TEXT: &str = include_str!("../../data/sim_hett.toml");
+pub const DEFAULT_FILE_TEXT: &str = include_str!("../../data/sim_hett_camera.toml");
 /// How results name the compiled-in file.
-pub const DEFAULT_FILE_NAME: &str = "crates/raco-runtime/data/sim_hett.toml";
+pub const DEFAULT_FILE_NAME: &str = "crates/raco-runtime/data/sim_hett_camera.toml";
 /// The format this runtime reads.
 pub const FORMAT: &str = "sim-hett/2";
 
@@ -227,7 +229,7 @@ impl SimParamFile {
             // `tests/simulator.rs`; a parse failure here is a build defect, not an input error.
             #[allow(clippy::expect_used)]
             Self::parse(DEFAULT_FILE_TEXT, DEFAULT_FILE_NAME)
-                .expect("the compiled-in sim_hett.toml parses")
+                .expect("the compiled-in sim_hett_camera.toml parses")
         })
     }
 
@@ -366,22 +368,20 @@ mod tests {
         let f = SimParamFile::default_file();
         let again = SimParamFile::parse(&f.to_toml(), "round-trip").unwrap();
         assert_eq!(*f, again);
-        assert_eq!(f.view(), Stage2View::Disc);
-        // With a camera, as written and read back.
-        let mut cam = f.clone();
-        cam.stage2_view = Some(Sourced {
-            value: Stage2View::Camera,
-            source: "the shared perception model".into(),
-            fit: None,
-        });
-        let text = cam.to_toml();
+        assert_eq!(f.view(), Stage2View::Camera);
+        let text = f.to_toml();
         assert!(
             text.contains("[stage2_view]") && text.contains("value = \"camera\""),
             "{text}"
         );
+        // Without `[stage2_view]` (the disc file's shape), as written and read back.
+        let mut disc = f.clone();
+        disc.stage2_view = None;
+        let text = disc.to_toml();
+        assert!(!text.contains("[stage2_view]"), "{text}");
         let again = SimParamFile::parse(&text, "round-trip").unwrap();
-        assert_eq!(again, cam);
-        assert_eq!(again.view(), Stage2View::Camera);
+        assert_eq!(again, disc);
+        assert_eq!(again.view(), Stage2View::Disc);
     }
 
     #[test]
@@ -414,10 +414,13 @@ mod tests {
             1,
         ));
         assert!(e.contains("x.toml") && e.contains("typo"), "{e}");
+        // The default file has a view of its own: the table is appended to one without it.
+        let mut viewless = f.clone();
+        viewless.stage2_view = None;
         let view = |value: &str, source: &str| {
             format!(
                 "{}\n[stage2_view]\nvalue = \"{value}\"\nsource = \"{source}\"\n",
-                f.to_toml()
+                viewless.to_toml()
             )
         };
         let e = refused(&view("camera", " "));
