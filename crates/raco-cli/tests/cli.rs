@@ -773,3 +773,54 @@ fn calibrate_sim_writes_a_parameter_file_that_names_a_new_simulator() {
     ]);
     assert!(base.contains("RACO-Base"), "{base}");
 }
+
+/// The disc view's bundle (`models/disc/embedded`, the default until the camera became the
+/// compiled-in simulator) is refused with the default file, the refusal naming both simulators in
+/// one line, and flies with the file it was trained for, giving the results it gave as the
+/// default (the conventions snapshot's numbers before the switch).
+#[test]
+fn the_disc_bundle_flies_with_its_own_file_and_is_refused_with_the_default() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let bundle = repo.join("models/disc/embedded");
+    let disc = repo.join("crates/raco-runtime/data/sim_hett.toml");
+    let args = [
+        "-q",
+        "eval",
+        "--embedded-scale",
+        "0.03",
+        "--split",
+        "val_seen",
+        "--bundle",
+        s(&bundle),
+    ];
+    let o = run(&args, None);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("trained for backbone simulated-hett (simulated, sha256 ea72179b578c)")
+            && err.contains("this run flies simulated-hett (simulated, sha256 0426e90411db)"),
+        "{err}"
+    );
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let mut with_file = args.to_vec();
+    with_file.extend(["--sim-params", s(&disc)]);
+    let table = ok(&with_file);
+    let row = |name: &str| {
+        table
+            .lines()
+            .find(|l| l.starts_with(name))
+            .map(|l| l.split_whitespace().collect::<Vec<_>>())
+            .unwrap_or_default()
+    };
+    // NE, SR, OSR, SPL of the main table.
+    assert_eq!(
+        row("RACO-Base")[1..],
+        ["41.51", "51.35", "77.03", "48.02"],
+        "{table}"
+    );
+    assert_eq!(
+        row("RACO (full) ")[2..],
+        ["39.45", "56.76", "79.73", "52.69"],
+        "{table}"
+    );
+}
