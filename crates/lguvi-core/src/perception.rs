@@ -1,7 +1,8 @@
 //! What a nadir camera sees at a pose: the perception model the evaluator's `Visible`
 //! diagnostic uses, shared with the runtime's backbones: the learned backbone's Stage 2, RACO's
 //! confirmation stage, and the simulated backbone's Stage 2 when its parameter file says
-//! `[stage2_view] value = "camera"` (the compiled-in file keeps the 50 m disc).
+//! `[stage2_view] value = "camera"` (the compiled-in `sim_hett_camera.toml` does; `sim_hett.toml`
+//! keeps the 50 m disc).
 //!
 //! # Sources
 //! - The camera footprint is CityNav's `space.view_area_corners`: a square centred below the UAV

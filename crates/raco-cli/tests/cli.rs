@@ -713,6 +713,11 @@ fn calibrate_sim_writes_a_parameter_file_that_names_a_new_simulator() {
     let reached = f.calibration.as_ref().expect("calibration").targets["train_seen_sr"];
     assert!((reached[1] - 0.423).abs() < 0.02, "{reached:?}");
     assert!(text.contains("scale=0.03) train_seen"), "{text}");
+    // The record names the template even when none was given: the compiled-in file.
+    assert!(
+        text.contains("--sim-params crates/raco-runtime/data/sim_hett_camera.toml\""),
+        "{text}"
+    );
     let default = raco_runtime::world::SimParamFile::default_file();
     assert_eq!(f.params.sources(), default.params.sources());
     // A template whose other parameters rule the target out is refused, nothing written.
@@ -814,13 +819,13 @@ fn the_disc_bundle_flies_with_its_own_file_and_is_refused_with_the_default() {
     };
     // NE, SR, OSR, SPL of the main table.
     assert_eq!(
-        row("RACO-Base")[1..],
-        ["41.51", "51.35", "77.03", "48.02"],
+        row("RACO-Base").get(1..),
+        Some(&["41.51", "51.35", "77.03", "48.02"][..]),
         "{table}"
     );
     assert_eq!(
-        row("RACO (full) ")[2..],
-        ["39.45", "56.76", "79.73", "52.69"],
+        row("RACO (full) ").get(2..),
+        Some(&["39.45", "56.76", "79.73", "52.69"][..]),
         "{table}"
     );
 }

@@ -427,7 +427,11 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
         base = dict(bundle=b, data=None, embedded_seed=None, embedded_scale=None, sim_seed=None, backbone="simulated", seed=None)
         return argparse.Namespace(**(base | kw))
 
-    a = ns()
+    # Without --sim-params the compiled-in (camera) file would fly: the disc bundle is refused.
+    err = _confirm_defaults(ns()) or ""
+    assert "field `backbone.sha256`" in err and "sim_hett_camera.toml" in err and "--sim-params" in err, err
+    disc_file = REPO_ROOT / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+    a = ns(sim_params=disc_file)
     assert _confirm_defaults(a) is None
     assert (a.embedded_seed, a.embedded_scale, a.sim_seed, a.seed) == (1, 1.0, 0, 18)
     for kw, field in [({"embedded_seed": 0}, "provenance.data"), ({"seed": 17}, "provenance.seed"), ({"sim_seed": 2}, "provenance.sim_seed")]:
@@ -455,7 +459,7 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     m = json.loads((b / "manifest.json").read_text())
     m["provenance"]["data"] = "embedded(seed=1,scale=1)"
     (b / "manifest.json").write_text(json.dumps(m))
-    a = ns()
+    a = ns(sim_params=disc)
     assert _confirm_defaults(a) is None and (a.embedded_seed, a.embedded_scale) == (1, 1.0)
     # A bundle fitted on real data needs --data.
     m["provenance"]["data"] = "/data/citynav"
@@ -474,14 +478,15 @@ def test_fit_confirm_takes_the_bundles_world_and_refuses_another(tmp_path):
     proc = fit_confirm("--embedded-seed", "2")
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
     assert "--embedded-seed 2: the bundle" in proc.stderr, proc.stderr
-    proc = fit_confirm("--sim-params", str(camera))
-    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "field `backbone.sha256`" in proc.stderr, proc.stderr
+    for extra in (("--sim-params", str(camera)), ()):  # the camera file, given or compiled in
+        proc = fit_confirm(*extra)
+        assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+        assert "field `backbone.sha256`" in proc.stderr, proc.stderr
     # The dataset opened must hash to the manifest's: a tampered hash is refused before fitting.
     m = json.loads((b / "manifest.json").read_text())
     m["provenance"]["data_hash"] = "0" * 64
     (b / "manifest.json").write_text(json.dumps(m))
-    proc = fit_confirm()
+    proc = fit_confirm("--sim-params", str(disc))
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
     assert "field `provenance.data_hash`" in proc.stderr, proc.stderr
     assert sorted(p.name for p in b.iterdir()) == ["manifest.json"]

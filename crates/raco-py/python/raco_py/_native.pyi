@@ -185,7 +185,7 @@ class Runtime:
         (results do not depend on it). A bundle runs only with the backbone it was trained for
         (its manifest's ``backbone``); ``allow_backbone_mismatch`` runs it anyway and records
         the mismatch in every result's ``meta``. ``sim_params``: the simulated backbone's
-        parameter file (``sim-hett/2``, default the compiled-in ``sim_hett.toml``); the
+        parameter file (``sim-hett/2``, default the compiled-in ``sim_hett_camera.toml``); the
         backbone's identity is the sha256 of its bytes; refused with any other backbone."""
     @property
     def dataset(self) -> Dataset: ...

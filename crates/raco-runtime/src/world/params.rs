@@ -2,7 +2,7 @@
 //!
 //! The default is `crates/raco-runtime/data/sim_hett_camera.toml` (Stage 2 sees through the
 //! shared camera model), compiled in; `sim_hett.toml` beside it is the same simulator with the
-//! yaw-free disc of the paper's first runs. `--sim-params FILE`
+//! yaw-free disc of this project's first runs (the default until 2026-12-24). `--sim-params FILE`
 //! (the CLI) or [`SimParams::from_file`] reads another file of the same format. Every result
 //! names the file through the backbone identity ([`SimParamFile::sha256`]: the sha256 of the
 //! file's bytes), so two results came from the same simulator exactly when that hash agrees.
@@ -52,8 +52,8 @@ pub struct Calibration {
 #[serde(rename_all = "lowercase")]
 pub enum Stage2View {
     /// Every object whose centre lies within `camera_radius_m` of the handoff (2-D), whatever
-    /// the yaw, and nothing occludes. What a file without `[stage2_view]` (the compiled-in one)
-    /// flies.
+    /// the yaw, and nothing occludes. What a file without `[stage2_view]` (such as
+    /// `sim_hett.toml`) flies.
     #[default]
     Disc,
     /// What the camera sees at the handoff pose: the footprint of the UAV's pose and yaw, with
