@@ -53,7 +53,14 @@ $(EMBEDDED_ENV)/.installed: $(EMBEDDED_PINS) | setup
 # sim_hett.toml is the same simulator with the yaw-free disc, the default until 2026-12-24, whose
 # bundles are kept under models/disc (docs/raco.md "Stage 2's view").
 DISC_PARAMS = crates/raco-runtime/data/sim_hett.toml
-FIT = PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-scale 1
+# torch picks its CPU kernels by the instruction set it finds; the committed bundles were trained
+# on AVX2 machines, and on an AVX-512 one a retrain gives another selector (a few float bits in the
+# first epochs, and every model after it). These pin torch's AVX2 kernels (a no-op on an AVX2 CPU):
+# on the AVX-512 machine of 2026-12-24 the selector, pre-gate and pre-ranker then came back byte
+# for byte, and the three later models with float-level differences only (the same thresholds and
+# flights; docs/raco.md, "Training a bundle").
+TORCH_ISA = ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2 MKL_CBWR=AVX2
+FIT = $(TORCH_ISA) PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-scale 1
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded (world 0, training seed 17, scale-1 Train Seen)
 	$(FIT) --out models/embedded
@@ -72,7 +79,7 @@ DISC_BUNDLES = models/disc/embedded $(addprefix models/disc/seeds/,$(SEED_BUNDLE
 
 # models/disc/embedded with the torch and onnx it was trained with (python/constraints-embedded.txt).
 train-disc: setup $(EMBEDDED_ENV)/.installed ## Retrain the bundles for the disc Stage-2 view (sim_hett.toml): models/disc/embedded and models/disc/seeds/w{W}-t{T}
-	PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --embedded-scale 1 --sim-params $(DISC_PARAMS) --out models/disc/embedded
+	$(TORCH_ISA) PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --embedded-scale 1 --sim-params $(DISC_PARAMS) --out models/disc/embedded
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
 	  $(FIT) --sim-params $(DISC_PARAMS) --embedded-seed $$w --seed $$t --out models/disc/seeds/$$b || exit 1; done
 
