@@ -54,12 +54,14 @@ $(EMBEDDED_ENV)/.installed: $(EMBEDDED_PINS) | setup
 # bundles are kept under models/disc (docs/raco.md "Stage 2's view").
 DISC_PARAMS = crates/raco-runtime/data/sim_hett.toml
 # torch picks its CPU kernels by the instruction set it finds; the committed bundles were trained
-# on AVX2 machines, and on an AVX-512 one a retrain gives another selector (a few float bits in the
-# first epochs, and every model after it). These pin torch's AVX2 kernels (a no-op on an AVX2 CPU):
-# on the AVX-512 machine of 2026-12-24 the selector, pre-gate and pre-ranker then came back byte
-# for byte, and the three later models with float-level differences only (the same thresholds and
-# flights; docs/raco.md, "Training a bundle").
-TORCH_ISA = ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2 MKL_CBWR=AVX2
+# on AVX2 machines, and on an AVX-512 one a plain retrain gives another selector (its losses differ
+# from the first epoch at 1e-4) and so other models wherever the selector's output is a feature
+# (boundary gate, terminal scorer, verifier). These cap torch's kernels at AVX2 (each sets the
+# highest instruction set its library may use, so on an AVX2 CPU they change nothing): on the
+# AVX-512 machine of 2026-12-24 the selector then came back byte for byte, and the three models
+# after it with float-level differences only, the same thresholds and the same test_unseen flights
+# (docs/raco.md, "Training a bundle"). Not yet checked for the learned backbone's training.
+TORCH_ISA = ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2
 FIT = $(TORCH_ISA) PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-scale 1
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded (world 0, training seed 17, scale-1 Train Seen)
@@ -99,15 +101,15 @@ seeds-learned: setup-run ## The grid with the learned backbones (models/learned-
 	PYTHON=$(PYTHON) $(CLI) seeds --backbone learned --also $(SEEDS_LEARNED_ALSO) --out $(OUT)/seeds-learned
 
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundles trained for it (its raco/ and raco-t18/, training seeds 17 and 18)
-	$(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
-	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
-	$(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --seed 18 --out models/learned-hett/raco-t18
+	$(TORCH_ISA) $(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
+	$(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
+	$(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --seed 18 --out models/learned-hett/raco-t18
 
 train-backbone-seeds: setup ## Retrain the learned backbones of world seeds 1 and 2 (models/learned-seeds/wW) and the RACO bundles of each (its raco/ and raco-t18/)
 	for w in 1 2; do \
-	  $(PYTHON) -m raco_training train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
-	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; \
-	  $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --seed 18 --out models/learned-seeds/w$$w/raco-t18 || exit 1; done
+	  $(TORCH_ISA) $(PYTHON) -m raco_training train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
+	  $(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; \
+	  $(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --seed 18 --out models/learned-seeds/w$$w/raco-t18 || exit 1; done
 
 reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
 	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce
