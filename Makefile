@@ -62,7 +62,8 @@ DISC_PARAMS = crates/raco-runtime/data/sim_hett.toml
 # after it with float-level differences only, the same thresholds and the same test_unseen flights
 # (docs/raco.md, "Training a bundle"). Not yet checked for the learned backbone's training.
 TORCH_ISA = ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2
-FIT = $(TORCH_ISA) PYTHONPATH=python/training $(PYTHON) -m raco_training fit --embedded-scale 1
+RACO_TRAINING = $(TORCH_ISA) $(PYTHON) -m raco_training
+FIT = PYTHONPATH=python/training $(RACO_TRAINING) fit --embedded-scale 1
 
 train: setup ## Retrain the embedded dataset's bundle into models/embedded (world 0, training seed 17, scale-1 Train Seen)
 	$(FIT) --out models/embedded
@@ -81,7 +82,7 @@ DISC_BUNDLES = models/disc/embedded $(addprefix models/disc/seeds/,$(SEED_BUNDLE
 
 # models/disc/embedded with the torch and onnx it was trained with (python/constraints-embedded.txt).
 train-disc: setup $(EMBEDDED_ENV)/.installed ## Retrain the bundles for the disc Stage-2 view (sim_hett.toml): models/disc/embedded and models/disc/seeds/w{W}-t{T}
-	$(TORCH_ISA) PYTHONPATH=$(EMBEDDED_ENV):python/training $(PYTHON) -m raco_training fit --embedded-scale 1 --sim-params $(DISC_PARAMS) --out models/disc/embedded
+	PYTHONPATH=$(EMBEDDED_ENV):python/training $(RACO_TRAINING) fit --embedded-scale 1 --sim-params $(DISC_PARAMS) --out models/disc/embedded
 	for b in $(SEED_BUNDLES); do w=$${b#w}; w=$${w%%-*}; t=$${b##*-t}; \
 	  $(FIT) --sim-params $(DISC_PARAMS) --embedded-seed $$w --seed $$t --out models/disc/seeds/$$b || exit 1; done
 
@@ -101,15 +102,15 @@ seeds-learned: setup-run ## The grid with the learned backbones (models/learned-
 	PYTHON=$(PYTHON) $(CLI) seeds --backbone learned --also $(SEEDS_LEARNED_ALSO) --out $(OUT)/seeds-learned
 
 train-backbone: setup ## Retrain the learned backbone (models/learned-hett, on scale-1 Train Seen) and the RACO bundles trained for it (its raco/ and raco-t18/, training seeds 17 and 18)
-	$(TORCH_ISA) $(PYTHON) -m raco_training train-backbone --out models/learned-hett --embedded-scale 1
-	$(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
-	$(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-hett --embedded-scale 1 --seed 18 --out models/learned-hett/raco-t18
+	$(RACO_TRAINING) train-backbone --out models/learned-hett --embedded-scale 1
+	$(RACO_TRAINING) fit --backbone learned:models/learned-hett --embedded-scale 1 --out models/learned-hett/raco
+	$(RACO_TRAINING) fit --backbone learned:models/learned-hett --embedded-scale 1 --seed 18 --out models/learned-hett/raco-t18
 
 train-backbone-seeds: setup ## Retrain the learned backbones of world seeds 1 and 2 (models/learned-seeds/wW) and the RACO bundles of each (its raco/ and raco-t18/)
 	for w in 1 2; do \
-	  $(TORCH_ISA) $(PYTHON) -m raco_training train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
-	  $(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; \
-	  $(TORCH_ISA) $(PYTHON) -m raco_training fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --seed 18 --out models/learned-seeds/w$$w/raco-t18 || exit 1; done
+	  $(RACO_TRAINING) train-backbone --out models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w || exit 1; \
+	  $(RACO_TRAINING) fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --out models/learned-seeds/w$$w/raco || exit 1; \
+	  $(RACO_TRAINING) fit --backbone learned:models/learned-seeds/w$$w --embedded-scale 1 --embedded-seed $$w --seed 18 --out models/learned-seeds/w$$w/raco-t18 || exit 1; done
 
 reproduce: setup-run ## Every paper table and figure and the seeds grid: out/reproduce/report.{md,json,html}, seeds.json, figures/ (cached runs reused; the grid is not cached)
 	PYTHON=$(PYTHON) $(CLI) reproduce --seeds --out $(OUT)/reproduce

@@ -1106,9 +1106,7 @@ pub fn header(o: &SeedsOut) -> String {
         );
     }
     // The simulator's file, where it is not the compiled-in one (whose results keep their text).
-    let default_sha = raco_runtime::world::params::SimParamFile::sha256(
-        raco_runtime::world::params::DEFAULT_FILE_TEXT,
-    );
+    let default_sha = raco_runtime::world::params::SimParamFile::default_sha256();
     let simulator = o
         .worlds
         .first()

@@ -127,6 +127,9 @@ def _confirm_defaults(args) -> str | None:
             raise TypeError("not an object")
     except (OSError, ValueError, KeyError, TypeError) as e:
         return f"{path}: cannot read field `provenance` ({e})"
+    # The simulator the bundle was trained for (absent for a bundle older than the field).
+    block = manifest.get("backbone") if isinstance(manifest, dict) else None
+    own_sha = block.get("sha256") if isinstance(block, dict) else None
     sim_params = getattr(args, "sim_params", None)
     if sim_params is not None:
         if args.backbone != "simulated":
@@ -135,8 +138,6 @@ def _confirm_defaults(args) -> str | None:
             sha = hashlib.sha256(Path(sim_params).read_bytes()).hexdigest()
         except OSError as e:
             return f"--sim-params {sim_params}: cannot read it ({e.strerror or e})"
-        block = manifest.get("backbone") if isinstance(manifest, dict) else None
-        own_sha = block.get("sha256") if isinstance(block, dict) else None
         if own_sha is not None and sha != own_sha:
             return (
                 f"--sim-params {sim_params} (sha256 {sha[:12]}…): the bundle {args.bundle} was trained for another "
@@ -179,8 +180,6 @@ def _confirm_defaults(args) -> str | None:
         # disc's, models/disc/*) is refused now, before the dataset is generated.
         from .robustness import BASE_PARAMS
 
-        block = manifest.get("backbone") if isinstance(manifest, dict) else None
-        own_sha = block.get("sha256") if isinstance(block, dict) else None
         if own_sha is not None and BASE_PARAMS.is_file():
             default_sha = hashlib.sha256(BASE_PARAMS.read_bytes()).hexdigest()
             if own_sha != default_sha:

@@ -249,7 +249,7 @@ impl SimulatedBackbone {
             instance: next_instance(),
             seed,
             params: SimParams::default(),
-            params_sha256: SimParamFile::sha256(params::DEFAULT_FILE_TEXT),
+            params_sha256: SimParamFile::default_sha256().to_string(),
             truth,
             attrs,
             lexicon,

@@ -237,6 +237,12 @@ impl SimParamFile {
         toml::to_string(self).unwrap_or_default()
     }
 
+    /// The sha256 of the compiled-in file (the default simulator's identity), computed once.
+    pub fn default_sha256() -> &'static str {
+        static SHA: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+        SHA.get_or_init(|| Self::sha256(DEFAULT_FILE_TEXT))
+    }
+
     /// The sha256 of a parameter file's bytes (what results record).
     pub fn sha256(text: &str) -> String {
         lguvi_core::hash::sha256_hex(text.as_bytes())
