@@ -388,6 +388,31 @@ impl PerceptionScene {
 
     /// Every object in view from `pose`, sorted by id.
     pub fn view(&self, pose: CameraPose) -> Vec<Seen> {
+        self.candidates(pose)
+            .into_iter()
+            .filter_map(|i| {
+                let s = self.seen(pose, i);
+                s.in_frustum.then_some(s)
+            })
+            .collect()
+    }
+
+    /// The ids of the objects `pose` sees ([`Seen::visible`]), sorted: the ids of
+    /// [`PerceptionScene::view`]'s visible entries, each object's samples stopping at its first
+    /// unoccluded one (the fraction is not computed).
+    pub fn visible_ids(&self, pose: CameraPose) -> Vec<i64> {
+        self.candidates(pose)
+            .into_iter()
+            .filter_map(|i| {
+                let s = self.seen_until(pose, i, true);
+                s.visible().then_some(s.object_id)
+            })
+            .collect()
+    }
+
+    /// The prisms whose bounding boxes meet the box over the camera's ground footprint, by
+    /// index (the prisms' id order), once each.
+    fn candidates(&self, pose: CameraPose) -> Vec<usize> {
         let Some(corners) = pose.footprint_corners(self.ground_z) else {
             return Vec::new();
         };
@@ -409,12 +434,6 @@ impl PerceptionScene {
         candidates.sort_unstable();
         candidates.dedup();
         candidates
-            .into_iter()
-            .filter_map(|i| {
-                let s = self.seen(pose, i);
-                s.in_frustum.then_some(s)
-            })
-            .collect()
     }
 
     /// What `pose` makes of object `id`; `None` for an id not in the scene. An excluded object

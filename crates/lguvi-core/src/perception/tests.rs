@@ -168,6 +168,48 @@ fn deterministic_and_sorted() {
 }
 
 #[test]
+fn visible_ids_are_the_visible_entries_of_the_view() {
+    // A dense block seen from poses around it, and the occlusion scenes above: the short cut
+    // (samples stop at the first clear one) names exactly the objects the full view calls
+    // visible, at every pose, including the hidden and the partly hidden.
+    let objs: Vec<SceneObject> = (0..60)
+        .map(|i| {
+            let (x, y) = ((i % 8) as f64 * 12.0 - 40.0, (i / 8) as f64 * 12.0 - 40.0);
+            let h = 2.0 + (i * 7 % 23) as f64;
+            boxed(i, ObjectType::Building, [x, y], [6.0, 5.0], h)
+        })
+        .chain([car(500, [1.0, 1.0]), car(501, [-46.0, 5.0])])
+        .collect();
+    let (slant, slant_pose) = slanted();
+    let low = boxed(2, ObjectType::Building, [20.0, 0.0], [20.0, 20.0], 1.0);
+    let wall = boxed(1, ObjectType::Building, [8.0, -5.0], [1.0, 10.0], 30.0);
+    let mut cases = vec![
+        (scene(slant), vec![slant_pose]),
+        (scene(vec![wall, low]), vec![CameraPose::new([-25.0, 0.0, 50.0], 0.0)]),
+    ];
+    let dense = scene(objs);
+    let poses: Vec<CameraPose> = (0..40)
+        .map(|i| {
+            let a = f64::from(i) * 0.37;
+            let r = f64::from(i % 7) * 9.0;
+            CameraPose::new([r * a.cos(), r * a.sin(), 20.0 + f64::from(i % 5) * 12.0], a * 1.7)
+        })
+        .collect();
+    cases.push((dense, poses));
+    let (mut some_hidden, mut some_seen) = (false, false);
+    for (s, poses) in &cases {
+        for &pose in poses {
+            let view = s.view(pose);
+            let want: Vec<i64> = view.iter().filter(|v| v.visible()).map(|v| v.object_id).collect();
+            some_hidden |= view.iter().any(|v| !v.visible());
+            some_seen |= !want.is_empty();
+            assert_eq!(s.visible_ids(pose), want, "{pose:?}");
+        }
+    }
+    assert!(some_hidden && some_seen);
+}
+
+#[test]
 fn bad_input_never_panics() {
     let mut line = car(1, [0.0, 0.0]);
     line.contour = vec![[0.0, 0.0], [1.0, 1.0]];

@@ -442,10 +442,8 @@ impl SimulatedBackbone {
             Stage2View::Camera => Some(
                 self.percept
                     .get(scene)
-                    .view(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad))
+                    .visible_ids(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad))
                     .into_iter()
-                    .filter(|s| s.visible())
-                    .map(|s| s.object_id)
                     .collect(),
             ),
         };
