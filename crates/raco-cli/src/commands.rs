@@ -155,9 +155,10 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
         &names.iter().map(String::as_str).collect::<Vec<_>>(),
     );
     plan.check()?;
-    let ds = data::open(d)?;
+    // Never dropped, as in `eval`: the process ends with the command.
+    let ds = std::mem::ManuallyDrop::new(data::open(d)?);
     let cfg = build_config(b);
-    let scenes = PreparedScenes::new(&ds);
+    let scenes = std::mem::ManuallyDrop::new(PreparedScenes::new(&ds));
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut stats = Vec::new();
     for (split, sd) in &ds.splits {
@@ -313,7 +314,8 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
         plan.input("--trajectories", t);
     }
     plan.output_opt("--json", a.json.as_deref()).check()?;
-    let mut ds = data::open(&a.data)?;
+    // Never dropped, as in `eval`: the process ends with the command.
+    let mut ds = std::mem::ManuallyDrop::new(data::open(&a.data)?);
     data::split_episodes(&ds, a.split, &a.data)?;
     let selection = crate::episodes::apply(&mut ds, a.split, &a.select)?;
     let sd = data::split_episodes(&ds, a.split, &a.data)?;

@@ -235,7 +235,9 @@ fn score_all(
 pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     crate::paths::check_eval(a)?;
     crate::setup::start_onnx_runtime_early(&a.rt, a.variant.needs_models());
-    let mut s = setup(&a.rt)?;
+    // Never dropped: the command ends the process, which frees the dataset, the scenes and the
+    // models at once (freeing them piece by piece took about 25 ms, on one thread, at the end).
+    let mut s = std::mem::ManuallyDrop::new(setup(&a.rt)?);
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
     let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;
