@@ -14,7 +14,10 @@ What is timed (each `--repeats` times, default 5; min / median / max reported):
   (default 1: one cold run takes minutes; 0 skips it).
 
 Every command's peak RSS comes from its own `wait4` rusage. Ratios are of medians measured in
-this same invocation, so they compare across machines; absolute seconds do not.
+this same invocation, so they compare across machines; absolute seconds do not. bench.json also
+says what was timed where: `machine` (CPU model and family, the ISA flags that pick ONNX Runtime's
+and torch's kernels, the system, Python, ONNX Runtime, the load average at the start) and `code`
+(the checkout's commit, whether it had uncommitted changes, the timed CLI's `--version`, the date).
 """
 
 from __future__ import annotations
@@ -72,16 +75,61 @@ def cargo_bench(bench: str, package: str, json_path: Path, env: dict[str, str]) 
     return json.loads(json_path.read_text())
 
 
+# The instruction-set extensions that change which kernels ONNX Runtime, torch and numpy pick.
+ISA_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile")
+
+
 def machine() -> dict:
-    model = ""
+    """The CPU (model, family, the ISA flags above), the system, Python and ONNX Runtime, and the
+    load average when the bench starts: what a reader needs to compare this run with another."""
+    cpu: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key in ("model name", "cpu family", "model", "flags") and key not in cpu:
+                cpu[key] = value.strip()
+            if not line.strip() and cpu:
+                break  # the first processor is enough
     except OSError:
         pass
-    return {"cpus": os.cpu_count(), "cpu_model": model, "system": platform.platform(), "python": platform.python_version()}
+    flags = set(cpu.get("flags", "").split())
+    try:
+        from importlib.metadata import version
+
+        ort_version = version("onnxruntime")
+    except Exception:  # not installed: the eval rows need it, and would have failed
+        ort_version = None
+    return {
+        "cpus": os.cpu_count(),
+        "cpu_model": cpu.get("model name", ""),
+        "cpu_family": cpu.get("cpu family"),
+        "cpu_model_number": cpu.get("model"),
+        "isa": [f for f in ISA_FLAGS if f in flags],
+        "system": platform.platform(),
+        "python": platform.python_version(),
+        "onnxruntime": ort_version,
+        "load_average_at_start": list(os.getloadavg()),
+    }
+
+
+def code(cli: str) -> dict:
+    """The commit benchmarked: the checkout's, whether it had uncommitted changes, and the
+    `--version` of the CLI timed (its own build revision)."""
+
+    def out(argv: list[str]) -> str | None:
+        try:
+            return subprocess.run(argv, capture_output=True, text=True, check=True, cwd=ROOT).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return None
+
+    status = out(["git", "status", "--porcelain", "--untracked-files=no"])
+    return {
+        "commit": out(["git", "rev-parse", "HEAD"]),
+        "uncommitted_changes": None if status is None else bool(status),
+        "cli_version": out([cli, "--version"]),
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
 
 
 def main() -> None:
@@ -106,7 +154,11 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     data = out / f"data-scale-{args.scale:g}"
     cli = str(args.cli)
-    print(f"bench: scale {args.scale:g}, {args.repeats} runs each, {os.cpu_count()} cores", flush=True)
+    at_start, code_at_start = machine(), code(cli)
+    print(f"bench: scale {args.scale:g}, {args.repeats} runs each, {os.cpu_count()} cores "
+          f"({at_start['cpu_model'] or 'CPU unknown'}; {', '.join(at_start['isa']) or 'no listed ISA flags'}; "
+          f"load {at_start['load_average_at_start'][0]:.2f}), commit {code_at_start['commit'] or 'unknown'}"
+          f"{' with uncommitted changes' if code_at_start['uncommitted_changes'] else ''}", flush=True)
     subprocess.run([cli, "-q", "synth", "--force", "--embedded-scale", f"{args.scale:g}", "--out", str(data)], check=True, env=env)
 
     with tempfile.TemporaryDirectory(dir=out) as tmp:
@@ -147,7 +199,8 @@ def main() -> None:
         "lguvi_reference_over_build_score": lguvi.get("ratio_reference_over_build_score"),
     }
     report = {
-        "machine": machine(),
+        "machine": at_start,
+        "code": code_at_start,
         "scale": args.scale,
         "repeats": args.repeats,
         "threads": args.threads,
