@@ -449,8 +449,12 @@ impl Model {
 /// - one intra- and one inter-op thread and no spinning: parallelism comes from running chunks
 ///   of episodes on rayon workers, and ONNX Runtime's own pools (or spinning threads) would
 ///   fight them for the same cores;
-/// - every graph optimisation (`Level3`, ONNX Runtime's own default, stated so that a change of
-///   default cannot change results unnoticed);
+/// - the basic graph optimisations only (`Level1`: constant folding, redundant nodes), stated so
+///   that a change of ONNX Runtime's default cannot change results unnoticed. The extended ones
+///   (`Level2`/`Level3`, its default) fuse the selector's residual adds and layer norms into
+///   `SkipLayerNormalization`, whose CPU kernel made the selector about 1.45x slower
+///   (docs/performance.md, "ONNX Runtime's graph optimisations"); they change no other model's
+///   output bits, and the selector's only in the last bits (about 4e-7);
 /// - no memory pattern: a chunk's batch has a different number of rows at each call (the
 ///   episodes still running at that phase; the selector's padded token count), and a pattern
 ///   planned for one shape is thrown away at the next.
@@ -460,7 +464,7 @@ fn single_threaded(env: &Environment) -> Result<SessionBuilder, ort::Error> {
         .with_inter_threads(1)?
         .with_intra_op_spinning(false)?
         .with_inter_op_spinning(false)?
-        .with_optimization_level(GraphOptimizationLevel::Level3)?
+        .with_optimization_level(GraphOptimizationLevel::Level1)?
         .with_memory_pattern(false)?)
 }
 

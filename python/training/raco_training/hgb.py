@@ -84,11 +84,13 @@ def export(model, n_features: int, path: Path, graph_name: str) -> Path:
 
 
 def session(path: Path) -> onnxruntime.InferenceSession:
-    """One intra-op thread, as the Rust runtime opens its sessions, so probabilities are the
-    runtime's to the last bit (tree sums reorder across thread counts)."""
+    """One intra-op thread and the basic graph optimisations, as the Rust runtime opens its
+    sessions, so probabilities are the runtime's to the last bit (tree sums reorder across thread
+    counts)."""
     opts = onnxruntime.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_BASIC
     return onnxruntime.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
 
 

@@ -353,6 +353,7 @@ def parity(model, g: Groups, path: Path, n: int = 64) -> float:
     opts = onnxruntime.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_BASIC  # as the runtime
     sess = onnxruntime.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
     worst = 0.0
     for gi in range(min(n, len(g))):

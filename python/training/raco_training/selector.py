@@ -284,6 +284,9 @@ def onnx_scores(path: Path, tokens: np.ndarray, mask: np.ndarray) -> np.ndarray:
     opts = onnxruntime.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.inter_op_num_threads = 1
+    # The runtime's graph optimisation level (crates/raco-runtime/src/onnx.rs): the extended
+    # fusions change the selector's last bits.
+    opts.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_ENABLE_BASIC
     sess = onnxruntime.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
     return sess.run(["scores"], {"tokens": np.ascontiguousarray(tokens, dtype=np.float32), "mask": mask.astype(bool)})[0]
 
