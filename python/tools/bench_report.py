@@ -76,12 +76,15 @@ def cargo_bench(bench: str, package: str, json_path: Path, env: dict[str, str]) 
 
 
 # The instruction-set extensions that change which kernels ONNX Runtime, torch and numpy pick.
-ISA_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "avx512_vnni", "amx_tile")
+ISA_FLAGS = ("avx2", "fma", "avx_vnni", "avx512f", "avx512dq", "avx512bw", "avx512vl", "avx512_bf16",
+             "avx512_vnni", "amx_tile")
 
 
 def machine() -> dict:
-    """The CPU (model, family, the ISA flags above), the system, Python and ONNX Runtime, and the
-    load average when the bench starts: what a reader needs to compare this run with another."""
+    """The CPU (model, family, the ISA flags above), the system, Python, the onnxruntime wheel of
+    this interpreter (the library the CLI loads unless ORT_DYLIB_PATH names another) and the load
+    average when the bench starts: what a reader needs to compare this run with another. What
+    cannot be read (no /proc/cpuinfo, no load average) is left empty or None."""
     cpu: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -94,12 +97,16 @@ def machine() -> dict:
     except OSError:
         pass
     flags = set(cpu.get("flags", "").split())
-    try:
-        from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
-        ort_version = version("onnxruntime")
-    except Exception:  # not installed: the eval rows need it, and would have failed
+    try:
+        ort_version: str | None = version("onnxruntime")
+    except PackageNotFoundError:  # another wheel name, or ORT_DYLIB_PATH: not this interpreter's
         ort_version = None
+    try:
+        load: list[float] | None = list(os.getloadavg())
+    except OSError:
+        load = None
     return {
         "cpus": os.cpu_count(),
         "cpu_model": cpu.get("model name", ""),
@@ -109,13 +116,14 @@ def machine() -> dict:
         "system": platform.platform(),
         "python": platform.python_version(),
         "onnxruntime": ort_version,
-        "load_average_at_start": list(os.getloadavg()),
+        "load_average_at_start": load,
     }
 
 
 def code(cli: str) -> dict:
-    """The commit benchmarked: the checkout's, whether it had uncommitted changes, and the
-    `--version` of the CLI timed (its own build revision)."""
+    """The commit benchmarked: the checkout's, whether its tracked files had uncommitted changes
+    (untracked files are not counted), and the `--version` of the CLI timed (its own build
+    revision). None where git or the CLI cannot say."""
 
     def out(argv: list[str]) -> str | None:
         try:
@@ -157,7 +165,7 @@ def main() -> None:
     at_start, code_at_start = machine(), code(cli)
     print(f"bench: scale {args.scale:g}, {args.repeats} runs each, {os.cpu_count()} cores "
           f"({at_start['cpu_model'] or 'CPU unknown'}; {', '.join(at_start['isa']) or 'no listed ISA flags'}; "
-          f"load {at_start['load_average_at_start'][0]:.2f}), commit {code_at_start['commit'] or 'unknown'}"
+          f"load {(at_start['load_average_at_start'] or ['unknown'])[0]}), commit {code_at_start['commit'] or 'unknown'}"
           f"{' with uncommitted changes' if code_at_start['uncommitted_changes'] else ''}", flush=True)
     subprocess.run([cli, "-q", "synth", "--force", "--embedded-scale", f"{args.scale:g}", "--out", str(data)], check=True, env=env)
 

@@ -178,8 +178,10 @@ pub struct Models<'a> {
 
 /// The selector scores the episodes of a chunk whose anchor sets have the same size `k` in
 /// one call when `k` is a multiple of this; any other episode alone. ONNX Runtime's output for
-/// an episode is then bit-identical to a call of its own (measured on the committed selector,
-/// every `k` and batch size: `docs/performance.md`): its reductions over the `k` axis (the
+/// an episode is then bit-identical to a call of its own (measured on the committed selector at
+/// graph optimisation `Level3` for every `k` and batch size, and at `Level1`, the level the
+/// runtime uses, for k = 1 to 48, 64, 80 and 96 and batches of 2, 3, 5 and 9:
+/// `docs/performance.md`): its reductions over the `k` axis (the
 /// scores' centring) vectorise by the alignment of each episode's row, which is that of a
 /// call of its own only when `k` floats fill whole 64-byte lines. Padding a batch to one `k`
 /// changes the softmax and the centring sums, so episodes of different `k` never share a call.

@@ -449,12 +449,14 @@ impl Model {
 /// - one intra- and one inter-op thread and no spinning: parallelism comes from running chunks
 ///   of episodes on rayon workers, and ONNX Runtime's own pools (or spinning threads) would
 ///   fight them for the same cores;
-/// - the basic graph optimisations only (`Level1`: constant folding, redundant nodes), stated so
-///   that a change of ONNX Runtime's default cannot change results unnoticed. The extended ones
-///   (`Level2`/`Level3`, its default) fuse the selector's residual adds and layer norms into
-///   `SkipLayerNormalization`, whose CPU kernel made the selector about 1.45x slower
-///   (docs/performance.md, "ONNX Runtime's graph optimisations"); they change no other model's
-///   output bits, and the selector's only in the last bits (about 4e-7);
+/// - the basic graph optimisations only (`Level1`: constant folding, redundant nodes and ONNX
+///   Runtime's simple fusions). The extended ones (`Level2`/`Level3`, its default) fuse the
+///   selector's residual adds and layer norms into `SkipLayerNormalization`, whose CPU kernel made
+///   the selector about 1.45x slower (docs/performance.md, "ONNX Runtime's graph optimisations").
+///   Leaving them out changes no other model's output bits, and the selector's in the last bits
+///   only (at most 3.6e-7 where measured). One named level, not `Level3` less a list of fusion
+///   names, so that a fusion a newer ONNX Runtime adds at the extended levels cannot change the
+///   bits unnoticed;
 /// - no memory pattern: a chunk's batch has a different number of rows at each call (the
 ///   episodes still running at that phase; the selector's padded token count), and a pattern
 ///   planned for one shape is thrown away at the next.

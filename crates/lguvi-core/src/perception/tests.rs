@@ -196,17 +196,21 @@ fn visible_ids_are_the_visible_entries_of_the_view() {
         })
         .collect();
     cases.push((dense, poses));
-    let (mut some_hidden, mut some_seen) = (false, false);
+    let (mut some_hidden, mut some_partly, mut some_seen) = (false, false, false);
     for (s, poses) in &cases {
         for &pose in poses {
             let view = s.view(pose);
             let want: Vec<i64> = view.iter().filter(|v| v.visible()).map(|v| v.object_id).collect();
             some_hidden |= view.iter().any(|v| !v.visible());
+            // Seen, but not from every sample: where the short cut skips samples it would count.
+            some_partly |= view
+                .iter()
+                .any(|v| v.visible() && v.samples_unoccluded < v.samples_in_frustum);
             some_seen |= !want.is_empty();
             assert_eq!(s.visible_ids(pose), want, "{pose:?}");
         }
     }
-    assert!(some_hidden && some_seen);
+    assert!(some_hidden && some_partly && some_seen);
 }
 
 #[test]
