@@ -185,14 +185,20 @@ fn visible_ids_are_the_visible_entries_of_the_view() {
     let wall = boxed(1, ObjectType::Building, [8.0, -5.0], [1.0, 10.0], 30.0);
     let mut cases = vec![
         (scene(slant), vec![slant_pose]),
-        (scene(vec![wall, low]), vec![CameraPose::new([-25.0, 0.0, 50.0], 0.0)]),
+        (
+            scene(vec![wall, low]),
+            vec![CameraPose::new([-25.0, 0.0, 50.0], 0.0)],
+        ),
     ];
     let dense = scene(objs);
     let poses: Vec<CameraPose> = (0..40)
         .map(|i| {
             let a = f64::from(i) * 0.37;
             let r = f64::from(i % 7) * 9.0;
-            CameraPose::new([r * a.cos(), r * a.sin(), 20.0 + f64::from(i % 5) * 12.0], a * 1.7)
+            CameraPose::new(
+                [r * a.cos(), r * a.sin(), 20.0 + f64::from(i % 5) * 12.0],
+                a * 1.7,
+            )
         })
         .collect();
     cases.push((dense, poses));
@@ -200,7 +206,11 @@ fn visible_ids_are_the_visible_entries_of_the_view() {
     for (s, poses) in &cases {
         for &pose in poses {
             let view = s.view(pose);
-            let want: Vec<i64> = view.iter().filter(|v| v.visible()).map(|v| v.object_id).collect();
+            let want: Vec<i64> = view
+                .iter()
+                .filter(|v| v.visible())
+                .map(|v| v.object_id)
+                .collect();
             some_hidden |= view.iter().any(|v| !v.visible());
             // Seen, but not from every sample: where the short cut skips samples it would count.
             some_partly |= view
