@@ -452,7 +452,7 @@ impl Model {
 /// - the basic graph optimisations only (`Level1`: constant folding, redundant nodes and ONNX
 ///   Runtime's simple fusions). The extended ones (`Level2`/`Level3`, its default) fuse the
 ///   selector's residual adds and layer norms into `SkipLayerNormalization`, whose CPU kernel made
-///   the selector about 1.45x slower (docs/performance.md, "ONNX Runtime's graph optimisations").
+///   the selector about 1.4x slower (docs/performance.md, "ONNX Runtime's graph optimisations").
 ///   Leaving them out changes no other model's output bits, and the selector's in the last bits
 ///   only (at most 3.6e-7 where measured). One named level, not `Level3` less a list of fusion
 ///   names, so that a fusion a newer ONNX Runtime adds at the extended levels cannot change the
