@@ -95,6 +95,17 @@ def test_embedded_dataset_properties(ds):
     assert raco_py.Dataset.embedded(seed=1, scale=SCALE).data_hash != ds.data_hash
 
 
+def test_default_sim_params_sha256_is_the_committed_file_and_the_bundles_backbone():
+    """The compiled-in simulator's identity, as raco_py reports it, is the sha256 of the
+    committed sim_hett_camera.toml and the backbone.sha256 the embedded bundle records."""
+    committed = REPO / "crates" / "raco-runtime" / "data" / "sim_hett_camera.toml"
+    assert raco_py.DEFAULT_SIM_PARAMS_SHA256 == hashlib.sha256(committed.read_bytes()).hexdigest()
+    disc = REPO / "crates" / "raco-runtime" / "data" / "sim_hett.toml"
+    assert raco_py.DEFAULT_SIM_PARAMS_SHA256 != hashlib.sha256(disc.read_bytes()).hexdigest()
+    manifest = json.loads((BUNDLE / "manifest.json").read_text())
+    assert manifest["backbone"]["sha256"] == raco_py.DEFAULT_SIM_PARAMS_SHA256
+
+
 def test_embedded_refuses_bad_scale():
     with pytest.raises(raco_py.InputError, match="scale must be > 0"):
         raco_py.Dataset.embedded(scale=0.0)

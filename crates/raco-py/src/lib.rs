@@ -27,6 +27,12 @@ pub mod runtime;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The compiled-in simulator parameter file's sha256: the identity a bundle trained for the
+    // default simulated backbone records (`backbone.sha256`), whatever checkout is at hand.
+    m.add(
+        "DEFAULT_SIM_PARAMS_SHA256",
+        raco_runtime::world::SimParamFile::default_sha256(),
+    )?;
     m.add("InputError", py.get_type::<error::InputError>())?;
     m.add("RacoError", py.get_type::<error::RacoError>())?;
     m.add_class::<dataset::PyDataset>()?;

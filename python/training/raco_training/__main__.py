@@ -177,17 +177,17 @@ def _confirm_defaults(args) -> str | None:
         args.sim_seed = sim_seed if seeded else 0
     if sim_params is None and args.backbone == "simulated":
         # Without --sim-params the compiled-in file flies: a bundle trained for another one (the
-        # disc's, models/disc/*) is refused now, before the dataset is generated.
-        from .robustness import BASE_PARAMS
+        # disc's, models/disc/*) is refused now, before the dataset is generated. The identity
+        # is the one compiled into the installed raco_py, not a checkout's copy of the file.
+        import raco_py
 
-        if own_sha is not None and BASE_PARAMS.is_file():
-            default_sha = hashlib.sha256(BASE_PARAMS.read_bytes()).hexdigest()
-            if own_sha != default_sha:
-                return (
-                    f"the bundle {args.bundle} was trained for another simulator ({path}, field `backbone.sha256`: "
-                    f"{str(own_sha)[:12]}…) than the compiled-in {BASE_PARAMS.name} ({default_sha[:12]}…): "
-                    "pass the file it was trained for with --sim-params FILE"
-                )
+        default_sha = raco_py.DEFAULT_SIM_PARAMS_SHA256
+        if own_sha is not None and own_sha != default_sha:
+            return (
+                f"the bundle {args.bundle} was trained for another simulator ({path}, field `backbone.sha256`: "
+                f"{str(own_sha)[:12]}…) than the compiled-in sim_hett_camera.toml ({default_sha[:12]}…): "
+                "pass the file it was trained for with --sim-params FILE"
+            )
     return None
 
 

@@ -18,6 +18,7 @@ are metres.
 
 from raco_py.backbone import Backbone
 from raco_py._native import (
+    DEFAULT_SIM_PARAMS_SHA256,
     Dataset,
     InputError,
     RacoError,
@@ -32,6 +33,7 @@ from raco_py.frames import to_arrow, to_pandas
 
 __all__ = [
     "Backbone",
+    "DEFAULT_SIM_PARAMS_SHA256",
     "Dataset",
     "InputError",
     "RacoError",

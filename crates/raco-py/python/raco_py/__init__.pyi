@@ -1,5 +1,6 @@
 from raco_py.backbone import Backbone as Backbone
 from raco_py._native import (
+    DEFAULT_SIM_PARAMS_SHA256 as DEFAULT_SIM_PARAMS_SHA256,
     Dataset as Dataset,
     InputError as InputError,
     RacoError as RacoError,
@@ -14,6 +15,7 @@ from raco_py.frames import to_arrow as to_arrow, to_pandas as to_pandas
 
 __all__ = [
     "Backbone",
+    "DEFAULT_SIM_PARAMS_SHA256",
     "Dataset",
     "InputError",
     "RacoError",

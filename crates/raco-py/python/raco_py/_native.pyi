@@ -18,6 +18,7 @@ from raco_py.types import (
 )
 
 __all__ = [
+    "DEFAULT_SIM_PARAMS_SHA256",
     "Dataset",
     "InputError",
     "RacoError",
@@ -30,6 +31,9 @@ __all__ = [
 ]
 
 __version__: str
+#: The sha256 of the compiled-in simulator parameter file (``sim_hett_camera.toml``): the
+#: ``backbone.sha256`` of a bundle trained for the default simulated backbone.
+DEFAULT_SIM_PARAMS_SHA256: str
 
 class InputError(ValueError):
     """Bad input: a dataset, bundle, trajectory or name the library refuses.
