@@ -315,7 +315,8 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     }
     plan.output_opt("--json", a.json.as_deref()).check()?;
     // Never dropped, as in `eval`: the process ends with the command.
-    let mut ds = std::mem::ManuallyDrop::new(data::open(&a.data)?);
+    // Only the split scored is parsed; the others are hashed into the data hash.
+    let mut ds = std::mem::ManuallyDrop::new(data::open_split(&a.data, a.split)?);
     data::split_episodes(&ds, a.split, &a.data)?;
     let selection = crate::episodes::apply(&mut ds, a.split, &a.select)?;
     let sd = data::split_episodes(&ds, a.split, &a.data)?;

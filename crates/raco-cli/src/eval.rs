@@ -24,7 +24,7 @@ use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 use crate::args::{EvalArgs, FeaturesArgs};
 use crate::setup::{
     CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score, session_error,
-    setup, setup_with,
+    setup_for, setup_split,
 };
 use crate::{data, table};
 
@@ -237,7 +237,8 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     crate::setup::start_onnx_runtime_early(&a.rt, a.variant.needs_models());
     // Never dropped: the command ends the process, which frees the dataset, the scenes and the
     // models at once (freeing them piece by piece took about 25 ms, on one thread, at the end).
-    let mut s = std::mem::ManuallyDrop::new(setup(&a.rt)?);
+    // Only the split flown is parsed; the others are hashed into the data hash.
+    let mut s = std::mem::ManuallyDrop::new(setup_split(&a.rt, a.split)?);
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
     let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;
@@ -487,7 +488,8 @@ fn print_tables(s: &Setup, a: &EvalArgs, sc: &Scored, r: &Report) -> anyhow::Res
 /// the earlier stages' outputs as a full run would.
 pub fn features(a: &FeaturesArgs) -> anyhow::Result<()> {
     crate::paths::check_features(a)?;
-    let s = setup_with(&a.rt, false)?;
+    // Only the split whose tables are written is parsed; the others are hashed.
+    let s = setup_for(&a.rt, false, Some(a.split))?;
     let split = a.split;
     let eps = data::split_episodes(&s.ds, split, &a.rt.data)?;
     let runs = run_variant(&s, split, a.variant, true, s.backbone()?)?;

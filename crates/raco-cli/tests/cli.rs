@@ -219,6 +219,95 @@ fn bad_input_is_one_line_exit_1_and_writes_nothing() {
     assert!(!json.exists(), "no result file on error");
 }
 
+/// `eval` and `score` parse only the split they work on; the other split files are hashed into
+/// the data hash (the whole dataset's, as `stats` records it) but a bad one does not stop them.
+#[test]
+fn eval_and_score_parse_their_split_and_hash_the_others() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let data = tmp.path().join("data");
+    for (rel, bytes) in files_under(&fixture("citynav_clean")) {
+        let to = data.join(rel);
+        std::fs::create_dir_all(to.parent().expect("parent")).expect("mkdir");
+        std::fs::write(&to, bytes).expect("copy");
+    }
+    let d = s(&data);
+    let hash_of = |path: &Path| -> String {
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(path).expect("json written")).expect("json");
+        let meta = if v["meta"]["data_hash"].is_string() {
+            &v["meta"]
+        } else {
+            &v["provenance"]
+        };
+        meta["data_hash"].as_str().expect("data_hash").to_string()
+    };
+    let stats = tmp.path().join("stats.json");
+    ok(&["-q", "stats", "--data", d, "--json", s(&stats)]);
+    let whole = hash_of(&stats);
+    let score = tmp.path().join("score.json");
+    let score_args = [
+        "-q",
+        "score",
+        "--data",
+        d,
+        "--split",
+        "val_seen",
+        "--method",
+        "teacher",
+        "--json",
+        s(&score),
+    ];
+    ok(&score_args);
+    assert_eq!(hash_of(&score), whole);
+    let eval = tmp.path().join("eval.json");
+    let eval_args = [
+        "-q",
+        "eval",
+        "--data",
+        d,
+        "--split",
+        "val_seen",
+        "--variant",
+        "base",
+        "--no-bundle",
+        "--bootstrap",
+        "50",
+        "--json",
+        s(&eval),
+    ];
+    ok(&eval_args);
+    assert_eq!(hash_of(&eval), whole);
+
+    // Another split's file cut in half: eval and score of val_seen still run, and their hash
+    // names the bytes as they are now…
+    let cut = data.join("citynav/citynav_test_unseen.json");
+    let bytes = std::fs::read(&cut).expect("read");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("cut");
+    ok(&score_args);
+    ok(&eval_args);
+    assert_ne!(hash_of(&score), whole);
+    assert_eq!(hash_of(&score), hash_of(&eval));
+    // …while a command on that split, or on every split, refuses it, naming the file.
+    for args in [
+        &[
+            "-q",
+            "score",
+            "--data",
+            d,
+            "--split",
+            "test_unseen",
+            "--method",
+            "teacher",
+        ][..],
+        &["-q", "stats", "--data", d][..],
+    ] {
+        let out = run(args, None);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("citynav_test_unseen.json"), "{args:?}: {err}");
+    }
+}
+
 #[test]
 fn dirty_fixture_refused_or_skipped_with_counts() {
     let tmp = tempfile::tempdir().expect("tempdir");

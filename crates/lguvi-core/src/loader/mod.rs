@@ -8,7 +8,9 @@
 //! - `objects.json` is required; its bad records go to [`Dataset::object_issues`] and the object
 //!   is dropped (episodes pointing at it then fail with "object id N not in objects.json").
 //! - `processed_descriptions.json` is optional; its bad entries also go to `object_issues`.
-//! - A split file is required only when its split is requested in [`LoadOptions::splits`].
+//! - A split file is required only when its split is requested in [`LoadOptions::splits`] or
+//!   [`LoadOptions::hash_only`]; the data hash covers both, in split order, and only the first
+//!   are parsed.
 
 mod episodes;
 mod fast;
@@ -40,21 +42,45 @@ pub fn load_dataset(src: &dyn FileSource, opts: &LoadOptions) -> Result<Dataset,
     let processed = read(src, paths::PROCESSED_DESCRIPTIONS)?;
     let wanted: BTreeSet<Split> = opts.splits.iter().copied().collect();
     let mut split_files: Vec<(Split, FileData)> = Vec::with_capacity(wanted.len());
-    for split in wanted {
+    for &split in &wanted {
         let rel = split_rel(split);
         let file = read(src, rel)?.ok_or_else(|| LoadError::MissingFile {
             file: src.display(rel),
         })?;
         split_files.push((split, file));
     }
-
-    let mut all: Vec<&FileData> = vec![&objects];
-    all.extend(processed.as_ref());
-    all.extend(split_files.iter().map(|(_, f)| f));
-    let (data_hash, parsed) = rayon::join(
-        || hash_files(&all),
-        || parse_all(&objects, processed.as_ref(), &split_files, opts),
-    );
+    // Every split file, loaded or hash-only, in split order: the order the hash reads them in.
+    let hashed: BTreeSet<Split> = wanted
+        .iter()
+        .chain(&opts.hash_only)
+        .copied()
+        .collect();
+    let hash = || -> Result<String, LoadError> {
+        let mut h = crate::hash::Sha256Hex::new();
+        hash_file(&mut h, &objects);
+        if let Some(p) = &processed {
+            hash_file(&mut h, p);
+        }
+        for split in &hashed {
+            match split_files.iter().find(|(s, _)| s == split) {
+                Some((_, f)) => hash_file(&mut h, f),
+                // A hash-only file is read, hashed and let go, one at a time, beside the parse.
+                None => {
+                    let rel = split_rel(*split);
+                    let f = read(src, rel)?.ok_or_else(|| LoadError::MissingFile {
+                        file: src.display(rel),
+                    })?;
+                    hash_file(&mut h, &f);
+                }
+            }
+        }
+        Ok(h.finish())
+    };
+    let (data_hash, parsed) = rayon::join(hash, || {
+        parse_all(&objects, processed.as_ref(), &split_files, opts)
+    });
+    // A hash-only file that cannot be read is reported before any record of the parse.
+    let data_hash = data_hash?;
     let mut ds = parsed?;
     ds.data_hash = data_hash;
     ds.source = src.describe();
@@ -131,15 +157,12 @@ fn read(src: &dyn FileSource, rel: &'static str) -> Result<Option<FileData>, Loa
     }
 }
 
-/// sha256 over each file's relative path, a 0 byte and its contents, in read order.
-fn hash_files(files: &[&FileData]) -> String {
-    let mut h = crate::hash::Sha256Hex::new();
-    for f in files {
-        h.update(f.rel.as_bytes());
-        h.update(&[0u8]);
-        h.update(&f.bytes);
-    }
-    h.finish()
+/// The data hash is sha256 over each file's relative path, a 0 byte and its contents: objects,
+/// processed descriptions, then the split files in split order.
+fn hash_file(h: &mut crate::hash::Sha256Hex, f: &FileData) {
+    h.update(f.rel.as_bytes());
+    h.update(&[0u8]);
+    h.update(&f.bytes);
 }
 
 #[cfg(test)]

@@ -33,6 +33,11 @@ pub struct LoadOptions {
     pub legacy_instruction: bool,
     /// Splits to load; their files must exist. Default all four.
     pub splits: Vec<Split>,
+    /// Splits whose files are read and hashed into [`crate::model::Dataset::data_hash`] but not
+    /// parsed (a command that works on one split of a dataset keeps the hash of the whole
+    /// dataset, as if it had loaded every split, without parsing or validating the others).
+    /// Their files must exist. A split in both lists is loaded. Default none.
+    pub hash_only: Vec<Split>,
 }
 
 impl Default for LoadOptions {
@@ -43,6 +48,7 @@ impl Default for LoadOptions {
             marker_filter_m: 30.0,
             legacy_instruction: false,
             splits: Split::ALL.to_vec(),
+            hash_only: Vec::new(),
         }
     }
 }

@@ -608,6 +608,72 @@ fn missing_files() {
 }
 
 #[test]
+fn hash_only_splits_are_hashed_like_loaded_ones_but_not_parsed() {
+    let all = clean();
+    let val = LoadOptions {
+        splits: vec![Split::ValSeen],
+        hash_only: vec![Split::TestUnseen, Split::TrainSeen, Split::ValUnseen],
+        ..LoadOptions::default()
+    };
+    let ds = load_dataset(&DirSource::new(CLEAN), &val).unwrap();
+    // The whole dataset's hash, in whatever order the lists name the splits.
+    assert_eq!(ds.data_hash, all.data_hash);
+    assert_eq!(
+        ds.splits.keys().copied().collect::<Vec<_>>(),
+        vec![Split::ValSeen]
+    );
+    assert_eq!(
+        ds.splits[&Split::ValSeen].episodes,
+        all.splits[&Split::ValSeen].episodes
+    );
+    assert_eq!(ds.scenes, all.scenes);
+    // Without the hash-only splits the hash is another one: it covers what was read.
+    let alone = load_dataset(
+        &DirSource::new(CLEAN),
+        &val_seen_only(LoadOptions::default()),
+    );
+    assert_ne!(alone.unwrap().data_hash, all.data_hash);
+    // A split in both lists is loaded.
+    let both = LoadOptions {
+        splits: vec![Split::ValSeen],
+        hash_only: vec![Split::ValSeen, Split::TestUnseen],
+        ..LoadOptions::default()
+    };
+    let ds = load_dataset(&DirSource::new(CLEAN), &both).unwrap();
+    assert_eq!(
+        ds.splits.keys().copied().collect::<Vec<_>>(),
+        vec![Split::ValSeen]
+    );
+
+    // A hash-only file is never parsed: one cut in half does not stop the others loading…
+    let mut src = mem_copy(CLEAN);
+    let f = src
+        .files
+        .get_mut(&paths::split_file(Split::TestUnseen))
+        .unwrap();
+    f.truncate(f.len() / 2);
+    let ds = load_dataset(&src, &val).unwrap();
+    assert_eq!(
+        ds.splits[&Split::ValSeen].episodes,
+        all.splits[&Split::ValSeen].episodes
+    );
+    assert_ne!(ds.data_hash, all.data_hash, "the hash covers its bytes");
+    // …while loading it is an error naming it.
+    let err = load_dataset(&src, &LoadOptions::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("citynav_test_unseen.json"),
+        "{err}"
+    );
+    // But it must exist, like a loaded one.
+    src.files.remove(&paths::split_file(Split::TestUnseen));
+    let err = load_dataset(&src, &val).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "required file is missing: mem:citynav/citynav_test_unseen.json"
+    );
+}
+
+#[test]
 fn unsplittable_files_are_errors_naming_the_file() {
     let mut src = mem_copy(CLEAN);
     let f = src.files.get_mut(VAL_SEEN).unwrap();
