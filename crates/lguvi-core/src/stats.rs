@@ -134,14 +134,21 @@ fn bootstrap_means(cols: &[&[f64]], n: usize, b: Bootstrap) -> Vec<Vec<f64>> {
     transpose(reps, cols.len())
 }
 
-/// Whole-number and general columns one row of fixed width holds (the paired comparison has
-/// 8 indicator metrics and 2 real ones).
-const WHOLE_LANES: usize = 16;
+/// General columns one row of fixed width holds; whole-number columns, 8 or 16 (the paired
+/// comparison has 8 indicator metrics and 2 real ones).
 const GENERAL_LANES: usize = 4;
 
-/// [`bootstrap_means`] with rows of fixed width, which the compiler vectorises (about 1.3× the
-/// speed of rows of the columns' own width, measured at 5,281 episodes): the padding lanes are
-/// zero and never read back. `None` when the columns do not fit.
+/// Replicates drawn side by side in one pass: each keeps its own generator and its own sums in
+/// its own draw order, so its bits are those of a replicate drawn alone, while the work of the
+/// two, which does not depend on each other, overlaps in the CPU.
+const GROUP: usize = 2;
+
+/// [`bootstrap_means`] with rows of fixed width, which the compiler vectorises: the padding
+/// lanes are zero and never read back. Whole columns are summed in `i32` when no sum of `n` of
+/// their values can leave it (indicators and their differences), else in `i64`. `None` when
+/// the columns do not fit. One replicate of 5,281 draws of 8 indicator and 2 real columns, one
+/// thread, on the 2-core AVX-512 VM of docs/performance.md: 32 µs with 16 whole lanes summed in
+/// `i64`, one replicate at a time; 11.8 µs as now (`i32`, 8 lanes, two replicates side by side).
 fn bootstrap_lanes(
     cols: &[&[f64]],
     n: usize,
@@ -149,38 +156,92 @@ fn bootstrap_lanes(
     whole: &[usize],
     general: &[usize],
 ) -> Option<Vec<Vec<f64>>> {
-    if whole.len() > WHOLE_LANES || general.len() > GENERAL_LANES {
+    if general.len() > GENERAL_LANES {
         return None;
     }
-    let mut wrows = vec![[0i32; WHOLE_LANES]; n];
+    match whole.len() {
+        0..=8 => Some(lanes::<8>(cols, n, b, whole, general)),
+        9..=16 => Some(lanes::<16>(cols, n, b, whole, general)),
+        _ => None,
+    }
+}
+
+fn lanes<const W: usize>(
+    cols: &[&[f64]],
+    n: usize,
+    b: Bootstrap,
+    whole: &[usize],
+    general: &[usize],
+) -> Vec<Vec<f64>> {
+    let mut wrows = vec![[0i32; W]; n];
     let mut grows = vec![[0.0f64; GENERAL_LANES]; n];
+    let mut max_abs = 0i64;
     for i in 0..n {
         for (j, &k) in whole.iter().enumerate() {
             wrows[i][j] = cols[k][i] as i32;
+            max_abs = max_abs.max(i64::from(wrows[i][j]).abs());
         }
         for (j, &k) in general.iter().enumerate() {
             grows[i][j] = cols[k][i];
         }
     }
-    let reps: Vec<Vec<f64>> = (0..b.samples)
+    let fits_i32 = i64::try_from(n)
+        .ok()
+        .and_then(|n| max_abs.checked_mul(n))
+        .is_some_and(|m| m <= i64::from(i32::MAX));
+    let rows = Rows {
+        whole: &wrows,
+        general: &grows,
+    };
+    let groups = b.samples.div_ceil(GROUP);
+    let reps: Vec<Vec<f64>> = (0..groups)
         .into_par_iter()
-        .map(|r| {
-            let mut rng = replicate_rng(b.seed, r);
-            let mut wsums = [0i64; WHOLE_LANES];
-            let mut gsums = [0.0f64; GENERAL_LANES];
-            for _ in 0..n {
-                let i = rng.below(n);
-                for (s, &x) in wsums.iter_mut().zip(&wrows[i]) {
-                    *s += i64::from(x);
-                }
-                for (s, &x) in gsums.iter_mut().zip(&grows[i]) {
-                    *s += x;
-                }
-            }
-            replicate_means(cols.len(), n, whole, &wsums, general, &gsums)
+        .flat_map_iter(|g| {
+            let first = g * GROUP;
+            let (wsums, gsums) = if fits_i32 {
+                draw_group::<i32, W>(&rows, n, b.seed, first)
+            } else {
+                draw_group::<i64, W>(&rows, n, b.seed, first)
+            };
+            (0..GROUP.min(b.samples - first))
+                .map(move |j| replicate_means(cols.len(), n, whole, &wsums[j], general, &gsums[j]))
         })
         .collect();
-    Some(transpose(reps, cols.len()))
+    transpose(reps, cols.len())
+}
+
+/// The fixed-width rows of [`lanes`].
+struct Rows<'a, const W: usize> {
+    whole: &'a [[i32; W]],
+    general: &'a [[f64; GENERAL_LANES]],
+}
+
+/// The sums of replicates `first .. first + GROUP`, whole columns summed in `T`.
+#[allow(clippy::type_complexity)]
+fn draw_group<T, const W: usize>(
+    rows: &Rows<'_, W>,
+    n: usize,
+    seed: u64,
+    first: usize,
+) -> ([[i64; W]; GROUP], [[f64; GENERAL_LANES]; GROUP])
+where
+    T: Copy + Default + std::ops::AddAssign + From<i32> + Into<i64>,
+{
+    let mut rngs: [Rng; GROUP] = std::array::from_fn(|j| replicate_rng(seed, first + j));
+    let mut wsums = [[T::default(); W]; GROUP];
+    let mut gsums = [[0.0f64; GENERAL_LANES]; GROUP];
+    for _ in 0..n {
+        for ((rng, ws), gs) in rngs.iter_mut().zip(&mut wsums).zip(&mut gsums) {
+            let i = rng.below(n);
+            for (s, &x) in ws.iter_mut().zip(&rows.whole[i]) {
+                *s += T::from(x);
+            }
+            for (s, &x) in gs.iter_mut().zip(&rows.general[i]) {
+                *s += x;
+            }
+        }
+    }
+    (wsums.map(|w| w.map(Into::into)), gsums)
 }
 
 /// One replicate's means, in column order, from the sums of its whole and general columns.
@@ -513,7 +574,21 @@ mod tests {
         let mut wide = cols.clone();
         wide.extend([&edge[..], &real2[..]]);
         assert!(bootstrap_lanes(&wide, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7, 8, 9]).is_none());
-        for cols in [&cols, &small, &wide] {
+        // More than 8 whole columns take the 16-lane rows, more than 16 the general layout.
+        let many: Vec<&[f64]> = [&indicator, &diff, &zeros, &big]
+            .into_iter()
+            .cycle()
+            .take(12)
+            .map(Vec::as_slice)
+            .chain([&real[..]])
+            .collect();
+        let whole12: Vec<usize> = (0..12).collect();
+        assert!(bootstrap_lanes(&many, n, b, &whole12, &[12]).is_some());
+        let too_many: Vec<&[f64]> = std::iter::repeat_n(&indicator[..], 17).collect();
+        let whole17: Vec<usize> = (0..17).collect();
+        assert!(bootstrap_lanes(&too_many, n, b, &whole17, &[]).is_none());
+        // Sums of indicators fit in i32 (`small`), those of `big` do not (`cols`): both kinds.
+        for cols in [&cols, &small, &wide, &many, &too_many] {
             let fast = bootstrap_means(cols, n, b);
             let plain = bootstrap_means_in_draw_order(cols, n, b);
             assert_eq!(fast.len(), cols.len());
