@@ -50,11 +50,7 @@ pub fn load_dataset(src: &dyn FileSource, opts: &LoadOptions) -> Result<Dataset,
         split_files.push((split, file));
     }
     // Every split file, loaded or hash-only, in split order: the order the hash reads them in.
-    let hashed: BTreeSet<Split> = wanted
-        .iter()
-        .chain(&opts.hash_only)
-        .copied()
-        .collect();
+    let hashed: BTreeSet<Split> = wanted.iter().chain(&opts.hash_only).copied().collect();
     let hash = || -> Result<String, LoadError> {
         let mut h = crate::hash::Sha256Hex::new();
         hash_file(&mut h, &objects);
