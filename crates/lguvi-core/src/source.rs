@@ -10,6 +10,12 @@ use std::path::{Path, PathBuf};
 pub trait FileSource: Sync {
     /// `Ok(None)` when the file does not exist.
     fn read(&self, rel_path: &str) -> std::io::Result<Option<Vec<u8>>>;
+    /// Feeds the file's bytes to `h`, `Ok(false)` when it does not exist: what the loader does
+    /// with a file it hashes but does not parse. A directory streams it in 1 MB pieces rather
+    /// than holding it whole; the default reads it.
+    fn hash_into(&self, rel_path: &str, h: &mut crate::hash::Sha256Hex) -> std::io::Result<bool> {
+        Ok(self.read(rel_path)?.map(|b| h.update(&b)).is_some())
+    }
     /// How to name a file in messages (a full path for directories).
     fn display(&self, rel_path: &str) -> String;
     /// How to name the dataset in result files.
@@ -181,10 +187,20 @@ pub fn read_input(path: &Path, kind: InputKind) -> std::io::Result<Vec<u8>> {
 
 /// sha256 of an input file of `kind`, read in 1 MB pieces (a model is never held whole).
 pub fn sha256_input(path: &Path, kind: InputKind) -> std::io::Result<String> {
+    let mut h = crate::hash::Sha256Hex::new();
+    hash_input_into(path, kind, &mut h)?;
+    Ok(h.finish())
+}
+
+/// Feeds an input file of `kind` to `h` in 1 MB pieces, under the kind's size cap.
+fn hash_input_into(
+    path: &Path,
+    kind: InputKind,
+    h: &mut crate::hash::Sha256Hex,
+) -> std::io::Result<()> {
     use std::io::Read as _;
     let (mut f, _) = open_input(path, kind)?;
     let limit = kind.limit_bytes()?;
-    let mut h = crate::hash::Sha256Hex::new();
     let mut buf = vec![0u8; 1 << 20];
     let mut total = 0u64;
     loop {
@@ -198,7 +214,7 @@ pub fn sha256_input(path: &Path, kind: InputKind) -> std::io::Result<String> {
         }
         h.update(&buf[..n]);
     }
-    Ok(h.finish())
+    Ok(())
 }
 
 /// Files under a directory.
@@ -224,6 +240,15 @@ impl FileSource for DirSource {
         }
     }
 
+    fn hash_into(&self, rel_path: &str, h: &mut crate::hash::Sha256Hex) -> std::io::Result<bool> {
+        let path = self.root.join(rel_path);
+        match hash_input_into(&path, InputKind::DatasetFile, h) {
+            Ok(()) => Ok(true),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
+            Err(e) => Err(e),
+        }
+    }
+
     fn display(&self, rel_path: &str) -> String {
         self.root.join(rel_path).display().to_string()
     }
@@ -243,6 +268,10 @@ pub struct MemSource {
 impl FileSource for MemSource {
     fn read(&self, rel_path: &str) -> std::io::Result<Option<Vec<u8>>> {
         Ok(self.files.get(rel_path).cloned())
+    }
+
+    fn hash_into(&self, rel_path: &str, h: &mut crate::hash::Sha256Hex) -> std::io::Result<bool> {
+        Ok(self.files.get(rel_path).map(|b| h.update(b)).is_some())
     }
 
     fn display(&self, rel_path: &str) -> String {

@@ -278,6 +278,42 @@ fn eval_and_score_parse_their_split_and_hash_the_others() {
     ok(&eval_args);
     assert_eq!(hash_of(&eval), whole);
 
+    // A bad record in another split (val_unseen's first `trajectory` misspelt): eval and score
+    // of val_seen run, and with --skip-bad-records report nothing of val_unseen; `stats`, which
+    // parses every split, refuses it in one line naming the record and the file.
+    let other = data.join("citynav/citynav_val_unseen.json");
+    let good = std::fs::read_to_string(&other).expect("read");
+    std::fs::write(&other, good.replacen("\"trajectory\"", "\"trajectorX\"", 1)).expect("write");
+    ok(&score_args);
+    ok(&eval_args);
+    assert_eq!(hash_of(&score), hash_of(&eval));
+    assert_ne!(hash_of(&score), whole);
+    let skipping = run(
+        &[
+            "score",
+            "--data",
+            d,
+            "--split",
+            "val_seen",
+            "--method",
+            "teacher",
+            "--skip-bad-records",
+        ],
+        None,
+    );
+    assert!(skipping.status.success());
+    let err = String::from_utf8_lossy(&skipping.stderr);
+    assert!(!err.contains("val_unseen"), "{err}");
+    let out = run(&["-q", "stats", "--data", d], None);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("record 0") && err.contains("citynav_val_unseen.json"),
+        "{err}"
+    );
+    std::fs::write(&other, good).expect("restore");
+
     // Another split's file cut in half: eval and score of val_seen still run, and their hash
     // names the bytes as they are now…
     let cut = data.join("citynav/citynav_test_unseen.json");

@@ -60,13 +60,21 @@ pub fn load_dataset(src: &dyn FileSource, opts: &LoadOptions) -> Result<Dataset,
         for split in &hashed {
             match split_files.iter().find(|(s, _)| s == split) {
                 Some((_, f)) => hash_file(&mut h, f),
-                // A hash-only file is read, hashed and let go, one at a time, beside the parse.
+                // A hash-only file is streamed into the hash (a directory's, 1 MB at a time),
+                // beside the parse; it is never held whole.
                 None => {
                     let rel = split_rel(*split);
-                    let f = read(src, rel)?.ok_or_else(|| LoadError::MissingFile {
+                    h.update(rel.as_bytes());
+                    h.update(&[0u8]);
+                    let found = src.hash_into(rel, &mut h).map_err(|error| LoadError::Io {
                         file: src.display(rel),
+                        error,
                     })?;
-                    hash_file(&mut h, &f);
+                    if !found {
+                        return Err(LoadError::MissingFile {
+                            file: src.display(rel),
+                        });
+                    }
                 }
             }
         }

@@ -645,7 +645,22 @@ fn hash_only_splits_are_hashed_like_loaded_ones_but_not_parsed() {
         vec![Split::ValSeen]
     );
 
-    // A hash-only file is never parsed: one cut in half does not stop the others loading…
+    // A hash-only file is never parsed: a bad record in it does not stop the others loading…
+    let mut src = mem_copy(CLEAN);
+    let vu = paths::split_file(Split::ValUnseen);
+    let text = String::from_utf8(src.files[&vu].clone()).unwrap();
+    let bad = text.replacen("\"trajectory\"", "\"trajectorX\"", 1);
+    src.files.insert(vu.clone(), bad.into_bytes());
+    let ds = load_dataset(&src, &val).unwrap();
+    assert_eq!(
+        ds.splits[&Split::ValSeen].episodes,
+        all.splits[&Split::ValSeen].episodes
+    );
+    assert!(ds.object_issues.is_empty() && ds.splits[&Split::ValSeen].issues.is_empty());
+    let err = load_dataset(&src, &LoadOptions::default()).unwrap_err();
+    assert!(err.to_string().contains("citynav_val_unseen.json"), "{err}");
+    src.files.insert(vu, text.into_bytes());
+    // …nor does a file cut in half…
     let mut src = mem_copy(CLEAN);
     let f = src
         .files
