@@ -148,7 +148,7 @@ const GROUP: usize = 2;
 /// their values can leave it (indicators and their differences), else in `i64`. `None` when
 /// the columns do not fit. One replicate of 5,281 draws of 8 indicator and 2 real columns, one
 /// thread, on the 2-core AVX-512 VM of docs/performance.md: 32 µs with 16 whole lanes summed in
-/// `i64`, one replicate at a time; 11.8 µs as now (`i32`, 8 lanes, two replicates side by side).
+/// `i64`, one replicate at a time; 11.7 µs as now (`i32`, 8 lanes, two replicates side by side).
 fn bootstrap_lanes(
     cols: &[&[f64]],
     n: usize,
@@ -217,7 +217,6 @@ struct Rows<'a, const W: usize> {
 }
 
 /// The sums of replicates `first .. first + GROUP`, whole columns summed in `T`.
-#[allow(clippy::type_complexity)]
 fn draw_group<T, const W: usize>(
     rows: &Rows<'_, W>,
     n: usize,
@@ -587,13 +586,41 @@ mod tests {
         let too_many: Vec<&[f64]> = std::iter::repeat_n(&indicator[..], 17).collect();
         let whole17: Vec<usize> = (0..17).collect();
         assert!(bootstrap_lanes(&too_many, n, b, &whole17, &[]).is_none());
-        // Sums of indicators fit in i32 (`small`), those of `big` do not (`cols`): both kinds.
-        for cols in [&cols, &small, &wide, &many, &too_many] {
-            let fast = bootstrap_means(cols, n, b);
-            let plain = bootstrap_means_in_draw_order(cols, n, b);
-            assert_eq!(fast.len(), cols.len());
-            for (f, p) in fast.iter().zip(&plain) {
-                assert_eq!(bits(f), bits(p));
+        // 9 to 16 whole columns whose sums fit in i32 (as the teacher's, whose SPL is 0 or 1).
+        let many_small: Vec<&[f64]> = [&indicator, &diff, &zeros]
+            .into_iter()
+            .cycle()
+            .take(10)
+            .map(Vec::as_slice)
+            .chain([&real[..]])
+            .collect();
+        // A column whose largest sum is exactly i32::MAX (summed in i32), and one past it (i64).
+        let at = (i64::from(i32::MAX) / n as i64) as f64;
+        let on_edge: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { at } else { -at }).collect();
+        let past_edge: Vec<f64> = on_edge.iter().map(|v| v + v.signum()).collect();
+        let edges: Vec<&[f64]> = vec![&on_edge, &indicator, &real];
+        let past: Vec<&[f64]> = vec![&past_edge, &indicator, &real];
+        // Sums of indicators fit in i32 (`small`, `many_small`), those of `big` do not (`cols`,
+        // `many`); odd replicate counts leave the last pair with one replicate.
+        for samples in [64, 63, 1] {
+            let b = Bootstrap { samples, seed: 3 };
+            for cols in [
+                &cols,
+                &small,
+                &wide,
+                &many,
+                &too_many,
+                &many_small,
+                &edges,
+                &past,
+            ] {
+                let fast = bootstrap_means(cols, n, b);
+                let plain = bootstrap_means_in_draw_order(cols, n, b);
+                assert_eq!(fast.len(), cols.len());
+                for (f, p) in fast.iter().zip(&plain) {
+                    assert_eq!(f.len(), samples);
+                    assert_eq!(bits(f), bits(p));
+                }
             }
         }
     }
