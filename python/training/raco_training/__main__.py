@@ -181,7 +181,12 @@ def _confirm_defaults(args) -> str | None:
         # is the one compiled into the installed raco_py, not a checkout's copy of the file.
         import raco_py
 
-        default_sha = raco_py.DEFAULT_SIM_PARAMS_SHA256
+        default_sha = getattr(raco_py, "DEFAULT_SIM_PARAMS_SHA256", None)
+        if own_sha is not None and default_sha is None:
+            return (
+                f"the installed raco_py ({raco_py.__file__}) does not say which simulator it compiled in "
+                "(no DEFAULT_SIM_PARAMS_SHA256): reinstall it from this checkout (`make setup`), or pass --sim-params FILE"
+            )
         if own_sha is not None and own_sha != default_sha:
             return (
                 f"the bundle {args.bundle} was trained for another simulator ({path}, field `backbone.sha256`: "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, Union, final, overload
+from typing import Any, Final, Literal, Optional, Union, final, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -33,7 +33,7 @@ __all__ = [
 __version__: str
 #: The sha256 of the compiled-in simulator parameter file (``sim_hett_camera.toml``): the
 #: ``backbone.sha256`` of a bundle trained for the default simulated backbone.
-DEFAULT_SIM_PARAMS_SHA256: str
+DEFAULT_SIM_PARAMS_SHA256: Final[str]
 
 class InputError(ValueError):
     """Bad input: a dataset, bundle, trajectory or name the library refuses.
