@@ -573,27 +573,20 @@ mod tests {
         let mut wide = cols.clone();
         wide.extend([&edge[..], &real2[..]]);
         assert!(bootstrap_lanes(&wide, n, b, &[0, 2, 3, 4], &[1, 5, 6, 7, 8, 9]).is_none());
+        // `k` whole columns cycled from `from`, then the real one.
+        fn cycled<'a>(from: &[&'a [f64]], k: usize, real: &'a [f64]) -> Vec<&'a [f64]> {
+            let whole = from.iter().copied().cycle().take(k);
+            whole.chain([real]).collect()
+        }
         // More than 8 whole columns take the 16-lane rows, more than 16 the general layout.
-        let many: Vec<&[f64]> = [&indicator, &diff, &zeros, &big]
-            .into_iter()
-            .cycle()
-            .take(12)
-            .map(Vec::as_slice)
-            .chain([&real[..]])
-            .collect();
+        let many = cycled(&[&indicator, &diff, &zeros, &big], 12, &real);
         let whole12: Vec<usize> = (0..12).collect();
         assert!(bootstrap_lanes(&many, n, b, &whole12, &[12]).is_some());
         let too_many: Vec<&[f64]> = std::iter::repeat_n(&indicator[..], 17).collect();
         let whole17: Vec<usize> = (0..17).collect();
         assert!(bootstrap_lanes(&too_many, n, b, &whole17, &[]).is_none());
         // 9 to 16 whole columns whose sums fit in i32 (as the teacher's, whose SPL is 0 or 1).
-        let many_small: Vec<&[f64]> = [&indicator, &diff, &zeros]
-            .into_iter()
-            .cycle()
-            .take(10)
-            .map(Vec::as_slice)
-            .chain([&real[..]])
-            .collect();
+        let many_small = cycled(&[&indicator, &diff, &zeros], 10, &real);
         // A column whose largest sum is exactly i32::MAX (summed in i32), and one past it (i64).
         let at = (i64::from(i32::MAX) / n as i64) as f64;
         let on_edge: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { at } else { -at }).collect();

@@ -46,7 +46,8 @@ pub fn open_split_with_source(
         legacy_instruction: args.legacy_instruction,
         ..LoadOptions::default()
     };
-    let (ds, src): (Dataset, Box<dyn FileSource>) = match &args.data {
+    // The files, and the splits among them that exist.
+    let (src, present): (Box<dyn FileSource>, Vec<Split>) = match &args.data {
         Some(dir) => {
             // The embedded dataset's options have defaults, so clap cannot tell them apart
             // from absent ones; a value other than the default beside --data was silently
@@ -76,17 +77,7 @@ pub fn open_split_with_source(
                 );
             }
             log::debug!("reading the dataset from {}", dir.display());
-            let src = DirSource::new(dir);
-            let (splits, hash_only) = divide(present);
-            let ds = load_dataset(
-                &src,
-                &LoadOptions {
-                    splits,
-                    hash_only,
-                    ..opts
-                },
-            )?;
-            (ds, Box::new(src))
+            (Box::new(DirSource::new(dir)), present)
         }
         None => {
             let cfg = SynthConfig {
@@ -98,18 +89,18 @@ pub fn open_split_with_source(
                 "using the embedded dataset ({}); pass --data DIR for real CityNav data",
                 src.label
             );
-            let (splits, hash_only) = divide(Split::ALL.to_vec());
-            let ds = load_dataset(
-                &src,
-                &LoadOptions {
-                    splits,
-                    hash_only,
-                    ..opts
-                },
-            )?;
-            (ds, Box::new(src))
+            (Box::new(src), Split::ALL.to_vec())
         }
     };
+    let (splits, hash_only) = divide(present);
+    let ds = load_dataset(
+        src.as_ref(),
+        &LoadOptions {
+            splits,
+            hash_only,
+            ..opts
+        },
+    )?;
     for issue in ds
         .object_issues
         .iter()
