@@ -182,7 +182,7 @@ pub fn calibrate(a: &CalibrateArgs) -> anyhow::Result<()> {
         ),
     };
     let mut file = SimParamFile::parse(&template_text, &template_name)?;
-    let (mut ds, src) = crate::data::open_with_source(&a.data)?;
+    let (mut ds, src) = crate::data::open_with_source(&a.data, None)?;
     // Train Seen only, before anything is built from the dataset.
     ds.splits.retain(|s, _| *s == Split::TrainSeen);
     let episodes = ds

@@ -8,34 +8,22 @@ use lguvi_core::synth::{SynthConfig, generate};
 use crate::args::DataArgs;
 
 pub fn open(args: &DataArgs) -> anyhow::Result<Dataset> {
-    open_with_source(args).map(|(d, _)| d)
+    open_with_source(args, None).map(|(d, _)| d)
 }
 
 /// The dataset with only `split`'s episodes parsed, for a command that works on that split
 /// alone (`eval`, `score`): the other split files present are read and hashed, so that the data
 /// hash is the whole dataset's, as [`open`] gives it, but neither parsed nor validated.
 pub fn open_split(args: &DataArgs, split: Split) -> anyhow::Result<Dataset> {
-    open_split_with_source(args, Some(split)).map(|(d, _)| d)
+    open_with_source(args, Some(split)).map(|(d, _)| d)
 }
 
-/// The dataset and the files it came from (the runtime reads the appearance file from them).
-pub fn open_with_source(args: &DataArgs) -> anyhow::Result<(Dataset, Box<dyn FileSource>)> {
-    open_split_with_source(args, None)
-}
-
-/// [`open_with_source`], with only `only`'s episodes parsed when it names a split
-/// ([`open_split`]).
-pub fn open_split_with_source(
+/// The dataset and the files it came from (the runtime reads the appearance file from them);
+/// with only `only`'s episodes parsed when it names a split ([`open_split`]).
+pub fn open_with_source(
     args: &DataArgs,
     only: Option<Split>,
 ) -> anyhow::Result<(Dataset, Box<dyn FileSource>)> {
-    // Which of the splits present are parsed, and which are only hashed.
-    let divide = |present: Vec<Split>| -> (Vec<Split>, Vec<Split>) {
-        match only {
-            Some(split) => present.into_iter().partition(|s| *s == split),
-            None => (present, Vec::new()),
-        }
-    };
     let opts = LoadOptions {
         on_bad_record: if args.skip_bad_records {
             BadRecordPolicy::Skip
@@ -92,7 +80,11 @@ pub fn open_split_with_source(
             (Box::new(src), Split::ALL.to_vec())
         }
     };
-    let (splits, hash_only) = divide(present);
+    // Which of the splits present are parsed, and which are only hashed.
+    let (splits, hash_only): (Vec<Split>, Vec<Split>) = match only {
+        Some(split) => present.into_iter().partition(|s| *s == split),
+        None => (present, Vec::new()),
+    };
     let ds = load_dataset(
         src.as_ref(),
         &LoadOptions {

@@ -88,7 +88,7 @@ fn threads() -> Check {
 pub fn doctor(a: &DoctorArgs) -> anyhow::Result<()> {
     let mut checks = vec![binary()];
     // The dataset first: the bundle's image features are checked against its width.
-    let (dataset, image_dim) = match crate::data::open_with_source(&a.data) {
+    let (dataset, image_dim) = match crate::data::open_with_source(&a.data, None) {
         Ok((ds, src)) => {
             let episodes: usize = ds.splits.values().map(|s| s.episodes.len()).sum();
             let splits: Vec<String> = ds.splits.keys().map(|s| s.to_string()).collect();

@@ -24,7 +24,7 @@ use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 use crate::args::{EvalArgs, FeaturesArgs};
 use crate::setup::{
     CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score, session_error,
-    setup_for, setup_split,
+    setup_for,
 };
 use crate::{data, table};
 
@@ -238,7 +238,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     // Never dropped: the command ends the process, which frees the dataset, the scenes and the
     // models at once (freeing them piece by piece took about 25 ms, on one thread, at the end).
     // Only the split flown is parsed; the others are hashed into the data hash.
-    let mut s = std::mem::ManuallyDrop::new(setup_split(&a.rt, a.split)?);
+    let mut s = std::mem::ManuallyDrop::new(setup_for(&a.rt, true, Some(a.split))?);
     let split = a.split;
     data::split_episodes(&s.ds, split, &a.rt.data)?;
     let selection = crate::episodes::apply(&mut s.ds, split, &a.select)?;

@@ -141,12 +141,6 @@ pub fn setup(a: &RuntimeArgs) -> anyhow::Result<Setup> {
     setup_for(a, true, None)
 }
 
-/// [`setup`] for a command that flies one split only (`eval`): the other splits are hashed but
-/// not parsed ([`data::open_split`]).
-pub fn setup_split(a: &RuntimeArgs, split: Split) -> anyhow::Result<Setup> {
-    setup_for(a, true, Some(split))
-}
-
 /// The prepared runtime, every model required when `require_all_models`. When `only` names a
 /// split, only its episodes are parsed (a command that flies that split alone: `eval`,
 /// `features`); the data hash is the same either way.
@@ -155,7 +149,7 @@ pub fn setup_for(
     require_all_models: bool,
     only: Option<Split>,
 ) -> anyhow::Result<Setup> {
-    let (ds, src) = data::open_split_with_source(&a.data, only)?;
+    let (ds, src) = data::open_with_source(&a.data, only)?;
     let src: &dyn lguvi_core::source::FileSource = src.as_ref();
     let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
     let Some(mut backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {

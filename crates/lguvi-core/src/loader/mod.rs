@@ -64,8 +64,7 @@ pub fn load_dataset(src: &dyn FileSource, opts: &LoadOptions) -> Result<Dataset,
                 // beside the parse; it is never held whole.
                 None => {
                     let rel = split_rel(*split);
-                    h.update(rel.as_bytes());
-                    h.update(&[0u8]);
+                    hash_name(&mut h, rel);
                     let found = src.hash_into(rel, &mut h).map_err(|error| LoadError::Io {
                         file: src.display(rel),
                         error,
@@ -164,9 +163,14 @@ fn read(src: &dyn FileSource, rel: &'static str) -> Result<Option<FileData>, Loa
 /// The data hash is sha256 over each file's relative path, a 0 byte and its contents: objects,
 /// processed descriptions, then the split files in split order.
 fn hash_file(h: &mut crate::hash::Sha256Hex, f: &FileData) {
-    h.update(f.rel.as_bytes());
-    h.update(&[0u8]);
+    hash_name(h, f.rel);
     h.update(&f.bytes);
+}
+
+/// What precedes a file's contents in the data hash: its relative path and a 0 byte.
+fn hash_name(h: &mut crate::hash::Sha256Hex, rel: &str) {
+    h.update(rel.as_bytes());
+    h.update(&[0u8]);
 }
 
 #[cfg(test)]
