@@ -40,11 +40,19 @@ pub struct Anchor {
     pub type_match: bool,
 }
 
+/// The radii (m) of the same-type neighbour counts [`AnchorIndex::same_type_within`] keeps per
+/// object: the features `n_same_type_within_20m` and `n_same_type_within_40m`.
+pub const SAME_TYPE_RADII_M: [f64; 2] = [20.0, 40.0];
+
 /// The per-scene index.
 #[derive(Debug)]
 pub struct AnchorIndex {
     all: RTree<Entry>,
     by_type: [RTree<Entry>; 4],
+    /// For each object (scene index), the objects of its type within each of
+    /// [`SAME_TYPE_RADII_M`] of its reference point, itself included: a property of the map
+    /// alone, counted once here instead of once per anchor row.
+    same_type: Vec<[u32; 2]>,
 }
 
 fn type_slot(t: ObjectType) -> usize {
@@ -76,10 +84,22 @@ impl AnchorIndex {
                     .collect(),
             )
         });
-        AnchorIndex {
+        let mut index = AnchorIndex {
             all: RTree::bulk_load(entries),
             by_type,
-        }
+            same_type: Vec::new(),
+        };
+        index.same_type = scene
+            .objects
+            .iter()
+            .map(|o| {
+                SAME_TYPE_RADII_M.map(|r| {
+                    let n = index.count_within(o.reference, r, Some(o.object_type));
+                    u32::try_from(n).unwrap_or(u32::MAX)
+                })
+            })
+            .collect();
+        index
     }
 
     /// Up to `k` objects nearest to `q` (xy), sorted by (distance, id).
@@ -156,6 +176,20 @@ impl AnchorIndex {
             None => &self.all,
         };
         tree.locate_within_distance(q, r * r).count()
+    }
+
+    /// Objects of the same type as object `index` (of the scene this index was built from)
+    /// within `r` m of its reference point, itself included: [`Self::count_within`] of its
+    /// reference point and type, read from the counts kept for [`SAME_TYPE_RADII_M`] and
+    /// counted afresh for any other radius.
+    pub fn same_type_within(&self, scene: &SceneView, index: usize, r: f64) -> usize {
+        if let Some(k) = SAME_TYPE_RADII_M.iter().position(|&x| x == r)
+            && let Some(c) = self.same_type.get(index)
+        {
+            return c[k] as usize;
+        }
+        let o = &scene.objects[index];
+        self.count_within(o.reference, r, Some(o.object_type))
     }
 }
 
@@ -258,5 +292,28 @@ mod tests {
             40
         );
         assert_eq!(idx.count_within([0.0, 0.0], 9.5, None), 0);
+    }
+
+    /// The counts kept per object are the query they stand for, at both kept radii (which
+    /// reach exactly to objects 2 and 4 steps of 10 m away on this line) and at others.
+    #[test]
+    fn kept_same_type_counts_are_the_counts_queried() {
+        let s = scene(30); // cars at 0, 30, 60, ... m; buildings 10 and 20 m after each
+        let idx = AnchorIndex::new(&s);
+        for (i, o) in s.objects.iter().enumerate() {
+            for r in [SAME_TYPE_RADII_M[0], SAME_TYPE_RADII_M[1], 10.0, 25.0] {
+                assert_eq!(
+                    idx.same_type_within(&s, i, r),
+                    idx.count_within(o.reference, r, Some(o.object_type)),
+                    "object {i} at {r} m"
+                );
+            }
+        }
+        // The building at 100 m: within 20 m itself and the buildings at 80 and 110 m (90 and
+        // 120 m are cars); within 40 m also those at 70, 130 and 140 m.
+        let b = 10; // x = 100 m, a building (10 % 3 != 0)
+        assert_eq!(s.objects[b].object_type, ObjectType::Building);
+        assert_eq!(idx.same_type_within(&s, b, 20.0), 3);
+        assert_eq!(idx.same_type_within(&s, b, 40.0), 6);
     }
 }

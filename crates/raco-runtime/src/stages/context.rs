@@ -15,7 +15,7 @@ use lguvi_core::model::ObjectType;
 use crate::anchors::{Anchor, AnchorIndex};
 use crate::executor::xy_dist;
 use crate::parser::ParsedInstruction;
-use crate::view::{MapObject, SceneView};
+use crate::view::SceneView;
 
 /// Everything about an episode the features need that does not change during it.
 pub struct EpisodeContext<'a> {
@@ -234,9 +234,10 @@ impl EpisodeContext<'_> {
         self.index.count_within(p, r, self.cue()) as f64
     }
 
-    /// Objects of the same type as `o` within `r` of its reference point, itself left out.
-    pub(crate) fn same_type_within(&self, o: &MapObject, r: f64) -> f64 {
-        self.index.count_within(o.reference, r, Some(o.object_type)) as f64 - 1.0
+    /// Objects of the same type as scene object `index` within `r` of its reference point,
+    /// itself left out.
+    pub(crate) fn same_type_within(&self, index: usize, r: f64) -> f64 {
+        self.index.same_type_within(self.scene, index, r) as f64 - 1.0
     }
 }
 

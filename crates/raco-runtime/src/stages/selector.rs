@@ -182,7 +182,7 @@ impl EpisodeContext<'_> {
                 dy_query_m: o.reference[1] - query[1],
                 log_area_m2: o.area_m2.max(1e-3).ln(),
                 height_m: o.dimension[2],
-                n_same_type_within_20m: self.same_type_within(o, 20.0),
+                n_same_type_within_20m: self.same_type_within(a.index, 20.0),
                 n_lookalikes: st.lookalikes[k],
                 type_match: flag(a.type_match),
                 cue_none: flag(self.cue().is_none()),
