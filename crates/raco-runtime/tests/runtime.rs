@@ -258,6 +258,40 @@ fn same_bytes_at_any_thread_count() {
     }
 }
 
+/// A full flight whose handoff is the base flight's (nothing corrected before Stage 2) reads
+/// the plan the base flight made from the simulator's memo, and flies the same bytes as a
+/// simulator that never flew base; a new parameter set starts with no plans.
+#[test]
+fn a_memoised_stage2_plan_flies_as_a_fresh_one() {
+    use raco_runtime::world::SimParams;
+    let w = world();
+    let m = bundle().expect("models/embedded is part of the repository");
+    let models = m.models();
+    let split = Split::TestUnseen;
+    let n = w.ds.splits[&split].episodes.len();
+    let full =
+        |sim: &SimulatedBackbone| bytes(&run(&w, &w.ds, split, sim, Some(&models), Variant::Full));
+    let fresh = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3);
+    let full_fresh = full(&fresh);
+    let held_full = fresh.plans_held();
+    let sim = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3);
+    let _ = run(&w, &w.ds, split, &sim, None, Variant::Base);
+    let held_base = sim.plans_held();
+    assert!(
+        n > 10 && held_base > n / 2,
+        "{held_base} plans for {n} episodes"
+    );
+    assert_eq!(full(&sim), full_fresh);
+    // The full flights added only the handoffs the corrections moved.
+    let held_both = sim.plans_held();
+    assert!(
+        held_both > held_base && held_both < held_base + held_full,
+        "base {held_base}, full alone {held_full}, both {held_both}"
+    );
+    let sim = sim.with_params(SimParams::default(), "another file".into());
+    assert_eq!(sim.plans_held(), 0);
+}
+
 /// A chunk's episodes run in lock step, each model called once per phase for all of them (the
 /// selector once per group of equally many anchors): the runs, feature rows included, are the
 /// same bytes at any chunk size and thread count. Over the clean maps nearly every anchor set

@@ -50,7 +50,8 @@
 pub mod language;
 pub mod params;
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Mutex, PoisonError};
 
 use lguvi_core::model::{Dataset, ObjectType};
 use lguvi_core::perception::CameraPose;
@@ -139,6 +140,8 @@ pub struct SimulatedBackbone {
     view: Stage2View,
     /// With [`Stage2View::Camera`]: each map's perception scene, built on first use.
     percept: PerceptionCache,
+    /// The Stage-2 plans this instance has made ([`PlanMemo`]).
+    plans: PlanMemo,
 }
 
 fn next_instance() -> u64 {
@@ -150,6 +153,38 @@ fn next_instance() -> u64 {
 /// instruction and handoff with the yaw there (bit-exact; the yaw 0 when nothing looks).
 type PlanKey = (u64, [usize; 2], String, String, String, [u64; 3]);
 type Plan = Option<([f64; 2], usize)>;
+
+/// How many plans a [`PlanMemo`] holds before it starts again: the base flights of a split of
+/// 52,810 episodes (test_unseen at `--scale 10`) fit, at about 250 bytes an entry.
+const PLAN_MEMO_CAP: usize = 1 << 16;
+
+/// The Stage-2 plans an instance has made, by key. A plan is a function of its key, so a second
+/// flight from the same handoff (a variant's flight where nothing was corrected before Stage 2
+/// starts, the same handoff as the base flight's) reads it instead of planning again; what is
+/// flown is the same either way. Emptied when it reaches [`PLAN_MEMO_CAP`] entries, and for a
+/// new instance ([`SimulatedBackbone::with_params`], [`SimulatedBackbone::with_view`]).
+#[derive(Debug, Default)]
+struct PlanMemo(Mutex<HashMap<PlanKey, Plan>>);
+
+impl PlanMemo {
+    fn get(&self, key: &PlanKey) -> Option<Plan> {
+        // A poisoned lock only means another thread panicked between two complete entries.
+        let m = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        m.get(key).copied()
+    }
+
+    fn len(&self) -> usize {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner).len()
+    }
+
+    fn insert(&self, key: PlanKey, plan: Plan) {
+        let mut m = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if m.len() >= PLAN_MEMO_CAP {
+            m.clear();
+        }
+        m.insert(key, plan);
+    }
+}
 
 thread_local! {
     /// The last Stage-2 plan computed on this thread: the plan depends only on the episode, its
@@ -257,6 +292,7 @@ impl SimulatedBackbone {
             // Stage 2 flies can never disagree, whichever view that file names.
             view: SimParamFile::default_file().view(),
             percept: PerceptionCache::default(),
+            plans: PlanMemo::default(),
         }
     }
 
@@ -264,6 +300,7 @@ impl SimulatedBackbone {
     pub fn with_view(mut self, view: Stage2View) -> Self {
         self.view = view;
         self.instance = next_instance();
+        self.plans = PlanMemo::default();
         self
     }
 
@@ -277,11 +314,18 @@ impl SimulatedBackbone {
         self.params = params;
         self.params_sha256 = sha256;
         self.instance = next_instance();
+        self.plans = PlanMemo::default();
         self
     }
 
     pub fn params(&self) -> &SimParams {
         &self.params
+    }
+
+    /// How many Stage-2 plans this instance holds for a later flight from the same handoff
+    /// (a diagnostic: what is flown does not depend on it).
+    pub fn plans_held(&self) -> usize {
+        self.plans.len()
     }
 
     fn truth(&self, ep: &RuntimeEpisode) -> Result<&Truth, BackboneError> {
@@ -436,36 +480,42 @@ impl SimulatedBackbone {
             &format!("sim-stage2/{}/{:.3},{:.3}", ep.key(), h[0], h[1]),
         );
         let text = self.text(&ep.instruction);
-        // With a camera: the objects it sees at the handoff, at flight altitude.
-        let seen: Option<BTreeSet<i64>> = match self.view {
+        // With a camera: the objects it sees at the handoff, at flight altitude (sorted ids).
+        let seen: Option<Vec<i64>> = match self.view {
             Stage2View::Disc => None,
             Stage2View::Camera => Some(
                 self.percept
                     .get(scene)
-                    .visible_ids(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad))
-                    .into_iter()
-                    .collect(),
+                    .visible_ids(CameraPose::new([h[0], h[1], scene.flight_z], yaw_rad)),
             ),
         };
+        debug_assert!(seen.as_ref().is_none_or(|ids| ids.is_sorted()));
         let mut best: Option<(f64, usize)> = None;
         for (j, o) in scene.objects.iter().enumerate() {
             let d = xy_dist(centre(o), h);
             let unseen = match &seen {
                 None => d > p.camera_radius_m,
-                Some(ids) => !ids.contains(&o.id),
+                Some(ids) => ids.binary_search(&o.id).is_err(),
             };
             if unseen {
                 continue;
             }
             let sim = match (&text, &o.appearance) {
                 (Some(tx), Some(app)) => {
+                    // The noisy observation of every appearance value in turn, its squared
+                    // norm and its dot product with the text summed as it is drawn: the same
+                    // draws and the same order of additions as summing a collected vector
+                    // (`Sum` for f64 starts at -0.0), without one.
                     let sigma = p.obs_noise[u] / (APPEARANCE_DIM as f64).sqrt();
-                    let obs: Vec<f64> = app
-                        .iter()
-                        .map(|&a| f64::from(a) + sigma * rng.normal())
-                        .collect();
-                    let n = obs.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-                    obs.iter().zip(tx).map(|(a, b)| a * b).sum::<f64>() / n
+                    let (mut norm2, mut dot) = (-0.0_f64, -0.0_f64);
+                    for (j, &a) in app.iter().enumerate() {
+                        let x = f64::from(a) + sigma * rng.normal();
+                        norm2 += x * x;
+                        if let Some(b) = tx.get(j) {
+                            dot += x * b;
+                        }
+                    }
+                    dot / norm2.sqrt().max(1e-12)
                 }
                 _ => 0.0,
             };
@@ -592,7 +642,6 @@ impl Backbone for SimulatedBackbone {
         let plan = match cached {
             Some(p) => p,
             None => {
-                let p = self.stage2_plan(ep, scene, ctx.handoff, yaw)?;
                 let key: PlanKey = (
                     self.instance,
                     ids,
@@ -601,6 +650,14 @@ impl Backbone for SimulatedBackbone {
                     ep.instruction.clone(),
                     bits,
                 );
+                let p = match self.plans.get(&key) {
+                    Some(p) => p,
+                    None => {
+                        let p = self.stage2_plan(ep, scene, ctx.handoff, yaw)?;
+                        self.plans.insert(key.clone(), p);
+                        p
+                    }
+                };
                 LAST_PLAN.with(|c| *c.borrow_mut() = Some((key, p)));
                 p
             }
