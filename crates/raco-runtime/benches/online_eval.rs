@@ -10,7 +10,10 @@
 //! - full: the same with all five ONNX models evaluated and acting (variant full).
 //!
 //! Features + executor ≈ (runtime without models − backbone); ONNX ≈ (full − runtime without
-//! models). Figures are ratios of runs in this same process.
+//! models). Figures are ratios of runs in this same process. Every timed run flies with a
+//! simulator built for it before its clock starts: an instance keeps the Stage-2 plans it made
+//! (a second flight from a handoff reads them), so a run after another with the same instance
+//! would time flights without their planning.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -64,7 +67,9 @@ fn main() -> Result<(), String> {
     let views = scene_views(&ds, app.as_ref());
     let maps = runtime_scenes(&views, &Perturbation::default());
     let world_files = load_world_files(&src).map_err(|e| e.to_string())?;
-    let sim = SimulatedBackbone::new(&ds, world_files, 0);
+    // A fresh simulator for every timed run, built before its clock starts: an instance keeps
+    // the Stage-2 plans it made, so a second run with the same one would plan nothing.
+    let fresh = || SimulatedBackbone::new(&ds, world_files.clone(), 0);
     let models = LoadedModels::open(&bundle, lguvi_core::synth::APPEARANCE_DIM, true)
         .map_err(|e| e.to_string())?;
     let split = Split::TestUnseen;
@@ -76,16 +81,18 @@ fn main() -> Result<(), String> {
         bundle.display(),
         t.elapsed().as_secs_f64()
     );
-    let time = |f: &dyn Fn() -> Result<(), String>| -> Result<Vec<Duration>, String> {
-        let mut v = Vec::new();
-        for _ in 0..repeats {
-            let t = Instant::now();
-            f()?;
-            v.push(t.elapsed());
-        }
-        Ok(v)
-    };
-    let backbone_runs = time(&|| {
+    let time =
+        |f: &dyn Fn(&SimulatedBackbone) -> Result<(), String>| -> Result<Vec<Duration>, String> {
+            let mut v = Vec::new();
+            for _ in 0..repeats {
+                let sim = fresh();
+                let t = Instant::now();
+                f(&sim)?;
+                v.push(t.elapsed());
+            }
+            Ok(v)
+        };
+    let backbone_runs = time(&|sim| {
         eps.par_iter().try_for_each(|e| {
             let ep = RuntimeEpisode::from_episode(e);
             let v = &views[&e.id.map_name];
@@ -94,27 +101,28 @@ fn main() -> Result<(), String> {
             Ok(())
         })
     })?;
-    let run = |variant: Variant, with_models: bool| -> Result<(), String> {
-        let m = models.models();
-        run_split(
-            &ds,
-            split,
-            &views,
-            &maps,
-            &sim,
-            with_models.then_some(&m),
-            &RunOptions {
-                variant,
-                log_features: false,
-                chunk: raco_runtime::eval::DEFAULT_CHUNK,
-            },
-            &|| {},
-        )
-        .map(|_| ())
-        .map_err(|e| e.to_string())
-    };
-    let plain_runs = time(&|| run(Variant::Base, false))?;
-    let full_runs = time(&|| run(Variant::Full, true))?;
+    let run =
+        |sim: &SimulatedBackbone, variant: Variant, with_models: bool| -> Result<(), String> {
+            let m = models.models();
+            run_split(
+                &ds,
+                split,
+                &views,
+                &maps,
+                sim,
+                with_models.then_some(&m),
+                &RunOptions {
+                    variant,
+                    log_features: false,
+                    chunk: raco_runtime::eval::DEFAULT_CHUNK,
+                },
+                &|| {},
+            )
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+        };
+    let plain_runs = time(&|sim| run(sim, Variant::Base, false))?;
+    let full_runs = time(&|sim| run(sim, Variant::Full, true))?;
     let (backbone, plain, full) = (
         median(&backbone_runs),
         median(&plain_runs),
