@@ -250,7 +250,12 @@ fn same_bytes_at_any_thread_count() {
                 .num_threads(n)
                 .build()
                 .unwrap()
-                .install(|| bytes(&run(&w, &w.ds, Split::TestUnseen, &w.sim, models, variant)))
+                .install(|| {
+                    // A fresh simulator each time: an instance keeps its Stage-2 plans, and a
+                    // later run would read them instead of planning at this thread count.
+                    let sim = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3);
+                    bytes(&run(&w, &w.ds, Split::TestUnseen, &sim, models, variant))
+                })
         };
         let one = at(1);
         assert_eq!(one, at(2), "{variant:?}");
@@ -321,12 +326,14 @@ fn same_bytes_at_any_chunk_size_and_thread_count() {
                 .unwrap()
                 .install(|| {
                     let split = Split::TestUnseen;
+                    // A fresh simulator for each run, as above.
+                    let sim = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3);
                     run_split(
                         &w.ds,
                         split,
                         &w.views,
                         maps,
-                        &w.sim,
+                        &sim,
                         Some(&models),
                         &opts,
                         &|| {},
@@ -837,9 +844,12 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
     use raco_runtime::world::Stage2View;
     let w = world();
     let cam = SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
+    // Asked only after the turn, so it plans each episode there from nothing (no memo entry).
+    let late =
+        SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3).with_view(Stage2View::Camera);
     let eps = &w.ds.splits[&Split::ValUnseen].episodes;
     // Episodes checked; of those, how many would plan otherwise with the heading after the turn.
-    let (mut checked, mut turn_matters) = (0, 0);
+    let (mut checked, mut turn_matters, mut moved) = (0, 0, 0);
     for (k, e) in eps.iter().enumerate() {
         let ep = RuntimeEpisode::from_episode(e);
         let v = &w.views[&e.id.map_name];
@@ -848,7 +858,7 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
         flight.fly_to(g, GOAL_TOLERANCE_M, 10);
         flight.begin(Stage::Stage2);
         let (handoff, handoff_yaw) = (flight.xy(), flight.yaw_rad);
-        let act = |ep: &RuntimeEpisode, flight: &Flight, step: usize| {
+        let act = |b: &SimulatedBackbone, ep: &RuntimeEpisode, flight: &Flight, step: usize| {
             let c = Stage2Context {
                 flight,
                 handoff,
@@ -856,24 +866,29 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
                 coarse_goal: [g[0], g[1], v.flight_z],
                 step,
             };
-            cam.stage2_action(ep, v, &c).unwrap()
+            b.stage2_action(ep, v, &c).unwrap()
         };
-        let Stage2Action::MoveTo(p) = act(&ep, &flight, 0) else {
+        let Stage2Action::MoveTo(p) = act(&cam, &ep, &flight, 0) else {
             continue;
         };
-        // Turn away, then let another episode take the plan cache, and ask again.
+        // Turn away, then let another episode take the plan cache, and ask again: the same
+        // instance (its memo) and one that plans only now, after the turn.
         flight.fly_to([handoff[0] - 30.0, handoff[1] + 40.0], GOAL_TOLERANCE_M, 3);
         let other = RuntimeEpisode::from_episode(&eps[(k + 1) % eps.len()]);
-        let _ = act(&other, &flight, 0);
-        if let Stage2Action::MoveTo(q) = act(&ep, &flight, 1) {
-            assert_eq!(q, p, "{}", e.id);
+        let _ = act(&cam, &other, &flight, 0);
+        for b in [&cam, &late] {
+            if let Stage2Action::MoveTo(q) = act(b, &ep, &flight, 1) {
+                assert_eq!(q, p, "{}", e.id);
+                moved += 1;
+            }
         }
         let after = cam.stage2_plan(&ep, v, handoff, flight.yaw_rad).unwrap();
         turn_matters += usize::from(after.map(|x| x.0) != Some(p));
         checked += 1;
     }
     assert!(
-        checked > 10 && turn_matters > 0,
-        "{checked} checked, {turn_matters} would differ"
+        checked > 10 && turn_matters > 0 && moved > checked,
+        "{checked} checked, {turn_matters} would differ; {moved} of {} asks after the turn moved",
+        2 * checked
     );
 }

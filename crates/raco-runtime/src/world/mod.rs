@@ -155,7 +155,9 @@ type PlanKey = (u64, [usize; 2], String, String, String, [u64; 3]);
 type Plan = Option<([f64; 2], usize)>;
 
 /// How many plans a [`PlanMemo`] holds before it starts again: the base flights of a split of
-/// 52,810 episodes (test_unseen at `--scale 10`) fit, at about 250 bytes an entry.
+/// 52,810 episodes (test_unseen at `--scale 10`) fit. Full, with its three strings an entry and
+/// the table's spare room, that is a few tens of MiB (eval's peak at scale 10 rose by 21 MiB,
+/// docs/scale.md); emptying it keeps the table's capacity.
 const PLAN_MEMO_CAP: usize = 1 << 16;
 
 /// The Stage-2 plans an instance has made, by key. A plan is a function of its key, so a second
@@ -163,6 +165,11 @@ const PLAN_MEMO_CAP: usize = 1 << 16;
 /// starts, the same handoff as the base flight's) reads it instead of planning again; what is
 /// flown is the same either way. Emptied when it reaches [`PLAN_MEMO_CAP`] entries, and for a
 /// new instance ([`SimulatedBackbone::with_params`], [`SimulatedBackbone::with_view`]).
+///
+/// The key names the scene by address, object count and map name, as [`LAST_PLAN`]'s does, not
+/// by its contents: like its [`PerceptionCache`], an instance assumes one true scene per map
+/// for its whole life. A caller that changes a [`SceneView`] in place, or flies the same
+/// instance over another world, must build a new instance.
 #[derive(Debug, Default)]
 struct PlanMemo(Mutex<HashMap<PlanKey, Plan>>);
 
@@ -322,8 +329,9 @@ impl SimulatedBackbone {
         &self.params
     }
 
-    /// How many Stage-2 plans this instance holds for a later flight from the same handoff
-    /// (a diagnostic: what is flown does not depend on it).
+    /// How many Stage-2 plans this instance holds for a later flight from the same handoff: a
+    /// diagnostic for tests, not a stable interface (what is flown does not depend on it).
+    #[doc(hidden)]
     pub fn plans_held(&self) -> usize {
         self.plans.len()
     }
@@ -508,10 +516,10 @@ impl SimulatedBackbone {
                     // (`Sum` for f64 starts at -0.0), without one.
                     let sigma = p.obs_noise[u] / (APPEARANCE_DIM as f64).sqrt();
                     let (mut norm2, mut dot) = (-0.0_f64, -0.0_f64);
-                    for (j, &a) in app.iter().enumerate() {
+                    for (i, &a) in app.iter().enumerate() {
                         let x = f64::from(a) + sigma * rng.normal();
                         norm2 += x * x;
-                        if let Some(b) = tx.get(j) {
+                        if let Some(b) = tx.get(i) {
                             dot += x * b;
                         }
                     }
