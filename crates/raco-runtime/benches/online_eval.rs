@@ -67,8 +67,7 @@ fn main() -> Result<(), String> {
     let views = scene_views(&ds, app.as_ref());
     let maps = runtime_scenes(&views, &Perturbation::default());
     let world_files = load_world_files(&src).map_err(|e| e.to_string())?;
-    // A fresh simulator for every timed run, built before its clock starts: an instance keeps
-    // the Stage-2 plans it made, so a second run with the same one would plan nothing.
+    // A fresh simulator for every timed run (the module doc says why).
     let fresh = || SimulatedBackbone::new(&ds, world_files.clone(), 0);
     let models = LoadedModels::open(&bundle, lguvi_core::synth::APPEARANCE_DIM, true)
         .map_err(|e| e.to_string())?;
