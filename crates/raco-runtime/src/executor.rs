@@ -66,14 +66,31 @@ pub fn xy_dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     lguvi_core::model::xy_distance_m(a, b)
 }
 
+/// Direct displacements (the terminal move, the confirmation's) a flight's log makes room for
+/// beyond its coarse steps.
+const DISPLACEMENTS: usize = 4;
+
+/// Budgets above this many actions get the log of this many at first and grow past it.
+const RESERVED_ACTIONS_CAP: usize = 64;
+
+/// Stage marks a log makes room for: one of each [`Stage`].
+const STAGE_MARKS: usize = 5;
+
 impl Flight {
+    /// A flight at `start`, its log sized for its action budget (up to [`RESERVED_ACTIONS_CAP`]
+    /// actions): every pose a coarse step or a displacement logs, and every stage mark, then go
+    /// into room made here, so no step allocates (tests/allocations.rs). The log is copied out
+    /// when the episode ends, so the room is not kept.
     pub fn new(start: Pose, flight_z: f64, max_actions: usize) -> Flight {
+        let actions = max_actions.min(RESERVED_ACTIONS_CAP);
+        let mut poses = Vec::with_capacity(1 + actions * MOVE_ITERATION + DISPLACEMENTS);
+        poses.push(start);
         Flight {
             pos: [start.xyz[0], start.xyz[1], flight_z],
             yaw_rad: start.yaw_rad,
-            poses: vec![start],
-            stages: Vec::new(),
-            action_ends: Vec::new(),
+            poses,
+            stages: Vec::with_capacity(STAGE_MARKS),
+            action_ends: Vec::with_capacity(actions + DISPLACEMENTS),
             actions_used: 0,
             max_actions,
             primitives: 0,

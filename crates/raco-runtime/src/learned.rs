@@ -273,15 +273,21 @@ pub fn stage2_tokens(
     let pos = [state.pos[0], state.pos[1]];
     let yaw = state.yaw_rad;
     let width = S2_FIXED + appearance_dim;
-    let by_id: BTreeMap<i64, &MapObject> = scene.objects.iter().map(|o| (o.id, o)).collect();
-    let mut seen: Vec<(f64, i64, f64)> = percept
+    // The scene's objects are sorted by id (its own lookup, no map built per step).
+    let mut seen: Vec<(f64, i64, f64, usize)> = percept
         .view(CameraPose::new(state.pos, yaw))
         .into_iter()
         .filter(|s| s.visible())
         .filter_map(|s| {
-            by_id
-                .get(&s.object_id)
-                .map(|o| (xy_dist(centre(o), pos), s.object_id, s.unoccluded_fraction))
+            scene.index_of(s.object_id).map(|i| {
+                let o = &scene.objects[i];
+                (
+                    xy_dist(centre(o), pos),
+                    s.object_id,
+                    s.unoccluded_fraction,
+                    i,
+                )
+            })
         })
         .collect();
     seen.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -311,8 +317,8 @@ pub fn stage2_tokens(
         ids.push(None);
     }
     let sigma = obs_noise / (appearance_dim.max(1) as f64).sqrt();
-    for (d, id, unoccluded) in seen {
-        let o = by_id[&id];
+    for (d, id, unoccluded, i) in seen {
+        let o = &scene.objects[i];
         rows.extend_from_slice(&[0.0, 0.0, 1.0]);
         rows.extend_from_slice(&type_onehot(o.object_type));
         let mut rng = Rng::derive(
