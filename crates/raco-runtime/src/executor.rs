@@ -66,9 +66,9 @@ pub fn xy_dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     lguvi_core::model::xy_distance_m(a, b)
 }
 
-/// Direct displacements (the terminal move, the confirmation's) a flight's log makes room for
-/// beyond its coarse steps.
-const DISPLACEMENTS: usize = 4;
+/// Direct displacements a flight's log makes room for beyond its coarse steps: the terminal
+/// move, at most one per episode (the confirmation's re-approach flies coarse steps).
+const DISPLACEMENTS: usize = 1;
 
 /// Budgets above this many actions get the log of this many at first and grow past it.
 const RESERVED_ACTIONS_CAP: usize = 64;
@@ -77,10 +77,11 @@ const RESERVED_ACTIONS_CAP: usize = 64;
 const STAGE_MARKS: usize = 5;
 
 impl Flight {
-    /// A flight at `start`, its log sized for its action budget (up to [`RESERVED_ACTIONS_CAP`]
-    /// actions): every pose a coarse step or a displacement logs, and every stage mark, then go
-    /// into room made here, so no step allocates (tests/allocations.rs). The log is copied out
-    /// when the episode ends, so the room is not kept.
+    /// A flight at `start`, its log sized for its action budget (up to 64 actions,
+    /// `RESERVED_ACTIONS_CAP`): every pose a coarse step or the terminal displacement logs, every action end
+    /// and every stage mark then go into room made here, so no step allocates
+    /// (tests/allocations.rs). When the episode ends its poses and stage marks are copied out
+    /// and this room freed; the action ends move into the run with the few spare places left.
     pub fn new(start: Pose, flight_z: f64, max_actions: usize) -> Flight {
         let actions = max_actions.min(RESERVED_ACTIONS_CAP);
         let mut poses = Vec::with_capacity(1 + actions * MOVE_ITERATION + DISPLACEMENTS);

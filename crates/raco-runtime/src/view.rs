@@ -84,6 +84,8 @@ pub struct MapObject {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneView {
     pub map_name: String,
+    /// Sorted by id, each id once (as [`lguvi_core::model::Scene`]'s): [`SceneView::index_of`]
+    /// and every lookup by id search it.
     pub objects: Vec<MapObject>,
     /// Flight altitude for this map: ground level + 50 m.
     pub flight_z: f64,

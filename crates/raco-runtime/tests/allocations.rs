@@ -4,8 +4,9 @@
 //! fail when a step makes one.
 //!
 //! What a flight allocates once (its log's capacity in [`Flight::new`], the first Stage-2 step's
-//! plan and its key) is not counted; every later coarse step, primitive, logged pose, stage mark,
-//! terminal displacement and Stage-2 step of the simulated backbone is.
+//! plan and its key) is not counted. Counted: in the executor's flights, every coarse step,
+//! primitive, logged pose, stage mark and the terminal displacement; in the simulated
+//! backbone's, every Stage-2 step after the first and the coarse step it flies.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use lguvi_core::loader::{LoadOptions, load_dataset};
@@ -22,12 +23,34 @@ static GLOBAL: &StatsAlloc<std::alloc::System> = &INSTRUMENTED_SYSTEM;
 
 /// One test, so that nothing else in this process allocates while it counts: the counter is the
 /// process's, and the test harness prints (and allocates) on its own thread whenever a test ends.
-/// rayon's workers are idle while a check counts.
+/// The dataset is made first, so the harness's thread is long idle when the first check counts,
+/// and rayon's workers (started by the generator) are idle while a check counts.
 #[test]
 fn steps_allocate_nothing() {
+    let w = world();
     the_counter_sees_an_allocation();
     a_flights_steps_allocate_nothing();
-    the_simulated_backbones_later_stage2_steps_allocate_nothing();
+    the_fullest_flights_fill_their_room_without_allocating();
+    the_simulated_backbones_later_stage2_steps_allocate_nothing(&w);
+}
+
+struct World {
+    ds: lguvi_core::model::Dataset,
+    views: std::collections::BTreeMap<String, raco_runtime::view::SceneView>,
+    files: Option<(raco_runtime::world::AttributeTable, u64)>,
+}
+
+fn world() -> World {
+    let src = generate(&SynthConfig {
+        seed: 5,
+        scale: 0.02,
+    })
+    .unwrap();
+    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
+    let app = load_appearance(&src).unwrap();
+    let views = scene_views(&ds, app.as_ref());
+    let files = load_world_files(&src).unwrap();
+    World { ds, views, files }
 }
 
 /// Runs `f` with the process's allocations and reallocations counted; its result and the count.
@@ -39,10 +62,10 @@ fn counted<T>(f: impl FnOnce() -> T) -> (T, usize) {
 }
 
 fn the_counter_sees_an_allocation() {
-    let (v, n) = counted(|| vec![1u8; 3]);
+    let (v, n) = counted(|| vec![1u8; std::hint::black_box(3)]);
     assert_eq!((v.len(), n), (3, 1));
     let (v, n) = counted(|| {
-        let mut v = Vec::with_capacity(1);
+        let mut v = Vec::with_capacity(std::hint::black_box(1));
         v.extend([1u8, 2]);
         v
     });
@@ -78,6 +101,7 @@ fn a_flights_steps_allocate_nothing() {
             flight.fly_to([250.0, 0.0], GOAL_TOLERANCE_M, usize::MAX);
             flight.poses.len()
         });
+        assert_eq!(flight.actions_used, max_actions, "the budget is spent");
         assert!(
             poses > max_actions,
             "{poses} poses at {max_actions} actions"
@@ -89,20 +113,43 @@ fn a_flights_steps_allocate_nothing() {
     }
 }
 
+/// The most a budget logs: every action ten moves straight ahead, then the terminal
+/// displacement. At 21 actions (`action-len-21`'s budget) and at the reservation's cap of 64, the
+/// log is then exactly full, and nothing was allocated.
+fn the_fullest_flights_fill_their_room_without_allocating() {
+    let yaw: f64 = 0.3;
+    let start = lguvi_core::model::Pose {
+        xyz: [0.0, 0.0, 120.0],
+        yaw_rad: yaw,
+        pitch_rad: 0.0,
+    };
+    for max_actions in [MAX_ACTIONS + 1, 64] {
+        let far = 100.0 * max_actions as f64;
+        let mut flight = Flight::new(start, 50.0, max_actions);
+        let room = flight.poses.capacity();
+        let ((), n) = counted(|| {
+            flight.begin(Stage::Stage1);
+            flight.fly_to(
+                [far * yaw.cos(), far * yaw.sin()],
+                GOAL_TOLERANCE_M,
+                usize::MAX,
+            );
+            flight.begin(Stage::Terminal);
+            flight.displace([0.0, 0.0]);
+        });
+        assert_eq!(flight.actions_used, max_actions);
+        assert_eq!(flight.poses.len(), 1 + 10 * max_actions + 1);
+        assert_eq!(flight.poses.len(), room, "the room is the fullest log's");
+        assert_eq!(n, 0, "{n} allocations at {max_actions} actions");
+    }
+}
+
 /// Every Stage-2 step after the first, on the simulated backbone with either view, reads the
 /// plan the first step made without allocating, and so does the coarse step it flies.
-fn the_simulated_backbones_later_stage2_steps_allocate_nothing() {
-    let src = generate(&SynthConfig {
-        seed: 5,
-        scale: 0.02,
-    })
-    .unwrap();
-    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
-    let app = load_appearance(&src).unwrap();
-    let views = scene_views(&ds, app.as_ref());
-    let world = load_world_files(&src).unwrap();
+fn the_simulated_backbones_later_stage2_steps_allocate_nothing(w: &World) {
+    let (ds, views, world) = (&w.ds, &w.views, &w.files);
     for view in [Stage2View::Camera, Stage2View::Disc] {
-        let sim = SimulatedBackbone::new(&ds, world.clone(), 3).with_view(view);
+        let sim = SimulatedBackbone::new(ds, world.clone(), 3).with_view(view);
         let (mut flown, mut later_steps) = (0, 0);
         for e in &ds.splits[&Split::ValUnseen].episodes {
             let ep = RuntimeEpisode::from_episode(e);
