@@ -83,7 +83,14 @@ pub struct PreparedScene {
     /// Per object, its same-type neighbours as the builder needs them ([`Neighbours`]),
     /// computed on first use and shared by every episode of the object.
     neighbours: Vec<OnceLock<Neighbours>>,
+    /// Per region object, its zone's buffer ([`buffer_rings`]) at the first radius asked (the
+    /// radius's bits beside it), computed on first use and shared by every episode of the
+    /// object; another radius is buffered afresh.
+    buffers: Vec<OnceLock<KeptBuffer>>,
 }
+
+/// A zone buffer's exterior rings, with the bits of the radius they were made at.
+type KeptBuffer = (u64, Vec<Vec<[f64; 2]>>);
 
 /// An object's same-type neighbours (see [`PreparedScene::neighbours`]).
 #[derive(Debug, Clone)]
@@ -143,12 +150,29 @@ impl PreparedScene {
         }
         let digits = objects.iter().map(|o| Digits::of(o.id)).collect();
         let neighbours = objects.iter().map(|_| OnceLock::new()).collect();
+        let buffers = objects.iter().map(|_| OnceLock::new()).collect();
         PreparedScene {
             map_name: scene.map_name.clone(),
             objects,
             by_type,
             digits,
             neighbours,
+            buffers,
+        }
+    }
+
+    /// The `radius_m` buffer of object `i`'s repaired footprint (`ring`), as [`buffer_rings`]
+    /// makes it; the first radius asked is kept per object (the same bytes, made once for all
+    /// the episodes of a target instead of once each).
+    fn zone_buffer(&self, i: usize, ring: &Ring, radius_m: f64) -> Vec<Vec<[f64; 2]>> {
+        let bits = radius_m.to_bits();
+        match self
+            .buffers
+            .get(i)
+            .map(|cell| cell.get_or_init(|| (bits, buffer_rings(ring, radius_m))))
+        {
+            Some((b, rings)) if *b == bits => rings.clone(),
+            _ => buffer_rings(ring, radius_m),
         }
     }
 
@@ -397,7 +421,7 @@ pub fn build_record(
             radius_m: cfg.zone_radius_m,
             contour_status: target.contour_status.unwrap_or(ContourStatus::Valid),
             contour: ring.points.clone(),
-            buffer: zone_geometry.then(|| buffer_rings(ring, cfg.zone_radius_m)),
+            buffer: zone_geometry.then(|| scene.zone_buffer(ti, ring, cfg.zone_radius_m)),
         },
     };
     Ok(LguviRecord {
@@ -606,5 +630,36 @@ mod tests {
                 object_id: 7
             })
         );
+    }
+
+    /// The buffer kept per object is the one made afresh, at the radius kept and at any other.
+    #[test]
+    fn a_kept_zone_buffer_is_the_one_made_afresh() {
+        let objs: Vec<SceneObject> = (0..3)
+            .map(|i| obj(i, ObjectType::Building, i as f64 * 30.0, 4.0 * i as f64))
+            .collect();
+        let scene = PreparedScene::new(&Scene::new("m".into(), objs));
+        let buffer_of = |rec: &LguviRecord| match &rec.zone {
+            Zone::ContourBuffer { buffer, .. } => buffer.clone(),
+            Zone::CenterRadius { .. } => None,
+        };
+        for radius in [20.0, 20.0, 35.0, 20.0, 7.5] {
+            let cfg = BuildConfig {
+                zone_radius_m: radius,
+                ..BuildConfig::default()
+            };
+            for id in 0..3 {
+                let rec = build_record(&scene, &episode(id), &cfg, true).expect("builds");
+                let ring = scene.objects[rec.target_index]
+                    .ring
+                    .as_ref()
+                    .expect("a region");
+                let fresh = buffer_rings(ring, radius);
+                assert!(!fresh.is_empty());
+                assert_eq!(buffer_of(&rec), Some(fresh), "object {id} at {radius} m");
+                let without = build_record(&scene, &episode(id), &cfg, false).expect("builds");
+                assert_eq!(buffer_of(&without), None);
+            }
+        }
     }
 }

@@ -309,6 +309,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, bytes, |p| std::fs::File::create(p))
 }
 
+/// [`write_atomic`] of the concatenation of `parts`, in order, without joining them first.
+pub fn write_atomic_parts(path: &Path, parts: &[Vec<u8>]) -> std::io::Result<()> {
+    write_parts_with(path, parts, |p| std::fs::File::create(p))
+}
+
 /// A temporary file [`write_atomic_with`] can flush to disk before the rename.
 pub trait DurableWrite: std::io::Write {
     fn sync(&mut self) -> std::io::Result<()>;
@@ -327,7 +332,21 @@ pub fn write_atomic_with<W: DurableWrite>(
     bytes: &[u8],
     create: impl FnOnce(&Path) -> std::io::Result<W>,
 ) -> std::io::Result<()> {
+    write_parts_with(path, std::slice::from_ref(&bytes), create)
+}
+
+fn write_parts_with<W: DurableWrite, B: AsRef<[u8]>>(
+    path: &Path,
+    parts: &[B],
+    create: impl FnOnce(&Path) -> std::io::Result<W>,
+) -> std::io::Result<()> {
     use std::io::Write;
+    let write_all = |f: &mut dyn Write| -> std::io::Result<()> {
+        for part in parts {
+            f.write_all(part.as_ref())?;
+        }
+        Ok(())
+    };
     let resolved;
     let path = match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_symlink() => {
@@ -345,7 +364,7 @@ pub fn write_atomic_with<W: DurableWrite>(
         }
         Ok(m) if !m.is_file() => {
             let mut f = std::fs::OpenOptions::new().write(true).open(path)?;
-            f.write_all(bytes)?;
+            write_all(&mut f)?;
             return f.flush();
         }
         _ => {}
@@ -369,7 +388,7 @@ pub fn write_atomic_with<W: DurableWrite>(
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let result = (|| {
         let mut f = create(&tmp)?;
-        f.write_all(bytes)?;
+        write_all(&mut f)?;
         f.sync()?;
         drop(f);
         std::fs::rename(&tmp, path)
@@ -461,6 +480,26 @@ mod tests {
         })
         .unwrap();
         assert_eq!(std::fs::read(&dest).unwrap(), b"new");
+    }
+
+    #[test]
+    fn parts_are_written_in_order_and_a_failure_midway_leaves_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let dest = dir.path().join("out.jsonl");
+        let parts = vec![b"ab\n".to_vec(), Vec::new(), b"cde\n".to_vec()];
+        write_atomic_parts(&dest, &parts).unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
+        // The disk fills in the second part: the first file stays, no temporary is left.
+        let err = write_parts_with(&dest, &[b"xyz".to_vec(), b"uvw".to_vec()], |p| {
+            Ok(FailAfter {
+                file: std::fs::File::create(p)?,
+                left: 4,
+            })
+        })
+        .unwrap_err();
+        assert_eq!(err.raw_os_error(), Some(28), "{err}");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
+        assert_eq!(names(dir.path()), ["out.jsonl"]);
     }
 
     #[test]
