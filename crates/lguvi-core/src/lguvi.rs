@@ -76,6 +76,8 @@ impl PreparedObject {
 #[derive(Debug, Clone)]
 pub struct PreparedScene {
     pub map_name: String,
+    /// As [`PreparedScene::new`] made them: what is worked out per object on first use (the
+    /// same-type neighbours, the zone buffer) is kept, so they must not be changed afterwards.
     pub objects: Vec<PreparedObject>,
     by_type: BTreeMap<ObjectType, Vec<usize>>,
     /// Per object, the decimal digits of its id (the bytes the pool's hashed tail hashes).
@@ -161,19 +163,22 @@ impl PreparedScene {
         }
     }
 
-    /// The `radius_m` buffer of object `i`'s repaired footprint (`ring`), as [`buffer_rings`]
-    /// makes it; the first radius asked is kept per object (the same bytes, made once for all
-    /// the episodes of a target instead of once each).
-    fn zone_buffer(&self, i: usize, ring: &Ring, radius_m: f64) -> Vec<Vec<[f64; 2]>> {
+    /// The `radius_m` buffer of object `i`'s repaired footprint, as [`buffer_rings`] makes it
+    /// (`None` for an object without one); the first radius asked is kept per object (the same
+    /// bytes, made once for all the episodes of a target instead of once each).
+    fn zone_buffer(&self, i: usize, radius_m: f64) -> Option<Vec<Vec<[f64; 2]>>> {
+        let ring = self.objects.get(i)?.ring.as_ref()?;
         let bits = radius_m.to_bits();
-        match self
-            .buffers
-            .get(i)
-            .map(|cell| cell.get_or_init(|| (bits, buffer_rings(ring, radius_m))))
-        {
-            Some((b, rings)) if *b == bits => rings.clone(),
-            _ => buffer_rings(ring, radius_m),
-        }
+        Some(
+            match self
+                .buffers
+                .get(i)
+                .map(|cell| cell.get_or_init(|| (bits, buffer_rings(ring, radius_m))))
+            {
+                Some((b, rings)) if *b == bits => rings.clone(),
+                _ => buffer_rings(ring, radius_m),
+            },
+        )
     }
 
     /// The other objects of object `ti`'s type as object indices: the `n_sorted` nearest
@@ -421,7 +426,9 @@ pub fn build_record(
             radius_m: cfg.zone_radius_m,
             contour_status: target.contour_status.unwrap_or(ContourStatus::Valid),
             contour: ring.points.clone(),
-            buffer: zone_geometry.then(|| scene.zone_buffer(ti, ring, cfg.zone_radius_m)),
+            buffer: zone_geometry
+                .then(|| scene.zone_buffer(ti, cfg.zone_radius_m))
+                .flatten(),
         },
     };
     Ok(LguviRecord {
@@ -487,6 +494,41 @@ pub fn build_split(
             build_record(scene, ep, cfg, zone_geometry)
         })
         .collect()
+}
+
+/// How many records [`write_jsonl`] serialises in one piece of work (a few MB of JSON).
+pub const RECORDS_PER_PART: usize = 1024;
+
+/// Pieces of [`RECORDS_PER_PART`] records [`write_jsonl`] holds at once.
+const PARTS_AT_ONCE: usize = 8;
+
+/// Writes `records` to `w`, one compact JSON line each (`lguvi_{split}.jsonl`), in order:
+/// pieces of `per_part` records are serialised in parallel, a few at a time, and written as
+/// they come, so the file's bytes are never held whole. The bytes are those of one record after
+/// another (`per_part` changes nothing but the work's size).
+pub fn write_jsonl(
+    w: &mut dyn std::io::Write,
+    records: &[LguviRecord],
+    per_part: usize,
+) -> std::io::Result<()> {
+    let per_part = per_part.max(1);
+    for batch in records.chunks(per_part * PARTS_AT_ONCE) {
+        let parts = batch
+            .par_chunks(per_part)
+            .map(|run| -> std::io::Result<Vec<u8>> {
+                let mut bytes = Vec::with_capacity(run.len() * 4096);
+                for r in run {
+                    serde_json::to_writer(&mut bytes, r)?;
+                    bytes.push(b'\n');
+                }
+                Ok(bytes)
+            })
+            .collect::<std::io::Result<Vec<_>>>()?;
+        for part in &parts {
+            w.write_all(part)?;
+        }
+    }
+    Ok(())
 }
 
 /// Contour repairs over all region objects of the dataset (reported by `build` and `stats`).
@@ -657,9 +699,42 @@ mod tests {
                 let fresh = buffer_rings(ring, radius);
                 assert!(!fresh.is_empty());
                 assert_eq!(buffer_of(&rec), Some(fresh), "object {id} at {radius} m");
+                // The first radius asked (20 m) is the one kept.
+                let kept = scene.buffers[rec.target_index].get().expect("kept");
+                assert_eq!(kept.0, 20.0_f64.to_bits());
                 let without = build_record(&scene, &episode(id), &cfg, false).expect("builds");
                 assert_eq!(buffer_of(&without), None);
             }
+        }
+    }
+
+    /// Any piece size gives the bytes of one record after another.
+    #[test]
+    fn jsonl_pieces_change_nothing_but_the_work() {
+        let objs: Vec<SceneObject> = (0..40)
+            .map(|i| {
+                let t = if i % 3 == 0 {
+                    ObjectType::Building
+                } else {
+                    ObjectType::Car
+                };
+                obj(i, t, i as f64 * 10.0, (i % 7) as f64)
+            })
+            .collect();
+        let scene = PreparedScene::new(&Scene::new("m".into(), objs));
+        let records: Vec<LguviRecord> = (0..40)
+            .map(|id| build_record(&scene, &episode(id), &BuildConfig::default(), true))
+            .collect::<Result<_, _>>()
+            .expect("builds");
+        let mut one_by_one = Vec::new();
+        for r in &records {
+            serde_json::to_writer(&mut one_by_one, r).expect("serialises");
+            one_by_one.push(b'\n');
+        }
+        for per_part in [0, 1, 2, 3, 5, 39, 40, RECORDS_PER_PART] {
+            let mut out = Vec::new();
+            write_jsonl(&mut out, &records, per_part).expect("writes");
+            assert_eq!(out, one_by_one, "{per_part} records a piece");
         }
     }
 }

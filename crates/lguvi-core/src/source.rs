@@ -309,9 +309,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     write_atomic_with(path, bytes, |p| std::fs::File::create(p))
 }
 
-/// [`write_atomic`] of the concatenation of `parts`, in order, without joining them first.
-pub fn write_atomic_parts(path: &Path, parts: &[Vec<u8>]) -> std::io::Result<()> {
-    write_parts_with(path, parts, |p| std::fs::File::create(p))
+/// [`write_atomic`] of what `fill` writes, in as many pieces as it likes (a large output need
+/// not be held whole); an error from `fill` leaves `path` as it was, like a failed write.
+pub fn write_atomic_stream(
+    path: &Path,
+    fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    write_stream_with(path, fill, |p| std::fs::File::create(p))
 }
 
 /// A temporary file [`write_atomic_with`] can flush to disk before the rename.
@@ -332,21 +336,15 @@ pub fn write_atomic_with<W: DurableWrite>(
     bytes: &[u8],
     create: impl FnOnce(&Path) -> std::io::Result<W>,
 ) -> std::io::Result<()> {
-    write_parts_with(path, std::slice::from_ref(&bytes), create)
+    write_stream_with(path, |f| f.write_all(bytes), create)
 }
 
-fn write_parts_with<W: DurableWrite, B: AsRef<[u8]>>(
+fn write_stream_with<W: DurableWrite>(
     path: &Path,
-    parts: &[B],
+    fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
     create: impl FnOnce(&Path) -> std::io::Result<W>,
 ) -> std::io::Result<()> {
     use std::io::Write;
-    let write_all = |f: &mut dyn Write| -> std::io::Result<()> {
-        for part in parts {
-            f.write_all(part.as_ref())?;
-        }
-        Ok(())
-    };
     let resolved;
     let path = match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_symlink() => {
@@ -364,7 +362,7 @@ fn write_parts_with<W: DurableWrite, B: AsRef<[u8]>>(
         }
         Ok(m) if !m.is_file() => {
             let mut f = std::fs::OpenOptions::new().write(true).open(path)?;
-            write_all(&mut f)?;
+            fill(&mut f)?;
             return f.flush();
         }
         _ => {}
@@ -388,7 +386,7 @@ fn write_parts_with<W: DurableWrite, B: AsRef<[u8]>>(
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     let result = (|| {
         let mut f = create(&tmp)?;
-        write_all(&mut f)?;
+        fill(&mut f)?;
         f.sync()?;
         drop(f);
         std::fs::rename(&tmp, path)
@@ -483,14 +481,23 @@ mod tests {
     }
 
     #[test]
-    fn parts_are_written_in_order_and_a_failure_midway_leaves_the_old_file() {
+    fn a_stream_is_written_in_order_and_a_failure_midway_leaves_the_old_file() {
         let dir = tempfile::tempdir().unwrap();
         let dest = dir.path().join("out.jsonl");
-        let parts = vec![b"ab\n".to_vec(), Vec::new(), b"cde\n".to_vec()];
-        write_atomic_parts(&dest, &parts).unwrap();
+        write_atomic_stream(&dest, |w| {
+            for part in [&b"ab\n"[..], b"", b"cde\n"] {
+                w.write_all(part)?;
+            }
+            Ok(())
+        })
+        .unwrap();
         assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
-        // The disk fills in the second part: the first file stays, no temporary is left.
-        let err = write_parts_with(&dest, &[b"xyz".to_vec(), b"uvw".to_vec()], |p| {
+        // The disk fills in the second piece: the first file stays, no temporary is left.
+        let two = |w: &mut dyn std::io::Write| {
+            w.write_all(b"xyz")?;
+            w.write_all(b"uvw")
+        };
+        let err = write_stream_with(&dest, two, |p| {
             Ok(FailAfter {
                 file: std::fs::File::create(p)?,
                 left: 4,
@@ -498,6 +505,14 @@ mod tests {
         })
         .unwrap_err();
         assert_eq!(err.raw_os_error(), Some(28), "{err}");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
+        // `fill`'s own error is a failed write too.
+        let err = write_atomic_stream(&dest, |w| {
+            w.write_all(b"half")?;
+            Err(std::io::Error::other("no more records"))
+        })
+        .unwrap_err();
+        assert_eq!(err.to_string(), "no more records");
         assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
         assert_eq!(names(dir.path()), ["out.jsonl"]);
     }

@@ -5,14 +5,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use rayon::prelude::*;
 use serde::Serialize;
 
-use lguvi_core::lguvi::{BuildConfig, PreparedScenes, build_split, contour_report};
+use lguvi_core::lguvi::{
+    BuildConfig, PreparedScenes, RECORDS_PER_PART, build_split, contour_report, write_jsonl,
+};
 use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Dataset, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
-use lguvi_core::source::{write_atomic, write_atomic_parts};
+use lguvi_core::source::{write_atomic, write_atomic_stream};
 use lguvi_core::stats::{Bootstrap, paired};
 use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
@@ -142,9 +143,6 @@ fn accounts(ds: &Dataset) -> BTreeMap<String, SplitAccount> {
         .collect()
 }
 
-/// How many LG-UVI records `build` serialises in one piece of work (a few MB of JSON).
-const RECORDS_PER_PART: usize = 1024;
-
 pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
     let mut plan = Plan::new();
     plan.dataset(d.data.as_deref());
@@ -167,20 +165,8 @@ pub fn build(d: &DataArgs, b: &BuildArgs, out: &Path) -> anyhow::Result<()> {
     let mut stats = Vec::new();
     for (split, sd) in &ds.splits {
         let records = build_split(&scenes, &sd.episodes, &cfg, true)?;
-        // One line a record, serialised in parallel by runs of records and written in order.
-        let parts = records
-            .par_chunks(RECORDS_PER_PART)
-            .map(|run| -> anyhow::Result<Vec<u8>> {
-                let mut bytes = Vec::with_capacity(run.len() * 4096);
-                for r in run {
-                    serde_json::to_writer(&mut bytes, r).context("serialising a record")?;
-                    bytes.push(b'\n');
-                }
-                Ok(bytes)
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?;
         let path = out.join(format!("lguvi_{split}.jsonl"));
-        write_atomic_parts(&path, &parts)
+        write_atomic_stream(&path, |w| write_jsonl(w, &records, RECORDS_PER_PART))
             .with_context(|| format!("cannot write {}", path.display()))?;
         stats.push(split_stats(*split, &records));
     }
