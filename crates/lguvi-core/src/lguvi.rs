@@ -503,16 +503,17 @@ pub const RECORDS_PER_PART: usize = 1024;
 const PARTS_AT_ONCE: usize = 8;
 
 /// Writes `records` to `w`, one compact JSON line each (`lguvi_{split}.jsonl`), in order:
-/// pieces of `per_part` records are serialised in parallel, a few at a time, and written as
-/// they come, so the file's bytes are never held whole. The bytes are those of one record after
-/// another (`per_part` changes nothing but the work's size).
+/// pieces of `per_part` records (0 counts as 1) are serialised in parallel, [`PARTS_AT_ONCE`]
+/// at a time, and each such batch is written once its pieces are done, so the file's bytes are
+/// never held whole. The bytes are those of one record after another (`per_part` changes
+/// nothing but the work's size).
 pub fn write_jsonl(
     w: &mut dyn std::io::Write,
     records: &[LguviRecord],
     per_part: usize,
 ) -> std::io::Result<()> {
     let per_part = per_part.max(1);
-    for batch in records.chunks(per_part * PARTS_AT_ONCE) {
+    for batch in records.chunks(per_part.saturating_mul(PARTS_AT_ONCE)) {
         let parts = batch
             .par_chunks(per_part)
             .map(|run| -> std::io::Result<Vec<u8>> {

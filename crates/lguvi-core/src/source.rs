@@ -310,7 +310,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// [`write_atomic`] of what `fill` writes, in as many pieces as it likes (a large output need
-/// not be held whole); an error from `fill` leaves `path` as it was, like a failed write.
+/// not be held whole); an error from `fill`, or a panic in it, leaves a regular file at `path`
+/// as it was and no temporary, like a failed write (a device is written in place, as by
+/// [`write_atomic`], so what was written before the error stays written there).
 pub fn write_atomic_stream(
     path: &Path,
     fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
@@ -384,6 +386,8 @@ fn write_stream_with<W: DurableWrite>(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    // Removes the temporary unless the rename succeeded, also when `fill` panics.
+    let mut leftover = RemoveOnDrop(Some(&tmp));
     let result = (|| {
         let mut f = create(&tmp)?;
         fill(&mut f)?;
@@ -391,10 +395,21 @@ fn write_stream_with<W: DurableWrite>(
         drop(f);
         std::fs::rename(&tmp, path)
     })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    if result.is_ok() {
+        leftover.0 = None;
     }
     result
+}
+
+/// A temporary file to remove when this goes out of scope (`None`: nothing to remove).
+struct RemoveOnDrop<'a>(Option<&'a Path>);
+
+impl Drop for RemoveOnDrop<'_> {
+    fn drop(&mut self) {
+        if let Some(p) = self.0 {
+            let _ = std::fs::remove_file(p);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -513,6 +528,16 @@ mod tests {
         })
         .unwrap_err();
         assert_eq!(err.to_string(), "no more records");
+        assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
+        assert_eq!(names(dir.path()), ["out.jsonl"]);
+        // A panic in `fill` too.
+        let panicked = std::panic::catch_unwind(|| {
+            write_atomic_stream(&dest, |w| {
+                w.write_all(b"half")?;
+                panic!("a bug while writing")
+            })
+        });
+        assert!(panicked.is_err());
         assert_eq!(std::fs::read(&dest).unwrap(), b"ab\ncde\n");
         assert_eq!(names(dir.path()), ["out.jsonl"]);
     }
