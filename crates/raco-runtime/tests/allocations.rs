@@ -9,13 +9,13 @@
 //! backbone's, every Stage-2 step after the first and the coarse step it flies.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use lguvi_core::loader::{LoadOptions, load_dataset};
+mod common;
+
 use lguvi_core::model::Split;
-use lguvi_core::synth::{SynthConfig, generate};
 use raco_runtime::backbone::{Backbone, Stage2Action, Stage2Context};
 use raco_runtime::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage};
-use raco_runtime::view::{RuntimeEpisode, load_appearance, scene_views};
-use raco_runtime::world::{SimulatedBackbone, Stage2View, load_world_files};
+use raco_runtime::view::RuntimeEpisode;
+use raco_runtime::world::{SimulatedBackbone, Stage2View};
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 
 #[global_allocator]
@@ -27,30 +27,11 @@ static GLOBAL: &StatsAlloc<std::alloc::System> = &INSTRUMENTED_SYSTEM;
 /// and rayon's workers (started by the generator) are idle while a check counts.
 #[test]
 fn steps_allocate_nothing() {
-    let w = world();
+    let w = common::small_world();
     the_counter_sees_an_allocation();
     a_flights_steps_allocate_nothing();
     the_fullest_flights_fill_their_room_without_allocating();
     the_simulated_backbones_later_stage2_steps_allocate_nothing(&w);
-}
-
-struct World {
-    ds: lguvi_core::model::Dataset,
-    views: std::collections::BTreeMap<String, raco_runtime::view::SceneView>,
-    files: Option<(raco_runtime::world::AttributeTable, u64)>,
-}
-
-fn world() -> World {
-    let src = generate(&SynthConfig {
-        seed: 5,
-        scale: 0.02,
-    })
-    .unwrap();
-    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
-    let app = load_appearance(&src).unwrap();
-    let views = scene_views(&ds, app.as_ref());
-    let files = load_world_files(&src).unwrap();
-    World { ds, views, files }
 }
 
 /// Runs `f` with the process's allocations and reallocations counted; its result and the count.
@@ -146,7 +127,7 @@ fn the_fullest_flights_fill_their_room_without_allocating() {
 
 /// Every Stage-2 step after the first, on the simulated backbone with either view, reads the
 /// plan the first step made without allocating, and so does the coarse step it flies.
-fn the_simulated_backbones_later_stage2_steps_allocate_nothing(w: &World) {
+fn the_simulated_backbones_later_stage2_steps_allocate_nothing(w: &common::SmallWorld) {
     let (ds, views, world) = (&w.ds, &w.views, &w.files);
     for view in [Stage2View::Camera, Stage2View::Disc] {
         let sim = SimulatedBackbone::new(ds, world.clone(), 3).with_view(view);

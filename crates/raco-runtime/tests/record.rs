@@ -4,17 +4,17 @@
 
 use std::collections::BTreeMap;
 
+mod common;
+
 use lguvi_core::lguvi::{BuildConfig, PreparedScenes};
-use lguvi_core::loader::{LoadOptions, load_dataset};
 use lguvi_core::model::{Dataset, EpisodeId, ObjectType, Split};
 use lguvi_core::recording::{self, parse_mcap_trajectories};
 use lguvi_core::score::{ScoreOptions, score_split};
-use lguvi_core::synth::{SynthConfig, generate};
 use raco_runtime::eval::{Perturbation, run_split, runtime_scenes, trajectories};
 use raco_runtime::record::{Recording, RunRecording, record_mcap};
 use raco_runtime::runner::{EpisodeRun, RunOptions, RuntimeScene, Variant};
-use raco_runtime::view::{SceneView, load_appearance, scene_views};
-use raco_runtime::world::{SimulatedBackbone, load_world_files};
+use raco_runtime::view::SceneView;
+use raco_runtime::world::SimulatedBackbone;
 use serde_json::Value;
 
 struct World {
@@ -31,16 +31,9 @@ const SPLIT: Split = Split::ValUnseen;
 const VARIANT: Variant = Variant::NearestTypeGeometryTerminal;
 
 fn world() -> World {
-    let src = generate(&SynthConfig {
-        seed: 5,
-        scale: 0.02,
-    })
-    .unwrap();
-    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
-    let app = load_appearance(&src).unwrap();
-    let views = scene_views(&ds, app.as_ref());
+    let common::SmallWorld { ds, views, files } = common::small_world();
     let maps = runtime_scenes(&views, &Perturbation::default());
-    let sim = SimulatedBackbone::new(&ds, load_world_files(&src).unwrap(), 3);
+    let sim = SimulatedBackbone::new(&ds, files, 3);
     let scenes = PreparedScenes::new(&ds);
     World {
         ds,

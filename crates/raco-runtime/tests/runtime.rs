@@ -6,15 +6,15 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use lguvi_core::loader::{LoadOptions, load_dataset};
+mod common;
+
 use lguvi_core::model::{Dataset, EpisodeId, Split};
 use lguvi_core::rng::Rng;
-use lguvi_core::synth::{SynthConfig, generate};
 use raco_runtime::backbone::{Backbone, Recorder, ReplayBackbone};
 use raco_runtime::eval::{Perturbation, run_split, runtime_scenes};
 use raco_runtime::runner::{EpisodeRun, LoadedModels, Models, RunOptions, RuntimeScene, Variant};
-use raco_runtime::view::{SceneView, load_appearance, scene_views};
-use raco_runtime::world::{SimulatedBackbone, load_world_files};
+use raco_runtime::view::SceneView;
+use raco_runtime::world::SimulatedBackbone;
 
 struct World {
     ds: Dataset,
@@ -26,16 +26,12 @@ struct World {
 }
 
 fn world() -> World {
-    let src = generate(&SynthConfig {
-        seed: 5,
-        scale: 0.02,
-    })
-    .unwrap();
-    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
-    let app = load_appearance(&src).unwrap();
-    let views = scene_views(&ds, app.as_ref());
+    let common::SmallWorld {
+        ds,
+        views,
+        files: world_files,
+    } = common::small_world();
     let maps = runtime_scenes(&views, &Perturbation::default());
-    let world_files = load_world_files(&src).unwrap();
     assert!(
         world_files.is_some(),
         "the embedded dataset ships its world files"
