@@ -78,8 +78,8 @@ const STAGE_MARKS: usize = 5;
 
 impl Flight {
     /// A flight at `start`, its log sized for its action budget (up to 64 actions,
-    /// `RESERVED_ACTIONS_CAP`): every pose a coarse step or the terminal displacement logs, every action end
-    /// and every stage mark then go into room made here, so no step allocates
+    /// `RESERVED_ACTIONS_CAP`): every pose a coarse step or the terminal displacement logs,
+    /// every action end and every stage mark then go into room made here, so no step allocates
     /// (tests/allocations.rs). When the episode ends its poses and stage marks are copied out
     /// and this room freed; the action ends move into the run with the few spare places left.
     pub fn new(start: Pose, flight_z: f64, max_actions: usize) -> Flight {
