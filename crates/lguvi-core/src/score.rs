@@ -132,137 +132,241 @@ pub fn score_split(
     method: &str,
     opts: &ScoreOptions,
 ) -> Result<ScoreFile, ScoreError> {
-    let data = dataset
-        .splits
-        .get(&split)
-        .ok_or(ScoreError::SplitNotLoaded { split })?;
-    // The profile's evaluator drops some episodes outright; they need no trajectory.
-    let kept: std::borrow::Cow<'_, [crate::model::Episode]> =
-        match opts.profile.teacher_step_limit() {
-            Some(limit) if data.episodes.iter().any(|e| teacher_steps(e) > limit) => data
-                .episodes
-                .iter()
-                .filter(|e| teacher_steps(e) <= limit)
-                .cloned()
-                .collect::<Vec<_>>()
-                .into(),
-            _ => std::borrow::Cow::Borrowed(data.episodes.as_slice()),
-        };
-    let profile_filtered = data.episodes.len() - kept.len();
-    let all: &[crate::model::Episode] = &kept;
-    let missing: Vec<&crate::model::Episode> = all
-        .iter()
-        .filter(|e| !trajs.by_episode.contains_key(&e.id))
-        .collect();
-    if let Some(first) = missing.first()
-        && !opts.allow_missing
-    {
-        return Err(ScoreError::Missing {
-            split,
-            count: missing.len(),
-            total: all.len(),
-            first: first.id.to_string(),
-            path: trajs.source.clone(),
-        });
-    }
-    // Usually every episode has a trajectory: borrow the split instead of copying it.
-    let scored: std::borrow::Cow<'_, [crate::model::Episode]> = if missing.is_empty() {
-        std::borrow::Cow::Borrowed(all)
-    } else {
-        all.iter()
-            .filter(|e| trajs.by_episode.contains_key(&e.id))
-            .cloned()
-            .collect::<Vec<_>>()
-            .into()
-    };
-    if scored.is_empty() && !all.is_empty() {
-        return Err(ScoreError::NothingToScore {
-            split,
-            path: trajs.source.clone(),
-        });
-    }
-    let ids: std::collections::BTreeSet<&crate::model::EpisodeId> =
-        data.episodes.iter().map(|e| &e.id).collect();
-    let extra = trajs.by_episode.keys().filter(|k| !ids.contains(k)).count();
-    let records = build_split(scenes, &scored, &opts.build, false)?;
-    let perception = perception_scenes(dataset, &records);
-    let episodes: Vec<EpisodeMetrics> = records
-        .par_iter()
-        .map(|rec| {
-            // Both lookups succeed: records were built from `scored`, which has trajectories,
-            // and `build_split` found each record's scene.
-            let scene = &scenes.scenes[&rec.map_name];
-            let traj = &trajs.by_episode[&rec.episode_id];
-            let mut m = score_episode(opts.profile, opts.association, rec, scene, traj);
-            // A map the dataset lacks (scenes prepared elsewhere): nothing is seen.
-            m.set_visible(
-                perception
-                    .get(rec.map_name.as_str())
-                    .is_some_and(|p| stop_visible(rec, p, traj)),
-            );
-            m
-        })
-        .collect();
-    if let Some((m, field)) = episodes
-        .iter()
-        .find_map(|m| m.first_non_finite().map(|f| (m, f)))
-    {
-        return Err(ScoreError::NonFinite {
-            episode: m.episode_id.to_string(),
-            field,
-            path: trajs.source.clone(),
-        });
-    }
-    let goal_position_mismatches = records
-        .iter()
-        .filter(|rec| {
-            let o = &scenes.scenes[&rec.map_name].objects[rec.target_index];
-            crate::model::xyz_distance_m(rec.target_xyz, [o.xy[0], o.xy[1], o.z])
-                > GOAL_MISMATCH_WARN_M
-        })
-        .count();
-    Ok(ScoreFile {
-        meta: ScoreMeta {
-            tool: "raco-cli".into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            profile: opts.profile,
-            split,
-            method: method.to_string(),
-            data: dataset.source.clone(),
-            data_hash: dataset.data_hash.clone(),
-            trajectories: trajs.source.clone(),
-            trajectory_format: trajs.format.to_string(),
-            build: opts.build,
-            bootstrap: opts.bootstrap,
-            association: opts.association,
-            association_rule: opts.association.description().into(),
-            conventions: opts.profile.conventions(),
-            records_read: data.records_read,
-            marker_filtered: data.marker_filtered,
-            bad_records_skipped: data.issues.len(),
-            episodes_evaluated: episodes.len(),
-            missing_trajectories: missing.len(),
-            extra_trajectories: extra,
-            profile_filtered,
+    SplitScorer::new(dataset, scenes, split, opts)?.score(trajs, method, opts)
+}
+
+/// Scoring on one split with one profile and one build configuration, for as many methods as
+/// the caller has: the episodes the profile keeps, and, after [`SplitScorer::with_records`],
+/// their LG-UVI records and the maps' perception scenes, made once instead of once per method
+/// (`eval` scores five methods on the same episodes). Every [`SplitScorer::score`] gives the
+/// bytes and the errors, in the same order, of [`score_split`] with the same arguments.
+pub struct SplitScorer<'a> {
+    dataset: &'a Dataset,
+    scenes: &'a PreparedScenes,
+    split: Split,
+    data: &'a crate::model::SplitEpisodes,
+    profile: Profile,
+    build: crate::lguvi::BuildConfig,
+    /// The split's episodes that the profile's evaluator keeps.
+    kept: std::borrow::Cow<'a, [crate::model::Episode]>,
+    ids: std::collections::BTreeSet<&'a crate::model::EpisodeId>,
+    /// The records of every kept episode, when made (`with_records`) and their build succeeded.
+    built: Option<Built<'a>>,
+}
+
+/// Records, their perception scenes and the count of goal-position mismatches among them.
+struct Built<'a> {
+    records: Vec<crate::lguvi::LguviRecord>,
+    perception: BTreeMap<&'a str, PerceptionScene>,
+    goal_position_mismatches: usize,
+}
+
+impl<'a> Built<'a> {
+    fn new(
+        dataset: &'a Dataset,
+        scenes: &PreparedScenes,
+        episodes: &[crate::model::Episode],
+        build: &crate::lguvi::BuildConfig,
+    ) -> Result<Self, ScoreError> {
+        let records = build_split(scenes, episodes, build, false)?;
+        let perception = perception_scenes(dataset, &records);
+        let goal_position_mismatches = records
+            .iter()
+            .filter(|rec| {
+                let o = &scenes.scenes[&rec.map_name].objects[rec.target_index];
+                crate::model::xyz_distance_m(rec.target_xyz, [o.xy[0], o.xy[1], o.z])
+                    > GOAL_MISMATCH_WARN_M
+            })
+            .count();
+        Ok(Built {
+            records,
+            perception,
             goal_position_mismatches,
-            selection: None,
-        },
-        aggregate: aggregate(&episodes, opts.bootstrap),
-        per_type: per_type(&episodes),
-        episodes,
-    })
+        })
+    }
+}
+
+impl<'a> SplitScorer<'a> {
+    /// The episodes of `split` that `opts.profile` keeps; no record is built yet.
+    pub fn new(
+        dataset: &'a Dataset,
+        scenes: &'a PreparedScenes,
+        split: Split,
+        opts: &ScoreOptions,
+    ) -> Result<Self, ScoreError> {
+        let data = dataset
+            .splits
+            .get(&split)
+            .ok_or(ScoreError::SplitNotLoaded { split })?;
+        // The profile's evaluator drops some episodes outright; they need no trajectory.
+        let kept: std::borrow::Cow<'a, [crate::model::Episode]> =
+            match opts.profile.teacher_step_limit() {
+                Some(limit) if data.episodes.iter().any(|e| teacher_steps(e) > limit) => data
+                    .episodes
+                    .iter()
+                    .filter(|e| teacher_steps(e) <= limit)
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .into(),
+                _ => std::borrow::Cow::Borrowed(data.episodes.as_slice()),
+            };
+        Ok(SplitScorer {
+            dataset,
+            scenes,
+            split,
+            data,
+            profile: opts.profile,
+            build: opts.build,
+            kept,
+            ids: data.episodes.iter().map(|e| &e.id).collect(),
+            built: None,
+        })
+    }
+
+    /// Builds the records of every kept episode once, for every later [`SplitScorer::score`]
+    /// whose trajectories cover them all. A build that fails is not kept: each score then
+    /// builds what it scores and returns the error where [`score_split`] does.
+    pub fn with_records(mut self) -> Self {
+        self.built = Built::new(self.dataset, self.scenes, &self.kept, &self.build).ok();
+        self
+    }
+
+    /// Scores `trajs` as `method`: [`score_split`] on this split with `opts`. Options with
+    /// another profile or build configuration than this scorer's are scored afresh.
+    pub fn score(
+        &self,
+        trajs: &TrajectorySet,
+        method: &str,
+        opts: &ScoreOptions,
+    ) -> Result<ScoreFile, ScoreError> {
+        if opts.profile != self.profile || opts.build != self.build {
+            return SplitScorer::new(self.dataset, self.scenes, self.split, opts)?
+                .score(trajs, method, opts);
+        }
+        let (dataset, scenes, split, data) = (self.dataset, self.scenes, self.split, self.data);
+        let profile_filtered = data.episodes.len() - self.kept.len();
+        let all: &[crate::model::Episode] = &self.kept;
+        let missing: Vec<&crate::model::Episode> = all
+            .iter()
+            .filter(|e| !trajs.by_episode.contains_key(&e.id))
+            .collect();
+        if let Some(first) = missing.first()
+            && !opts.allow_missing
+        {
+            return Err(ScoreError::Missing {
+                split,
+                count: missing.len(),
+                total: all.len(),
+                first: first.id.to_string(),
+                path: trajs.source.clone(),
+            });
+        }
+        let extra = trajs
+            .by_episode
+            .keys()
+            .filter(|k| !self.ids.contains(k))
+            .count();
+        let fresh;
+        let built = match &self.built {
+            // Every kept episode has a trajectory: the records made once serve.
+            Some(b) if missing.is_empty() => b,
+            _ => {
+                // Usually every episode has a trajectory: borrow the split instead of copying it.
+                let scored: std::borrow::Cow<'_, [crate::model::Episode]> = if missing.is_empty() {
+                    std::borrow::Cow::Borrowed(all)
+                } else {
+                    all.iter()
+                        .filter(|e| trajs.by_episode.contains_key(&e.id))
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .into()
+                };
+                if scored.is_empty() && !all.is_empty() {
+                    return Err(ScoreError::NothingToScore {
+                        split,
+                        path: trajs.source.clone(),
+                    });
+                }
+                fresh = Built::new(dataset, scenes, &scored, &self.build)?;
+                &fresh
+            }
+        };
+        let episodes: Vec<EpisodeMetrics> = built
+            .records
+            .par_iter()
+            .map(|rec| {
+                // Both lookups succeed: records were built from episodes with trajectories,
+                // and `build_split` found each record's scene.
+                let scene = &scenes.scenes[&rec.map_name];
+                let traj = &trajs.by_episode[&rec.episode_id];
+                let mut m = score_episode(opts.profile, opts.association, rec, scene, traj);
+                // A map the dataset lacks (scenes prepared elsewhere): nothing is seen.
+                m.set_visible(
+                    built
+                        .perception
+                        .get(rec.map_name.as_str())
+                        .is_some_and(|p| stop_visible(rec, p, traj)),
+                );
+                m
+            })
+            .collect();
+        if let Some((m, field)) = episodes
+            .iter()
+            .find_map(|m| m.first_non_finite().map(|f| (m, f)))
+        {
+            return Err(ScoreError::NonFinite {
+                episode: m.episode_id.to_string(),
+                field,
+                path: trajs.source.clone(),
+            });
+        }
+        Ok(ScoreFile {
+            meta: ScoreMeta {
+                tool: "raco-cli".into(),
+                version: env!("CARGO_PKG_VERSION").into(),
+                profile: opts.profile,
+                split,
+                method: method.to_string(),
+                data: dataset.source.clone(),
+                data_hash: dataset.data_hash.clone(),
+                trajectories: trajs.source.clone(),
+                trajectory_format: trajs.format.to_string(),
+                build: opts.build,
+                bootstrap: opts.bootstrap,
+                association: opts.association,
+                association_rule: opts.association.description().into(),
+                conventions: opts.profile.conventions(),
+                records_read: data.records_read,
+                marker_filtered: data.marker_filtered,
+                bad_records_skipped: data.issues.len(),
+                episodes_evaluated: episodes.len(),
+                missing_trajectories: missing.len(),
+                extra_trajectories: extra,
+                profile_filtered,
+                goal_position_mismatches: built.goal_position_mismatches,
+                selection: None,
+            },
+            aggregate: aggregate(&episodes, opts.bootstrap),
+            per_type: per_type(&episodes),
+            episodes,
+        })
+    }
 }
 
 /// The perception model of every map the records are on, each built once (in parallel).
 fn perception_scenes<'a>(
     dataset: &'a Dataset,
-    records: &'a [crate::lguvi::LguviRecord],
+    records: &[crate::lguvi::LguviRecord],
 ) -> BTreeMap<&'a str, PerceptionScene> {
     let maps: std::collections::BTreeSet<&str> =
         records.iter().map(|r| r.map_name.as_str()).collect();
     let maps: Vec<&str> = maps.into_iter().collect();
+    // Keyed by the dataset's own map names, so the scenes outlive the records.
     maps.par_iter()
-        .filter_map(|&m| Some((m, PerceptionScene::new(dataset.scenes.get(m)?))))
+        .filter_map(|&m| {
+            let (name, scene) = dataset.scenes.get_key_value(m)?;
+            Some((name.as_str(), PerceptionScene::new(scene)))
+        })
         .collect::<Vec<_>>()
         .into_iter()
         .collect()

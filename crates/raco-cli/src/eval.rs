@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use lguvi_core::metrics::{Association, METRICS};
 use lguvi_core::model::{EpisodeId, Split};
-use lguvi_core::score::ScoreFile;
+use lguvi_core::score::{ScoreFile, SplitScorer};
 use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, PairedDelta, paired};
 use lguvi_core::trajectories::teacher;
@@ -23,8 +23,8 @@ use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 
 use crate::args::{EvalArgs, FeaturesArgs};
 use crate::setup::{
-    CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score, session_error,
-    setup_for,
+    CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score_options,
+    session_error, setup_for,
 };
 use crate::{data, table};
 
@@ -197,29 +197,54 @@ fn score_all(
     base: &[(EpisodeId, EpisodeRun)],
     runs: &[(EpisodeId, EpisodeRun)],
 ) -> anyhow::Result<Scored> {
+    use rayon::prelude::*;
     let eps = &s.ds.splits[&split].episodes;
-    let claim = Association::Claim;
-    let random = score(
-        s,
-        split,
-        &random_trajectories(s, split, RANDOM_SEED),
-        "random",
-        a,
-        claim,
-    )?;
-    let teacher = score(s, split, &teacher(eps), "teacher", a, claim)?;
+    let (claim, rule) = (Association::Claim, Association::Rule);
+    // The five methods score the same episodes: their records and perception scenes are made
+    // once, and the methods are scored side by side (each result is what it is alone).
+    let (scorer, (random_t, (teacher_t, (base_t, var_t)))) = rayon::join(
+        || -> anyhow::Result<_> {
+            Ok(SplitScorer::new(&s.ds, &s.scenes, split, &score_options(a, claim))?.with_records())
+        },
+        || {
+            rayon::join(
+                || random_trajectories(s, split, RANDOM_SEED),
+                || {
+                    rayon::join(
+                        || teacher(eps),
+                        || rayon::join(|| trajectories(base, "base"), || trajectories(runs, vname)),
+                    )
+                },
+            )
+        },
+    );
+    let scorer = scorer?;
     // The base names no object: its ô follows the rule under either protocol.
-    let base = score(s, split, &trajectories(base, "base"), "raco-base", a, claim)?;
-    let var_trajs = trajectories(runs, vname);
-    let variant = score(s, split, &var_trajs, vname, a, claim)?;
-    let variant_rule = score(s, split, &var_trajs, vname, a, Association::Rule)?;
+    let methods = [
+        (&random_t, "random", claim),
+        (&teacher_t, "teacher", claim),
+        (&base_t, "raco-base", claim),
+        (&var_t, vname, claim),
+        (&var_t, vname, rule),
+    ];
+    let files: Vec<anyhow::Result<ScoreFile>> = methods
+        .par_iter()
+        .map(|&(t, name, assoc)| Ok(scorer.score(t, name, &score_options(a, assoc))?))
+        .collect();
+    // The first failure in the order above, as when they were scored one after the other.
+    let [random, teacher, base, variant, variant_rule] =
+        <[_; 5]>::try_from(files).map_err(|_| anyhow::anyhow!("five methods, five files"))?;
+    let (random, teacher, base, variant, variant_rule) =
+        (random?, teacher?, base?, variant?, variant_rule?);
     crate::commands::warn_profile_counts(&variant);
     let boot = Bootstrap {
         samples: a.bootstrap.max(1),
         seed: a.bootstrap_seed,
     };
-    let deltas = paired(&base.episodes, &variant.episodes, boot);
-    let deltas_rule = paired(&base.episodes, &variant_rule.episodes, boot);
+    let (deltas, deltas_rule) = rayon::join(
+        || paired(&base.episodes, &variant.episodes, boot),
+        || paired(&base.episodes, &variant_rule.episodes, boot),
+    );
     Ok(Scored {
         random,
         teacher,

@@ -28,7 +28,7 @@ use serde::Serialize;
 
 use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::Split;
-use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
+use lguvi_core::score::{ScoreFile, ScoreOptions, SplitScorer};
 use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, paired};
 use raco_runtime::eval::trajectories;
@@ -965,13 +965,20 @@ fn fly_scored(
     let runs = run_variant(s, split, variant, false, s.backbone()?)?;
     let name = format!("raco-{}", variant.as_str());
     let trajs = trajectories(&runs, &name);
-    let claim = score_split(&s.ds, &s.scenes, split, &trajs, &name, opts)?;
     let o = ScoreOptions {
         association: Association::Rule,
         ..*opts
     };
-    let rule = score_split(&s.ds, &s.scenes, split, &trajs, &name, &o)?;
-    Ok(Scored { claim, rule })
+    // Both protocols score the same episodes: their records are made once, the two side by side.
+    let scorer = SplitScorer::new(&s.ds, &s.scenes, split, opts)?.with_records();
+    let (claim, rule) = rayon::join(
+        || scorer.score(&trajs, &name, opts),
+        || scorer.score(&trajs, &name, &o),
+    );
+    Ok(Scored {
+        claim: claim?,
+        rule: rule?,
+    })
 }
 
 /// One cell: `rhs` paired with `lhs` over the same episodes, each `M[rule]` key with both sides

@@ -12,7 +12,7 @@ use serde::Serialize;
 use lguvi_core::lguvi::PreparedScenes;
 use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Dataset, EpisodeId, Split};
-use lguvi_core::score::{ScoreFile, ScoreOptions};
+use lguvi_core::score::ScoreOptions;
 use lguvi_core::stats::Bootstrap;
 use lguvi_core::trajectories::{MethodTrajectory, TrajectorySet};
 use raco_runtime::backbone::Backbone;
@@ -257,16 +257,10 @@ pub fn run_variant(
     Ok(runs)
 }
 
-/// Scores runs (or any trajectories) of `split` with the hett_2d profile and `a`'s bootstrap.
-pub fn score(
-    s: &Setup,
-    split: Split,
-    trajs: &TrajectorySet,
-    method: &str,
-    a: &EvalArgs,
-    association: Association,
-) -> anyhow::Result<ScoreFile> {
-    let opts = ScoreOptions {
+/// How `eval` scores runs (or any trajectories): the hett_2d profile, `a`'s build options and
+/// bootstrap, every episode required.
+pub fn score_options(a: &EvalArgs, association: Association) -> ScoreOptions {
+    ScoreOptions {
         profile: Profile::Hett2d,
         build: crate::args::build_config(&a.rt.build),
         bootstrap: Bootstrap {
@@ -275,10 +269,7 @@ pub fn score(
         },
         allow_missing: false,
         association,
-    };
-    Ok(lguvi_core::score::score_split(
-        &s.ds, &s.scenes, split, trajs, method, &opts,
-    )?)
+    }
 }
 
 pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet {
@@ -287,9 +278,11 @@ pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet 
             .get(&split)
             .map(|e| e.episodes.as_slice())
             .unwrap_or(&[]);
+    use rayon::prelude::*;
     TrajectorySet {
+        // Each flight depends on its episode and the seed alone: flown in parallel.
         by_episode: eps
-            .iter()
+            .par_iter()
             .filter_map(|e| {
                 let v = s.session.world.get(&e.id.map_name)?;
                 let (points, action_ends) =

@@ -166,8 +166,9 @@ proptest! {
     }
 }
 
-#[test]
-fn results_are_identical_at_any_thread_count() {
+/// A generated split (400 objects of one map, 2,000 episodes, val_seen) with one trajectory per
+/// episode stopping within 40 m of its target: large enough for rayon to split the work.
+fn generated_split() -> (lguvi_core::model::Dataset, lguvi_core::trajectories::TrajectorySet) {
     // A generated scene large enough for rayon to split the work.
     let mut rng = lguvi_core::rng::Rng::new(11);
     let objs: Vec<SceneObject> = (0..400)
@@ -218,6 +219,12 @@ fn results_are_identical_at_any_thread_count() {
             MethodTrajectory::new(vec![ep.start_pose().xyz, p], None),
         );
     }
+    (ds, set)
+}
+
+#[test]
+fn results_are_identical_at_any_thread_count() {
+    let (ds, set) = generated_split();
     let score = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -240,4 +247,93 @@ fn results_are_identical_at_any_thread_count() {
     let one = score(1);
     assert_eq!(one, score(4));
     assert_eq!(one, score(3));
+}
+
+#[test]
+fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
+    use lguvi_core::score::{ScoreOptions, SplitScorer, score_split};
+    let (ds, mut set) = generated_split();
+    let scenes = PreparedScenes::new(&ds);
+    let fresh = |set: &lguvi_core::trajectories::TrajectorySet, o: &ScoreOptions| {
+        score_split(&ds, &scenes, Split::ValSeen, set, "m", o)
+            .map(|f| serde_json::to_vec(&f).expect("serialises"))
+            .map_err(|e| e.to_string())
+    };
+    let base = ScoreOptions::default();
+    let scorer = SplitScorer::new(&ds, &scenes, Split::ValSeen, &base)
+        .expect("split loaded")
+        .with_records();
+    let shared = |set: &lguvi_core::trajectories::TrajectorySet, o: &ScoreOptions| {
+        scorer
+            .score(set, "m", o)
+            .map(|f| serde_json::to_vec(&f).expect("serialises"))
+            .map_err(|e| e.to_string())
+    };
+    let options = [
+        base,
+        ScoreOptions {
+            association: Association::Rule,
+            ..base
+        },
+        ScoreOptions {
+            bootstrap: Bootstrap { samples: 7, seed: 9 },
+            ..base
+        },
+        // Another profile or build: scored afresh, not from the records made for `base`.
+        ScoreOptions {
+            profile: Profile::CitynavVlnce,
+            ..base
+        },
+        ScoreOptions {
+            build: BuildConfig {
+                zone_radius_m: 35.0,
+                ..BuildConfig::default()
+            },
+            ..base
+        },
+    ];
+    for o in &options {
+        let want = fresh(&set, o);
+        assert!(want.is_ok(), "{want:?}");
+        assert_eq!(shared(&set, o), want, "{o:?}");
+    }
+    // A zone radius changes the records, so the comparison above can tell them apart.
+    assert_ne!(fresh(&set, &options[0]), fresh(&set, &options[4]));
+    // An extra trajectory is counted; missing ones are refused, or scored without them.
+    let extra = EpisodeId {
+        map_name: "elsewhere".into(),
+        object_id: 1,
+        desc_id: 0,
+    };
+    set.by_episode
+        .insert(extra, MethodTrajectory::new(vec![[0.0, 0.0, 50.0]], None));
+    assert_eq!(shared(&set, &base), fresh(&set, &base));
+    let ids: Vec<EpisodeId> = set.by_episode.keys().take(300).cloned().collect();
+    for id in &ids {
+        set.by_episode.remove(id);
+    }
+    let refused = fresh(&set, &base);
+    assert!(refused.as_ref().is_err_and(|e| e.contains("have no trajectory")), "{refused:?}");
+    assert_eq!(shared(&set, &base), refused);
+    let allow = ScoreOptions {
+        allow_missing: true,
+        ..base
+    };
+    assert!(fresh(&set, &allow).is_ok());
+    assert_eq!(shared(&set, &allow), fresh(&set, &allow));
+    // No trajectory at all, and a figure that is not finite: the same errors.
+    let none = lguvi_core::trajectories::TrajectorySet {
+        format: "native_jsonl",
+        ..Default::default()
+    };
+    let nothing = fresh(&none, &allow);
+    assert!(nothing.as_ref().is_err_and(|e| e.contains("no episode")), "{nothing:?}");
+    assert_eq!(shared(&none, &allow), nothing);
+    let (_, mut bad) = generated_split();
+    if let Some(t) = bad.by_episode.values_mut().nth(5) {
+        t.points[1][0] = f64::INFINITY;
+    }
+    let non_finite = fresh(&bad, &base);
+    assert!(non_finite.as_ref().is_err_and(|e| e.contains("not a finite")), "{non_finite:?}");
+    assert_eq!(shared(&bad, &base), non_finite);
 }

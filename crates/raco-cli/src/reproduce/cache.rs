@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use lguvi_core::hash::sha256_hex;
 use lguvi_core::metrics::{Association, EpisodeMetrics, Profile};
 use lguvi_core::model::{EpisodeId, Split};
-use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
+use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, SplitScorer};
 use lguvi_core::source::{InputKind, read_input, write_atomic};
 use lguvi_core::stats::{PairedDelta, paired};
 use lguvi_core::trajectories::TrajectorySet;
@@ -126,29 +126,30 @@ impl<'a> RunCache<'a> {
         }
     }
 
-    /// Scores trajectories on `split` as every table of the report does (hett_2d).
-    pub fn score(
+    /// Scores trajectory sets of `split` as every table of the report does (hett_2d), side by
+    /// side, their records made once; the results in the order given, and the first error in
+    /// that order.
+    pub fn score_each(
         &self,
         split: Split,
-        t: &TrajectorySet,
-        method: &str,
-        association: Association,
-    ) -> anyhow::Result<ScoreFile> {
-        let opts = ScoreOptions {
+        jobs: &[(&TrajectorySet, &str, Association)],
+    ) -> anyhow::Result<Vec<ScoreFile>> {
+        use rayon::prelude::*;
+        let opts = |association| ScoreOptions {
             profile: Profile::Hett2d,
             build: crate::args::build_config(&self.a.rt.build),
             bootstrap: self.a.boot(),
             allow_missing: false,
             association,
         };
-        Ok(score_split(
-            &self.s.ds,
-            &self.s.scenes,
-            split,
-            t,
-            method,
-            &opts,
-        )?)
+        let scorer =
+            SplitScorer::new(&self.s.ds, &self.s.scenes, split, &opts(Association::Claim))?
+                .with_records();
+        let files: Vec<Result<ScoreFile, ScoreError>> = jobs
+            .par_iter()
+            .map(|&(t, method, association)| scorer.score(t, method, &opts(association)))
+            .collect();
+        Ok(files.into_iter().collect::<Result<Vec<_>, _>>()?)
     }
 
     /// The run of `variant` on `split` with the runtime map perturbed by `perturb`, from the
@@ -278,8 +279,16 @@ impl<'a> RunCache<'a> {
         let (runs, n) = self.fly(split, variant, perturb, &label)?;
         let method = format!("raco-{}", variant.as_str());
         let trajs = trajectories(&runs, &method);
-        let score = self.score(split, &trajs, &method, Association::Claim)?;
-        let score_rule = self.score(split, &trajs, &method, Association::Rule)?;
+        let [score, score_rule]: [ScoreFile; 2] = self
+            .score_each(
+                split,
+                &[
+                    (&trajs, &method, Association::Claim),
+                    (&trajs, &method, Association::Rule),
+                ],
+            )?
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("two protocols, two score files"))?;
         let tr = trigger_rates(&runs);
         let cc = raco_runtime::eval::claim_counts(&runs);
         let share = |k: usize| k as f64 / runs.len().max(1) as f64;

@@ -75,9 +75,17 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     let mut reference = BTreeMap::new();
     for sp in MAIN_SPLITS {
         let eps = &c.s.ds.splits[&sp].episodes;
-        let random = random_trajectories(&c.s, sp, 0);
-        let r = c.score(sp, &random, "random", Association::Claim)?;
-        let t = c.score(sp, &teacher(eps), "teacher", Association::Claim)?;
+        let (random, teacher) = rayon::join(|| random_trajectories(&c.s, sp, 0), || teacher(eps));
+        let [r, t]: [lguvi_core::score::ScoreFile; 2] = c
+            .score_each(
+                sp,
+                &[
+                    (&random, "random", Association::Claim),
+                    (&teacher, "teacher", Association::Claim),
+                ],
+            )?
+            .try_into()
+            .map_err(|_| anyhow::anyhow!("two methods, two score files"))?;
         reference.insert(sp, (r, t));
     }
     let mut sections = sections(&c, &reference)?;
