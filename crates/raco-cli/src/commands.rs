@@ -13,7 +13,7 @@ use lguvi_core::lguvi::{
 use lguvi_core::metrics::{Association, Profile};
 use lguvi_core::model::{Dataset, Split};
 use lguvi_core::score::{ScoreFile, ScoreOptions, score_split};
-use lguvi_core::source::{write_atomic, write_atomic_stream};
+use lguvi_core::source::write_atomic_stream;
 use lguvi_core::stats::{Bootstrap, paired};
 use lguvi_core::summary::{split_stats, table1};
 use lguvi_core::synth::{SynthConfig, write_to_dir};
@@ -81,9 +81,27 @@ pub fn parse_bootstrap(s: &str) -> Result<usize, String> {
 }
 
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let mut bytes = serde_json::to_vec_pretty(value).context("serialising results")?;
-    bytes.push(b'\n');
-    write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    use std::io::Write as _;
+    // Serialised straight into the temporary file (an eval's JSON is about 20 MB), in 1 MiB
+    // writes; a serialisation error is told apart from a write error.
+    let mut serialising = None;
+    let written = write_atomic_stream(path, |w| {
+        let mut out = std::io::BufWriter::with_capacity(1 << 20, w);
+        if let Err(e) = serde_json::to_writer_pretty(&mut out, value) {
+            if e.is_io() {
+                return Err(e.into());
+            }
+            let message = e.to_string();
+            serialising = Some(e);
+            return Err(std::io::Error::other(message));
+        }
+        out.write_all(b"\n")?;
+        out.flush()
+    });
+    if let Some(e) = serialising {
+        return Err(anyhow::Error::new(e).context("serialising results"));
+    }
+    written.with_context(|| format!("cannot write {}", path.display()))?;
     log::debug!("wrote {}", path.display());
     Ok(())
 }
