@@ -204,11 +204,8 @@ pub fn run_episodes(
     opts: &RunOptions,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
-    // One chunk per rayon job: rayon's adaptive splitting would otherwise hand a worker a run
-    // of several chunks to fly in turn, and the last such run flew alone, the other core idle.
     let chunks = episodes
         .par_chunks(opts.chunk.max(1))
-        .with_max_len(1)
         .map(|chunk| {
             let told: Vec<RuntimeEpisode> =
                 chunk.iter().map(RuntimeEpisode::from_episode).collect();
