@@ -140,18 +140,32 @@ pub fn score_split(
 /// their LG-UVI records and the maps' perception scenes, made once instead of once per method
 /// (`eval` scores five methods on the same episodes). Every [`SplitScorer::score`] gives the
 /// bytes and the errors, in the same order, of [`score_split`] with the same arguments.
+/// (When several episodes fail to build, which error comes back was never fixed: the build
+/// runs in parallel, in `score_split` too.)
 pub struct SplitScorer<'a> {
     dataset: &'a Dataset,
     scenes: &'a PreparedScenes,
     split: Split,
     data: &'a crate::model::SplitEpisodes,
     profile: Profile,
-    build: crate::lguvi::BuildConfig,
+    build: BuildConfig,
     /// The split's episodes that the profile's evaluator keeps.
     kept: std::borrow::Cow<'a, [crate::model::Episode]>,
     ids: std::collections::BTreeSet<&'a crate::model::EpisodeId>,
     /// The records of every kept episode, when made (`with_records`) and their build succeeded.
     built: Option<Built<'a>>,
+}
+
+impl std::fmt::Debug for SplitScorer<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SplitScorer")
+            .field("split", &self.split)
+            .field("profile", &self.profile)
+            .field("build", &self.build)
+            .field("kept", &self.kept.len())
+            .field("records", &self.built.as_ref().map(|b| b.records.len()))
+            .finish_non_exhaustive()
+    }
 }
 
 /// Records, their perception scenes and the count of goal-position mismatches among them.
@@ -166,7 +180,7 @@ impl<'a> Built<'a> {
         dataset: &'a Dataset,
         scenes: &PreparedScenes,
         episodes: &[crate::model::Episode],
-        build: &crate::lguvi::BuildConfig,
+        build: &BuildConfig,
     ) -> Result<Self, ScoreError> {
         let records = build_split(scenes, episodes, build, false)?;
         let perception = perception_scenes(dataset, &records);
@@ -231,18 +245,56 @@ impl<'a> SplitScorer<'a> {
         self
     }
 
+    /// Whether the records of every kept episode are made (`with_records`, and their build
+    /// succeeded).
+    pub fn has_records(&self) -> bool {
+        self.built.is_some()
+    }
+
     /// Scores `trajs` as `method`: [`score_split`] on this split with `opts`. Options with
-    /// another profile or build configuration than this scorer's are scored afresh.
+    /// another profile or build configuration than this scorer's are scored afresh (the build
+    /// compared bit for bit, so a NaN radius is the same radius).
     pub fn score(
         &self,
         trajs: &TrajectorySet,
         method: &str,
         opts: &ScoreOptions,
     ) -> Result<ScoreFile, ScoreError> {
-        if opts.profile != self.profile || opts.build != self.build {
+        let same_build = |a: &BuildConfig, b: &BuildConfig| {
+            a.seed == b.seed
+                && a.pool_cap == b.pool_cap
+                && a.pool_nearest == b.pool_nearest
+                && a.max_hard_distractors == b.max_hard_distractors
+                && a.zone_radius_m.to_bits() == b.zone_radius_m.to_bits()
+        };
+        if opts.profile != self.profile || !same_build(&opts.build, &self.build) {
             return SplitScorer::new(self.dataset, self.scenes, self.split, opts)?
-                .score(trajs, method, opts);
+                .score_kept(trajs, method, opts);
         }
+        self.score_kept(trajs, method, opts)
+    }
+
+    /// [`SplitScorer::score`] of several trajectory sets side by side (each `(trajectories,
+    /// method, options)`), the files in the order given and the first error in that order,
+    /// as when they are scored one after the other.
+    pub fn score_each(
+        &self,
+        jobs: &[(&TrajectorySet, &str, ScoreOptions)],
+    ) -> Result<Vec<ScoreFile>, ScoreError> {
+        jobs.par_iter()
+            .map(|(t, method, opts)| self.score(t, method, opts))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .collect()
+    }
+
+    /// The score with this scorer's profile and build configuration (`opts` has them).
+    fn score_kept(
+        &self,
+        trajs: &TrajectorySet,
+        method: &str,
+        opts: &ScoreOptions,
+    ) -> Result<ScoreFile, ScoreError> {
         let (dataset, scenes, split, data) = (self.dataset, self.scenes, self.split, self.data);
         let profile_filtered = data.episodes.len() - self.kept.len();
         let all: &[crate::model::Episode] = &self.kept;

@@ -83,7 +83,10 @@ pub fn parse_bootstrap(s: &str) -> Result<usize, String> {
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     use std::io::Write as _;
     // Serialised straight into the temporary file (an eval's JSON is about 20 MB), in 1 MiB
-    // writes; a serialisation error is told apart from a write error.
+    // writes; a serialisation error is told apart from a write error. Unlike a whole buffer
+    // serialised first, the destination is opened (its folder made) before serialising, so a
+    // path error is reported before a serialisation error; none of the types written here
+    // can fail to serialise (string keys only).
     let mut serialising = None;
     let written = write_atomic_stream(path, |w| {
         let mut out = std::io::BufWriter::with_capacity(1 << 20, w);
@@ -91,6 +94,8 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
             if e.is_io() {
                 return Err(e.into());
             }
+            // The buffered part is dropped unwritten: a device gets nothing more.
+            drop(out.into_parts());
             let message = e.to_string();
             serialising = Some(e);
             return Err(std::io::Error::other(message));

@@ -197,15 +197,15 @@ fn score_all(
     base: &[(EpisodeId, EpisodeRun)],
     runs: &[(EpisodeId, EpisodeRun)],
 ) -> anyhow::Result<Scored> {
-    use rayon::prelude::*;
     let eps = &s.ds.splits[&split].episodes;
-    let (claim, rule) = (Association::Claim, Association::Rule);
+    let (claim, rule) = (
+        score_options(a, Association::Claim),
+        score_options(a, Association::Rule),
+    );
     // The five methods score the same episodes: their records and perception scenes are made
     // once, and the methods are scored side by side (each result is what it is alone).
     let (scorer, (random_t, (teacher_t, (base_t, var_t)))) = rayon::join(
-        || -> anyhow::Result<_> {
-            Ok(SplitScorer::new(&s.ds, &s.scenes, split, &score_options(a, claim))?.with_records())
-        },
+        || SplitScorer::new(&s.ds, &s.scenes, split, &claim).map(SplitScorer::with_records),
         || {
             rayon::join(
                 || random_trajectories(s, split, RANDOM_SEED),
@@ -219,23 +219,19 @@ fn score_all(
         },
     );
     let scorer = scorer?;
-    // The base names no object: its ô follows the rule under either protocol.
-    let methods = [
+    let files = scorer.score_each(&[
         (&random_t, "random", claim),
         (&teacher_t, "teacher", claim),
+        // The base names no object: its ô follows the rule under either protocol.
         (&base_t, "raco-base", claim),
         (&var_t, vname, claim),
         (&var_t, vname, rule),
-    ];
-    let files: Vec<anyhow::Result<ScoreFile>> = methods
-        .par_iter()
-        .map(|&(t, name, assoc)| Ok(scorer.score(t, name, &score_options(a, assoc))?))
-        .collect();
-    // The first failure in the order above, as when they were scored one after the other.
-    let [random, teacher, base, variant, variant_rule] =
-        <[_; 5]>::try_from(files).map_err(|_| anyhow::anyhow!("five methods, five files"))?;
-    let (random, teacher, base, variant, variant_rule) =
-        (random?, teacher?, base?, variant?, variant_rule?);
+    ])?;
+    // The records are no longer needed: freed before the paired bootstraps.
+    drop(scorer);
+    let [random, teacher, base, variant, variant_rule]: [ScoreFile; 5] = files
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("five methods, five score files"))?;
     crate::commands::warn_profile_counts(&variant);
     let boot = Bootstrap {
         samples: a.bootstrap.max(1),

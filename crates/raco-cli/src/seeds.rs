@@ -970,15 +970,13 @@ fn fly_scored(
         ..*opts
     };
     // Both protocols score the same episodes: their records are made once, the two side by side.
-    let scorer = SplitScorer::new(&s.ds, &s.scenes, split, opts)?.with_records();
-    let (claim, rule) = rayon::join(
-        || scorer.score(&trajs, &name, opts),
-        || scorer.score(&trajs, &name, &o),
-    );
-    Ok(Scored {
-        claim: claim?,
-        rule: rule?,
-    })
+    let files = SplitScorer::new(&s.ds, &s.scenes, split, opts)?
+        .with_records()
+        .score_each(&[(&trajs, &name, *opts), (&trajs, &name, o)])?;
+    let [claim, rule]: [ScoreFile; 2] = files
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("two protocols, two score files"))?;
+    Ok(Scored { claim, rule })
 }
 
 /// One cell: `rhs` paired with `lhs` over the same episodes, each `M[rule]` key with both sides

@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::bail;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use lguvi_core::lguvi::PreparedScenes;
@@ -278,7 +279,6 @@ pub fn random_trajectories(s: &Setup, split: Split, seed: u64) -> TrajectorySet 
             .get(&split)
             .map(|e| e.episodes.as_slice())
             .unwrap_or(&[]);
-    use rayon::prelude::*;
     TrajectorySet {
         // Each flight depends on its episode and the seed alone: flown in parallel.
         by_episode: eps
@@ -310,7 +310,6 @@ pub struct CoarseModes {
 }
 
 pub fn coarse_modes(s: &Setup, split: Split) -> Option<CoarseModes> {
-    use rayon::prelude::*;
     let sim = s.session.simulated()?;
     let eps = s.ds.splits.get(&split)?;
     let modes: Vec<CoarseMode> = eps

@@ -1,6 +1,6 @@
 //! Metric invariants (proptest): SR ≤ OSR, SPL ≤ SR, ISR ≤ min(Zone-SR, OSA), OSA + FVR ≤ 1,
-//! per episode and in aggregate; and invariance of the results under episode order and
-//! thread count.
+//! per episode and in aggregate; invariance of the results under episode order and thread
+//! count; and a `SplitScorer`'s shared records giving `score_split`'s bytes and errors.
 
 use lguvi_core::lguvi::{BuildConfig, PreparedScene, PreparedScenes, build_record};
 use lguvi_core::metrics::{Association, Profile, score_episode};
@@ -168,8 +168,10 @@ proptest! {
 
 /// A generated split (400 objects of one map, 2,000 episodes, val_seen) with one trajectory per
 /// episode stopping within 40 m of its target: large enough for rayon to split the work.
-fn generated_split() -> (lguvi_core::model::Dataset, lguvi_core::trajectories::TrajectorySet) {
-    // A generated scene large enough for rayon to split the work.
+fn generated_split() -> (
+    lguvi_core::model::Dataset,
+    lguvi_core::trajectories::TrajectorySet,
+) {
     let mut rng = lguvi_core::rng::Rng::new(11);
     let objs: Vec<SceneObject> = (0..400)
         .map(|i| {
@@ -251,23 +253,50 @@ fn results_are_identical_at_any_thread_count() {
 
 #[test]
 fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
-    use lguvi_core::score::{ScoreOptions, SplitScorer, score_split};
-    let (ds, mut set) = generated_split();
+    use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, SplitScorer, score_split};
+    use lguvi_core::trajectories::TrajectorySet;
+    let (mut ds, mut set) = generated_split();
+    // Every count of the result file takes a value: 40 episodes have a teacher rollout over
+    // CityNav's 500 steps (the VLN-CE profile drops them), 25 a recorded target position 5 m
+    // off their object's (goal-position mismatches).
+    if let Some(sd) = ds.splits.get_mut(&Split::ValSeen) {
+        for e in sd.episodes.iter_mut().take(40) {
+            e.trajectory = vec![e.trajectory[0]; 501];
+        }
+        for e in sd.episodes.iter_mut().skip(100).take(25) {
+            e.target_position[0] += 5.0;
+        }
+    }
     let scenes = PreparedScenes::new(&ds);
-    let fresh = |set: &lguvi_core::trajectories::TrajectorySet, o: &ScoreOptions| {
-        score_split(&ds, &scenes, Split::ValSeen, set, "m", o)
-            .map(|f| serde_json::to_vec(&f).expect("serialises"))
+    let bytes = |r: Result<ScoreFile, ScoreError>| {
+        r.map(|f| serde_json::to_vec(&f).expect("serialises"))
             .map_err(|e| e.to_string())
     };
-    let base = ScoreOptions::default();
+    let base = ScoreOptions {
+        bootstrap: Bootstrap {
+            samples: 20,
+            seed: 1,
+        },
+        ..ScoreOptions::default()
+    };
     let scorer = SplitScorer::new(&ds, &scenes, Split::ValSeen, &base)
         .expect("split loaded")
         .with_records();
-    let shared = |set: &lguvi_core::trajectories::TrajectorySet, o: &ScoreOptions| {
-        scorer
-            .score(set, "m", o)
-            .map(|f| serde_json::to_vec(&f).expect("serialises"))
-            .map_err(|e| e.to_string())
+    assert!(scorer.has_records());
+    let fresh = |set: &TrajectorySet, o: &ScoreOptions| {
+        bytes(score_split(&ds, &scenes, Split::ValSeen, set, "m", o))
+    };
+    let shared = |set: &TrajectorySet, o: &ScoreOptions| bytes(scorer.score(set, "m", o));
+    let radius = |zone_radius_m| ScoreOptions {
+        build: BuildConfig {
+            zone_radius_m,
+            ..BuildConfig::default()
+        },
+        ..base
+    };
+    let vlnce = ScoreOptions {
+        profile: Profile::CitynavVlnce,
+        ..base
     };
     let options = [
         base,
@@ -276,30 +305,48 @@ fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
             ..base
         },
         ScoreOptions {
-            bootstrap: Bootstrap { samples: 7, seed: 9 },
-            ..base
-        },
-        // Another profile or build: scored afresh, not from the records made for `base`.
-        ScoreOptions {
-            profile: Profile::CitynavVlnce,
-            ..base
-        },
-        ScoreOptions {
-            build: BuildConfig {
-                zone_radius_m: 35.0,
-                ..BuildConfig::default()
+            bootstrap: Bootstrap {
+                samples: 7,
+                seed: 9,
             },
             ..base
         },
+        // Another profile or build: scored afresh, not from the records made for `base`.
+        vlnce,
+        radius(35.0),
     ];
     for o in &options {
         let want = fresh(&set, o);
         assert!(want.is_ok(), "{want:?}");
         assert_eq!(shared(&set, o), want, "{o:?}");
     }
-    // A zone radius changes the records, so the comparison above can tell them apart.
-    assert_ne!(fresh(&set, &options[0]), fresh(&set, &options[4]));
+    // A NaN radius is scored afresh too (and returns), as score_split does.
+    assert_eq!(
+        shared(&set, &radius(f64::NAN)),
+        fresh(&set, &radius(f64::NAN))
+    );
+    // The cases differ where it matters: the counts, and a radius in the metrics themselves.
+    let file =
+        |o: &ScoreOptions| score_split(&ds, &scenes, Split::ValSeen, &set, "m", o).expect("scores");
+    assert_eq!(file(&base).meta.goal_position_mismatches, 25);
+    assert_eq!(file(&vlnce).meta.profile_filtered, 40);
+    assert_ne!(
+        serde_json::to_vec(&file(&base).episodes).expect("serialises"),
+        serde_json::to_vec(&file(&radius(35.0)).episodes).expect("serialises")
+    );
+    // Side by side, in order.
+    let each: Vec<_> = scorer
+        .score_each(&[(&set, "m", options[1]), (&set, "m", options[0])])
+        .expect("scores")
+        .into_iter()
+        .map(|f| bytes(Ok(f)))
+        .collect();
+    assert_eq!(
+        each,
+        vec![fresh(&set, &options[1]), fresh(&set, &options[0])]
+    );
     // An extra trajectory is counted; missing ones are refused, or scored without them.
+    let full = set.clone();
     let extra = EpisodeId {
         map_name: "elsewhere".into(),
         object_id: 1,
@@ -308,32 +355,78 @@ fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
     set.by_episode
         .insert(extra, MethodTrajectory::new(vec![[0.0, 0.0, 50.0]], None));
     assert_eq!(shared(&set, &base), fresh(&set, &base));
-    let ids: Vec<EpisodeId> = set.by_episode.keys().take(300).cloned().collect();
+    let ids: Vec<EpisodeId> = set
+        .by_episode
+        .keys()
+        .filter(|k| k.map_name == "m")
+        .take(300)
+        .cloned()
+        .collect();
     for id in &ids {
         set.by_episode.remove(id);
     }
     let refused = fresh(&set, &base);
-    assert!(refused.as_ref().is_err_and(|e| e.contains("have no trajectory")), "{refused:?}");
+    assert!(
+        refused
+            .as_ref()
+            .is_err_and(|e| e.contains("have no trajectory")),
+        "{refused:?}"
+    );
     assert_eq!(shared(&set, &base), refused);
     let allow = ScoreOptions {
         allow_missing: true,
         ..base
     };
-    assert!(fresh(&set, &allow).is_ok());
-    assert_eq!(shared(&set, &allow), fresh(&set, &allow));
+    let allowed = fresh(&set, &allow);
+    assert!(allowed.is_ok());
+    assert_eq!(shared(&set, &allow), allowed);
+    let counts = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &allow).expect("scores");
+    assert_eq!(
+        (
+            counts.meta.missing_trajectories,
+            counts.meta.extra_trajectories
+        ),
+        (300, 1)
+    );
     // No trajectory at all, and a figure that is not finite: the same errors.
-    let none = lguvi_core::trajectories::TrajectorySet {
+    let none = TrajectorySet {
         format: "native_jsonl",
         ..Default::default()
     };
     let nothing = fresh(&none, &allow);
-    assert!(nothing.as_ref().is_err_and(|e| e.contains("no episode")), "{nothing:?}");
+    assert!(
+        nothing.as_ref().is_err_and(|e| e.contains("no episode")),
+        "{nothing:?}"
+    );
     assert_eq!(shared(&none, &allow), nothing);
-    let (_, mut bad) = generated_split();
+    let mut bad = full.clone();
     if let Some(t) = bad.by_episode.values_mut().nth(5) {
         t.points[1][0] = f64::INFINITY;
     }
     let non_finite = fresh(&bad, &base);
-    assert!(non_finite.as_ref().is_err_and(|e| e.contains("not a finite")), "{non_finite:?}");
+    assert!(
+        non_finite
+            .as_ref()
+            .is_err_and(|e| e.contains("not a finite")),
+        "{non_finite:?}"
+    );
     assert_eq!(shared(&bad, &base), non_finite);
+    // An episode whose target is not on its map: the records cannot be made once, and each
+    // score gives score_split's error (the build's, or the missing trajectory's first).
+    let mut broken = ds.clone();
+    let mut with_it = full.clone();
+    if let Some(sd) = broken.splits.get_mut(&Split::ValSeen) {
+        sd.episodes[7].id.object_id = 999_999;
+        let traj = MethodTrajectory::new(vec![[0.0, 0.0, 50.0]], None);
+        with_it.by_episode.insert(sd.episodes[7].id.clone(), traj);
+    }
+    let broken_scorer = SplitScorer::new(&broken, &scenes, Split::ValSeen, &base)
+        .expect("split loaded")
+        .with_records();
+    assert!(!broken_scorer.has_records());
+    for (t, what) in [(&with_it, "not in map"), (&full, "have no trajectory")] {
+        let want = bytes(score_split(&broken, &scenes, Split::ValSeen, t, "m", &base));
+        assert!(want.as_ref().is_err_and(|e| e.contains(what)), "{want:?}");
+        assert_eq!(bytes(broken_scorer.score(t, "m", &base)), want);
+    }
 }

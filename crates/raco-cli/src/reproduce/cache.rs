@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use lguvi_core::hash::sha256_hex;
 use lguvi_core::metrics::{Association, EpisodeMetrics, Profile};
 use lguvi_core::model::{EpisodeId, Split};
-use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, SplitScorer};
+use lguvi_core::score::{ScoreFile, ScoreOptions, SplitScorer};
 use lguvi_core::source::{InputKind, read_input, write_atomic};
 use lguvi_core::stats::{PairedDelta, paired};
 use lguvi_core::trajectories::TrajectorySet;
@@ -134,7 +134,6 @@ impl<'a> RunCache<'a> {
         split: Split,
         jobs: &[(&TrajectorySet, &str, Association)],
     ) -> anyhow::Result<Vec<ScoreFile>> {
-        use rayon::prelude::*;
         let opts = |association| ScoreOptions {
             profile: Profile::Hett2d,
             build: crate::args::build_config(&self.a.rt.build),
@@ -142,14 +141,13 @@ impl<'a> RunCache<'a> {
             allow_missing: false,
             association,
         };
-        let scorer =
+        let jobs: Vec<(&TrajectorySet, &str, ScoreOptions)> =
+            jobs.iter().map(|&(t, m, a)| (t, m, opts(a))).collect();
+        Ok(
             SplitScorer::new(&self.s.ds, &self.s.scenes, split, &opts(Association::Claim))?
-                .with_records();
-        let files: Vec<Result<ScoreFile, ScoreError>> = jobs
-            .par_iter()
-            .map(|&(t, method, association)| scorer.score(t, method, &opts(association)))
-            .collect();
-        Ok(files.into_iter().collect::<Result<Vec<_>, _>>()?)
+                .with_records()
+                .score_each(&jobs)?,
+        )
     }
 
     /// The run of `variant` on `split` with the runtime map perturbed by `perturb`, from the
