@@ -10,10 +10,10 @@ use serde::Serialize;
 
 use lguvi_core::metrics::{Association, METRICS};
 use lguvi_core::model::{EpisodeId, Split};
-use lguvi_core::score::{ScoreFile, SplitScorer};
+use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, SplitScorer};
 use lguvi_core::source::write_atomic;
 use lguvi_core::stats::{Bootstrap, PairedDelta, paired};
-use lguvi_core::trajectories::teacher;
+use lguvi_core::trajectories::{TrajectorySet, teacher};
 use raco_runtime::backbone::{Backbone, BackboneRecord, Recorder, ReplayBackbone};
 use raco_runtime::eval::{
     ClaimCounts, Diagnosis, PathChange, Perturbation, TriggerRates, claim_counts, diagnose,
@@ -197,38 +197,53 @@ fn score_all(
     base: &[(EpisodeId, EpisodeRun)],
     runs: &[(EpisodeId, EpisodeRun)],
 ) -> anyhow::Result<Scored> {
+    use rayon::prelude::*;
     let eps = &s.ds.splits[&split].episodes;
     let (claim, rule) = (
         score_options(a, Association::Claim),
         score_options(a, Association::Rule),
     );
     // The five methods score the same episodes: their records and perception scenes are made
-    // once, and the methods are scored side by side (each result is what it is alone).
-    let (scorer, (random_t, (teacher_t, (base_t, var_t)))) = rayon::join(
-        || SplitScorer::new(&s.ds, &s.scenes, split, &claim).map(SplitScorer::with_records),
-        || {
-            rayon::join(
-                || random_trajectories(s, split, RANDOM_SEED),
-                || {
-                    rayon::join(
-                        || teacher(eps),
-                        || rayon::join(|| trajectories(base, "base"), || trajectories(runs, vname)),
-                    )
-                },
-            )
+    // once, and the methods are scored side by side (each result is what it is alone). Each
+    // job makes its trajectories and frees them when scored, so no more of them are held at
+    // once than jobs run.
+    let scorer = SplitScorer::new(&s.ds, &s.scenes, split, &claim)?.with_records();
+    let score = |t: &TrajectorySet, name: &str, o: &ScoreOptions| scorer.score(t, name, o);
+    type Job<'j> = &'j (dyn Fn() -> Result<Vec<ScoreFile>, ScoreError> + Sync);
+    let jobs: [Job<'_>; 4] = [
+        &|| {
+            Ok(vec![score(
+                &random_trajectories(s, split, RANDOM_SEED),
+                "random",
+                &claim,
+            )?])
         },
-    );
-    let scorer = scorer?;
-    let files = scorer.score_each(&[
-        (&random_t, "random", claim),
-        (&teacher_t, "teacher", claim),
+        &|| Ok(vec![score(&teacher(eps), "teacher", &claim)?]),
         // The base names no object: its ô follows the rule under either protocol.
-        (&base_t, "raco-base", claim),
-        (&var_t, vname, claim),
-        (&var_t, vname, rule),
-    ])?;
+        &|| {
+            Ok(vec![score(
+                &trajectories(base, "base"),
+                "raco-base",
+                &claim,
+            )?])
+        },
+        &|| {
+            let t = trajectories(runs, vname);
+            let (by_claim, by_rule) =
+                rayon::join(|| score(&t, vname, &claim), || score(&t, vname, &rule));
+            Ok(vec![by_claim?, by_rule?])
+        },
+    ];
+    let files: Vec<Result<Vec<ScoreFile>, ScoreError>> = jobs.par_iter().map(|j| j()).collect();
     // The records are no longer needed: freed before the paired bootstraps.
     drop(scorer);
+    // The first failure in the order above, as when they were scored one after the other.
+    let files: Vec<ScoreFile> = files
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten()
+        .collect();
     let [random, teacher, base, variant, variant_rule]: [ScoreFile; 5] = files
         .try_into()
         .map_err(|_| anyhow::anyhow!("five methods, five score files"))?;
