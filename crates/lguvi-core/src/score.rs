@@ -260,12 +260,20 @@ impl<'a> SplitScorer<'a> {
         method: &str,
         opts: &ScoreOptions,
     ) -> Result<ScoreFile, ScoreError> {
+        // Every field by name: a field added to BuildConfig stops this from compiling.
         let same_build = |a: &BuildConfig, b: &BuildConfig| {
-            a.seed == b.seed
-                && a.pool_cap == b.pool_cap
-                && a.pool_nearest == b.pool_nearest
-                && a.max_hard_distractors == b.max_hard_distractors
-                && a.zone_radius_m.to_bits() == b.zone_radius_m.to_bits()
+            let BuildConfig {
+                seed,
+                pool_cap,
+                pool_nearest,
+                max_hard_distractors,
+                zone_radius_m,
+            } = *a;
+            seed == b.seed
+                && pool_cap == b.pool_cap
+                && pool_nearest == b.pool_nearest
+                && max_hard_distractors == b.max_hard_distractors
+                && zone_radius_m.to_bits() == b.zone_radius_m.to_bits()
         };
         if opts.profile != self.profile || !same_build(&opts.build, &self.build) {
             return SplitScorer::new(self.dataset, self.scenes, self.split, opts)?

@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Context;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use lguvi_core::metrics::{Association, METRICS};
@@ -186,6 +187,9 @@ struct Scored {
     boot: Bootstrap,
 }
 
+/// One of `score_all`'s jobs: the score files of one trajectory set, in order.
+type ScoreJob<'j> = &'j (dyn Fn() -> Result<Vec<ScoreFile>, ScoreError> + Sync);
+
 /// The seed of the Random baseline's flights.
 const RANDOM_SEED: u64 = 0;
 
@@ -197,7 +201,6 @@ fn score_all(
     base: &[(EpisodeId, EpisodeRun)],
     runs: &[(EpisodeId, EpisodeRun)],
 ) -> anyhow::Result<Scored> {
-    use rayon::prelude::*;
     let eps = &s.ds.splits[&split].episodes;
     let (claim, rule) = (
         score_options(a, Association::Claim),
@@ -209,8 +212,7 @@ fn score_all(
     // once than jobs run.
     let scorer = SplitScorer::new(&s.ds, &s.scenes, split, &claim)?.with_records();
     let score = |t: &TrajectorySet, name: &str, o: &ScoreOptions| scorer.score(t, name, o);
-    type Job<'j> = &'j (dyn Fn() -> Result<Vec<ScoreFile>, ScoreError> + Sync);
-    let jobs: [Job<'_>; 4] = [
+    let jobs: [ScoreJob<'_>; 4] = [
         &|| {
             Ok(vec![score(
                 &random_trajectories(s, split, RANDOM_SEED),
