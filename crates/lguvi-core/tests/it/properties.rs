@@ -365,14 +365,13 @@ fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
     for id in &ids {
         set.by_episode.remove(id);
     }
-    let refused = fresh(&set, &base);
-    assert!(
-        refused
-            .as_ref()
-            .is_err_and(|e| e.contains("have no trajectory")),
-        "{refused:?}"
-    );
-    assert_eq!(shared(&set, &base), refused);
+    // The same error from both, and the one named.
+    let same_error = |set: &TrajectorySet, o: &ScoreOptions, what: &str| {
+        let want = fresh(set, o);
+        assert!(want.as_ref().is_err_and(|e| e.contains(what)), "{want:?}");
+        assert_eq!(shared(set, o), want);
+    };
+    same_error(&set, &base, "have no trajectory");
     let allow = ScoreOptions {
         allow_missing: true,
         ..base
@@ -393,24 +392,12 @@ fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
         format: "native_jsonl",
         ..Default::default()
     };
-    let nothing = fresh(&none, &allow);
-    assert!(
-        nothing.as_ref().is_err_and(|e| e.contains("no episode")),
-        "{nothing:?}"
-    );
-    assert_eq!(shared(&none, &allow), nothing);
+    same_error(&none, &allow, "no episode");
     let mut bad = full.clone();
     if let Some(t) = bad.by_episode.values_mut().nth(5) {
         t.points[1][0] = f64::INFINITY;
     }
-    let non_finite = fresh(&bad, &base);
-    assert!(
-        non_finite
-            .as_ref()
-            .is_err_and(|e| e.contains("not a finite")),
-        "{non_finite:?}"
-    );
-    assert_eq!(shared(&bad, &base), non_finite);
+    same_error(&bad, &base, "not a finite");
     // An episode whose target is not on its map: the records cannot be made once, and each
     // score gives score_split's error (the build's, or the missing trajectory's first).
     let mut broken = ds.clone();
