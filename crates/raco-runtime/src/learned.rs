@@ -39,6 +39,21 @@
 //! row kept. Each episode's outputs are thus the same at any chunk size and thread count
 //! (tests/runtime.rs, `the_learned_backbone_gives_the_same_bytes_at_any_chunk_size`, and
 //! `a_lone_episode_gets_the_bytes_it_gets_in_a_batch`).
+//!
+//! # Memo
+//! Since each output is a function of its input alone, an instance keeps what it computed
+//! (`learned/memo.rs`): Stage 1's output per episode and map, Stage 2's action per episode, map
+//! and state (every field bit for bit). A second flight over the same inputs reads them instead
+//! of running the models: eval's variant pass asks Stage 1 every coarse goal its base pass
+//! asked, and Stage 2 the same actions wherever no correction moved the flight before it. Like
+//! the perception cache, the memo assumes one true scene per map for the instance's life. It
+//! holds up to 131,072 episodes and 1,048,576 Stage-2 actions, then starts again. The tests that
+//! compare one call's bytes with another's turn it off ([`LearnedBackbone::without_memo`]);
+//! `a_memo_gives_the_bytes_of_a_fresh_backbone` holds it to a fresh instance's bytes.
+
+mod memo;
+
+pub use memo::MemoStats;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -392,6 +407,8 @@ pub struct LearnedBackbone {
     pool: ModelPool,
     seed: u64,
     percept: PerceptionCache,
+    /// What this instance computed, by input (module doc, "Memo").
+    memo: memo::Memo,
 }
 
 fn load_error(dir: &Path, message: impl std::fmt::Display) -> BackboneError {
@@ -476,7 +493,20 @@ impl LearnedBackbone {
             pool,
             seed,
             percept: PerceptionCache::default(),
+            memo: memo::Memo::default(),
         })
+    }
+
+    /// Without its memo (module doc, "Memo"): every call runs the models, as the tests that
+    /// compare one call's bytes with another's need.
+    pub fn without_memo(mut self) -> Self {
+        self.memo = memo::Memo::off();
+        self
+    }
+
+    /// What its memo holds and how often it answered.
+    pub fn memo_stats(&self) -> MemoStats {
+        self.memo.stats()
     }
 
     pub fn config(&self) -> &LearnedConfig {
@@ -581,8 +611,39 @@ impl Backbone for LearnedBackbone {
         true
     }
 
-    /// One ONNX call per group of episodes with the same token count (see [`Self::run_grouped`]).
+    /// One ONNX call per group of episodes with the same token count (see [`Self::run_grouped`])
+    /// for those its memo does not hold.
     fn coarse_goal_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView)],
+    ) -> Vec<Result<CoarseOutput, BackboneError>> {
+        let known = self.memo.coarse(items);
+        let todo: Vec<_> = items
+            .iter()
+            .zip(&known)
+            .filter(|(_, k)| k.is_none())
+            .map(|(item, _)| *item)
+            .collect();
+        let fresh = self.stage1_fresh(&todo);
+        self.memo.keep_coarse(&todo, &fresh);
+        self.merge(known, fresh)
+    }
+
+    fn stage2_action_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        let states: Vec<_> = items
+            .iter()
+            .map(|(ep, scene, ctx)| (*ep, *scene, Self::stage2_state(ctx)))
+            .collect();
+        self.stage2_batch(&states)
+    }
+}
+
+impl LearnedBackbone {
+    /// Stage 1 of these inputs through the model, one call per group of equal token count.
+    fn stage1_fresh(
         &self,
         items: &[(&RuntimeEpisode, &SceneView)],
     ) -> Vec<Result<CoarseOutput, BackboneError>> {
@@ -606,19 +667,24 @@ impl Backbone for LearnedBackbone {
             .collect()
     }
 
-    fn stage2_action_batch(
+    /// The memo's outputs where it had them, the fresh ones in order elsewhere.
+    fn merge<T>(
         &self,
-        items: &[(&RuntimeEpisode, &SceneView, Stage2Context<'_>)],
-    ) -> Vec<Result<Stage2Action, BackboneError>> {
-        let states: Vec<_> = items
-            .iter()
-            .map(|(ep, scene, ctx)| (*ep, *scene, Self::stage2_state(ctx)))
-            .collect();
-        self.stage2_batch(&states)
+        known: Vec<Option<T>>,
+        fresh: Vec<Result<T, BackboneError>>,
+    ) -> Vec<Result<T, BackboneError>> {
+        let mut fresh = fresh.into_iter();
+        known
+            .into_iter()
+            .map(|k| match k {
+                Some(v) => Ok(v),
+                None => fresh
+                    .next()
+                    .unwrap_or_else(|| Err(self.error("no model output"))),
+            })
+            .collect()
     }
-}
 
-impl LearnedBackbone {
     /// Runs `model` once per group of inputs with the same token count `k` (`[b, k, t]`, no
     /// padding, every token real); a group of one is run as `[2, k, t]`, the input twice, and its
     /// first row kept, because ONNX Runtime gives a batch of one other last bits than a batch of
@@ -677,8 +743,26 @@ impl LearnedBackbone {
             .collect()
     }
 
-    /// Stage 2's decisions at the given states, one ONNX call per group of equal token count.
+    /// Stage 2's decisions at the given states: its memo's where it holds them, the others
+    /// from the model.
     fn stage2_batch(
+        &self,
+        items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
+    ) -> Vec<Result<Stage2Action, BackboneError>> {
+        let known = self.memo.stage2(items);
+        let todo: Vec<_> = items
+            .iter()
+            .zip(&known)
+            .filter(|(_, k)| k.is_none())
+            .map(|(item, _)| *item)
+            .collect();
+        let fresh = self.stage2_fresh(&todo);
+        self.memo.keep_stage2(&todo, &fresh);
+        self.merge(known, fresh)
+    }
+
+    /// Stage 2's decisions at the given states, one ONNX call per group of equal token count.
+    fn stage2_fresh(
         &self,
         items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
     ) -> Vec<Result<Stage2Action, BackboneError>> {

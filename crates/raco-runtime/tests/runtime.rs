@@ -472,8 +472,10 @@ fn a_text_feature_of_the_wrong_length_is_an_error() {
 #[test]
 fn the_learned_backbone_reads_no_ground_truth() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    // Without its memo: each run must call the models, not read the first run's outputs.
     let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
-        .expect("models/learned-hett is part of the repository");
+        .expect("models/learned-hett is part of the repository")
+        .without_memo();
     let w = world();
     let scrambled = scramble(&w.ds);
     let at = |n: usize, ds: &Dataset| {
@@ -508,8 +510,10 @@ fn the_learned_backbone_reads_no_ground_truth() {
 #[test]
 fn the_learned_backbone_gives_the_same_bytes_at_any_chunk_size() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    // Without its memo: each run must call the models, not read the first run's outputs.
     let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
-        .expect("models/learned-hett is part of the repository");
+        .expect("models/learned-hett is part of the repository")
+        .without_memo();
     let w = world();
     for variant in [Variant::Base, Variant::NearestTypeGeometryTerminal] {
         let at = |chunk: usize, threads: usize| {
@@ -556,8 +560,10 @@ fn a_lone_episode_gets_the_bytes_it_gets_in_a_batch() {
     use raco_runtime::backbone::Stage2Context;
     use raco_runtime::executor::Flight;
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    // Without its memo: each run must call the models, not read the first run's outputs.
     let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
-        .expect("models/learned-hett is part of the repository");
+        .expect("models/learned-hett is part of the repository")
+        .without_memo();
     let w = world();
     let eps: Vec<RuntimeEpisode> = w.ds.splits[&Split::TestUnseen]
         .episodes
@@ -620,6 +626,60 @@ fn a_lone_episode_gets_the_bytes_it_gets_in_a_batch() {
     }
     // The comparison must cover offsets, which only a move carries.
     assert!(moves > 0, "no Stage-2 move among {} episodes", items.len());
+}
+
+/// The learned backbone's memo: a variant flown after the base by one instance (eval's two
+/// passes) gets the bytes a fresh instance without a memo gives it, Stage 1 answered from the
+/// memo for every episode and Stage 2 for some states; so does the base flown again.
+#[test]
+fn a_memo_gives_the_bytes_of_a_fresh_backbone() {
+    use raco_runtime::learned::LearnedBackbone;
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    let open =
+        || LearnedBackbone::open(&dir, 0).expect("models/learned-hett is part of the repository");
+    let w = world();
+    let split = Split::TestUnseen;
+    let n = w.ds.splits[&split].episodes.len();
+    let variant = Variant::NearestTypeGeometryTerminal;
+    let memo = open();
+    let base = bytes(&run(&w, &w.ds, split, &memo, None, Variant::Base));
+    let after_base = memo.memo_stats();
+    assert_eq!(after_base.episodes, n, "one slot per episode");
+    assert_eq!((after_base.stage1_hits, after_base.stage2_hits), (0, 0));
+    assert!(after_base.stage2_actions > n, "{after_base:?}");
+    let flown = bytes(&run(&w, &w.ds, split, &memo, None, variant));
+    let after = memo.memo_stats();
+    assert_eq!(after.episodes, n, "{after:?}");
+    assert_eq!(after.stage1_hits, n, "{after:?}");
+    assert!(after.stage2_hits > 0, "{after:?}");
+    assert!(
+        after.stage2_actions > after_base.stage2_actions,
+        "some of the variant's Stage 2 is new: {after:?}"
+    );
+    let fresh = open().without_memo();
+    assert_eq!(
+        flown,
+        bytes(&run(&w, &w.ds, split, &fresh, None, variant)),
+        "the memo changed the variant's flights"
+    );
+    assert_eq!(
+        fresh.memo_stats(),
+        Default::default(),
+        "an instance without a memo keeps none"
+    );
+    assert_eq!(
+        base,
+        bytes(&run(&w, &w.ds, split, &fresh, None, Variant::Base)),
+        "the base flown without a memo differs"
+    );
+    let again = bytes(&run(&w, &w.ds, split, &memo, None, Variant::Base));
+    assert_eq!(base, again, "the base flown again from the memo differs");
+    let last = memo.memo_stats();
+    assert_eq!(
+        last.stage2_actions, after.stage2_actions,
+        "nothing new: {last:?}"
+    );
+    assert_eq!(last.stage1_hits, 2 * n, "{last:?}");
 }
 
 /// The simulator behind a batching interface that counts its batch calls.
