@@ -10,7 +10,11 @@
 //! (`provenance.data` = `embedded(seed=W, scale=S)`, `provenance.seed`); a world seed of the
 //! grid without a bundle trained on it is refused, and so is a bundle trained on a dataset
 //! that is not the embedded one. The base flights depend on the world and simulator seed only,
-//! so each is flown once and paired with every bundle of its world.
+//! so each is flown once and paired with every bundle of its world. The bundles of a world and
+//! simulator seed fly in the base flights' session, one after the other
+//! (`Setup::set_bundle`): the dataset is made and read once, and the backbone instance, with
+//! what it kept from the base flights (the simulator's Stage-2 plans, the learned backbone's
+//! outputs), serves every bundle, each trained for it. What is flown is the same either way.
 //!
 //! `--also V,...` adds more variants over the same grid (the ablations, `full+confirm`, the
 //! map-aware heuristics): each is paired with the same base flights, and a variant without
@@ -833,7 +837,7 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                 .iter()
                 .find(|b| b.world_seed == w)
                 .map_or_else(|| "simulated".to_string(), GridBundle::backbone_arg);
-            let rt = runtime_args(a, w, sim, None, world_backbone);
+            let rt = runtime_args(a, w, sim, None, world_backbone.clone());
             let s0 = setup(&rt)?;
             if k == 0 {
                 world_records.push(World {
@@ -857,10 +861,18 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                 }
                 base.insert(sp, b0);
             }
-            drop(s0);
+            // Each bundle of the world flies in the base flights' session, with the same backbone
+            // instance and what it has kept (the learned backbone's outputs, the simulator's
+            // Stage-2 plans): the bundles are trained for the world's backbone.
+            let mut s = s0;
             for b in bundles.iter().filter(|b| b.world_seed == w) {
-                let s = setup(&runtime_args(a, w, sim, Some(&b.dir), b.backbone_arg()))
-                    .with_context(|| format!("bundle {}", b.label))?;
+                let with = || format!("bundle {}", b.label);
+                if b.backbone_arg() == world_backbone {
+                    s.set_bundle(Some(&b.dir)).with_context(with)?;
+                } else {
+                    s = setup(&runtime_args(a, w, sim, Some(&b.dir), b.backbone_arg()))
+                        .with_context(with)?;
+                }
                 for sp in SPLITS {
                     let what = |v: Variant| {
                         format!(

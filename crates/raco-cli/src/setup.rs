@@ -200,6 +200,26 @@ pub fn setup_for(
 }
 
 impl Setup {
+    /// Goes on under the bundle in `dir` (`None`: none, as with `--no-bundle`), keeping the
+    /// dataset, the maps and the backbone with what it has kept: `seeds`, whose bundles of a
+    /// world and simulator seed fly with the backbone that flew its base.
+    pub fn set_bundle(&mut self, dir: Option<&Path>) -> anyhow::Result<()> {
+        let no_bundle = dir.is_none();
+        let bundle = dir.map(|d| BundleSource {
+            dir: d.to_path_buf(),
+            label: d.display().to_string(),
+        });
+        self.session
+            .set_bundle(bundle)
+            .map_err(|e| session_error(e, no_bundle))?;
+        self.no_bundle = no_bundle;
+        self.bundle_note = self
+            .session
+            .bundle_note()
+            .unwrap_or_else(|| NO_BUNDLE.to_string());
+        Ok(())
+    }
+
     /// The session's backbone (the CLI opens only backbones the session owns).
     pub fn backbone(&self) -> anyhow::Result<&dyn Backbone> {
         self.session

@@ -235,6 +235,23 @@ fn check_backbone(
     })
 }
 
+/// The bundle's models, checked now (their sessions opened by `check` or `run_episodes` once a
+/// run will call a model: RACO-Base with a bundle, named for its identity, never starts ONNX
+/// Runtime), and the backbone mismatch, when allowed.
+fn load_bundle(
+    bundle: Option<&BundleSource>,
+    image_dim: usize,
+    flown: &BackboneIdentity,
+    options: &SessionOptions,
+) -> Result<(Option<LoadedModels>, Option<BackboneMismatch>), SessionError> {
+    let Some(b) = bundle else {
+        return Ok((None, None));
+    };
+    let m = LoadedModels::open_deferred(&b.dir, image_dim, options.require_all_models)?;
+    let mismatch = check_backbone(&m, b, flown, options.allow_backbone_mismatch)?;
+    Ok((Some(m), mismatch))
+}
+
 enum OwnedBackbone {
     Simulated(Box<SimulatedBackbone>),
     Replay(ReplayBackbone),
@@ -319,22 +336,12 @@ impl Session {
                 (OwnedBackbone::External, label.clone(), identity.clone())
             }
         };
-        let models = match &options.bundle {
-            // Checked now, its sessions opened by `check` or `run_episodes` once a run will call a
-            // model: RACO-Base with a bundle (named for its identity) never starts ONNX Runtime.
-            Some(b) => Some(LoadedModels::open_deferred(
-                &b.dir,
-                image_dim,
-                options.require_all_models,
-            )?),
-            None => None,
-        };
-        let backbone_mismatch = match (&models, &options.bundle) {
-            (Some(m), Some(b)) => {
-                check_backbone(m, b, &backbone_identity, options.allow_backbone_mismatch)?
-            }
-            _ => None,
-        };
+        let (models, backbone_mismatch) = load_bundle(
+            options.bundle.as_ref(),
+            image_dim,
+            &backbone_identity,
+            &options,
+        )?;
         Ok(Self {
             world,
             maps,
@@ -366,6 +373,22 @@ impl Session {
             OwnedBackbone::Simulated(s) => Some(s),
             _ => None,
         }
+    }
+
+    /// The same world, runtime maps and backbone, with what the backbone has kept (its memo of
+    /// Stage-2 plans or outputs), under another bundle (or none), loaded and checked against the
+    /// backbone as [`Session::open`] does. On an error the session is left as it was.
+    pub fn set_bundle(&mut self, bundle: Option<BundleSource>) -> Result<(), SessionError> {
+        let (models, mismatch) = load_bundle(
+            bundle.as_ref(),
+            self.image_dim,
+            &self.backbone_identity,
+            &self.options,
+        )?;
+        self.models = models;
+        self.backbone_mismatch = mismatch;
+        self.options.bundle = bundle;
+        Ok(())
     }
 
     /// `bundle DIR` (with the bundle's label), or `None` without a bundle.

@@ -948,3 +948,102 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
         2 * checked
     );
 }
+
+/// A session under another bundle (`Session::set_bundle`, as `seeds` flies each bundle of a
+/// world): the variant flies the bytes a session opened with that bundle flies, with the same
+/// backbone instance; a bundle trained for another backbone is refused as `open` refuses it,
+/// leaving the session as it was; without a bundle a model variant is refused again.
+#[test]
+fn a_session_takes_another_bundle_and_keeps_its_backbone() {
+    use lguvi_core::loader::{LoadOptions, load_dataset};
+    use lguvi_core::synth::{SynthConfig, generate};
+    use raco_runtime::session::{
+        BackboneSpec, BundleSource, RunRequest, Session, SessionError, SessionOptions,
+    };
+    use raco_runtime::view::load_appearance;
+    use raco_runtime::world::load_world_files;
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let embedded = repo.join("models/embedded");
+    if !embedded.join("manifest.json").is_file() {
+        eprintln!("skipped: models/embedded is not in this checkout");
+        return;
+    }
+    let src = generate(&SynthConfig {
+        seed: 5,
+        scale: 0.02,
+    })
+    .unwrap();
+    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
+    let app = load_appearance(&src).unwrap();
+    let files = load_world_files(&src).unwrap();
+    let source = |dir: &std::path::Path| BundleSource {
+        dir: dir.to_path_buf(),
+        label: dir.display().to_string(),
+    };
+    let open = |bundle: Option<BundleSource>| {
+        Session::open(
+            &ds,
+            app.as_ref(),
+            || Ok(files.clone()),
+            SessionOptions {
+                backbone: BackboneSpec::Simulated {
+                    seed: 3,
+                    params: None,
+                },
+                perturb: "none".into(),
+                perturb_seed: 0,
+                bundle,
+                require_all_models: true,
+                allow_backbone_mismatch: false,
+                chunk: raco_runtime::eval::DEFAULT_CHUNK,
+            },
+        )
+        .unwrap()
+    };
+    let eps = &ds.splits[&Split::ValUnseen].episodes;
+    let fly = |s: &Session, v: Variant| {
+        bytes(&s.run_episodes(eps, &RunRequest::result(v), &|| {}).unwrap())
+    };
+    let mut s = open(None);
+    let base = fly(&s, Variant::Base);
+    assert!(matches!(
+        s.check(Variant::Full, false),
+        Err(SessionError::NeedsBundle { .. })
+    ));
+    let plans = s.simulated().unwrap().plans_held();
+    s.set_bundle(Some(source(&embedded))).unwrap();
+    assert_eq!(
+        s.bundle_note(),
+        Some(format!("bundle {}", embedded.display()))
+    );
+    assert_eq!(
+        s.simulated().unwrap().plans_held(),
+        plans,
+        "the backbone and its plans are kept"
+    );
+    let full = fly(&s, Variant::Full);
+    let fresh = open(Some(source(&embedded)));
+    assert_eq!(
+        full,
+        fly(&fresh, Variant::Full),
+        "the full flights differ from a fresh session's"
+    );
+    assert_eq!(base, fly(&fresh, Variant::Base));
+    let learned_raco = repo.join("models/learned-hett/raco");
+    if learned_raco.join("manifest.json").is_file() {
+        let e = s.set_bundle(Some(source(&learned_raco))).unwrap_err();
+        assert!(matches!(e, SessionError::BackboneMismatch { .. }), "{e}");
+        assert_eq!(
+            s.bundle_note(),
+            Some(format!("bundle {}", embedded.display())),
+            "a refused bundle leaves the session as it was"
+        );
+        assert_eq!(full, fly(&s, Variant::Full));
+    }
+    s.set_bundle(None).unwrap();
+    assert_eq!(s.bundle_note(), None);
+    assert!(matches!(
+        s.check(Variant::Full, false),
+        Err(SessionError::NeedsBundle { .. })
+    ));
+}
