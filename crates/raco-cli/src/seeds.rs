@@ -12,9 +12,11 @@
 //! that is not the embedded one. The base flights depend on the world and simulator seed only,
 //! so each is flown once and paired with every bundle of its world. The bundles of a world and
 //! simulator seed fly in the base flights' session, one after the other
-//! (`Setup::set_bundle`): the dataset is made and read once, and the backbone instance, with
-//! what it kept from the base flights (the simulator's Stage-2 plans, the learned backbone's
-//! outputs), serves every bundle, each trained for it. What is flown is the same either way.
+//! (`Setup::set_bundle`): the dataset is made and read once for them, and the backbone
+//! instance, with what it kept from the base flights (the simulator's Stage-2 plans, the learned
+//! backbone's outputs), serves every bundle, each trained for it; the check before anything
+//! flies opens one session per world and backbone for its bundles in the same way. What is
+//! flown is the same either way.
 //!
 //! `--also V,...` adds more variants over the same grid (the ablations, `full+confirm`, the
 //! map-aware heuristics): each is paired with the same base flights, and a variant without
@@ -805,22 +807,30 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
         .filter(|(_, v)| !v.needs_models())
         .collect();
     let t0 = std::time::Instant::now();
-    // Every bundle is opened (and refused, if it is refused) before anything flies.
+    // Every bundle is opened (and refused, if it is refused) before anything flies, in a session
+    // of its world and backbone that the bundles of that world take in turn.
+    let mut open: Option<(u64, String, crate::setup::Setup)> = None;
     for b in &bundles {
-        let s = setup(&runtime_args(
-            a,
-            b.world_seed,
-            sims[0],
-            Some(&b.dir),
-            b.backbone_arg(),
-        ))
-        .with_context(|| format!("bundle {}", b.label))?;
+        let with = || format!("bundle {}", b.label);
+        let (w, backbone) = (b.world_seed, b.backbone_arg());
+        let held = match open.take() {
+            Some(o) if o.0 == w && o.1 == backbone => open.insert(o),
+            held => {
+                drop(held);
+                let s = setup(&runtime_args(a, w, sims[0], None, backbone.clone()))
+                    .with_context(with)?;
+                open.insert((w, backbone, s))
+            }
+        };
+        let s = &mut held.2;
+        s.set_bundle(&b.dir).with_context(with)?;
         for v in std::iter::once(&a.variant).chain(also) {
             s.session
                 .check(*v, false)
                 .map_err(|e| anyhow::anyhow!("bundle {}, --variant/--also {}: {e}", b.label, v))?;
         }
     }
+    drop(open);
     let keys = variant_keys();
     let mkeys = margin_keys();
     let mut cells = Vec::new();
@@ -867,12 +877,15 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             let mut s = s0;
             for b in bundles.iter().filter(|b| b.world_seed == w) {
                 let with = || format!("bundle {}", b.label);
-                if b.backbone_arg() == world_backbone {
-                    s.set_bundle(Some(&b.dir)).with_context(with)?;
-                } else {
-                    s = setup(&runtime_args(a, w, sim, Some(&b.dir), b.backbone_arg()))
-                        .with_context(with)?;
-                }
+                // A world has one backbone (`grid_bundles`): every bundle of it was trained for
+                // the backbone its base flew with.
+                anyhow::ensure!(
+                    b.backbone_arg() == world_backbone,
+                    "bundle {}: flies --backbone {}, and its world's base flights flew {world_backbone}",
+                    b.label,
+                    b.backbone_arg()
+                );
+                s.set_bundle(&b.dir).with_context(with)?;
                 for sp in SPLITS {
                     let what = |v: Variant| {
                         format!(

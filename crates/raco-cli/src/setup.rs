@@ -200,19 +200,19 @@ pub fn setup_for(
 }
 
 impl Setup {
-    /// Goes on under the bundle in `dir` (`None`: none, as with `--no-bundle`), keeping the
+    /// Goes on under the bundle in `dir`, as `--bundle DIR` would have opened it, keeping the
     /// dataset, the maps and the backbone with what it has kept: `seeds`, whose bundles of a
-    /// world and simulator seed fly with the backbone that flew its base.
-    pub fn set_bundle(&mut self, dir: Option<&Path>) -> anyhow::Result<()> {
-        let no_bundle = dir.is_none();
-        let bundle = dir.map(|d| BundleSource {
-            dir: d.to_path_buf(),
-            label: d.display().to_string(),
-        });
+    /// world and simulator seed fly with the backbone that flew its base. On an error the setup
+    /// is left as it was.
+    pub fn set_bundle(&mut self, dir: &Path) -> anyhow::Result<()> {
+        let bundle = BundleSource {
+            dir: dir.to_path_buf(),
+            label: dir.display().to_string(),
+        };
         self.session
-            .set_bundle(bundle)
-            .map_err(|e| session_error(e, no_bundle))?;
-        self.no_bundle = no_bundle;
+            .set_bundle(Some(bundle))
+            .map_err(|e| session_error(e, false))?;
+        self.no_bundle = false;
         self.bundle_note = self
             .session
             .bundle_note()

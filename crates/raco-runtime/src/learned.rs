@@ -398,8 +398,10 @@ pub struct LearnedConfig {
     pub training: serde_json::Value,
 }
 
-/// The learned backbone: its folder's two models in a session pool, and a perception scene per
-/// map built on first use from the runtime map.
+/// The learned backbone: its folder's two models in a session pool, a perception scene per map
+/// built on first use from the map it is given (the world), and its memo (module doc, "Memo").
+/// One instance flies one world: a caller with another world, or one that changes a map in
+/// place, opens a new instance.
 pub struct LearnedBackbone {
     config: LearnedConfig,
     dir: PathBuf,
@@ -617,16 +619,12 @@ impl Backbone for LearnedBackbone {
         &self,
         items: &[(&RuntimeEpisode, &SceneView)],
     ) -> Vec<Result<CoarseOutput, BackboneError>> {
-        let known = self.memo.coarse(items);
-        let todo: Vec<_> = items
-            .iter()
-            .zip(&known)
-            .filter(|(_, k)| k.is_none())
-            .map(|(item, _)| *item)
-            .collect();
-        let fresh = self.stage1_fresh(&todo);
-        self.memo.keep_coarse(&todo, &fresh);
-        self.merge(known, fresh)
+        self.through_memo(
+            items,
+            self.memo.coarse(items),
+            |todo| self.stage1_fresh(todo),
+            |todo, fresh| self.memo.keep_coarse(todo, fresh),
+        )
     }
 
     fn stage2_action_batch(
@@ -667,18 +665,30 @@ impl LearnedBackbone {
             .collect()
     }
 
-    /// The memo's outputs where it had them, the fresh ones in order elsewhere.
-    fn merge<T>(
+    /// The outputs of `items`: the memo's where it had them (`known`), the others computed by
+    /// `fresh` (in order, one per item) and kept by `keep`.
+    fn through_memo<I: Copy, T>(
         &self,
+        items: &[I],
         known: Vec<Option<T>>,
-        fresh: Vec<Result<T, BackboneError>>,
+        fresh: impl FnOnce(&[I]) -> Vec<Result<T, BackboneError>>,
+        keep: impl FnOnce(&[I], &[Result<T, BackboneError>]),
     ) -> Vec<Result<T, BackboneError>> {
-        let mut fresh = fresh.into_iter();
+        let todo: Vec<I> = items
+            .iter()
+            .zip(&known)
+            .filter(|(_, k)| k.is_none())
+            .map(|(item, _)| *item)
+            .collect();
+        let computed = fresh(&todo);
+        debug_assert_eq!(computed.len(), todo.len(), "one output per input");
+        keep(&todo, &computed);
+        let mut computed = computed.into_iter();
         known
             .into_iter()
             .map(|k| match k {
                 Some(v) => Ok(v),
-                None => fresh
+                None => computed
                     .next()
                     .unwrap_or_else(|| Err(self.error("no model output"))),
             })
@@ -690,7 +700,8 @@ impl LearnedBackbone {
     /// first row kept, because ONNX Runtime gives a batch of one other last bits than a batch of
     /// two or more, while every batch of two or more gives each row the same bytes (module doc).
     /// So each input's scores and offsets do not depend on which inputs share its call
-    /// (`same_bytes_at_any_chunk_size` in tests/runtime.rs holds it to that). An input with
+    /// (`the_learned_backbone_gives_the_same_bytes_at_any_chunk_size` in tests/runtime.rs holds it
+    /// to that). An input with
     /// `k` = 0 gets empty outputs.
     fn run_grouped(
         &self,
@@ -749,16 +760,12 @@ impl LearnedBackbone {
         &self,
         items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
     ) -> Vec<Result<Stage2Action, BackboneError>> {
-        let known = self.memo.stage2(items);
-        let todo: Vec<_> = items
-            .iter()
-            .zip(&known)
-            .filter(|(_, k)| k.is_none())
-            .map(|(item, _)| *item)
-            .collect();
-        let fresh = self.stage2_fresh(&todo);
-        self.memo.keep_stage2(&todo, &fresh);
-        self.merge(known, fresh)
+        self.through_memo(
+            items,
+            self.memo.stage2(items),
+            |todo| self.stage2_fresh(todo),
+            |todo, fresh| self.memo.keep_stage2(todo, fresh),
+        )
     }
 
     /// Stage 2's decisions at the given states, one ONNX call per group of equal token count.

@@ -951,8 +951,10 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
 
 /// A session under another bundle (`Session::set_bundle`, as `seeds` flies each bundle of a
 /// world): the variant flies the bytes a session opened with that bundle flies, with the same
-/// backbone instance; a bundle trained for another backbone is refused as `open` refuses it,
-/// leaving the session as it was; without a bundle a model variant is refused again.
+/// backbone instance (the simulator's plans are kept), for the simulated and the learned
+/// backbone; a bundle trained for another backbone is refused as `open` refuses it, leaving the
+/// session as it was, or, where the mismatch is allowed, marked, and the mark goes with the
+/// bundle; without a bundle a model variant is refused again.
 #[test]
 fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     use lguvi_core::loader::{LoadOptions, load_dataset};
@@ -964,9 +966,14 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     use raco_runtime::world::load_world_files;
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let embedded = repo.join("models/embedded");
-    if !embedded.join("manifest.json").is_file() {
-        eprintln!("skipped: models/embedded is not in this checkout");
-        return;
+    let learned_dir = repo.join("models/learned-hett");
+    let learned_raco = learned_dir.join("raco");
+    for d in [&embedded, &learned_raco] {
+        assert!(
+            d.join("manifest.json").is_file(),
+            "{} is part of the repository",
+            d.display()
+        );
     }
     let src = generate(&SynthConfig {
         seed: 5,
@@ -976,25 +983,32 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
     let app = load_appearance(&src).unwrap();
     let files = load_world_files(&src).unwrap();
-    let source = |dir: &std::path::Path| BundleSource {
-        dir: dir.to_path_buf(),
-        label: dir.display().to_string(),
+    let source = |dir: &std::path::Path| {
+        Some(BundleSource {
+            dir: dir.to_path_buf(),
+            label: dir.display().to_string(),
+        })
     };
-    let open = |bundle: Option<BundleSource>| {
+    let simulated = BackboneSpec::Simulated {
+        seed: 3,
+        params: None,
+    };
+    let learned = BackboneSpec::Learned {
+        dir: learned_dir.clone(),
+        seed: 0,
+    };
+    let open = |backbone: &BackboneSpec, bundle: Option<BundleSource>, allow: bool| {
         Session::open(
             &ds,
             app.as_ref(),
             || Ok(files.clone()),
             SessionOptions {
-                backbone: BackboneSpec::Simulated {
-                    seed: 3,
-                    params: None,
-                },
+                backbone: backbone.clone(),
                 perturb: "none".into(),
                 perturb_seed: 0,
                 bundle,
                 require_all_models: true,
-                allow_backbone_mismatch: false,
+                allow_backbone_mismatch: allow,
                 chunk: raco_runtime::eval::DEFAULT_CHUNK,
             },
         )
@@ -1004,46 +1018,63 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     let fly = |s: &Session, v: Variant| {
         bytes(&s.run_episodes(eps, &RunRequest::result(v), &|| {}).unwrap())
     };
-    let mut s = open(None);
+    let note = |d: &std::path::Path| Some(format!("bundle {}", d.display()));
+
+    let mut s = open(&simulated, None, false);
     let base = fly(&s, Variant::Base);
     assert!(matches!(
         s.check(Variant::Full, false),
         Err(SessionError::NeedsBundle { .. })
     ));
     let plans = s.simulated().unwrap().plans_held();
-    s.set_bundle(Some(source(&embedded))).unwrap();
-    assert_eq!(
-        s.bundle_note(),
-        Some(format!("bundle {}", embedded.display()))
-    );
+    assert!(plans > 0);
+    s.set_bundle(source(&embedded)).unwrap();
+    assert_eq!(s.bundle_note(), note(&embedded));
     assert_eq!(
         s.simulated().unwrap().plans_held(),
         plans,
         "the backbone and its plans are kept"
     );
     let full = fly(&s, Variant::Full);
-    let fresh = open(Some(source(&embedded)));
+    let fresh = open(&simulated, source(&embedded), false);
     assert_eq!(
         full,
         fly(&fresh, Variant::Full),
-        "the full flights differ from a fresh session's"
+        "full differs from a fresh session's"
     );
     assert_eq!(base, fly(&fresh, Variant::Base));
-    let learned_raco = repo.join("models/learned-hett/raco");
-    if learned_raco.join("manifest.json").is_file() {
-        let e = s.set_bundle(Some(source(&learned_raco))).unwrap_err();
-        assert!(matches!(e, SessionError::BackboneMismatch { .. }), "{e}");
-        assert_eq!(
-            s.bundle_note(),
-            Some(format!("bundle {}", embedded.display())),
-            "a refused bundle leaves the session as it was"
-        );
-        assert_eq!(full, fly(&s, Variant::Full));
-    }
+    let e = s.set_bundle(source(&learned_raco)).unwrap_err();
+    assert!(matches!(e, SessionError::BackboneMismatch { .. }), "{e}");
+    assert_eq!(
+        s.bundle_note(),
+        note(&embedded),
+        "a refused bundle leaves the session as it was"
+    );
+    assert_eq!(full, fly(&s, Variant::Full));
     s.set_bundle(None).unwrap();
     assert_eq!(s.bundle_note(), None);
     assert!(matches!(
         s.check(Variant::Full, false),
         Err(SessionError::NeedsBundle { .. })
     ));
+
+    // Where the mismatch is allowed, it is marked for the bundle that has it only.
+    let mut s = open(&simulated, None, true);
+    s.set_bundle(source(&learned_raco)).unwrap();
+    assert!(s.backbone_mismatch.is_some());
+    s.set_bundle(source(&embedded)).unwrap();
+    assert_eq!(s.backbone_mismatch, None);
+
+    // The learned backbone, its memo kept from the base flights.
+    let mut s = open(&learned, None, false);
+    let base = fly(&s, Variant::Base);
+    s.set_bundle(source(&learned_raco)).unwrap();
+    let full = fly(&s, Variant::Full);
+    let fresh = open(&learned, source(&learned_raco), false);
+    assert_eq!(
+        full,
+        fly(&fresh, Variant::Full),
+        "learned: full differs from a fresh session's"
+    );
+    assert_eq!(base, fly(&fresh, Variant::Base));
 }

@@ -6,11 +6,13 @@
 //! What is flown is the same bytes either way (`a_memo_gives_the_bytes_of_a_fresh_backbone` in
 //! tests/runtime.rs).
 //!
-//! An input is named exactly: the map by address, object count and name (as the simulated
-//! backbone's plan memo does; like the backbone's perception cache, an instance assumes one
-//! true scene per map for its whole life), the episode by every field (its key, map name,
-//! instruction and start pose, bit for bit), a Stage-2 state by its bits. Nothing is named by a
-//! hash alone: a hash only finds the episode's slot, which is then compared field by field.
+//! The episode is compared by every field (its key, map name, instruction and start pose, bit
+//! for bit) and a Stage-2 state by its bits; a hash only finds the episode's slot. The map is
+//! named by its address, object count and name, not by its contents, as the simulated
+//! backbone's plan memo names it: like the backbone's perception cache, an instance assumes one
+//! true scene per map for its whole life. A caller that changes a [`SceneView`] in place, or
+//! flies the same instance over another world (whose maps could come at the same addresses),
+//! must open a new instance, or turn the memo off ([`super::LearnedBackbone::without_memo`]).
 
 use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
@@ -21,11 +23,11 @@ use super::Stage2State;
 use crate::backbone::{CoarseOutput, Stage2Action};
 use crate::view::{RuntimeEpisode, SceneView};
 
-/// How many episodes the memo holds before it starts again: test_unseen at `--scale 10`
-/// (52,810 episodes) fits.
+/// How many (episode, map) slots the memo holds before it starts again: test_unseen at
+/// `--scale 10` (52,810 episodes) fits.
 const EPISODE_CAP: usize = 1 << 17;
-/// How many Stage-2 actions it holds before it starts again (each 88 bytes and its table's room;
-/// at most about a hundred MiB).
+/// How many Stage-2 actions it holds before it starts again: 88 bytes each, 88 MiB at the cap,
+/// beside the vectors' spare room and each slot's copy of its episode and Stage-1 output.
 const STEP_CAP: usize = 1 << 20;
 
 /// A Stage-2 state's bits: position (3), yaw, coarse goal (2), step, actions left.
@@ -70,7 +72,7 @@ fn same_episode(a: &RuntimeEpisode, b: &RuntimeEpisode) -> bool {
 }
 
 impl Slot {
-    fn is(&self, ep: &RuntimeEpisode, scene: &SceneView) -> bool {
+    fn matches(&self, ep: &RuntimeEpisode, scene: &SceneView) -> bool {
         self.scene == scene_ids(scene) && self.map == scene.map_name && same_episode(&self.ep, ep)
     }
 }
@@ -98,21 +100,22 @@ impl Table {
         self.slots
             .get(&slot_hash(ep, scene))?
             .iter()
-            .find(|s| s.is(ep, scene))
+            .find(|s| s.matches(ep, scene))
     }
 
-    /// The episode's slot, made when it has none; the table is emptied first when full.
+    /// The episode's slot, made when it has none, for an insert; the table is emptied first when
+    /// it is full.
     fn slot(&mut self, ep: &RuntimeEpisode, scene: &SceneView) -> &mut Slot {
-        let h = slot_hash(ep, scene);
-        let found = self
-            .slots
-            .get(&h)
-            .and_then(|v| v.iter().position(|s| s.is(ep, scene)));
-        if found.is_none() && (self.episodes >= EPISODE_CAP || self.steps >= STEP_CAP) {
+        if self.episodes >= EPISODE_CAP || self.steps >= STEP_CAP {
             self.slots.clear();
             self.episodes = 0;
             self.steps = 0;
         }
+        let h = slot_hash(ep, scene);
+        let found = self
+            .slots
+            .get(&h)
+            .and_then(|v| v.iter().position(|s| s.matches(ep, scene)));
         let list = self.slots.entry(h).or_default();
         let i = match found {
             Some(i) => i,
@@ -150,8 +153,9 @@ pub struct MemoStats {
     pub episodes: usize,
     /// Stage-2 actions.
     pub stage2_actions: usize,
-    /// Stage-1 outputs and Stage-2 actions answered from the memo, since the instance was made.
+    /// Stage-1 outputs answered from the memo since the instance was made.
     pub stage1_hits: usize,
+    /// Stage-2 actions answered from the memo since the instance was made.
     pub stage2_hits: usize,
 }
 
