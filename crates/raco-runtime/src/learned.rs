@@ -260,6 +260,22 @@ pub struct Stage2State {
     pub actions_left: usize,
 }
 
+impl Stage2State {
+    /// Every field's bits (the memo's key of a state).
+    fn bits(&self) -> memo::StateBits {
+        [
+            self.pos[0].to_bits(),
+            self.pos[1].to_bits(),
+            self.pos[2].to_bits(),
+            self.yaw_rad.to_bits(),
+            self.coarse_goal[0].to_bits(),
+            self.coarse_goal[1].to_bits(),
+            self.step as u64,
+            self.actions_left as u64,
+        ]
+    }
+}
+
 /// Stage 2's tokens at one state: the token rows (without text), and each token's reference
 /// point (the UAV for STOP and MOVE, the object's centre) and object id (`None` for STOP/MOVE).
 #[derive(Debug, Clone, PartialEq)]
@@ -557,6 +573,15 @@ impl LearnedBackbone {
     }
 }
 
+/// Each Stage-2 input as the memo names it: its episode, map and state bits.
+fn memo_keys<'a>(
+    items: &[(&'a RuntimeEpisode, &'a SceneView, Stage2State)],
+) -> impl ExactSizeIterator<Item = (&'a RuntimeEpisode, &'a SceneView, memo::StateBits)> {
+    items
+        .iter()
+        .map(|(ep, scene, state)| (*ep, *scene, state.bits()))
+}
+
 /// A model's scores and offsets for one input.
 type PolicyOutput = (Vec<f32>, Vec<f32>);
 /// One model input: token rows and their count `k`.
@@ -762,9 +787,9 @@ impl LearnedBackbone {
     ) -> Vec<Result<Stage2Action, BackboneError>> {
         self.through_memo(
             items,
-            self.memo.stage2(items),
+            self.memo.stage2(memo_keys(items)),
             |todo| self.stage2_fresh(todo),
-            |todo, fresh| self.memo.keep_stage2(todo, fresh),
+            |todo, fresh| self.memo.keep_stage2(memo_keys(todo), fresh),
         )
     }
 

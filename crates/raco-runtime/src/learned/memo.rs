@@ -19,7 +19,6 @@ use std::hash::{Hash, Hasher};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 
-use super::Stage2State;
 use crate::backbone::{CoarseOutput, Stage2Action};
 use crate::view::{RuntimeEpisode, SceneView};
 
@@ -30,21 +29,8 @@ const EPISODE_CAP: usize = 1 << 17;
 /// beside the vectors' spare room and each slot's copy of its episode and Stage-1 output.
 const STEP_CAP: usize = 1 << 20;
 
-/// A Stage-2 state's bits: position (3), yaw, coarse goal (2), step, actions left.
-type StateBits = [u64; 8];
-
-fn state_bits(s: &Stage2State) -> StateBits {
-    [
-        s.pos[0].to_bits(),
-        s.pos[1].to_bits(),
-        s.pos[2].to_bits(),
-        s.yaw_rad.to_bits(),
-        s.coarse_goal[0].to_bits(),
-        s.coarse_goal[1].to_bits(),
-        s.step as u64,
-        s.actions_left as u64,
-    ]
-}
+/// A Stage-2 state's bits, every field of it (`Stage2State::bits` in `learned`).
+pub(super) type StateBits = [u64; 8];
 
 /// A map as the memo names it: its address and object count.
 fn scene_ids(scene: &SceneView) -> [usize; 2] {
@@ -208,18 +194,16 @@ impl Memo {
     }
 
     /// Stage 2's actions already computed for these states (`None` where not).
-    pub(super) fn stage2(
+    pub(super) fn stage2<'a>(
         &self,
-        items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
+        items: impl ExactSizeIterator<Item = (&'a RuntimeEpisode, &'a SceneView, StateBits)>,
     ) -> Vec<Option<Stage2Action>> {
         if self.off {
             return vec![None; items.len()];
         }
         let t = self.table();
         let known: Vec<_> = items
-            .iter()
-            .map(|(ep, scene, state)| {
-                let bits = state_bits(state);
+            .map(|(ep, scene, bits)| {
                 let slot = t.find(ep, scene)?;
                 slot.stage2
                     .iter()
@@ -233,18 +217,17 @@ impl Memo {
     }
 
     /// Keeps Stage 2's actions at these states (errors are not kept).
-    pub(super) fn keep_stage2<E>(
+    pub(super) fn keep_stage2<'a, E>(
         &self,
-        items: &[(&RuntimeEpisode, &SceneView, Stage2State)],
+        items: impl Iterator<Item = (&'a RuntimeEpisode, &'a SceneView, StateBits)>,
         outs: &[Result<Stage2Action, E>],
     ) {
         if self.off {
             return;
         }
         let mut t = self.table();
-        for ((ep, scene, state), out) in items.iter().zip(outs) {
+        for ((ep, scene, bits), out) in items.zip(outs) {
             if let Ok(a) = out {
-                let bits = state_bits(state);
                 let slot = t.slot(ep, scene);
                 if slot.stage2.iter().all(|(b, _)| *b != bits) {
                     slot.stage2.push((bits, *a));
