@@ -957,13 +957,9 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
 /// bundle; without a bundle a model variant is refused again.
 #[test]
 fn a_session_takes_another_bundle_and_keeps_its_backbone() {
-    use lguvi_core::loader::{LoadOptions, load_dataset};
-    use lguvi_core::synth::{SynthConfig, generate};
     use raco_runtime::session::{
         BackboneSpec, BundleSource, RunRequest, Session, SessionError, SessionOptions,
     };
-    use raco_runtime::view::load_appearance;
-    use raco_runtime::world::load_world_files;
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let embedded = repo.join("models/embedded");
     let learned_dir = repo.join("models/learned-hett");
@@ -975,14 +971,7 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
             d.display()
         );
     }
-    let src = generate(&SynthConfig {
-        seed: 5,
-        scale: 0.02,
-    })
-    .unwrap();
-    let ds = load_dataset(&src, &LoadOptions::default()).unwrap();
-    let app = load_appearance(&src).unwrap();
-    let files = load_world_files(&src).unwrap();
+    let (common::SmallWorld { ds, files, .. }, app) = common::small_world_and_appearance();
     let source = |dir: &std::path::Path| {
         Some(BundleSource {
             dir: dir.to_path_buf(),
@@ -1019,6 +1008,24 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
         bytes(&s.run_episodes(eps, &RunRequest::result(v), &|| {}).unwrap())
     };
     let note = |d: &std::path::Path| Some(format!("bundle {}", d.display()));
+    // The variant flown in `s` after its base, against a session opened with the bundle.
+    let as_fresh = |s: &Session, backbone: &BackboneSpec, dir: &std::path::Path, base: &[u8]| {
+        let fresh = open(backbone, source(dir), false);
+        let full = fly(s, Variant::Full);
+        assert_eq!(
+            full,
+            fly(&fresh, Variant::Full),
+            "{}: full differs from a fresh session's",
+            dir.display()
+        );
+        assert_eq!(
+            base,
+            fly(&fresh, Variant::Base),
+            "{}: base differs",
+            dir.display()
+        );
+        full
+    };
 
     let mut s = open(&simulated, None, false);
     let base = fly(&s, Variant::Base);
@@ -1035,14 +1042,7 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
         plans,
         "the backbone and its plans are kept"
     );
-    let full = fly(&s, Variant::Full);
-    let fresh = open(&simulated, source(&embedded), false);
-    assert_eq!(
-        full,
-        fly(&fresh, Variant::Full),
-        "full differs from a fresh session's"
-    );
-    assert_eq!(base, fly(&fresh, Variant::Base));
+    let full = as_fresh(&s, &simulated, &embedded, &base);
     let e = s.set_bundle(source(&learned_raco)).unwrap_err();
     assert!(matches!(e, SessionError::BackboneMismatch { .. }), "{e}");
     assert_eq!(
@@ -1069,12 +1069,5 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     let mut s = open(&learned, None, false);
     let base = fly(&s, Variant::Base);
     s.set_bundle(source(&learned_raco)).unwrap();
-    let full = fly(&s, Variant::Full);
-    let fresh = open(&learned, source(&learned_raco), false);
-    assert_eq!(
-        full,
-        fly(&fresh, Variant::Full),
-        "learned: full differs from a fresh session's"
-    );
-    assert_eq!(base, fly(&fresh, Variant::Base));
+    as_fresh(&s, &learned, &learned_raco, &base);
 }

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use lguvi_core::loader::{LoadOptions, load_dataset};
 use lguvi_core::model::Dataset;
 use lguvi_core::synth::{SynthConfig, generate};
-use raco_runtime::view::{SceneView, load_appearance, scene_views};
+use raco_runtime::view::{AppearanceTable, SceneView, load_appearance, scene_views};
 use raco_runtime::world::{AttributeTable, load_world_files};
 
 pub struct SmallWorld {
@@ -17,6 +17,11 @@ pub struct SmallWorld {
 }
 
 pub fn small_world() -> SmallWorld {
+    small_world_and_appearance().0
+}
+
+/// [`small_world`] and its image features, as a session reads them.
+pub fn small_world_and_appearance() -> (SmallWorld, Option<AppearanceTable>) {
     let src = generate(&SynthConfig {
         seed: 5,
         scale: 0.02,
@@ -26,5 +31,5 @@ pub fn small_world() -> SmallWorld {
     let app = load_appearance(&src).unwrap();
     let views = scene_views(&ds, app.as_ref());
     let files = load_world_files(&src).unwrap();
-    SmallWorld { ds, views, files }
+    (SmallWorld { ds, views, files }, app)
 }
