@@ -261,17 +261,25 @@ pub struct Stage2State {
 }
 
 impl Stage2State {
-    /// Every field's bits (the memo's key of a state).
+    /// Every field's bits (the memo's key of a state); the fields are named, so a new one does
+    /// not compile until it is keyed too.
     fn bits(&self) -> memo::StateBits {
+        let Stage2State {
+            pos,
+            yaw_rad,
+            coarse_goal,
+            step,
+            actions_left,
+        } = *self;
         [
-            self.pos[0].to_bits(),
-            self.pos[1].to_bits(),
-            self.pos[2].to_bits(),
-            self.yaw_rad.to_bits(),
-            self.coarse_goal[0].to_bits(),
-            self.coarse_goal[1].to_bits(),
-            self.step as u64,
-            self.actions_left as u64,
+            pos[0].to_bits(),
+            pos[1].to_bits(),
+            pos[2].to_bits(),
+            yaw_rad.to_bits(),
+            coarse_goal[0].to_bits(),
+            coarse_goal[1].to_bits(),
+            step as u64,
+            actions_left as u64,
         ]
     }
 }
@@ -561,7 +569,7 @@ impl LearnedBackbone {
         }
     }
 
-    /// Stage 2's tokens at the state a [`Stage2Context`] describes.
+    /// The Stage-2 state a [`Stage2Context`] describes (what Stage 2's tokens are made from).
     pub fn stage2_state(ctx: &Stage2Context<'_>) -> Stage2State {
         Stage2State {
             pos: ctx.flight.pos,

@@ -1008,7 +1008,8 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
         bytes(&s.run_episodes(eps, &RunRequest::result(v), &|| {}).unwrap())
     };
     let note = |d: &std::path::Path| Some(format!("bundle {}", d.display()));
-    // The variant flown in `s` after its base, against a session opened with the bundle.
+    // The variant flown in `s` after its base, against a session opened with the bundle; and
+    // the base flown there against `s`'s base.
     let as_fresh = |s: &Session, backbone: &BackboneSpec, dir: &std::path::Path, base: &[u8]| {
         let fresh = open(backbone, source(dir), false);
         let full = fly(s, Variant::Full);
@@ -1065,7 +1066,8 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     s.set_bundle(source(&embedded)).unwrap();
     assert_eq!(s.backbone_mismatch, None);
 
-    // The learned backbone, its memo kept from the base flights.
+    // The learned backbone: the same bytes as a fresh session's (its memo kept from the base
+    // flights is what `seeds` gains; only the bytes are checked here).
     let mut s = open(&learned, None, false);
     let base = fly(&s, Variant::Base);
     s.set_bundle(source(&learned_raco)).unwrap();
