@@ -43,11 +43,12 @@
 //! # Memo
 //! Since each output is a function of its input alone, an instance keeps what it computed
 //! (`learned/memo.rs`): Stage 1's output per episode and map, Stage 2's action per episode, map
-//! and state (every field bit for bit). A second flight over the same inputs reads them instead
+//! and state (the episode and the state compared field by field, bit for bit; the map by
+//! address, object count and name). A second flight over the same inputs reads them instead
 //! of running the models: eval's variant pass asks Stage 1 every coarse goal its base pass
 //! asked, and Stage 2 the same actions wherever no correction moved the flight before it. Like
 //! the perception cache, the memo assumes one true scene per map for the instance's life. It
-//! holds up to 131,072 episodes and 1,048,576 Stage-2 actions, then starts again. The tests that
+//! holds up to 131,072 (episode, map) slots and 1,048,576 Stage-2 actions, then starts again. The tests that
 //! compare one call's bytes with another's turn it off ([`LearnedBackbone::without_memo`]);
 //! `a_memo_gives_the_bytes_of_a_fresh_backbone` holds it to a fresh instance's bytes.
 
