@@ -875,6 +875,11 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             // instance and what it has kept (the learned backbone's outputs, the simulator's
             // Stage-2 plans): the bundles are trained for the world's backbone.
             let mut s = s0;
+            if also.iter().any(|v| v.needs_models()) {
+                // Several model variants fly each split with the bundle: the inputs they share
+                // (the pre-stage's always) are answered once.
+                s.session.keep_model_outputs();
+            }
             for b in bundles.iter().filter(|b| b.world_seed == w) {
                 let with = || format!("bundle {}", b.label);
                 // A world has one backbone (`grid_bundles`): every bundle of it was trained for

@@ -14,6 +14,10 @@ use crate::bundle::Bundle;
 use crate::names::{UnknownName, parse_name};
 use crate::onnx::{ModelPool, OrtError};
 
+pub mod memo;
+
+use memo::{InputKey, OutputMemo, input_key};
+
 /// The models of a RACO bundle, by the name the manifest gives them: the paper's five and the
 /// optional confirmation verifier ([`ModelName::Confirm`], only `full+confirm` needs it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -174,6 +178,9 @@ pub struct Models<'a> {
     pub thresholds: Thresholds,
     /// The names of the models present ([`MODEL_NAMES`] that the bundle has).
     pub names: Vec<String>,
+    /// Outputs kept by input across the runs of a session, when it keeps them
+    /// ([`memo`]); `None` calls the models for every input.
+    pub memo: Option<&'a OutputMemo>,
 }
 
 /// The selector scores the episodes of a chunk whose anchor sets have the same size `k` in
@@ -197,7 +204,54 @@ impl Models<'_> {
     /// call: `rows[i]` holds episode i's rows (row-major, `d` values each; empty when it asks
     /// for none) and the result its probabilities. A tree ensemble scores each row on its own
     /// (one intra-op thread), so the values are those of one call per episode.
+    /// With a memo, only the episodes whose rows it has not kept are in the call.
     pub fn predict_chunk(
+        &self,
+        name: ModelName,
+        rows: &[&[f32]],
+        d: usize,
+    ) -> Result<Vec<Vec<f32>>, OrtError> {
+        self.through_memo(
+            rows,
+            |r| (!r.is_empty()).then(|| input_key(name.as_str(), &[d], r)),
+            |asked| self.predict_rows(name, asked, d),
+        )
+    }
+
+    /// `compute` of the inputs whose key the memo has not kept (all of them without a memo, or
+    /// without a key: an input that asks nothing), the rest from the memo, in input order.
+    fn through_memo<T: Copy>(
+        &self,
+        inputs: &[T],
+        key: impl Fn(T) -> Option<InputKey>,
+        compute: impl FnOnce(&[T]) -> Result<Vec<Vec<f32>>, OrtError>,
+    ) -> Result<Vec<Vec<f32>>, OrtError> {
+        let Some(memo) = self.memo else {
+            return compute(inputs);
+        };
+        let keys: Vec<Option<InputKey>> = inputs.iter().map(|&x| key(x)).collect();
+        let mut out = memo.get_all(&keys);
+        let missing: Vec<usize> = (0..inputs.len())
+            .filter(|&i| keys[i].is_some() && out[i].is_none())
+            .collect();
+        if !missing.is_empty() {
+            let asked: Vec<T> = missing.iter().map(|&i| inputs[i]).collect();
+            let got = compute(&asked)?;
+            memo.keep_all(
+                missing
+                    .iter()
+                    .zip(&got)
+                    .filter_map(|(&i, v)| keys[i].map(|k| (k, v.as_slice()))),
+            );
+            for (&i, v) in missing.iter().zip(got) {
+                out[i] = Some(v);
+            }
+        }
+        Ok(out.into_iter().map(Option::unwrap_or_default).collect())
+    }
+
+    /// [`Models::predict_chunk`] without the memo: one call for every row.
+    fn predict_rows(
         &self,
         name: ModelName,
         rows: &[&[f32]],
@@ -222,7 +276,18 @@ impl Models<'_> {
     /// (`k` tokens, row-major) and `k` (0: no call). Episodes of one `k` that is a multiple of
     /// [`SELECTOR_BATCH_MULTIPLE`] (and one token width) share a call; the others are scored
     /// alone.
+    /// With a memo, only the episodes whose tokens it has not kept are scored.
     pub fn score_chunk(&self, sets: &[(&[f32], usize)]) -> Result<Vec<Vec<f32>>, OrtError> {
+        let name = ModelName::Selector;
+        self.through_memo(
+            sets,
+            |(tokens, k)| (k > 0).then(|| input_key(name.as_str(), &[k, tokens.len() / k], tokens)),
+            |asked| self.score_sets(asked),
+        )
+    }
+
+    /// [`Models::score_chunk`] without the memo.
+    fn score_sets(&self, sets: &[(&[f32], usize)]) -> Result<Vec<Vec<f32>>, OrtError> {
         let mut out = vec![Vec::new(); sets.len()];
         // Calls in the order of their first episode: ((k, t), the episodes it scores).
         let mut calls: Vec<((usize, usize), Vec<usize>)> = Vec::new();

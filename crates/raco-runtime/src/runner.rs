@@ -35,6 +35,7 @@ use crate::anchors::AnchorIndex;
 use crate::backbone::{Backbone, BackboneError, CoarseOutput, Stage2Action, Stage2Context};
 use crate::bundle::{Bundle, ExpectedModel};
 use crate::executor::{Flight, GOAL_TOLERANCE_M, MAX_ACTIONS, Stage};
+use crate::models::memo::{OutputMemo, OutputMemoStats};
 use crate::models::{OPTIONAL_THRESHOLD_NAMES, PROBABILITY_THRESHOLDS};
 use crate::onnx::{ModelKind, ModelPool, OrtError};
 use crate::parser::{self, ParsedInstruction};
@@ -97,6 +98,8 @@ pub struct LoadedModels {
     pub pool: ModelPool,
     pub thresholds: Thresholds,
     pub selector_features: Vec<String>,
+    /// The models' outputs by input, once [`LoadedModels::keep_outputs`] asked for them.
+    outputs: Option<OutputMemo>,
 }
 
 /// What [`LoadedModels::open`] asks of a bundle: the five models with the runtime's feature
@@ -215,7 +218,20 @@ impl LoadedModels {
             pool,
             thresholds,
             selector_features: sel,
+            outputs: None,
         })
+    }
+
+    /// Keeps the models' outputs by input from now on, so that a later run asking the same
+    /// inputs reads them instead of calling the models (`crate::models::memo`): for a caller
+    /// that flies several variants of the same episodes. The runs are the same bytes.
+    pub fn keep_outputs(&mut self) {
+        self.outputs.get_or_insert_with(OutputMemo::default);
+    }
+
+    /// What the output memo did so far; `None` when outputs are not kept.
+    pub fn output_memo_stats(&self) -> Option<OutputMemoStats> {
+        self.outputs.as_ref().map(OutputMemo::stats)
     }
 
     /// The names of the models present.
@@ -232,6 +248,7 @@ impl LoadedModels {
             pool: &self.pool,
             thresholds: self.thresholds,
             names: self.present(),
+            memo: self.outputs.as_ref(),
         }
     }
 }

@@ -22,6 +22,7 @@ use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, score_split};
 
 use crate::backbone::{Backbone, BackboneIdentity, ReplayBackbone};
 use crate::eval::{Perturbation, run_episodes, runtime_scenes, trajectories};
+use crate::models::memo::OutputMemoStats;
 use crate::runner::{
     EpisodeRun, LoadedModels, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
 };
@@ -277,6 +278,8 @@ pub struct Session {
     /// Set when the bundle was trained for another backbone and the mismatch was allowed.
     pub backbone_mismatch: Option<BackboneMismatch>,
     backbone: OwnedBackbone,
+    /// Whether the bundle's outputs are kept by input ([`Session::keep_model_outputs`]).
+    keep_outputs: bool,
 }
 
 impl Session {
@@ -353,7 +356,28 @@ impl Session {
             backbone_identity,
             backbone_mismatch,
             backbone,
+            keep_outputs: false,
         })
+    }
+
+    /// From now on the bundle's models, and any bundle [`Session::set_bundle`] loads later, keep
+    /// their outputs by input, so that a run asking inputs an earlier run asked reads the
+    /// outputs instead of calling the models (`crate::models::memo`). For a caller that flies
+    /// several variants of the same episodes in one session (`reproduce`, `seeds`); the runs are
+    /// the same bytes as without. Off by default: one run would only pay for the digests.
+    pub fn keep_model_outputs(&mut self) {
+        self.keep_outputs = true;
+        if let Some(m) = &mut self.models {
+            m.keep_outputs();
+        }
+    }
+
+    /// What the bundle's output memo did so far; `None` without a bundle or when outputs are
+    /// not kept.
+    pub fn output_memo_stats(&self) -> Option<OutputMemoStats> {
+        self.models
+            .as_ref()
+            .and_then(LoadedModels::output_memo_stats)
     }
 
     /// The session's own backbone; `None` for an external one.
@@ -386,6 +410,9 @@ impl Session {
             &self.options,
         )?;
         self.models = models;
+        if self.keep_outputs {
+            self.keep_model_outputs();
+        }
         self.backbone_mismatch = mismatch;
         self.options.bundle = bundle;
         Ok(())

@@ -1073,3 +1073,102 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     s.set_bundle(source(&learned_raco)).unwrap();
     as_fresh(&s, &learned, &learned_raco, &base);
 }
+
+/// A session that keeps its models' outputs (`Session::keep_model_outputs`, what `reproduce`
+/// and `seeds` do) flies every variant, one after another, to the bytes of a fresh session that
+/// keeps none: at another chunk size, in shadow mode, over perturbed maps and after a bundle
+/// swap; the later variants read most of their inputs from the memo.
+#[test]
+fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
+    use raco_runtime::session::{
+        BackboneSpec, BundleSource, ModelUse, RunRequest, Session, SessionOptions,
+    };
+    let embedded = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/embedded");
+    assert!(
+        embedded.join("manifest.json").is_file(),
+        "models/embedded is part of the repository"
+    );
+    let source = || BundleSource {
+        dir: embedded.clone(),
+        label: "embedded".into(),
+    };
+    let (common::SmallWorld { ds, files, .. }, app) = common::small_world_and_appearance();
+    let open = |keep: bool, chunk: usize| {
+        let mut s = Session::open(
+            &ds,
+            app.as_ref(),
+            || Ok(files.clone()),
+            SessionOptions {
+                backbone: BackboneSpec::Simulated {
+                    seed: 5,
+                    params: None,
+                },
+                perturb: "none".into(),
+                perturb_seed: 0,
+                bundle: Some(source()),
+                require_all_models: true,
+                allow_backbone_mismatch: false,
+                chunk,
+            },
+        )
+        .unwrap();
+        if keep {
+            s.keep_model_outputs();
+        }
+        s
+    };
+    let perturbed = runtime_scenes(
+        &open(false, 1).world,
+        &Perturbation::parse("delete=0.3,position=5", 2).unwrap(),
+    );
+    let requests: Vec<(String, RunRequest<'_>)> = Variant::ALL
+        .iter()
+        .map(|&v| (v.to_string(), RunRequest::result(v)))
+        .chain([
+            (
+                "base in shadow mode".to_string(),
+                RunRequest {
+                    models: ModelUse::Shadow,
+                    ..RunRequest::result(Variant::Base)
+                },
+            ),
+            (
+                "full over perturbed maps".to_string(),
+                RunRequest {
+                    maps: Some(&perturbed),
+                    ..RunRequest::result(Variant::Full)
+                },
+            ),
+            ("full again".to_string(), RunRequest::result(Variant::Full)),
+        ])
+        .collect();
+    let fresh = open(false, raco_runtime::eval::DEFAULT_CHUNK);
+    assert_eq!(fresh.output_memo_stats(), None, "off by default");
+    // The memo filled at one chunk size, read at another.
+    let mut kept = open(true, 3);
+    for sp in [Split::ValSeen, Split::ValUnseen] {
+        let eps = &ds.splits[&sp].episodes;
+        for (what, req) in &requests {
+            let fly = |s: &Session| bytes(&s.run_episodes(eps, req, &|| {}).unwrap());
+            assert_eq!(
+                fly(&kept),
+                fly(&fresh),
+                "{sp:?}, {what}: differs from a fresh session"
+            );
+        }
+    }
+    let m = kept.output_memo_stats().unwrap();
+    assert!(m.misses > 0 && m.held > 0, "{m:?}");
+    assert!(m.hits > 2 * m.misses, "most inputs are asked again: {m:?}");
+    // A bundle loaded later keeps its own outputs, from none.
+    kept.set_bundle(Some(source())).unwrap();
+    let after = kept.output_memo_stats().unwrap();
+    assert_eq!((after.hits, after.held), (0, 0), "{after:?}");
+    let eps = &ds.splits[&Split::ValSeen].episodes;
+    let full = RunRequest::result(Variant::Full);
+    assert_eq!(
+        bytes(&kept.run_episodes(eps, &full, &|| {}).unwrap()),
+        bytes(&fresh.run_episodes(eps, &full, &|| {}).unwrap())
+    );
+    assert!(kept.output_memo_stats().unwrap().held > 0);
+}

@@ -50,7 +50,10 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     log::info!("[1/5] setup: dataset, world, backbone, bundle");
     let seeds_args = a.seeds.then(|| seeds_args(a)).transpose()?;
     crate::setup::start_onnx_runtime_early(&a.rt, true);
-    let s = setup(&a.rt)?;
+    let mut s = setup(&a.rt)?;
+    // Up to eight variants fly each split with the same bundle: they ask the models many of the
+    // same inputs (the pre-stage's always), which are then answered once.
+    s.session.keep_model_outputs();
     if s.session.models.is_none() {
         bail!(
             "reproduce needs a model bundle (--bundle DIR, or models/embedded in the current directory)"
@@ -122,6 +125,13 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         c.hits,
         c.computed
     );
+    if let Some(m) = c.s.session.output_memo_stats() {
+        log::info!(
+            "reproduce: the models answered {} inputs; {} more were asked again and read from the memo",
+            m.misses,
+            m.hits
+        );
+    }
     Ok(())
 }
 
