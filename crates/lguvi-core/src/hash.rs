@@ -1,6 +1,7 @@
 //! sha256 as lowercase hex, the one hash helper of the workspace: of one byte string, of
 //! several (length-prefixed, so the split between them counts), and streaming
-//! ([`Sha256Hex`], for files read in pieces: `source::sha256_input`, the dataset hash).
+//! ([`Sha256Hex`], for files read in pieces: `source::sha256_input`, the dataset hash; or
+//! finished as its 32 bytes, for a key that is never shown: the runtime's model-output memo).
 
 use sha2::{Digest, Sha256};
 
@@ -46,6 +47,11 @@ impl Sha256Hex {
     pub fn finish(self) -> String {
         hex(&self.0.finalize())
     }
+
+    /// The digest's 32 bytes (what [`Sha256Hex::finish`] writes as hex).
+    pub fn finish_bytes(self) -> [u8; 32] {
+        self.0.finalize().into()
+    }
 }
 
 #[cfg(test)]
@@ -61,7 +67,9 @@ mod tests {
         let mut h = Sha256Hex::new();
         h.update(b"a");
         h.update(b"bc");
+        let bytes = h.clone().finish_bytes();
         assert_eq!(h.finish(), sha256_hex(b"abc"));
+        assert_eq!(hex(&bytes), sha256_hex(b"abc"));
         assert_ne!(
             sha256_hex_parts(&[b"ab", b"c"]),
             sha256_hex_parts(&[b"a", b"bc"])

@@ -876,8 +876,9 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
             // Stage-2 plans): the bundles are trained for the world's backbone.
             let mut s = s0;
             if also.iter().any(|v| v.needs_models()) {
-                // Several model variants fly each split with the bundle: the inputs they share
-                // (the pre-stage's always) are answered once.
+                // Several model variants fly each split with the bundle, and ask many of the
+                // same inputs (the pre-stage's, in every variant with the type filter): the memo
+                // answers an input asked again.
                 s.session.keep_model_outputs();
             }
             for b in bundles.iter().filter(|b| b.world_seed == w) {

@@ -179,8 +179,9 @@ pub struct Models<'a> {
     /// The names of the models present ([`MODEL_NAMES`] that the bundle has).
     pub names: Vec<String>,
     /// Outputs kept by input across the runs of a session, when it keeps them
-    /// ([`memo`]); `None` calls the models for every input.
-    pub memo: Option<&'a OutputMemo>,
+    /// ([`memo`]); `None` calls the models for every input. It belongs to the bundle whose
+    /// `pool` this is, so only `LoadedModels::models` pairs them.
+    pub(crate) memo: Option<&'a OutputMemo>,
 }
 
 /// The selector scores the episodes of a chunk whose anchor sets have the same size `k` in
@@ -211,6 +212,10 @@ impl Models<'_> {
         rows: &[&[f32]],
         d: usize,
     ) -> Result<Vec<Vec<f32>>, OrtError> {
+        debug_assert!(
+            rows.iter().all(|r| r.len() % d.max(1) == 0),
+            "whole rows only"
+        );
         self.through_memo(
             rows,
             |r| (!r.is_empty()).then(|| input_key(name.as_str(), &[d], r)),
@@ -218,8 +223,10 @@ impl Models<'_> {
         )
     }
 
-    /// `compute` of the inputs whose key the memo has not kept (all of them without a memo, or
-    /// without a key: an input that asks nothing), the rest from the memo, in input order.
+    /// The outputs of `inputs`, in their order. Without a memo, `compute` of them all. With
+    /// one, the kept outputs, and `compute` of the inputs not kept; an input without a key is
+    /// not computed and gets an empty output, so `key` gives `None` only for an input that
+    /// `compute` answers with nothing (one that asks for no row).
     fn through_memo<T: Copy>(
         &self,
         inputs: &[T],
@@ -231,19 +238,24 @@ impl Models<'_> {
         };
         let keys: Vec<Option<InputKey>> = inputs.iter().map(|&x| key(x)).collect();
         let mut out = memo.get_all(&keys);
-        let missing: Vec<usize> = (0..inputs.len())
-            .filter(|&i| keys[i].is_some() && out[i].is_none())
+        // (input, its key) of every input with a key and no kept output.
+        let missing: Vec<(usize, InputKey)> = keys
+            .iter()
+            .zip(&out)
+            .enumerate()
+            .filter_map(|(i, (k, kept))| k.filter(|_| kept.is_none()).map(|k| (i, k)))
             .collect();
         if !missing.is_empty() {
-            let asked: Vec<T> = missing.iter().map(|&i| inputs[i]).collect();
+            let asked: Vec<T> = missing.iter().map(|&(i, _)| inputs[i]).collect();
             let got = compute(&asked)?;
+            debug_assert_eq!(got.len(), asked.len(), "one output per input");
             memo.keep_all(
                 missing
                     .iter()
                     .zip(&got)
-                    .filter_map(|(&i, v)| keys[i].map(|k| (k, v.as_slice()))),
+                    .map(|(&(_, k), v)| (k, v.as_slice())),
             );
-            for (&i, v) in missing.iter().zip(got) {
+            for (&(i, _), v) in missing.iter().zip(got) {
                 out[i] = Some(v);
             }
         }
@@ -279,6 +291,7 @@ impl Models<'_> {
     /// With a memo, only the episodes whose tokens it has not kept are scored.
     pub fn score_chunk(&self, sets: &[(&[f32], usize)]) -> Result<Vec<Vec<f32>>, OrtError> {
         let name = ModelName::Selector;
+        // Every token is unmasked (`score_sets`), so the tokens and their shape are the input.
         self.through_memo(
             sets,
             |(tokens, k)| (k > 0).then(|| input_key(name.as_str(), &[k, tokens.len() / k], tokens)),

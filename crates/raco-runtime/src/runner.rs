@@ -95,11 +95,12 @@ pub enum ModelsError {
 /// A loaded, validated bundle with its sessions.
 pub struct LoadedModels {
     pub bundle: Bundle,
+    /// The bundle's sessions (its output memo, once kept, answers for these models only).
     pub pool: ModelPool,
     pub thresholds: Thresholds,
     pub selector_features: Vec<String>,
-    /// The models' outputs by input, once [`LoadedModels::keep_outputs`] asked for them.
-    outputs: Option<OutputMemo>,
+    /// The models' outputs by input, once [`LoadedModels::keep_model_outputs`] asked for them.
+    output_memo: Option<OutputMemo>,
 }
 
 /// What [`LoadedModels::open`] asks of a bundle: the five models with the runtime's feature
@@ -218,20 +219,21 @@ impl LoadedModels {
             pool,
             thresholds,
             selector_features: sel,
-            outputs: None,
+            output_memo: None,
         })
     }
 
     /// Keeps the models' outputs by input from now on, so that a later run asking the same
     /// inputs reads them instead of calling the models (`crate::models::memo`): for a caller
-    /// that flies several variants of the same episodes. The runs are the same bytes.
-    pub fn keep_outputs(&mut self) {
-        self.outputs.get_or_insert_with(OutputMemo::default);
+    /// that flies several variants of the same episodes. The runs are the same bytes (for
+    /// models whose output depends on their input alone: the module docs there).
+    pub fn keep_model_outputs(&mut self) {
+        self.output_memo.get_or_insert_with(OutputMemo::default);
     }
 
     /// What the output memo did so far; `None` when outputs are not kept.
     pub fn output_memo_stats(&self) -> Option<OutputMemoStats> {
-        self.outputs.as_ref().map(OutputMemo::stats)
+        self.output_memo.as_ref().map(OutputMemo::stats)
     }
 
     /// The names of the models present.
@@ -248,7 +250,7 @@ impl LoadedModels {
             pool: &self.pool,
             thresholds: self.thresholds,
             names: self.present(),
-            memo: self.outputs.as_ref(),
+            memo: self.output_memo.as_ref(),
         }
     }
 }

@@ -364,11 +364,12 @@ impl Session {
     /// their outputs by input, so that a run asking inputs an earlier run asked reads the
     /// outputs instead of calling the models (`crate::models::memo`). For a caller that flies
     /// several variants of the same episodes in one session (`reproduce`, `seeds`); the runs are
-    /// the same bytes as without. Off by default: one run would only pay for the digests.
+    /// the same bytes as without (for models whose output depends on their input alone, as the
+    /// runtime's batching assumes). Off by default: one run would only pay for the digests.
     pub fn keep_model_outputs(&mut self) {
         self.keep_outputs = true;
         if let Some(m) = &mut self.models {
-            m.keep_outputs();
+            m.keep_model_outputs();
         }
     }
 

@@ -1080,20 +1080,27 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
 /// swap; the later variants read most of their inputs from the memo.
 #[test]
 fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
+    use raco_runtime::models::memo::OutputMemoStats;
     use raco_runtime::session::{
         BackboneSpec, BundleSource, ModelUse, RunRequest, Session, SessionOptions,
     };
-    let embedded = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/embedded");
-    assert!(
-        embedded.join("manifest.json").is_file(),
-        "models/embedded is part of the repository"
-    );
-    let source = || BundleSource {
-        dir: embedded.clone(),
-        label: "embedded".into(),
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let embedded = repo.join("models/embedded");
+    // A bundle trained for another backbone: other models under the same names.
+    let other = repo.join("models/learned-hett/raco");
+    for d in [&embedded, &other] {
+        assert!(
+            d.join("manifest.json").is_file(),
+            "{} is part of the repository",
+            d.display()
+        );
+    }
+    let source = |dir: &std::path::Path| BundleSource {
+        dir: dir.to_path_buf(),
+        label: dir.display().to_string(),
     };
     let (common::SmallWorld { ds, files, .. }, app) = common::small_world_and_appearance();
-    let open = |keep: bool, chunk: usize| {
+    let open = |bundle: &std::path::Path, keep: bool, chunk: usize| {
         let mut s = Session::open(
             &ds,
             app.as_ref(),
@@ -1105,9 +1112,9 @@ fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
                 },
                 perturb: "none".into(),
                 perturb_seed: 0,
-                bundle: Some(source()),
+                bundle: Some(source(bundle)),
                 require_all_models: true,
-                allow_backbone_mismatch: false,
+                allow_backbone_mismatch: true,
                 chunk,
             },
         )
@@ -1117,8 +1124,10 @@ fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
         }
         s
     };
+    let fresh = open(&embedded, false, raco_runtime::eval::DEFAULT_CHUNK);
+    assert_eq!(fresh.output_memo_stats(), None, "off by default");
     let perturbed = runtime_scenes(
-        &open(false, 1).world,
+        &fresh.world,
         &Perturbation::parse("delete=0.3,position=5", 2).unwrap(),
     );
     let requests: Vec<(String, RunRequest<'_>)> = Variant::ALL
@@ -1142,10 +1151,8 @@ fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
             ("full again".to_string(), RunRequest::result(Variant::Full)),
         ])
         .collect();
-    let fresh = open(false, raco_runtime::eval::DEFAULT_CHUNK);
-    assert_eq!(fresh.output_memo_stats(), None, "off by default");
     // The memo filled at one chunk size, read at another.
-    let mut kept = open(true, 3);
+    let mut kept = open(&embedded, true, 3);
     for sp in [Split::ValSeen, Split::ValUnseen] {
         let eps = &ds.splits[&sp].episodes;
         for (what, req) in &requests {
@@ -1159,16 +1166,22 @@ fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
     }
     let m = kept.output_memo_stats().unwrap();
     assert!(m.misses > 0 && m.held > 0, "{m:?}");
+    // 13 of the 16 requests fly the models, 12 over the clean maps; only a split's first
+    // model flight, the type filter's absence and the perturbed maps ask many inputs anew.
     assert!(m.hits > 2 * m.misses, "most inputs are asked again: {m:?}");
-    // A bundle loaded later keeps its own outputs, from none.
-    kept.set_bundle(Some(source())).unwrap();
-    let after = kept.output_memo_stats().unwrap();
-    assert_eq!((after.hits, after.held), (0, 0), "{after:?}");
+    // Another bundle keeps its own outputs, from none, and flies as a fresh session with it.
+    kept.set_bundle(Some(source(&other))).unwrap();
+    assert_eq!(kept.output_memo_stats(), Some(OutputMemoStats::default()));
+    let other_fresh = open(&other, false, raco_runtime::eval::DEFAULT_CHUNK);
     let eps = &ds.splits[&Split::ValSeen].episodes;
-    let full = RunRequest::result(Variant::Full);
-    assert_eq!(
-        bytes(&kept.run_episodes(eps, &full, &|| {}).unwrap()),
-        bytes(&fresh.run_episodes(eps, &full, &|| {}).unwrap())
-    );
-    assert!(kept.output_memo_stats().unwrap().held > 0);
+    for v in [Variant::Full, Variant::PreOnly] {
+        let req = RunRequest::result(v);
+        assert_eq!(
+            bytes(&kept.run_episodes(eps, &req, &|| {}).unwrap()),
+            bytes(&other_fresh.run_episodes(eps, &req, &|| {}).unwrap()),
+            "{v} with the other bundle"
+        );
+    }
+    let after = kept.output_memo_stats().unwrap();
+    assert!(after.held > 0 && after.hits > 0, "{after:?}");
 }

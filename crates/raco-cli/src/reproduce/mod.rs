@@ -51,8 +51,9 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
     let seeds_args = a.seeds.then(|| seeds_args(a)).transpose()?;
     crate::setup::start_onnx_runtime_early(&a.rt, true);
     let mut s = setup(&a.rt)?;
-    // Up to eight variants fly each split with the same bundle: they ask the models many of the
-    // same inputs (the pre-stage's always), which are then answered once.
+    // Up to eight variants fly each split with models and the same bundle, and ask many of the
+    // same inputs (the pre-stage's, in every variant with the type filter): the memo answers
+    // an input asked again.
     s.session.keep_model_outputs();
     if s.session.models.is_none() {
         bail!(
