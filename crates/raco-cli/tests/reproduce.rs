@@ -113,6 +113,12 @@ fn reproduce_writes_every_table_and_reruns_from_the_cache_identically() {
     let timing: serde_json::Value =
         serde_json::from_slice(&read(&out.join("timing.json"))).expect("timing.json parses");
     assert!(timing["compute_seconds"].as_f64().is_some(), "{timing}");
+    // The variants of a split share the models' outputs (the pre-stage's rows at least).
+    let count = |k: &str| timing[k].as_u64().unwrap_or(0);
+    assert!(
+        count("model_inputs_from_memo") > 0 && count("model_inputs_computed") > 0,
+        "{timing}"
+    );
     assert!(md.contains("data hash"), "report.md lacks the provenance");
     // Every delta to base carries its interval.
     assert!(md.matches(" [").count() > 50, "too few paired intervals");

@@ -111,7 +111,9 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
 
     let compute_s: f64 = c.runs.values().map(|r| r.seconds).sum();
     let wall = t_start.elapsed().as_secs_f64();
-    let timing = serde_json::json!({"wall_seconds": wall, "compute_seconds": compute_s, "runs": c.runs.len(), "cached": c.hits, "computed": c.computed});
+    let memo = c.s.session.output_memo_stats();
+    let timing = serde_json::json!({"wall_seconds": wall, "compute_seconds": compute_s, "runs": c.runs.len(), "cached": c.hits, "computed": c.computed,
+        "model_inputs_computed": memo.map(|m| m.misses), "model_inputs_from_memo": memo.map(|m| m.hits)});
     let tp = a.out.join("timing.json");
     write_atomic(&tp, timing.to_string().as_bytes())
         .with_context(|| format!("cannot write {}", tp.display()))?;
@@ -126,7 +128,7 @@ pub fn reproduce(a: &ReproduceArgs) -> anyhow::Result<()> {
         c.hits,
         c.computed
     );
-    if let Some(m) = c.s.session.output_memo_stats() {
+    if let Some(m) = memo {
         log::info!(
             "reproduce: the models answered {} inputs; {} more were asked again and read from the memo",
             m.misses,
