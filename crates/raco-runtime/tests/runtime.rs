@@ -949,6 +949,36 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
     );
 }
 
+/// A session over a small world (its dataset, appearance table and world files) that requires
+/// every model of `bundle`, with the paper's runtime maps (no perturbation).
+fn open_session(
+    (ds, app, files): (
+        &Dataset,
+        Option<&raco_runtime::view::AppearanceTable>,
+        &raco_runtime::session::WorldFiles,
+    ),
+    backbone: &raco_runtime::session::BackboneSpec,
+    bundle: Option<raco_runtime::session::BundleSource>,
+    allow_backbone_mismatch: bool,
+    chunk: usize,
+) -> raco_runtime::session::Session {
+    raco_runtime::session::Session::open(
+        ds,
+        app,
+        || Ok(files.clone()),
+        raco_runtime::session::SessionOptions {
+            backbone: backbone.clone(),
+            perturb: "none".into(),
+            perturb_seed: 0,
+            bundle,
+            require_all_models: true,
+            allow_backbone_mismatch,
+            chunk,
+        },
+    )
+    .unwrap()
+}
+
 /// A session under another bundle (`Session::set_bundle`, as `seeds` flies each bundle of a
 /// world): the variant flies the bytes a session opened with that bundle flies, with the same
 /// backbone instance (the simulator's plans are kept), for the simulated and the learned
@@ -957,9 +987,7 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
 /// bundle; without a bundle a model variant is refused again.
 #[test]
 fn a_session_takes_another_bundle_and_keeps_its_backbone() {
-    use raco_runtime::session::{
-        BackboneSpec, BundleSource, RunRequest, Session, SessionError, SessionOptions,
-    };
+    use raco_runtime::session::{BackboneSpec, BundleSource, RunRequest, Session, SessionError};
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let embedded = repo.join("models/embedded");
     let learned_dir = repo.join("models/learned-hett");
@@ -986,22 +1014,15 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
         dir: learned_dir.clone(),
         seed: 0,
     };
+    let world = (&ds, app.as_ref(), &files);
     let open = |backbone: &BackboneSpec, bundle: Option<BundleSource>, allow: bool| {
-        Session::open(
-            &ds,
-            app.as_ref(),
-            || Ok(files.clone()),
-            SessionOptions {
-                backbone: backbone.clone(),
-                perturb: "none".into(),
-                perturb_seed: 0,
-                bundle,
-                require_all_models: true,
-                allow_backbone_mismatch: allow,
-                chunk: raco_runtime::eval::DEFAULT_CHUNK,
-            },
+        open_session(
+            world,
+            backbone,
+            bundle,
+            allow,
+            raco_runtime::eval::DEFAULT_CHUNK,
         )
-        .unwrap()
     };
     let eps = &ds.splits[&Split::ValUnseen].episodes;
     let fly = |s: &Session, v: Variant| {
@@ -1081,9 +1102,7 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
 #[test]
 fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
     use raco_runtime::models::memo::OutputMemoStats;
-    use raco_runtime::session::{
-        BackboneSpec, BundleSource, ModelUse, RunRequest, Session, SessionOptions,
-    };
+    use raco_runtime::session::{BackboneSpec, BundleSource, ModelUse, RunRequest, Session};
     let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let embedded = repo.join("models/embedded");
     // A bundle trained for another backbone: other models under the same names.
@@ -1100,25 +1119,13 @@ fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
         label: dir.display().to_string(),
     };
     let (common::SmallWorld { ds, files, .. }, app) = common::small_world_and_appearance();
+    let simulated = BackboneSpec::Simulated {
+        seed: 5,
+        params: None,
+    };
     let open = |bundle: &std::path::Path, keep: bool, chunk: usize| {
-        let mut s = Session::open(
-            &ds,
-            app.as_ref(),
-            || Ok(files.clone()),
-            SessionOptions {
-                backbone: BackboneSpec::Simulated {
-                    seed: 5,
-                    params: None,
-                },
-                perturb: "none".into(),
-                perturb_seed: 0,
-                bundle: Some(source(bundle)),
-                require_all_models: true,
-                allow_backbone_mismatch: true,
-                chunk,
-            },
-        )
-        .unwrap();
+        let world = (&ds, app.as_ref(), &files);
+        let mut s = open_session(world, &simulated, Some(source(bundle)), true, chunk);
         if keep {
             s.keep_model_outputs();
         }
