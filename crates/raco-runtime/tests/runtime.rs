@@ -949,6 +949,19 @@ fn the_cameras_plan_is_the_handoffs_at_every_step() {
     );
 }
 
+/// A bundle folder of the repository (`rel` from its root), which must be there.
+fn committed_bundle(rel: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel);
+    assert!(
+        d.join("manifest.json").is_file(),
+        "{} is part of the repository",
+        d.display()
+    );
+    d
+}
+
 /// A session over a small world (its dataset, appearance table and world files) that requires
 /// every model of `bundle`, with the paper's runtime maps (no perturbation).
 fn open_session(
@@ -988,17 +1001,9 @@ fn open_session(
 #[test]
 fn a_session_takes_another_bundle_and_keeps_its_backbone() {
     use raco_runtime::session::{BackboneSpec, BundleSource, RunRequest, Session, SessionError};
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let embedded = repo.join("models/embedded");
-    let learned_dir = repo.join("models/learned-hett");
-    let learned_raco = learned_dir.join("raco");
-    for d in [&embedded, &learned_raco] {
-        assert!(
-            d.join("manifest.json").is_file(),
-            "{} is part of the repository",
-            d.display()
-        );
-    }
+    let embedded = committed_bundle("models/embedded");
+    let learned_raco = committed_bundle("models/learned-hett/raco");
+    let learned_dir = learned_raco.parent().unwrap().to_path_buf();
     let (common::SmallWorld { ds, files, .. }, app) = common::small_world_and_appearance();
     let source = |dir: &std::path::Path| {
         Some(BundleSource {
@@ -1103,17 +1108,9 @@ fn a_session_takes_another_bundle_and_keeps_its_backbone() {
 fn kept_model_outputs_give_the_bytes_of_a_fresh_session() {
     use raco_runtime::models::memo::OutputMemoStats;
     use raco_runtime::session::{BackboneSpec, BundleSource, ModelUse, RunRequest, Session};
-    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let embedded = repo.join("models/embedded");
+    let embedded = committed_bundle("models/embedded");
     // A bundle trained for another backbone: other models under the same names.
-    let other = repo.join("models/learned-hett/raco");
-    for d in [&embedded, &other] {
-        assert!(
-            d.join("manifest.json").is_file(),
-            "{} is part of the repository",
-            d.display()
-        );
-    }
+    let other = committed_bundle("models/learned-hett/raco");
     let source = |dir: &std::path::Path| BundleSource {
         dir: dir.to_path_buf(),
         label: dir.display().to_string(),
