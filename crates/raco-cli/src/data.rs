@@ -24,6 +24,17 @@ pub fn open_with_source(
     args: &DataArgs,
     only: Option<Split>,
 ) -> anyhow::Result<(Dataset, Box<dyn FileSource>)> {
+    open_with_source_beside(args, only, |_| ()).map(|(d, src, ())| (d, src))
+}
+
+/// [`open_with_source`], with `beside` run on the same files while the dataset is parsed (the
+/// runtime's reads of the `lguvi_synth` files, which the parse does not need). The dataset's
+/// error is returned first; what `beside` returns, errors included, is the caller's.
+pub fn open_with_source_beside<T: Send>(
+    args: &DataArgs,
+    only: Option<Split>,
+    beside: impl FnOnce(&dyn FileSource) -> T + Send,
+) -> anyhow::Result<(Dataset, Box<dyn FileSource>, T)> {
     let opts = LoadOptions {
         on_bad_record: if args.skip_bad_records {
             BadRecordPolicy::Skip
@@ -85,14 +96,16 @@ pub fn open_with_source(
         Some(split) => present.into_iter().partition(|s| *s == split),
         None => (present, Vec::new()),
     };
-    let ds = load_dataset(
-        src.as_ref(),
-        &LoadOptions {
-            splits,
-            hash_only,
-            ..opts
-        },
-    )?;
+    let load = LoadOptions {
+        splits,
+        hash_only,
+        ..opts
+    };
+    let (ds, alongside) = rayon::join(
+        || load_dataset(src.as_ref(), &load),
+        || beside(src.as_ref()),
+    );
+    let ds = ds?;
     for issue in ds
         .object_issues
         .iter()
@@ -100,7 +113,7 @@ pub fn open_with_source(
     {
         log::warn!("skipped bad record: {issue}");
     }
-    Ok((ds, src))
+    Ok((ds, src, alongside))
 }
 
 /// How to name a split's file in messages.

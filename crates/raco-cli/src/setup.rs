@@ -150,10 +150,21 @@ pub fn setup_for(
     require_all_models: bool,
     only: Option<Split>,
 ) -> anyhow::Result<Setup> {
-    let (ds, src) = data::open_with_source(&a.data, only)?;
+    let spec = BackboneSpec::parse(&a.backbone, a.sim_seed);
+    let simulated = matches!(spec, Some(BackboneSpec::Simulated { .. }));
+    // The appearance file is read twice, for the runtime's image features and for the
+    // simulated backbone's attributes: both beside the dataset's parse, which does not need
+    // them. Their errors come where they came when they were read after it.
+    let (ds, src, (appearance, world_files)) =
+        data::open_with_source_beside(&a.data, only, |src| {
+            rayon::join(
+                || load_appearance(src),
+                || simulated.then(|| load_world_files(src)),
+            )
+        })?;
     let src: &dyn lguvi_core::source::FileSource = src.as_ref();
-    let appearance = load_appearance(src).map_err(anyhow::Error::msg)?;
-    let Some(mut backbone) = BackboneSpec::parse(&a.backbone, a.sim_seed) else {
+    let appearance = appearance.map_err(anyhow::Error::msg)?;
+    let Some(mut backbone) = spec else {
         bail!(
             "unknown backbone `{}` (simulated, replay:FILE or learned:DIR)",
             a.backbone
@@ -182,7 +193,8 @@ pub fn setup_for(
         allow_backbone_mismatch: a.allow_backbone_mismatch,
         chunk: raco_runtime::eval::DEFAULT_CHUNK,
     };
-    let session = Session::open(&ds, appearance.as_ref(), || load_world_files(src), options)
+    let world_files = move || world_files.unwrap_or_else(|| load_world_files(src));
+    let session = Session::open(&ds, appearance.as_ref(), world_files, options)
         .map_err(|e| session_error(e, a.no_bundle))?;
     let bundle_note = match session.bundle_note() {
         Some(n) => n,

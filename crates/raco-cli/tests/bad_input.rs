@@ -795,6 +795,26 @@ fn appearance_vector_of_wrong_length() {
 }
 
 #[test]
+fn a_bad_split_file_is_told_before_a_bad_appearance_file() {
+    // The appearance file is read beside the dataset's parse; the dataset's error still comes
+    // first, as when the appearance file was read after it, and the appearance error alone
+    // comes with a good split file.
+    let c = Case::new();
+    c.set_json(APPEARANCE, |v| {
+        v["birmingham_block_0"]["0"]["appearance"] = serde_json::json!([0.1, 0.2, 0.3, 0.4, 0.5])
+    });
+    c.set_json(VAL, |v| v[3]["object_ids"] = Value::from("108"));
+    let err = refused(
+        c.eval(&[]),
+        &[
+            "record 3, field `object_ids`: invalid type: string \"108\", expected a sequence",
+            VAL,
+        ],
+    );
+    assert!(!err.contains(APPEARANCE), "{err}");
+}
+
+#[test]
 fn appearance_value_not_finite() {
     let c = Case::new();
     c.set_text(APPEARANCE, |t| {

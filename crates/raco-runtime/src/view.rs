@@ -13,6 +13,7 @@ use lguvi_core::maps;
 use lguvi_core::model::{Episode, ObjectType, Pose, Scene, SceneObject};
 use lguvi_core::perception::PerceptionScene;
 use lguvi_core::source::{FileSource, paths};
+use rayon::prelude::*;
 
 /// What the agent is told at the start of an episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -353,15 +354,18 @@ pub fn scene_views(
     dataset: &lguvi_core::model::Dataset,
     appearance: Option<&AppearanceTable>,
 ) -> BTreeMap<String, SceneView> {
+    // One map per task: the maps do not depend on each other.
     dataset
         .scenes
-        .iter()
+        .par_iter()
         .map(|(name, s)| {
             (
                 name.clone(),
                 SceneView::from_scene(s, appearance.and_then(|a| a.get(name))),
             )
         })
+        .collect::<Vec<_>>()
+        .into_iter()
         .collect()
 }
 
