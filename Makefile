@@ -157,9 +157,10 @@ scale: setup ## Peak RSS and wall time of synth/build/score/eval at SCALES (docs
 fmt: ## Format the Rust code
 	cargo fmt --all
 
-lint: ## rustfmt check and clippy
+lint: ## rustfmt check, clippy and rustdoc (no broken or private intra-doc link)
 	cargo fmt --all -- --check
 	cargo clippy --workspace --all-targets --locked -- -D warnings
+	RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 
 clean:
 	rm -rf target $(OUT) $(DATA)

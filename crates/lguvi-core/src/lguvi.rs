@@ -503,7 +503,7 @@ pub const RECORDS_PER_PART: usize = 1024;
 const PARTS_AT_ONCE: usize = 8;
 
 /// Writes `records` to `w`, one compact JSON line each (`lguvi_{split}.jsonl`), in order:
-/// pieces of `per_part` records (0 counts as 1) are serialised in parallel, [`PARTS_AT_ONCE`]
+/// pieces of `per_part` records (0 counts as 1) are serialised in parallel, eight (`PARTS_AT_ONCE`)
 /// at a time, and each such batch is written once its pieces are done, so the file's bytes are
 /// never held whole. The bytes are those of one record after another (`per_part` changes
 /// nothing but the work's size).

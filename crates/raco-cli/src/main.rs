@@ -54,6 +54,8 @@ struct Cli {
 }
 
 /// Options every subcommand takes (before or after its name).
+// The field docs are clap's help text, where `[eval]` names a TOML table, not an item.
+#[allow(rustdoc::broken_intra_doc_links)]
 #[derive(Args, Debug)]
 #[command(next_help_heading = "Global options")]
 struct GlobalArgs {

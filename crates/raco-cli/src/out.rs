@@ -3,7 +3,7 @@
 //!
 //! `println!` panics when the write fails, so a `raco-cli stats | head -1` used to end with a
 //! backtrace and exit 2 and `> /dev/full` likewise. Every result line of the binary goes through
-//! [`outln!`] / [`out!`] instead, which return the error as a [`StdoutError`]; `main` maps it:
+//! `outln!` / `out!` instead, which return the error as a [`StdoutError`]; `main` maps it:
 //! a broken pipe (the reader went away, as `head` does) ends the process with no message and
 //! exit 0, any other failure (`/dev/full`: ENOSPC) is one `error:` line and exit 1.
 //! Nothing is written to stdout before the result files are complete, so neither case leaves a

@@ -27,7 +27,7 @@ fn views(ds: &PyDataset) -> std::collections::BTreeMap<String, SceneView> {
 
 /// Stage 1's table for a split: `objects` float32 `[n_tokens, s1_obj]` (every map object of
 /// each episode's map, in map order), `text` float32 `[n_episodes, 256]`, `offsets` int64
-/// `[n_episodes + 1]` (episode i's tokens are rows offsets[i]..offsets[i+1]), `object_ids`
+/// `[n_episodes + 1]` (episode i's tokens are rows `offsets[i]..offsets[i+1]`), `object_ids`
 /// int64 `[n_tokens]`, `centres` float64 `[n_tokens, 2]`, `episode_ids` (str).
 #[pyfunction]
 #[pyo3(signature = (dataset, split, appearance_dim = 32))]

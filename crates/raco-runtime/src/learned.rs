@@ -647,7 +647,7 @@ impl Backbone for LearnedBackbone {
         true
     }
 
-    /// One ONNX call per group of episodes with the same token count (see [`Self::run_grouped`])
+    /// One ONNX call per group of episodes with the same token count (see `run_grouped`)
     /// for those its memo does not hold.
     fn coarse_goal_batch(
         &self,

@@ -355,7 +355,7 @@ thread_local! {
 
 /// Parses one instruction. Never panics; text with no recognisable structure gives `cue: None`.
 /// The result depends on the text alone; a repeat of one of the thread's last
-/// [`PARSE_CACHE_ENTRIES`] instructions is answered from a cache.
+/// 256 (`PARSE_CACHE_ENTRIES`) instructions is answered from a cache.
 pub fn parse(instruction: &str) -> ParsedInstruction {
     PARSE_CACHE.with(|cell| {
         if let Some(parsed) = cell.borrow().entries.get(instruction) {

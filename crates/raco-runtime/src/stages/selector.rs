@@ -3,7 +3,7 @@
 //! scorer. The boundary gate reads the score distribution and the `top_score` picker its best
 //! admissible anchor ([`super::boundary`]); the terminal scorer reads a_T's score.
 //!
-//! A token is the scalars of [`SelectorScalars`] followed by the image feature, the text
+//! A token is the scalars of `SelectorScalars` followed by the image feature, the text
 //! feature, their product and their absolute difference ([`TokenPart`], `dim` values each).
 //! [`selector_features`] and the tokens both walk [`TokenPart::ALL`], so names and values
 //! share one order.
