@@ -919,8 +919,15 @@ pub fn grid(a: &SeedsArgs, out_dir: &Path, out_names: &[&str]) -> anyhow::Result
                         also_cells[i].push(c);
                     }
                 }
+                // The bundle's memo starts empty (`set_bundle`): these are its own counts.
+                let memo = s.session.output_memo_stats().map_or(String::new(), |m| {
+                    format!(
+                        "; model inputs: {} computed, {} from the memo",
+                        m.misses, m.hits
+                    )
+                });
                 log::info!(
-                    "world {w}, simulator {sim}, training seed {}: done ({:.0} s so far)",
+                    "world {w}, simulator {sim}, training seed {}: done ({:.0} s so far{memo})",
                     b.training_seed,
                     t0.elapsed().as_secs_f64()
                 );

@@ -10,15 +10,13 @@ fn repo_root() -> PathBuf {
 }
 
 fn seeds(out: &Path, extra: &[&str]) -> Output {
+    seeds_noted(out, &[&["-q"], extra].concat())
+}
+
+/// [`seeds`] with its notes on stderr.
+fn seeds_noted(out: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_raco-cli"))
-        .args([
-            "seeds",
-            "--embedded-scale",
-            "0.03",
-            "--bootstrap",
-            "100",
-            "-q",
-        ])
+        .args(["seeds", "--embedded-scale", "0.03", "--bootstrap", "100"])
         .args(extra)
         .arg("--out")
         .arg(out)
@@ -280,12 +278,30 @@ fn also_adds_variants_over_the_same_base_and_the_margin_over_a_heuristic() {
     );
     let mut args = grid.to_vec();
     args.extend(["--also", "pre-only,nearest-type"]);
-    let out = seeds(&d.path().join("also"), &args);
+    let out = seeds_noted(&d.path().join("also"), &args);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // pre-only asks the pre-stage the rows full asked: each bundle's memo answers some of them,
+    // and its note says how many.
+    let notes = String::from_utf8_lossy(&out.stderr);
+    let counts: Vec<(u64, u64)> = notes
+        .lines()
+        .filter_map(|l| {
+            let (_, rest) = l.split_once("model inputs: ")?;
+            let (computed, rest) = rest.split_once(" computed, ")?;
+            let (hits, _) = rest.split_once(" from the memo")?;
+            Some((computed.parse().ok()?, hits.parse().ok()?))
+        })
+        .collect();
+    assert_eq!(
+        counts.len(),
+        2 * 2,
+        "a note per bundle and simulator seed: {notes}"
+    );
+    assert!(counts.iter().all(|&(c, h)| c > 0 && h > 0), "{counts:?}");
     let read = |dir: &str| -> serde_json::Value {
         serde_json::from_slice(&std::fs::read(d.path().join(dir).join("seeds.json")).unwrap())
             .unwrap()
