@@ -353,7 +353,9 @@ pub enum RunError {
 /// How many episodes run in lock step by default ([`run_chunk`]): each model is then called
 /// once per phase for that many episodes. The runs do not depend on it. 64 is the batching
 /// work's choice (issue 18): a chunk's selector tokens stay about 1 MB and there are enough
-/// chunks to share among the workers; its timing study is not written up yet.
+/// chunks to share among the workers. Timed against 32, 128, 256 and 512 on a full eval of
+/// test_unseen at scale 1 (docs/performance.md, "The chunk size"): none was faster, 256 was
+/// slower, and the peak RSS grows with it.
 pub const DEFAULT_CHUNK: usize = 64;
 
 /// Per-run options.
