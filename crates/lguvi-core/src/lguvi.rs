@@ -499,22 +499,26 @@ pub fn build_split(
 /// How many records [`write_jsonl`] serialises in one piece of work (a few MB of JSON).
 pub const RECORDS_PER_PART: usize = 1024;
 
-/// Pieces of [`RECORDS_PER_PART`] records [`write_jsonl`] holds at once.
-const PARTS_AT_ONCE: usize = 8;
+/// Pieces of [`RECORDS_PER_PART`] records [`write_jsonl`] serialises as one batch (it holds two
+/// batches at once).
+const PARTS_AT_ONCE: usize = 4;
 
 /// Writes `records` to `w`, one compact JSON line each (`lguvi_{split}.jsonl`), in order:
-/// pieces of `per_part` records (0 counts as 1) are serialised in parallel, eight (`PARTS_AT_ONCE`)
-/// at a time, and each such batch is written once its pieces are done, so the file's bytes are
-/// never held whole. The bytes are those of one record after another (`per_part` changes
-/// nothing but the work's size).
+/// pieces of `per_part` records (0 counts as 1) are serialised in parallel, four
+/// (`PARTS_AT_ONCE`) at a time, and each such batch is written once its pieces are done, while
+/// the next batch is serialised; so the file's bytes are never held whole (two batches at
+/// most), and the writes, most of whose time is the kernel's, run beside the serialisation.
+/// The bytes are those of one record after another (`per_part` changes nothing but the work's
+/// size); a batch's error is returned after the batches before it are written, as when they
+/// were written one after another.
 pub fn write_jsonl(
     w: &mut dyn std::io::Write,
     records: &[LguviRecord],
     per_part: usize,
 ) -> std::io::Result<()> {
     let per_part = per_part.max(1);
-    for batch in records.chunks(per_part.saturating_mul(PARTS_AT_ONCE)) {
-        let parts = batch
+    let serialise = |batch: &[LguviRecord]| -> std::io::Result<Vec<Vec<u8>>> {
+        batch
             .par_chunks(per_part)
             .map(|run| -> std::io::Result<Vec<u8>> {
                 let mut bytes = Vec::with_capacity(run.len() * 4096);
@@ -524,10 +528,25 @@ pub fn write_jsonl(
                 }
                 Ok(bytes)
             })
-            .collect::<std::io::Result<Vec<_>>>()?;
-        for part in &parts {
-            w.write_all(part)?;
-        }
+            .collect()
+    };
+    let mut batches = records.chunks(per_part.saturating_mul(PARTS_AT_ONCE));
+    let mut ready = batches.next().map(serialise);
+    while let Some(parts) = ready.take() {
+        let parts = parts?;
+        let next = batches.next();
+        // The writer stays on this thread (`w` need not be `Send`); the next batch goes to the
+        // pool.
+        rayon::in_place_scope(|scope| -> std::io::Result<()> {
+            if let Some(batch) = next {
+                let slot = &mut ready;
+                scope.spawn(move |_| *slot = Some(serialise(batch)));
+            }
+            for part in &parts {
+                w.write_all(part)?;
+            }
+            Ok(())
+        })?;
     }
     Ok(())
 }
@@ -736,6 +755,33 @@ mod tests {
             let mut out = Vec::new();
             write_jsonl(&mut out, &records, per_part).expect("writes");
             assert_eq!(out, one_by_one, "{per_part} records a piece");
+        }
+        // A writer that fails part-way (a full disk): the error comes back, after the bytes
+        // before it, whatever batch is being serialised beside the write.
+        struct Full {
+            got: Vec<u8>,
+            room: usize,
+        }
+        impl std::io::Write for Full {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                if self.got.len() + b.len() > self.room {
+                    return Err(std::io::Error::other("no space left"));
+                }
+                self.got.extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        for room in [0, 1, one_by_one.len() / 3, one_by_one.len() - 1] {
+            let mut w = Full {
+                got: Vec::new(),
+                room,
+            };
+            let e = write_jsonl(&mut w, &records, 1).expect_err("a full writer fails");
+            assert_eq!(e.to_string(), "no space left");
+            assert!(one_by_one.starts_with(&w.got), "room {room}");
         }
     }
 }
