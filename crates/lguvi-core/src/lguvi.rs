@@ -781,7 +781,17 @@ mod tests {
             };
             let e = write_jsonl(&mut w, &records, 1).expect_err("a full writer fails");
             assert_eq!(e.to_string(), "no space left");
-            assert!(one_by_one.starts_with(&w.got), "room {room}");
+            // Every record that fitted was written, in order (one record a piece, and `Full`
+            // takes a piece whole or not at all).
+            let mut end = 0;
+            for r in &records {
+                let n = serde_json::to_vec(r).expect("serialises").len() + 1;
+                if end + n > room {
+                    break;
+                }
+                end += n;
+            }
+            assert_eq!(w.got, one_by_one[..end], "room {room}");
         }
     }
 }

@@ -814,6 +814,36 @@ fn a_bad_split_file_is_told_before_a_bad_appearance_file() {
     assert!(!err.contains(APPEARANCE), "{err}");
 }
 
+/// The simulated backbone's attributes (read beside the dataset's parse, with the image
+/// features) are told when wrong, after a bad `--perturb`, as before they were read beside the
+/// parse, and never read for another backbone.
+#[test]
+fn bad_attributes_are_told_only_for_the_simulated_backbone_and_after_the_perturbation() {
+    let c = Case::new();
+    // Recorded before the file goes bad: the replay needs no attributes.
+    let replay = format!("replay:{}", c.replay_file().display());
+    c.set_json(APPEARANCE, |v| {
+        v["birmingham_block_0"]["0"]
+            .as_object_mut()
+            .unwrap()
+            .remove("attributes");
+    });
+    let want = [
+        "bad appearance file: missing field `attributes`",
+        APPEARANCE,
+    ];
+    refused(c.eval(&[]), &want);
+    let err = refused(
+        c.eval(&["--perturb", "delete=x"]),
+        &["perturbation `delete=x`: `x` is not a number"],
+    );
+    assert!(!err.contains("attributes"), "{err}");
+    let (args, out) = c.eval(&["--backbone", &replay]);
+    let o = run(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.is_file());
+}
+
 #[test]
 fn appearance_value_not_finite() {
     let c = Case::new();

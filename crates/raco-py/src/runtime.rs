@@ -400,16 +400,24 @@ impl PyRuntime {
             },
         };
         let session = py.detach(|| {
-            let session = Session::open(
-                &ds.ds,
-                ds.appearance.as_ref(),
-                || Ok(ds.world_files.clone()),
-                options,
-            )?;
-            // Every run consults the models (shadow mode), so a broken ONNX Runtime or model file
-            // is refused here, as before sessions were opened lazily.
-            session.open_models()?;
-            Ok::<_, raco_runtime::session::SessionError>(session)
+            let open = || {
+                let session = Session::open(
+                    &ds.ds,
+                    ds.appearance.as_ref(),
+                    || Ok(ds.world_files.clone()),
+                    options,
+                )?;
+                // Every run consults the models (shadow mode), so a broken ONNX Runtime or model
+                // file is refused here, as before sessions were opened lazily.
+                session.open_models()?;
+                Ok::<_, raco_runtime::session::SessionError>(session)
+            };
+            // The maps are built in parallel: on the runtime's own pool when it has one, as
+            // its runs are.
+            match &pool {
+                Some(p) => p.install(open),
+                None => open(),
+            }
         })?;
         Ok(PyRuntime {
             dataset,
