@@ -24,8 +24,8 @@ use raco_runtime::runner::{EpisodeRun, LoadedModels, Variant};
 
 use crate::args::{EvalArgs, FeaturesArgs};
 use crate::setup::{
-    CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, score_options,
-    session_error, setup_for,
+    CoarseModes, Setup, coarse_modes, random_trajectories, run_variant, run_with_base,
+    score_options, session_error, setup_for,
 };
 use crate::{data, table};
 
@@ -169,8 +169,9 @@ fn fly(s: &Setup, a: &EvalArgs, split: Split, variant: Variant) -> anyhow::Resul
         let base = run_variant(s, split, Variant::Base, false, recorded)?;
         (base.clone(), base)
     } else {
-        let base = run_variant(s, split, Variant::Base, false, backbone)?;
-        (base, run_variant(s, split, variant, false, recorded)?)
+        // Both flights of an episode from one opening (parse, coarse goal, anchors); the
+        // recorder, if any, sees the variant's calls only, as in a run of the variant alone.
+        run_with_base(s, split, variant, backbone, recorded)?
     };
     Ok((base, runs, rec.into_records()))
 }

@@ -290,6 +290,33 @@ pub fn run_variant(
     Ok(runs)
 }
 
+/// [`run_variant`] of RACO-Base with `base` and of `variant` with `backbone`, in one pass over
+/// the split (`Session::run_episodes_with_base`: the same runs), with one progress bar.
+pub fn run_with_base(
+    s: &Setup,
+    split: Split,
+    variant: Variant,
+    base: &dyn Backbone,
+    backbone: &dyn Backbone,
+) -> anyhow::Result<raco_runtime::eval::BaseAndVariant> {
+    let eps = s.episodes(split);
+    let pb = progress(eps.len(), &format!("{split} base+{}", variant.as_str()));
+    let tick = || pb.inc(1);
+    let req = RunRequest {
+        variant,
+        log_features: false,
+        models: ModelUse::Needed,
+        backbone: Some(backbone),
+        maps: None,
+    };
+    let runs = s
+        .session
+        .run_episodes_with_base(eps, &req, Some(base), &tick)
+        .map_err(|e| session_error(e, s.no_bundle))?;
+    pb.finish_and_clear();
+    Ok(runs)
+}
+
 /// How `eval` scores runs (or any trajectories): the hett_2d profile, `a`'s build options and
 /// bootstrap, every episode required.
 pub fn score_options(a: &EvalArgs, association: Association) -> ScoreOptions {

@@ -312,20 +312,16 @@ fn progress_off_a_terminal_is_plain_lines_with_label_count_and_eta() {
     let err = stderr(&out);
     assert!(!err.contains('\r') && !err.contains('\u{1b}'), "{err:?}");
     let lines = progress_lines(&err);
-    // Two runs (base, the variant), a line at each 10% step of each.
-    assert_eq!(lines.len(), 20, "{err}");
-    for (i, label) in [
-        (0, "val_seen base "),
-        (10, "val_seen nearest-type+geometry-terminal "),
-    ] {
-        assert!(lines[i].starts_with(&format!("progress: {label}")), "{err}");
-        assert!(
-            lines[i].contains("(10%)") && lines[i].contains("ETA"),
-            "{err}"
-        );
-        assert!(lines[i + 9].contains("(100%)"), "{err}");
-        assert!(!lines[i + 9].contains("ETA"), "{err}");
-    }
+    // One pass that flies base and the variant together, a line at each 10% step.
+    assert_eq!(lines.len(), 10, "{err}");
+    let label = "progress: val_seen base+nearest-type+geometry-terminal ";
+    assert!(lines.iter().all(|l| l.starts_with(label)), "{err}");
+    assert!(
+        lines[0].contains("(10%)") && lines[0].contains("ETA"),
+        "{err}"
+    );
+    assert!(lines[9].contains("(100%)"), "{err}");
+    assert!(!lines[9].contains("ETA"), "{err}");
     // The default interval (5 s) is longer than this run: no line; -q: none either.
     let default = ok(&refs(&args));
     assert!(progress_lines(&stderr(&default)).is_empty());

@@ -14,7 +14,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::backbone::Backbone;
-use crate::runner::{EpisodeRun, Job, Models, RunError, RunOptions, RuntimeScene, run_chunk};
+use crate::runner::{
+    EpisodeRun, Job, Models, RunError, RunOptions, RuntimeScene, run_chunk, run_chunk_with_base,
+};
 use crate::view::{RuntimeEpisode, SceneView};
 
 /// The largest `position=` σ accepted (metres): 10 km is far beyond any map, and a bound keeps
@@ -207,30 +209,84 @@ pub fn run_episodes(
     let chunks = episodes
         .par_chunks(opts.chunk.max(1))
         .map(|chunk| {
-            let told: Vec<RuntimeEpisode> =
-                chunk.iter().map(RuntimeEpisode::from_episode).collect();
-            let jobs = chunk
-                .iter()
-                .zip(&told)
-                .map(|(e, ep)| {
-                    let unknown = || RunError::UnknownMap(e.id.map_name.clone());
-                    Ok(Job {
-                        ep,
-                        world: world.get(&e.id.map_name).ok_or_else(unknown)?,
-                        map: maps.get(&e.id.map_name).ok_or_else(unknown)?,
-                    })
-                })
-                .collect::<Result<Vec<_>, RunError>>()?;
-            let runs = run_chunk(&jobs, backbone, models, opts);
+            let runs = with_jobs(chunk, world, maps, |jobs| {
+                run_chunk(jobs, backbone, models, opts)
+            });
             chunk.iter().for_each(|_| tick());
-            Ok(chunk
-                .iter()
-                .map(|e| e.id.clone())
-                .zip(runs?)
-                .collect::<Vec<_>>())
+            Ok(ids(chunk).zip(runs?).collect::<Vec<_>>())
         })
         .collect::<Result<Vec<_>, RunError>>()?;
     Ok(chunks.into_iter().flatten().collect())
+}
+
+/// What [`run_episodes_with_base`] returns: RACO-Base's runs and the variant's.
+pub type BaseAndVariant = (Vec<(EpisodeId, EpisodeRun)>, Vec<(EpisodeId, EpisodeRun)>);
+
+/// [`run_episodes`] under RACO-Base (with `base`, no models) and under `opts.variant` (with
+/// `backbone`) in one pass: each episode is opened once, its instruction parsed, its coarse
+/// goal asked of `backbone` and its anchors drawn, and both flights start from that
+/// ([`crate::runner::run_chunk_with_base`]). The runs are those of the two `run_episodes`
+/// calls byte for byte. `tick` is called once per episode, when both of its flights are done.
+/// An error is the first base error in episode order, else the first of the variant.
+#[allow(clippy::too_many_arguments)]
+pub fn run_episodes_with_base(
+    episodes: &[lguvi_core::model::Episode],
+    world: &BTreeMap<String, SceneView>,
+    maps: &BTreeMap<String, RuntimeScene>,
+    base: &dyn Backbone,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+    tick: &(dyn Fn() + Sync),
+) -> Result<BaseAndVariant, RunError> {
+    let chunks: Vec<_> = episodes
+        .par_chunks(opts.chunk.max(1))
+        .map(|chunk| {
+            let runs = with_jobs(chunk, world, maps, |jobs| {
+                run_chunk_with_base(jobs, base, backbone, models, opts)
+            });
+            chunk.iter().for_each(|_| tick());
+            (chunk, runs)
+        })
+        .collect();
+    let mut flown = Vec::with_capacity(chunks.len());
+    for (chunk, runs) in chunks {
+        flown.push((chunk, runs?));
+    }
+    let (mut base_runs, mut runs) = (Vec::new(), Vec::new());
+    for (chunk, (b, v)) in flown {
+        base_runs.extend(ids(chunk).zip(b));
+        runs.extend(ids(chunk).zip(v?));
+    }
+    Ok((base_runs, runs))
+}
+
+/// The chunk's episodes as the runner's jobs (an error for a map that is not in `world` or
+/// `maps`), handed to `f`.
+fn with_jobs<R>(
+    chunk: &[lguvi_core::model::Episode],
+    world: &BTreeMap<String, SceneView>,
+    maps: &BTreeMap<String, RuntimeScene>,
+    f: impl FnOnce(&[Job<'_>]) -> Result<R, RunError>,
+) -> Result<R, RunError> {
+    let told: Vec<RuntimeEpisode> = chunk.iter().map(RuntimeEpisode::from_episode).collect();
+    let jobs = chunk
+        .iter()
+        .zip(&told)
+        .map(|(e, ep)| {
+            let unknown = || RunError::UnknownMap(e.id.map_name.clone());
+            Ok(Job {
+                ep,
+                world: world.get(&e.id.map_name).ok_or_else(unknown)?,
+                map: maps.get(&e.id.map_name).ok_or_else(unknown)?,
+            })
+        })
+        .collect::<Result<Vec<_>, RunError>>()?;
+    f(&jobs)
+}
+
+fn ids(chunk: &[lguvi_core::model::Episode]) -> impl Iterator<Item = EpisodeId> + '_ {
+    chunk.iter().map(|e| e.id.clone())
 }
 
 /// The runs as trajectories for lguvi-core's scorer: every 5 m pose with the action-step ends

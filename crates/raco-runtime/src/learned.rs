@@ -215,13 +215,25 @@ pub fn stage1_objects(
     scene: &SceneView,
     appearance_dim: usize,
 ) -> Result<Vec<f32>, String> {
+    let mut out = Vec::with_capacity(scene.objects.len() * s1_obj(appearance_dim));
+    push_stage1(ep, scene, appearance_dim, &[], &mut out)?;
+    Ok(out)
+}
+
+/// Appends Stage 1's rows to `out`: each map object's [`s1_obj`] features, then `text`.
+fn push_stage1(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    appearance_dim: usize,
+    text: &[f32],
+    out: &mut Vec<f32>,
+) -> Result<(), String> {
     let iw = words(&ep.instruction);
     let s = [ep.start_pose.xyz[0], ep.start_pose.xyz[1]];
     let yaw = ep.start_pose.yaw_rad;
-    let mut out = Vec::with_capacity(scene.objects.len() * s1_obj(appearance_dim));
     for o in &scene.objects {
         out.extend_from_slice(&type_onehot(o.object_type));
-        push_appearance(&mut out, o, appearance_dim, None)?;
+        push_appearance(out, o, appearance_dim, None)?;
         let c = centre(o);
         let rel = to_body([c[0] - s[0], c[1] - s[1]], yaw);
         out.push((rel[0] / MAP_SCALE_M) as f32);
@@ -230,8 +242,9 @@ pub fn stage1_objects(
         out.push((o.area_m2.max(0.0).ln_1p() / 10.0) as f32);
         out.push((o.dimension[2] / 50.0) as f32);
         out.push(name_overlap(&o.name, &iw));
+        out.extend_from_slice(text);
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Stage 1's tokens `[k, s1_token]` (row-major) with k = the number of map objects.
@@ -240,15 +253,25 @@ pub fn stage1_tokens(
     scene: &SceneView,
     appearance_dim: usize,
 ) -> Result<Vec<f32>, String> {
-    let objects = stage1_objects(ep, scene, appearance_dim)?;
-    let text = encode_text(&ep.instruction);
-    let w = s1_obj(appearance_dim);
-    let mut out = Vec::with_capacity(scene.objects.len() * (w + TEXT_DIM));
-    for row in objects.chunks_exact(w) {
-        out.extend_from_slice(row);
-        out.extend_from_slice(&text);
-    }
+    let mut out = Vec::with_capacity(scene.objects.len() * s1_token(appearance_dim));
+    push_stage1_tokens(ep, scene, appearance_dim, &mut out)?;
     Ok(out)
+}
+
+/// [`stage1_tokens`] appended to `out` (on an error `out` may hold part of them).
+fn push_stage1_tokens(
+    ep: &RuntimeEpisode,
+    scene: &SceneView,
+    appearance_dim: usize,
+    out: &mut Vec<f32>,
+) -> Result<(), String> {
+    push_stage1(
+        ep,
+        scene,
+        appearance_dim,
+        &encode_text(&ep.instruction),
+        out,
+    )
 }
 
 /// Where Stage 2 stands when it chooses its next action.
@@ -391,11 +414,16 @@ pub fn stage2_tokens(
 /// Appends the text features to each row of width `w`.
 pub fn with_text(rows: &[f32], w: usize, text: &[f32]) -> Vec<f32> {
     let mut out = Vec::with_capacity(rows.len() / w.max(1) * (w + text.len()));
+    push_with_text(rows, w, text, &mut out);
+    out
+}
+
+/// [`with_text`] appended to `out`.
+fn push_with_text(rows: &[f32], w: usize, text: &[f32], out: &mut Vec<f32>) {
     for r in rows.chunks_exact(w) {
         out.extend_from_slice(r);
         out.extend_from_slice(text);
     }
-    out
 }
 
 /// One model file of the folder.
@@ -593,8 +621,6 @@ fn memo_keys<'a>(
 
 /// A model's scores and offsets for one input.
 type PolicyOutput = (Vec<f32>, Vec<f32>);
-/// One model input: token rows and their count `k`.
-type PolicyInput = (Vec<f32>, usize);
 
 /// The index of the largest score (the first of equal ones); `None` when empty.
 fn argmax(v: &[f32]) -> Option<usize> {
@@ -680,15 +706,11 @@ impl LearnedBackbone {
         items: &[(&RuntimeEpisode, &SceneView)],
     ) -> Vec<Result<CoarseOutput, BackboneError>> {
         let dim = self.config.appearance_dim;
-        let inputs: Vec<Result<PolicyInput, BackboneError>> = items
-            .iter()
-            .map(|(ep, scene)| {
-                stage1_tokens(ep, scene, dim)
-                    .map(|t| (t, scene.objects.len()))
-                    .map_err(|e| self.error(e))
-            })
-            .collect();
-        let outputs = self.run_grouped("stage1", &inputs, s1_token(dim));
+        let ks: Vec<usize> = items.iter().map(|(_, scene)| scene.objects.len()).collect();
+        let outputs = self.run_grouped("stage1", &ks, s1_token(dim), |i, out| {
+            let (ep, scene) = items[i];
+            push_stage1_tokens(ep, scene, dim, out).map_err(|e| self.error(e))
+        });
         items
             .iter()
             .zip(outputs)
@@ -735,54 +757,79 @@ impl LearnedBackbone {
     /// two or more, while every batch of two or more gives each row the same bytes (module doc).
     /// So each input's scores and offsets do not depend on which inputs share its call
     /// (`the_learned_backbone_gives_the_same_bytes_at_any_chunk_size` in tests/runtime.rs holds it
-    /// to that). An input with
-    /// `k` = 0 gets empty outputs.
+    /// to that). Input `i` has `ks[i]` tokens, which `fill(i, out)` appends to `out` (`k` × `t`
+    /// values); an input whose `fill` fails gets that error and leaves its group, and one with
+    /// `k` = 0 gets empty outputs. A group's tokens are written straight into one buffer per
+    /// thread, kept from call to call (Stage 1's are about 21 MB for 64 episodes on one map): a
+    /// fresh buffer for each input and each call paid its page faults again every time
+    /// (docs/performance.md, "Base and the variant from one opening").
     fn run_grouped(
         &self,
         model: &str,
-        inputs: &[Result<PolicyInput, BackboneError>],
+        ks: &[usize],
         t: usize,
+        fill: impl Fn(usize, &mut Vec<f32>) -> Result<(), BackboneError>,
     ) -> Vec<Result<PolicyOutput, BackboneError>> {
-        let mut out: Vec<Option<Result<PolicyOutput, BackboneError>>> =
-            inputs.iter().map(|_| None).collect();
-        let mut by_k: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
-        for (i, input) in inputs.iter().enumerate() {
-            match input {
-                Ok((_, 0)) => out[i] = Some(Ok((Vec::new(), Vec::new()))),
-                Ok((_, k)) => by_k.entry(*k).or_default().push(i),
-                Err(e) => out[i] = Some(Err(e.clone())),
-            }
+        thread_local! {
+            static TOKENS: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
         }
-        for (k, idx) in by_k {
-            // A lone input twice: never a batch of one (see above).
-            let twice;
-            let rows_of: &[usize] = if idx.len() == 1 {
-                twice = [idx[0]; 2];
-                &twice
-            } else {
-                &idx
-            };
-            let mut tokens = Vec::with_capacity(rows_of.len() * k * t);
-            for &i in rows_of {
-                if let Ok((rows, _)) = &inputs[i] {
-                    tokens.extend_from_slice(rows);
+        let mut out: Vec<Option<Result<PolicyOutput, BackboneError>>> =
+            ks.iter().map(|_| None).collect();
+        let mut by_k: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (i, &k) in ks.iter().enumerate() {
+            by_k.entry(k).or_default().push(i);
+        }
+        TOKENS.with_borrow_mut(|tokens| {
+            for (k, idx) in by_k {
+                tokens.clear();
+                let mut rows = Vec::with_capacity(idx.len());
+                for &i in &idx {
+                    let start = tokens.len();
+                    match fill(i, tokens) {
+                        Ok(()) if tokens.len() - start == k * t => rows.push(i),
+                        Ok(()) => {
+                            tokens.truncate(start);
+                            out[i] = Some(Err(self.error(format!(
+                                "{model}: {} token values for {k} tokens of {t}",
+                                tokens.len() - start
+                            ))));
+                        }
+                        Err(e) => {
+                            tokens.truncate(start);
+                            out[i] = Some(Err(e));
+                        }
+                    }
+                }
+                if k == 0 {
+                    for &i in &rows {
+                        out[i] = Some(Ok((Vec::new(), Vec::new())));
+                    }
+                    continue;
+                }
+                if rows.is_empty() {
+                    continue;
+                }
+                // A lone input twice: never a batch of one (see above).
+                if rows.len() == 1 {
+                    tokens.extend_from_within(..);
+                }
+                let b = rows.len().max(2);
+                let mask = vec![true; b * k];
+                let result = self
+                    .pool
+                    .with(|w| w.policy_tokens(model, tokens, &mask, [b, k, t]))
+                    .map_err(|e| self.error(e));
+                for (r, &i) in rows.iter().enumerate() {
+                    out[i] = Some(match &result {
+                        Ok((s, o)) => Ok((
+                            s[r * k..(r + 1) * k].to_vec(),
+                            o[r * k * 2..(r + 1) * k * 2].to_vec(),
+                        )),
+                        Err(e) => Err(e.clone()),
+                    });
                 }
             }
-            let mask = vec![true; rows_of.len() * k];
-            let result = self
-                .pool
-                .with(|w| w.policy_tokens(model, &tokens, &mask, [rows_of.len(), k, t]))
-                .map_err(|e| self.error(e));
-            for (b, &i) in idx.iter().enumerate() {
-                out[i] = Some(match &result {
-                    Ok((s, o)) => Ok((
-                        s[b * k..(b + 1) * k].to_vec(),
-                        o[b * k * 2..(b + 1) * k * 2].to_vec(),
-                    )),
-                    Err(e) => Err(e.clone()),
-                });
-            }
-        }
+        });
         out.into_iter()
             .map(|o| o.unwrap_or_else(|| Err(self.error("no model output"))))
             .collect()
@@ -825,16 +872,17 @@ impl LearnedBackbone {
                 .map_err(|e| self.error(e))
             })
             .collect();
-        let inputs: Vec<Result<PolicyInput, BackboneError>> = items
+        // An input whose tokens failed is left out of the calls (its k is never read).
+        let ks: Vec<usize> = prepared
             .iter()
-            .zip(&prepared)
-            .map(|((ep, _, _), toks)| {
-                let toks = toks.as_ref().map_err(Clone::clone)?;
-                let text = encode_text(&ep.instruction);
-                Ok((with_text(&toks.rows, toks.width, &text), toks.refs.len()))
-            })
+            .map(|t| t.as_ref().map_or(0, |t| t.refs.len()))
             .collect();
-        let outputs = self.run_grouped("stage2", &inputs, s2_token(dim));
+        let outputs = self.run_grouped("stage2", &ks, s2_token(dim), |i, out| {
+            let toks = prepared[i].as_ref().map_err(Clone::clone)?;
+            let text = encode_text(&items[i].0.instruction);
+            push_with_text(&toks.rows, toks.width, &text, out);
+            Ok(())
+        });
         items
             .iter()
             .zip(prepared)

@@ -451,28 +451,94 @@ pub fn run_chunk(
     models: Option<&Models<'_>>,
     opts: &RunOptions,
 ) -> Result<Vec<EpisodeRun>, RunError> {
-    let (plan, log) = (opts.variant.plan(), opts.log_features);
+    let plan = opts.variant.plan();
     // 1. The type cue, the backbone's coarse goal g0 and the runtime anchors A_run(g0, ĉ).
-    let parsed: Vec<ParsedInstruction> = jobs
-        .iter()
+    let parsed = parse_chunk(jobs);
+    let coarse = coarse_chunk(jobs, backbone)?;
+    let eps = (jobs.iter().zip(&parsed).zip(coarse))
+        .map(|((job, parsed), coarse)| InFlight::open(*job, parsed, backbone, plan, coarse))
+        .collect::<Result<Vec<_>, _>>()?;
+    fly_chunk(eps, backbone, models, plan, opts.log_features)
+}
+
+/// What [`run_chunk_with_base`] flies: RACO-Base's runs, and the variant's or its error.
+pub type WithBase = (Vec<EpisodeRun>, Result<Vec<EpisodeRun>, RunError>);
+
+/// [`run_chunk`] of RACO-Base and of `opts.variant` from one opening: each instruction is
+/// parsed, each coarse goal asked of `backbone` and each anchor set drawn once, and both
+/// flights start from them. The runs are those of `run_chunk` under base with `base` and no
+/// models, and of `run_chunk` under `opts` with `backbone`, byte for byte (an episode's
+/// opening does not depend on the variant; the anchors are drawn again only for a variant
+/// without the type filter). `base` and `backbone` must fly the same backbone, or one a
+/// wrapper of the other (a [`crate::backbone::Recorder`]); the coarse goals are asked of
+/// `backbone` alone. The outer error is the base's (an opening error included), the inner one
+/// the variant's.
+pub fn run_chunk_with_base(
+    jobs: &[Job<'_>],
+    base: &dyn Backbone,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    opts: &RunOptions,
+) -> Result<WithBase, RunError> {
+    let (base_plan, plan) = (Variant::Base.plan(), opts.variant.plan());
+    let parsed = parse_chunk(jobs);
+    let coarse = coarse_chunk(jobs, backbone)?;
+    let mut base_eps = Vec::with_capacity(jobs.len());
+    let mut eps = Vec::with_capacity(jobs.len());
+    for ((job, parsed), coarse) in jobs.iter().zip(&parsed).zip(coarse) {
+        let (ctx, g0) = episode_context(*job, backbone, parsed, coarse)?;
+        let (base_set, set) = if base_plan.type_filter == plan.type_filter {
+            let set = AnchorSet::new(ctx, plan.type_filter);
+            (set.clone(), set)
+        } else {
+            (
+                AnchorSet::new(ctx.clone(), base_plan.type_filter),
+                AnchorSet::new(ctx, plan.type_filter),
+            )
+        };
+        base_eps.push(InFlight::start(*job, base_set, g0, base_plan));
+        eps.push(InFlight::start(*job, set, g0, plan));
+    }
+    let base_runs = fly_chunk(base_eps, base, None, base_plan, false)?;
+    Ok((
+        base_runs,
+        fly_chunk(eps, backbone, models, plan, opts.log_features),
+    ))
+}
+
+/// Each job's instruction, parsed.
+fn parse_chunk(jobs: &[Job<'_>]) -> Vec<ParsedInstruction> {
+    jobs.iter()
         .map(|j| parser::parse(&j.ep.instruction))
-        .collect();
-    // A batching backbone is asked for every coarse goal of the chunk at once; any other one
-    // episode by episode, in order, as it always was.
-    let coarse: Vec<Option<CoarseOutput>> = if backbone.batches() {
+        .collect()
+}
+
+/// A batching backbone is asked for every coarse goal of the chunk at once; any other one
+/// episode by episode, in order, as it always was (`None` here: [`episode_context`] asks).
+fn coarse_chunk(
+    jobs: &[Job<'_>],
+    backbone: &dyn Backbone,
+) -> Result<Vec<Option<CoarseOutput>>, RunError> {
+    if backbone.batches() {
         let items: Vec<_> = jobs.iter().map(|j| (j.ep, j.world)).collect();
-        backbone
+        Ok(backbone
             .coarse_goal_batch(&items)
             .into_iter()
             .map(|r| r.map(Some))
-            .collect::<Result<_, _>>()?
+            .collect::<Result<_, _>>()?)
     } else {
-        vec![None; jobs.len()]
-    };
-    let mut eps = (jobs.iter().zip(&parsed).zip(coarse))
-        .map(|((job, parsed), coarse)| InFlight::open(*job, parsed, backbone, plan, coarse))
-        .collect::<Result<Vec<_>, _>>()?;
+        Ok(vec![None; jobs.len()])
+    }
+}
 
+/// Phases 2 to 7 of [`run_chunk`] for episodes opened under `plan`.
+fn fly_chunk(
+    mut eps: Vec<InFlight<'_>>,
+    backbone: &dyn Backbone,
+    models: Option<&Models<'_>>,
+    plan: Plan,
+    log: bool,
+) -> Result<Vec<EpisodeRun>, RunError> {
     // 2. Pre-stage: Stage 1 flies to p(a*) instead of g0 when Γ_pre accepts a*.
     let sets: Vec<_> = eps.iter().map(|e| &e.set).collect();
     let pre = pre::decide_chunk(&sets, models, plan.nearest_type, plan.pre_acts(), log)?;
@@ -557,15 +623,26 @@ impl<'a> InFlight<'a> {
         coarse: Option<CoarseOutput>,
     ) -> Result<Self, RunError> {
         let (ctx, g0) = episode_context(job, backbone, parsed, coarse)?;
-        Ok(InFlight {
+        Ok(InFlight::start(
             job,
-            set: AnchorSet::new(ctx, plan.type_filter),
+            AnchorSet::new(ctx, plan.type_filter),
+            g0,
+            plan,
+        ))
+    }
+
+    /// An episode opened with its anchors `set` (drawn under `plan`'s type filter), before
+    /// any phase.
+    fn start(job: Job<'a>, set: AnchorSet<'a>, g0: [f64; 3], plan: Plan) -> Self {
+        InFlight {
+            job,
+            set,
             g0,
             flight: Flight::new(job.ep.start_pose, job.map.view.flight_z, plan.max_actions()),
             s1: Stage1Run::default(),
             s2: Stage2Run::default(),
             stages: Stages::default(),
-        })
+        }
     }
 
     /// Stage 1 toward p(a*) when the pre-stage acted, else toward g0.

@@ -24,7 +24,7 @@ use crate::backbone::{Backbone, BackboneIdentity, ReplayBackbone};
 use crate::eval::{Perturbation, run_episodes, runtime_scenes, trajectories};
 use crate::models::memo::OutputMemoStats;
 use crate::runner::{
-    EpisodeRun, LoadedModels, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
+    EpisodeRun, LoadedModels, Models, ModelsError, RunError, RunOptions, RuntimeScene, Variant,
 };
 use crate::view::{AppearanceTable, SceneView, scene_views};
 use crate::world::{AttributeTable, SimParams, SimParamsError, SimulatedBackbone};
@@ -146,6 +146,14 @@ impl<'a> RunRequest<'a> {
         }
     }
 }
+
+/// What a run consults ([`Session::run_episodes`]): the models (none when it needs none), its
+/// options and its runtime maps.
+type Prepared<'s> = (
+    Option<Models<'s>>,
+    RunOptions,
+    &'s BTreeMap<String, RuntimeScene>,
+);
 
 /// Why a session could not be built or a run could not go ahead.
 #[derive(Debug, thiserror::Error)]
@@ -473,31 +481,75 @@ impl Session {
         tick: &(dyn Fn() + Sync),
     ) -> Result<Vec<(EpisodeId, EpisodeRun)>, SessionError> {
         self.check(req.variant, req.log_features)?;
-        let backbone = match req.backbone.or_else(|| self.backbone()) {
-            Some(b) => b,
-            None => return Err(SessionError::NoBackbone(self.backbone_label.clone())),
-        };
-        let loaded = self.models.as_ref().map(LoadedModels::models);
-        let consult = match req.models {
-            ModelUse::Shadow => true,
-            ModelUse::Needed => req.variant.needs_models() || req.log_features,
-        };
-        let models = loaded.as_ref().filter(|_| consult);
-        if consult && let Some(m) = &self.models {
-            m.ensure_open()?;
-        }
-        let opts = RunOptions {
-            variant: req.variant,
-            log_features: req.log_features,
-            chunk: self.options.chunk,
-        };
-        let maps = req.maps.unwrap_or(&self.maps);
+        let backbone = self.flown(req.backbone)?;
+        let (models, opts, maps) = self.prepared(req)?;
         Ok(run_episodes(
             episodes,
             &self.world,
             maps,
             backbone,
-            models,
+            models.as_ref(),
+            &opts,
+            tick,
+        )?)
+    }
+
+    /// The backbone a run flies: `given`, else the session's own.
+    fn flown<'s>(
+        &'s self,
+        given: Option<&'s dyn Backbone>,
+    ) -> Result<&'s dyn Backbone, SessionError> {
+        given
+            .or_else(|| self.backbone())
+            .ok_or_else(|| SessionError::NoBackbone(self.backbone_label.clone()))
+    }
+
+    /// The models `req` consults (their sessions opened), its options and its runtime maps.
+    fn prepared<'s>(&'s self, req: &RunRequest<'s>) -> Result<Prepared<'s>, SessionError> {
+        let consult = match req.models {
+            ModelUse::Shadow => true,
+            ModelUse::Needed => req.variant.needs_models() || req.log_features,
+        };
+        let models = match &self.models {
+            Some(m) if consult => {
+                m.ensure_open()?;
+                Some(m.models())
+            }
+            _ => None,
+        };
+        let opts = RunOptions {
+            variant: req.variant,
+            log_features: req.log_features,
+            chunk: self.options.chunk,
+        };
+        Ok((models, opts, req.maps.unwrap_or(&self.maps)))
+    }
+
+    /// [`Session::run_episodes`] of RACO-Base (a result run, with `base` or the session's
+    /// backbone) and of `req`, in one pass: each episode is opened once (its instruction
+    /// parsed, its coarse goal asked of `req`'s backbone, its anchors drawn) and both flights
+    /// start from it ([`crate::eval::run_episodes_with_base`]). The runs are those of the two
+    /// calls byte for byte; `base` and `req.backbone` must fly the same backbone, or one a
+    /// wrapper of the other (a [`crate::backbone::Recorder`]). Both variants are checked
+    /// before anything flies; `tick` is called once per episode.
+    pub fn run_episodes_with_base(
+        &self,
+        episodes: &[Episode],
+        req: &RunRequest<'_>,
+        base: Option<&dyn Backbone>,
+        tick: &(dyn Fn() + Sync),
+    ) -> Result<crate::eval::BaseAndVariant, SessionError> {
+        self.check(Variant::Base, false)?;
+        self.check(req.variant, req.log_features)?;
+        let (base, backbone) = (self.flown(base)?, self.flown(req.backbone)?);
+        let (models, opts, maps) = self.prepared(req)?;
+        Ok(crate::eval::run_episodes_with_base(
+            episodes,
+            &self.world,
+            maps,
+            base,
+            backbone,
+            models.as_ref(),
             &opts,
             tick,
         )?)

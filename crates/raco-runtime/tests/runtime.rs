@@ -11,7 +11,7 @@ mod common;
 use lguvi_core::model::{Dataset, EpisodeId, Split};
 use lguvi_core::rng::Rng;
 use raco_runtime::backbone::{Backbone, Recorder, ReplayBackbone};
-use raco_runtime::eval::{Perturbation, run_split, runtime_scenes};
+use raco_runtime::eval::{Perturbation, run_episodes, run_split, runtime_scenes};
 use raco_runtime::runner::{EpisodeRun, LoadedModels, Models, RunOptions, RuntimeScene, Variant};
 use raco_runtime::view::SceneView;
 use raco_runtime::world::SimulatedBackbone;
@@ -370,6 +370,121 @@ fn same_bytes_at_any_chunk_size_and_thread_count() {
                     got == reference,
                     "{what}: chunk {chunk}, {threads} threads differ from one episode at a time"
                 );
+            }
+        }
+    }
+}
+
+/// Base and a variant flown in one pass (`run_episodes_with_base`: each episode opened once,
+/// both flights from that opening) give the bytes of the two passes, feature rows included,
+/// at any chunk size and thread count: a variant that draws its anchors without the type
+/// filter, the confirmation variant, maps thinned to a tenth, and the learned backbone (which
+/// asks for a chunk's coarse goals at once). A recorder as the variant's backbone records what
+/// it records in a run of the variant alone.
+#[test]
+fn base_and_a_variant_in_one_pass_give_the_bytes_of_two_passes() {
+    use raco_runtime::eval::run_episodes_with_base;
+    let w = world();
+    let Some(m) = bundle() else {
+        return;
+    };
+    let models = m.models();
+    let thinned = runtime_scenes(&w.views, &Perturbation::parse("delete=0.9", 1).unwrap());
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/learned-hett");
+    let learned = raco_runtime::learned::LearnedBackbone::open(&dir, 0)
+        .expect("models/learned-hett is part of the repository")
+        .without_memo();
+    let text = |runs: &[(EpisodeId, EpisodeRun)]| -> String {
+        runs.iter()
+            .map(|(id, r)| {
+                let (f, r) = (&r.features, serde_json::to_string(r).unwrap());
+                format!("{id} {r} {f:?}\n")
+            })
+            .collect()
+    };
+    let split = Split::TestUnseen;
+    let eps = &w.ds.splits[&split].episodes;
+    for (what, maps, variant, learned_backbone) in [
+        ("clean", &w.maps, Variant::Full, false),
+        ("clean", &w.maps, Variant::FullNoTypeFilter, false),
+        ("clean", &w.maps, Variant::FullConfirm, false),
+        ("thinned", &thinned, Variant::Full, false),
+        (
+            "learned",
+            &w.maps,
+            Variant::NearestTypeGeometryTerminal,
+            true,
+        ),
+    ] {
+        let fresh = || SimulatedBackbone::new(&w.ds, w.world_files.clone(), 3);
+        let models = (!learned_backbone).then_some(&models);
+        let log = !learned_backbone;
+        // The variant keeps its feature rows (with the bundle); RACO-Base is a result run.
+        let opts = |variant, chunk| RunOptions {
+            chunk,
+            ..RunOptions::new(variant, log && variant != Variant::Base)
+        };
+        let two_passes = {
+            let sim = fresh();
+            let b: &dyn Backbone = if learned_backbone { &learned } else { &sim };
+            let rec = Recorder::new(b);
+            let base = run_episodes(
+                eps,
+                &w.views,
+                maps,
+                b,
+                None,
+                &opts(Variant::Base, 64),
+                &|| {},
+            );
+            let runs = run_episodes(
+                eps,
+                &w.views,
+                maps,
+                &rec,
+                models,
+                &opts(variant, 64),
+                &|| {},
+            );
+            (
+                text(&base.unwrap()),
+                text(&runs.unwrap()),
+                rec.into_records(),
+            )
+        };
+        assert!(!two_passes.0.is_empty() && two_passes.0 != two_passes.1);
+        for chunk in [1, 7, 64] {
+            for threads in [1, 2] {
+                let one_pass = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| {
+                        let sim = fresh();
+                        let b: &dyn Backbone = if learned_backbone { &learned } else { &sim };
+                        let rec = Recorder::new(b);
+                        let ticks = std::sync::atomic::AtomicUsize::new(0);
+                        let tick = || {
+                            ticks.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        };
+                        let (base, runs) = run_episodes_with_base(
+                            eps,
+                            &w.views,
+                            maps,
+                            b,
+                            &rec,
+                            models,
+                            &opts(variant, chunk),
+                            &tick,
+                        )
+                        .unwrap();
+                        assert_eq!(ticks.into_inner(), eps.len(), "one tick an episode");
+                        (text(&base), text(&runs), rec.into_records())
+                    });
+                let at = format!("{what} {variant:?}: chunk {chunk}, {threads} threads");
+                assert!(one_pass.0 == two_passes.0, "{at}: base differs");
+                assert!(one_pass.1 == two_passes.1, "{at}: variant differs");
+                assert_eq!(one_pass.2, two_passes.2, "{at}: records differ");
             }
         }
     }

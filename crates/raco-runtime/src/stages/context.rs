@@ -18,6 +18,7 @@ use crate::parser::ParsedInstruction;
 use crate::view::SceneView;
 
 /// Everything about an episode the features need that does not change during it.
+#[derive(Clone)]
 pub struct EpisodeContext<'a> {
     pub scene: &'a SceneView,
     pub index: &'a AnchorIndex,
@@ -35,6 +36,7 @@ pub struct EpisodeContext<'a> {
 
 /// The episode's runtime anchors A_run(g0, ĉ) with the context they were drawn in and the
 /// per-anchor statistics every stage shares: what each stage's `decide` reads.
+#[derive(Clone)]
 pub struct AnchorSet<'a> {
     pub ctx: EpisodeContext<'a>,
     pub anchors: Vec<Anchor>,
