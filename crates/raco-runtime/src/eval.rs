@@ -227,7 +227,9 @@ pub type BaseAndVariant = (Vec<(EpisodeId, EpisodeRun)>, Vec<(EpisodeId, Episode
 /// goal asked of `backbone` and its anchors drawn, and both flights start from that
 /// ([`crate::runner::run_chunk_with_base`]). The runs are those of the two `run_episodes`
 /// calls byte for byte. `tick` is called once per episode, when both of its flights are done.
-/// An error is the first base error in episode order, else the first of the variant.
+/// An error is the first base error in episode order, else the first of the variant; once one
+/// is known, the chunks after it (and, after a variant error, their variant flights) are not
+/// flown, since none of them can change which error that is.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episodes_with_base(
     episodes: &[lguvi_core::model::Episode],
@@ -239,24 +241,49 @@ pub fn run_episodes_with_base(
     opts: &RunOptions,
     tick: &(dyn Fn() + Sync),
 ) -> Result<BaseAndVariant, RunError> {
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+    debug_assert!(
+        base.identity() == backbone.identity(),
+        "base and the variant fly one backbone"
+    );
+    // The first chunk (in episode order) whose base, or else whose variant, failed so far.
+    let (base_failed, variant_failed) =
+        (AtomicUsize::new(usize::MAX), AtomicUsize::new(usize::MAX));
     let chunks: Vec<_> = episodes
         .par_chunks(opts.chunk.max(1))
-        .map(|chunk| {
-            let runs = with_jobs(chunk, world, maps, |jobs| {
-                run_chunk_with_base(jobs, base, backbone, models, opts)
+        .enumerate()
+        .map(|(i, chunk)| {
+            let runs = (i < base_failed.load(Relaxed)).then(|| {
+                let fly_variant =
+                    || base_failed.load(Relaxed) == usize::MAX && i < variant_failed.load(Relaxed);
+                with_jobs(chunk, world, maps, |jobs| {
+                    run_chunk_with_base(jobs, base, backbone, models, opts, &fly_variant)
+                })
             });
+            match &runs {
+                Some(Err(_)) => _ = base_failed.fetch_min(i, Relaxed),
+                Some(Ok((_, Some(Err(_))))) => _ = variant_failed.fetch_min(i, Relaxed),
+                _ => {}
+            }
             chunk.iter().for_each(|_| tick());
             (chunk, runs)
         })
         .collect();
+    // A chunk left out comes after the error that left it out, so the errors are met first.
+    let skipped = || {
+        RunError::Backbone(crate::backbone::BackboneError {
+            backbone: backbone.name().to_string(),
+            message: "a chunk of episodes was not flown, with no error before it".to_string(),
+        })
+    };
     let mut flown = Vec::with_capacity(chunks.len());
     for (chunk, runs) in chunks {
-        flown.push((chunk, runs?));
+        flown.push((chunk, runs.ok_or_else(skipped)??));
     }
     let (mut base_runs, mut runs) = (Vec::new(), Vec::new());
     for (chunk, (b, v)) in flown {
         base_runs.extend(ids(chunk).zip(b));
-        runs.extend(ids(chunk).zip(v?));
+        runs.extend(ids(chunk).zip(v.ok_or_else(skipped)??));
     }
     Ok((base_runs, runs))
 }

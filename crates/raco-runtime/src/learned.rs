@@ -619,6 +619,10 @@ fn memo_keys<'a>(
         .map(|(ep, scene, state)| (*ep, *scene, state.bits()))
 }
 
+/// The most token values (f32) a thread keeps between calls of `run_grouped`: 64 MiB, about
+/// three times what a chunk of 64 episodes on one map holds in Stage 1.
+const TOKENS_KEPT: usize = 16 << 20;
+
 /// A model's scores and offsets for one input.
 type PolicyOutput = (Vec<f32>, Vec<f32>);
 
@@ -760,7 +764,7 @@ impl LearnedBackbone {
     /// to that). Input `i` has `ks[i]` tokens, which `fill(i, out)` appends to `out` (`k` × `t`
     /// values); an input whose `fill` fails gets that error and leaves its group, and one with
     /// `k` = 0 gets empty outputs. A group's tokens are written straight into one buffer per
-    /// thread, kept from call to call (Stage 1's are about 21 MB for 64 episodes on one map): a
+    /// thread, kept from call to call (Stage 1's, up to about 21 MB for 64 episodes on one map): a
     /// fresh buffer for each input and each call paid its page faults again every time
     /// (docs/performance.md, "Base and the variant from one opening").
     fn run_grouped(
@@ -779,7 +783,10 @@ impl LearnedBackbone {
         for (i, &k) in ks.iter().enumerate() {
             by_k.entry(k).or_default().push(i);
         }
-        TOKENS.with_borrow_mut(|tokens| {
+        // Taken out of its cell for the calls (nothing borrows it meanwhile), put back after.
+        let mut tokens = TOKENS.take();
+        {
+            let tokens = &mut tokens;
             for (k, idx) in by_k {
                 tokens.clear();
                 let mut rows = Vec::with_capacity(idx.len());
@@ -788,10 +795,10 @@ impl LearnedBackbone {
                     match fill(i, tokens) {
                         Ok(()) if tokens.len() - start == k * t => rows.push(i),
                         Ok(()) => {
+                            let got = tokens.len() - start;
                             tokens.truncate(start);
                             out[i] = Some(Err(self.error(format!(
-                                "{model}: {} token values for {k} tokens of {t}",
-                                tokens.len() - start
+                                "{model}: {got} token values for {k} tokens of {t}"
                             ))));
                         }
                         Err(e) => {
@@ -829,7 +836,12 @@ impl LearnedBackbone {
                     });
                 }
             }
-        });
+        }
+        // Kept for the next call unless a chunk far larger than the default's made it huge.
+        if tokens.capacity() <= TOKENS_KEPT {
+            tokens.clear();
+            TOKENS.set(tokens);
+        }
         out.into_iter()
             .map(|o| o.unwrap_or_else(|| Err(self.error("no model output"))))
             .collect()

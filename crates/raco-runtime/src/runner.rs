@@ -461,8 +461,9 @@ pub fn run_chunk(
     fly_chunk(eps, backbone, models, plan, opts.log_features)
 }
 
-/// What [`run_chunk_with_base`] flies: RACO-Base's runs, and the variant's or its error.
-pub type WithBase = (Vec<EpisodeRun>, Result<Vec<EpisodeRun>, RunError>);
+/// What [`run_chunk_with_base`] flies: RACO-Base's runs, and the variant's or its error (`None`:
+/// not flown, as its caller asked).
+pub type WithBase = (Vec<EpisodeRun>, Option<Result<Vec<EpisodeRun>, RunError>>);
 
 /// [`run_chunk`] of RACO-Base and of `opts.variant` from one opening: each instruction is
 /// parsed, each coarse goal asked of `backbone` and each anchor set drawn once, and both
@@ -472,13 +473,15 @@ pub type WithBase = (Vec<EpisodeRun>, Result<Vec<EpisodeRun>, RunError>);
 /// without the type filter). `base` and `backbone` must fly the same backbone, or one a
 /// wrapper of the other (a [`crate::backbone::Recorder`]); the coarse goals are asked of
 /// `backbone` alone. The outer error is the base's (an opening error included), the inner one
-/// the variant's.
+/// the variant's; the variant is flown only when `fly_variant()`, asked once the base flights
+/// are done, says so (a caller that already holds an error that decides its outcome).
 pub fn run_chunk_with_base(
     jobs: &[Job<'_>],
     base: &dyn Backbone,
     backbone: &dyn Backbone,
     models: Option<&Models<'_>>,
     opts: &RunOptions,
+    fly_variant: &dyn Fn() -> bool,
 ) -> Result<WithBase, RunError> {
     let (base_plan, plan) = (Variant::Base.plan(), opts.variant.plan());
     let parsed = parse_chunk(jobs);
@@ -500,10 +503,8 @@ pub fn run_chunk_with_base(
         eps.push(InFlight::start(*job, set, g0, plan));
     }
     let base_runs = fly_chunk(base_eps, base, None, base_plan, false)?;
-    Ok((
-        base_runs,
-        fly_chunk(eps, backbone, models, plan, opts.log_features),
-    ))
+    let runs = fly_variant().then(|| fly_chunk(eps, backbone, models, plan, opts.log_features));
+    Ok((base_runs, runs))
 }
 
 /// Each job's instruction, parsed.

@@ -530,8 +530,8 @@ impl Session {
     /// parsed, its coarse goal asked of `req`'s backbone, its anchors drawn) and both flights
     /// start from it ([`crate::eval::run_episodes_with_base`]). The runs are those of the two
     /// calls byte for byte; `base` and `req.backbone` must fly the same backbone, or one a
-    /// wrapper of the other (a [`crate::backbone::Recorder`]). Both variants are checked
-    /// before anything flies; `tick` is called once per episode.
+    /// wrapper of the other (a [`crate::backbone::Recorder`]). The variant is checked before
+    /// anything flies; `tick` is called once per episode.
     pub fn run_episodes_with_base(
         &self,
         episodes: &[Episode],
@@ -539,7 +539,7 @@ impl Session {
         base: Option<&dyn Backbone>,
         tick: &(dyn Fn() + Sync),
     ) -> Result<crate::eval::BaseAndVariant, SessionError> {
-        self.check(Variant::Base, false)?;
+        // RACO-Base needs no model, so only the variant can be refused.
         self.check(req.variant, req.log_features)?;
         let (base, backbone) = (self.flown(base)?, self.flown(req.backbone)?);
         let (models, opts, maps) = self.prepared(req)?;

@@ -490,6 +490,69 @@ fn base_and_a_variant_in_one_pass_give_the_bytes_of_two_passes() {
     }
 }
 
+/// An error in one pass is the first base error in episode order, whichever worker meets
+/// which first: a replay that lacks two episodes' records fails on the earlier of the two at
+/// every thread count and chunk size, with the message a base run of that episode alone gives.
+#[test]
+fn one_pass_tells_the_first_base_error_in_episode_order() {
+    use raco_runtime::eval::run_episodes_with_base;
+    let w = world();
+    let split = Split::TestUnseen;
+    let eps = &w.ds.splits[&split].episodes;
+    let rec = Recorder::new(&w.sim);
+    run(&w, &w.ds, split, &rec, None, Variant::Base);
+    let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
+    let gone = |i: usize| {
+        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
+            .key()
+            .to_string()
+    };
+    let (early_key, late_key) = (gone(early), gone(late));
+    let replay = ReplayBackbone::new(
+        rec.into_records()
+            .into_iter()
+            .filter(|r| r.key != early_key && r.key != late_key),
+    );
+    let alone = run_episodes(
+        &eps[early..=early],
+        &w.views,
+        &w.maps,
+        &replay,
+        None,
+        &RunOptions::new(Variant::Base, false),
+        &|| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(alone.contains(&early_key), "{alone}");
+    for chunk in [1, 7, 64] {
+        for threads in [1, 2] {
+            let e = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    run_episodes_with_base(
+                        eps,
+                        &w.views,
+                        &w.maps,
+                        &replay,
+                        &replay,
+                        None,
+                        &RunOptions {
+                            chunk,
+                            ..RunOptions::new(Variant::NearestType, false)
+                        },
+                        &|| {},
+                    )
+                })
+                .unwrap_err()
+                .to_string();
+            assert_eq!(e, alone, "chunk {chunk}, {threads} threads");
+        }
+    }
+}
+
 #[test]
 fn replay_round_trips_through_jsonl() {
     let w = world();
