@@ -619,8 +619,9 @@ fn memo_keys<'a>(
         .map(|(ep, scene, state)| (*ep, *scene, state.bits()))
 }
 
-/// The most token values (f32) a thread keeps between calls of `run_grouped`: 64 MiB, about
-/// three times what a chunk of 64 episodes on one map holds in Stage 1.
+/// The most token values (f32) a thread keeps between calls of `run_grouped`: 64 MiB, over
+/// twice what Stage 1 holds for 64 episodes on a map of 345 objects (test_unseen's largest
+/// at scale 1).
 const TOKENS_KEPT: usize = 16 << 20;
 
 /// A model's scores and offsets for one input.
@@ -764,9 +765,9 @@ impl LearnedBackbone {
     /// to that). Input `i` has `ks[i]` tokens, which `fill(i, out)` appends to `out` (`k` × `t`
     /// values); an input whose `fill` fails gets that error and leaves its group, and one with
     /// `k` = 0 gets empty outputs. A group's tokens are written straight into one buffer per
-    /// thread, kept from call to call (Stage 1's, up to about 21 MB for 64 episodes on one map): a
-    /// fresh buffer for each input and each call paid its page faults again every time
-    /// (docs/performance.md, "Base and the variant from one opening").
+    /// thread, kept from call to call (Stage 1's: 26.4 MB for 64 episodes on a map of 345
+    /// objects): a fresh buffer for each input and each call paid its page faults again every
+    /// time (docs/performance.md, "Base and the variant from one opening").
     fn run_grouped(
         &self,
         model: &str,

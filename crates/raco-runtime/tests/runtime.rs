@@ -553,6 +553,140 @@ fn one_pass_tells_the_first_base_error_in_episode_order() {
     }
 }
 
+/// The simulated backbone, but failing the coarse goal of one episode (an opening error, so
+/// the base's) and Stage 2 of others when flown as the variant's backbone (`variant` true):
+/// a variant error that base never meets. It counts its coarse-goal calls.
+struct Failing<'a> {
+    inner: &'a SimulatedBackbone,
+    variant: bool,
+    coarse: Option<String>,
+    stage2: Vec<String>,
+    calls: std::sync::atomic::AtomicUsize,
+}
+
+impl Backbone for Failing<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn identity(&self) -> raco_runtime::backbone::BackboneIdentity {
+        self.inner.identity()
+    }
+    fn coarse_goal(
+        &self,
+        ep: &raco_runtime::RuntimeEpisode,
+        scene: &SceneView,
+    ) -> Result<raco_runtime::backbone::CoarseOutput, raco_runtime::backbone::BackboneError> {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if self.coarse.as_deref() == Some(ep.key()) {
+            return Err(self.fail("coarse goal", ep));
+        }
+        self.inner.coarse_goal(ep, scene)
+    }
+    fn stage2_action(
+        &self,
+        ep: &raco_runtime::RuntimeEpisode,
+        scene: &SceneView,
+        ctx: &raco_runtime::backbone::Stage2Context<'_>,
+    ) -> Result<raco_runtime::backbone::Stage2Action, raco_runtime::backbone::BackboneError> {
+        if self.variant && self.stage2.iter().any(|k| k == ep.key()) {
+            return Err(self.fail("stage 2", ep));
+        }
+        self.inner.stage2_action(ep, scene, ctx)
+    }
+    fn text_feature(&self, ep: &raco_runtime::RuntimeEpisode) -> Option<Vec<f32>> {
+        self.inner.text_feature(ep)
+    }
+}
+
+impl Failing<'_> {
+    fn fail(
+        &self,
+        what: &str,
+        ep: &raco_runtime::RuntimeEpisode,
+    ) -> raco_runtime::backbone::BackboneError {
+        raco_runtime::backbone::BackboneError {
+            backbone: "failing".to_string(),
+            message: format!("{what} of {} refused", ep.key()),
+        }
+    }
+}
+
+/// The variant's errors in one pass: the first in episode order is told, a base error anywhere
+/// comes before any of them, and once one is known the chunks after it are not flown (counted
+/// on one thread, where the chunks go in order).
+#[test]
+fn one_pass_tells_a_variant_error_after_any_base_error() {
+    use raco_runtime::eval::run_episodes_with_base;
+    let w = world();
+    let split = Split::TestUnseen;
+    let eps = &w.ds.splits[&split].episodes;
+    let key = |i: usize| {
+        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
+            .key()
+            .to_string()
+    };
+    let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
+    let failing = |variant: bool, coarse: Option<String>| Failing {
+        inner: &w.sim,
+        variant,
+        coarse,
+        stage2: vec![key(early), key(late)],
+        calls: Default::default(),
+    };
+    let fly = |chunk: usize, threads: usize, base: &Failing<'_>, variant: &Failing<'_>| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                run_episodes_with_base(
+                    eps,
+                    &w.views,
+                    &w.maps,
+                    base,
+                    variant,
+                    None,
+                    &RunOptions {
+                        chunk,
+                        ..RunOptions::new(Variant::NearestType, false)
+                    },
+                    &|| {},
+                )
+            })
+            .unwrap_err()
+            .to_string()
+    };
+    for chunk in [1, 7, 64] {
+        for threads in [1, 2] {
+            let at = format!("chunk {chunk}, {threads} threads");
+            // Stage 2 fails in the variant's flights only: the earlier episode's error.
+            let e = fly(chunk, threads, &failing(false, None), &failing(true, None));
+            assert_eq!(
+                e,
+                format!("backbone failing: stage 2 of {} refused", key(early)),
+                "{at}"
+            );
+            // A base error later in the split comes first.
+            let e = fly(
+                chunk,
+                threads,
+                &failing(false, None),
+                &failing(true, Some(key(late))),
+            );
+            assert_eq!(
+                e,
+                format!("backbone failing: coarse goal of {} refused", key(late)),
+                "{at}"
+            );
+        }
+    }
+    // On one thread at one episode a chunk, nothing after the first base error is opened.
+    let variant = failing(true, Some(key(early)));
+    fly(1, 1, &failing(false, None), &variant);
+    assert_eq!(variant.calls.into_inner(), early + 1);
+}
+
 #[test]
 fn replay_round_trips_through_jsonl() {
     let w = world();
