@@ -209,7 +209,7 @@ fn push_appearance(
 }
 
 /// Stage 1's object features, one row of [`s1_obj`] per map object in `scene.objects` order
-/// (the text is appended by the caller: [`stage1_tokens`]).
+/// (the model's tokens are these rows each followed by the instruction's text features).
 pub fn stage1_objects(
     ep: &RuntimeEpisode,
     scene: &SceneView,
@@ -247,18 +247,8 @@ fn push_stage1(
     Ok(())
 }
 
-/// Stage 1's tokens `[k, s1_token]` (row-major) with k = the number of map objects.
-pub fn stage1_tokens(
-    ep: &RuntimeEpisode,
-    scene: &SceneView,
-    appearance_dim: usize,
-) -> Result<Vec<f32>, String> {
-    let mut out = Vec::with_capacity(scene.objects.len() * s1_token(appearance_dim));
-    push_stage1_tokens(ep, scene, appearance_dim, &mut out)?;
-    Ok(out)
-}
-
-/// [`stage1_tokens`] appended to `out` (on an error `out` may hold part of them).
+/// Appends Stage 1's tokens `[k, s1_token]` (row-major, k = the number of map objects) to
+/// `out`; on an error `out` may hold part of them.
 fn push_stage1_tokens(
     ep: &RuntimeEpisode,
     scene: &SceneView,
@@ -411,14 +401,7 @@ pub fn stage2_tokens(
     })
 }
 
-/// Appends the text features to each row of width `w`.
-pub fn with_text(rows: &[f32], w: usize, text: &[f32]) -> Vec<f32> {
-    let mut out = Vec::with_capacity(rows.len() / w.max(1) * (w + text.len()));
-    push_with_text(rows, w, text, &mut out);
-    out
-}
-
-/// [`with_text`] appended to `out`.
+/// Appends each row of width `w` to `out`, followed by the text features.
 fn push_with_text(rows: &[f32], w: usize, text: &[f32], out: &mut Vec<f32>) {
     for r in rows.chunks_exact(w) {
         out.extend_from_slice(r);
