@@ -196,7 +196,9 @@ pub use crate::runner::DEFAULT_CHUNK;
 
 /// Runs `episodes` (any slice of a split: a checkpointed run goes chunk by chunk), in order,
 /// `opts.chunk` episodes at a time in lock step on each worker. Each episode's run depends only
-/// on that episode, so any chunking gives the same runs as the whole.
+/// on that episode, so any chunking gives the same runs as the whole. An error is that of the
+/// first failing chunk in episode order, at any thread count; once one is known, the chunks
+/// after it are not flown.
 pub fn run_episodes(
     episodes: &[lguvi_core::model::Episode],
     world: &BTreeMap<String, SceneView>,
@@ -206,17 +208,42 @@ pub fn run_episodes(
     opts: &RunOptions,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<(EpisodeId, EpisodeRun)>, RunError> {
-    let chunks = episodes
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+    // The first chunk (in episode order) that failed so far. Rayon's collect into a `Result`
+    // told whichever failing chunk it met first, so two errors could be told either way.
+    let failed = AtomicUsize::new(usize::MAX);
+    let chunks: Vec<_> = episodes
         .par_chunks(opts.chunk.max(1))
-        .map(|chunk| {
-            let runs = with_jobs(chunk, world, maps, |jobs| {
-                run_chunk(jobs, backbone, models, opts)
+        .enumerate()
+        .map(|(i, chunk)| {
+            let runs = (i < failed.load(Relaxed)).then(|| {
+                with_jobs(chunk, world, maps, |jobs| {
+                    run_chunk(jobs, backbone, models, opts)
+                })
             });
+            if let Some(Err(_)) = &runs {
+                failed.fetch_min(i, Relaxed);
+            }
             chunk.iter().for_each(|_| tick());
-            Ok(ids(chunk).zip(runs?).collect::<Vec<_>>())
+            (chunk, runs)
         })
-        .collect::<Result<Vec<_>, RunError>>()?;
-    Ok(chunks.into_iter().flatten().collect())
+        .collect();
+    let mut flown = Vec::with_capacity(episodes.len());
+    for (chunk, runs) in chunks {
+        // A chunk left out comes after the error that left it out, which is met first.
+        let runs = runs.ok_or_else(|| not_flown(backbone))??;
+        flown.extend(ids(chunk).zip(runs));
+    }
+    Ok(flown)
+}
+
+/// The error of a chunk left out with no error before it (which cannot happen: a chunk is left
+/// out only after an earlier one failed).
+fn not_flown(backbone: &dyn Backbone) -> RunError {
+    RunError::Backbone(crate::backbone::BackboneError {
+        backbone: backbone.name().to_string(),
+        message: "a chunk of episodes was not flown, with no error before it".to_string(),
+    })
 }
 
 /// What [`run_episodes_with_base`] returns: RACO-Base's runs and the variant's.
@@ -270,12 +297,7 @@ pub fn run_episodes_with_base(
         })
         .collect();
     // A chunk left out comes after the error that left it out, so the errors are met first.
-    let skipped = || {
-        RunError::Backbone(crate::backbone::BackboneError {
-            backbone: backbone.name().to_string(),
-            message: "a chunk of episodes was not flown, with no error before it".to_string(),
-        })
-    };
+    let skipped = || not_flown(backbone);
     let mut flown = Vec::with_capacity(chunks.len());
     for (chunk, runs) in chunks {
         flown.push((chunk, runs.ok_or_else(skipped)??));

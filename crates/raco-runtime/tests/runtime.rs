@@ -687,6 +687,65 @@ fn one_pass_tells_a_variant_error_after_any_base_error() {
     assert_eq!(variant.calls.into_inner(), early + 1);
 }
 
+/// One variant's run tells the first failing chunk's error in episode order at any chunk size
+/// and thread count (rayon's collect told whichever it met first), and on one thread nothing
+/// after that chunk is opened.
+#[test]
+fn a_run_tells_the_first_error_in_episode_order() {
+    let w = world();
+    let split = Split::TestUnseen;
+    let eps = &w.ds.splits[&split].episodes;
+    let key = |i: usize| {
+        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
+            .key()
+            .to_string()
+    };
+    let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
+    let failing = || Failing {
+        inner: &w.sim,
+        variant: true,
+        coarse: Some(key(late)),
+        stage2: vec![key(early)],
+        calls: Default::default(),
+    };
+    let fly = |chunk: usize, threads: usize, backbone: &Failing<'_>| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                run_episodes(
+                    eps,
+                    &w.views,
+                    &w.maps,
+                    backbone,
+                    None,
+                    &RunOptions {
+                        chunk,
+                        ..RunOptions::new(Variant::NearestType, false)
+                    },
+                    &|| {},
+                )
+            })
+            .unwrap_err()
+            .to_string()
+    };
+    // The later episode fails at its opening, the earlier one in Stage 2: the earlier is told,
+    // whichever a worker meets first.
+    let want = format!("backbone failing: stage 2 of {} refused", key(early));
+    for chunk in [1, 7, 64] {
+        for threads in [1, 2, 4] {
+            for _ in 0..3 {
+                let e = fly(chunk, threads, &failing());
+                assert_eq!(e, want, "chunk {chunk}, {threads} threads");
+            }
+        }
+    }
+    let backbone = failing();
+    fly(1, 1, &backbone);
+    assert_eq!(backbone.calls.into_inner(), early + 1);
+}
+
 #[test]
 fn replay_round_trips_through_jsonl() {
     let w = world();
