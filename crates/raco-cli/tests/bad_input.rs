@@ -114,16 +114,21 @@ impl Case {
     /// Puts a model from `tests/data/bad_models` in place of `pre_gate.onnx`, with the manifest's
     /// sha256 updated, so only the signature check can refuse it.
     fn replace_pre_gate(&self, stem: &str) {
+        self.replace_model("pre_gate", stem);
+    }
+
+    /// [`Case::replace_pre_gate`] for the bundle model `name`.
+    fn replace_model(&self, name: &str, stem: &str) {
         let src = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/data/bad_models")
             .join(format!("{stem}.onnx"));
         let bytes = std::fs::read(src).unwrap();
-        std::fs::write(self.bundle().join("pre_gate.onnx"), &bytes).unwrap();
+        std::fs::write(self.bundle().join(format!("{name}.onnx")), &bytes).unwrap();
         let sha: String = Sha256::digest(&bytes)
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect();
-        self.edit_manifest(|m| m["models"]["pre_gate"]["sha256"] = Value::from(sha));
+        self.edit_manifest(|m| m["models"][name]["sha256"] = Value::from(sha));
     }
 
     fn build(&self) -> (Vec<String>, PathBuf) {
@@ -1225,6 +1230,28 @@ fn onnx_fixed_batch_axis() {
             "pre_gate.onnx",
         ],
     );
+}
+
+/// The first set of sessions is opened side by side; with two bad models the error is still the
+/// first in the bundle's order (pre_gate before terminal), at one thread and at four.
+#[test]
+fn onnx_two_bad_models_tell_the_first() {
+    let c = Case::new();
+    c.replace_pre_gate("wrong_width");
+    c.replace_model("terminal", "wrong_dtype");
+    for threads in ["1", "4"] {
+        let (mut args, _) = c.eval(&[]);
+        args.extend(["--threads".to_string(), threads.to_string()]);
+        for _ in 0..3 {
+            refused(
+                (args.clone(), PathBuf::new()),
+                &[
+                    "bundle model pre_gate, input \"input\" has 23 features",
+                    "pre_gate.onnx",
+                ],
+            );
+        }
+    }
 }
 
 #[test]

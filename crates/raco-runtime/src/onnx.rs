@@ -690,6 +690,23 @@ fn check_signature(
     }
 }
 
+/// Opens one bundle model, its signature errors naming it.
+fn open_spec(s: &PoolModel) -> Result<(String, Model), OrtError> {
+    let model = Model::open(&s.path, s.kind, Some(s.n_features)).map_err(|e| match e {
+        OrtError::Signature {
+            kind,
+            message,
+            path,
+        } => OrtError::Signature {
+            kind,
+            message: format!("bundle model {}, {message}", s.name),
+            path,
+        },
+        other => other,
+    })?;
+    Ok((s.name.clone(), model))
+}
+
 /// A model of a [`ModelPool`]: its name in the bundle, file, kind and feature count.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoolModel {
@@ -707,25 +724,56 @@ pub struct WorkerModels {
 }
 
 impl WorkerModels {
+    /// Opens the sessions one after the other on the calling thread (a worker's own set,
+    /// opened while the other workers fly).
     fn open(specs: &[PoolModel], dir: &Path) -> Result<WorkerModels, OrtError> {
         let models = specs
             .iter()
-            .map(|s| {
-                let model =
-                    Model::open(&s.path, s.kind, Some(s.n_features)).map_err(|e| match e {
-                        OrtError::Signature {
-                            kind,
-                            message,
-                            path,
-                        } => OrtError::Signature {
-                            kind,
-                            message: format!("bundle model {}, {message}", s.name),
-                            path,
-                        },
-                        other => other,
-                    })?;
-                Ok((s.name.clone(), model))
-            })
+            .map(open_spec)
+            .collect::<Result<Vec<_>, OrtError>>()?;
+        Ok(WorkerModels {
+            models,
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// [`WorkerModels::open`] with the sessions opened side by side, on the calling thread and
+    /// on up to `threads - 1` scoped threads of its own (not rayon's: a rayon worker waiting
+    /// for them could take up a job that waits for this pool), each taking the next model in
+    /// `specs`' order. For the first set, which is opened before any flight while the workers
+    /// would sit idle. The error, if any, is the first in `specs`' order, as
+    /// [`WorkerModels::open`] tells it (the models after a bad one are opened too).
+    fn open_parallel(
+        specs: &[PoolModel],
+        dir: &Path,
+        threads: usize,
+    ) -> Result<WorkerModels, OrtError> {
+        let next = AtomicUsize::new(0);
+        let work = || {
+            let mut mine = Vec::new();
+            loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(spec) = specs.get(i) else {
+                    return mine;
+                };
+                mine.push((i, open_spec(spec)));
+            }
+        };
+        let mut opened: Vec<_> = std::thread::scope(|scope| {
+            let others: Vec<_> = (1..threads.clamp(1, specs.len().max(1)))
+                .map(|_| scope.spawn(work))
+                .collect();
+            let mut all = work();
+            for h in others {
+                all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+            }
+            all
+        });
+        // Back into `specs`' order, so that the first error there is the one told.
+        opened.sort_by_key(|(i, _)| *i);
+        let models = opened
+            .into_iter()
+            .map(|(_, m)| m)
             .collect::<Result<Vec<_>, OrtError>>()?;
         Ok(WorkerModels {
             models,
@@ -823,7 +871,12 @@ impl ModelPool {
             return Ok(());
         }
         init()?;
-        free.push(WorkerModels::open(&self.specs, &self.dir)?);
+        let threads = rayon::current_num_threads();
+        free.push(WorkerModels::open_parallel(
+            &self.specs,
+            &self.dir,
+            threads,
+        )?);
         self.created.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
