@@ -287,18 +287,22 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         .check(variant, false)
         .map_err(|e| session_error(e, a.rt.no_bundle))?;
     let t0 = std::time::Instant::now();
-    let (base, runs, records) = fly(&s, a, split, variant)?;
+    // The runs and the score files are not freed either, like the setup: the process ends
+    // right after (their drops took 9-13 ms on one thread at the end of a full eval of
+    // test_unseen at scale 1, timed in six runs).
+    let flown = std::mem::ManuallyDrop::new(fly(&s, a, split, variant)?);
+    let (base, runs, records) = (&flown.0, &flown.1, &flown.2);
     let elapsed = t0.elapsed().as_secs_f64();
     if let Some(p) = &a.record_backbone {
-        let bytes = ReplayBackbone::to_jsonl(Some(&s.backbone()?.identity()), &records)?;
+        let bytes = ReplayBackbone::to_jsonl(Some(&s.backbone()?.identity()), records)?;
         write_atomic(p, &bytes).with_context(|| format!("cannot write {}", p.display()))?;
         log::debug!("wrote {}", p.display());
     }
     let vname = format!("raco-{}", variant.as_str());
-    let sc = score_all(&s, a, split, &vname, &base, &runs)?;
+    let sc = std::mem::ManuallyDrop::new(score_all(&s, a, split, &vname, base, runs)?);
     let report = Report {
-        rates: trigger_rates(&runs),
-        claims: claim_counts(&runs),
+        rates: trigger_rates(runs),
+        claims: claim_counts(runs),
         pc: path_change(&sc.base.episodes, &sc.variant.episodes),
         d_base: diagnose(&sc.base.episodes),
         d_var: diagnose(&sc.variant.episodes),
@@ -307,16 +311,16 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     let prov =
         crate::provenance::provenance(Some(&s.ds.data_hash), &[("random_seed", RANDOM_SEED)]);
     if let Some(p) = &a.runs {
-        write_runs(p, &prov, &runs)?;
+        write_runs(p, &prov, runs)?;
     }
     if let Some(p) = &a.record {
         let t = std::time::Instant::now();
         let r = crate::record::Runs {
             split,
             variant,
-            base: &base,
+            base,
             f_base: &sc.base,
-            runs: &runs,
+            runs,
             f_var: &sc.variant,
         };
         crate::record::write_recording(p, &s, a, &prov, &r)?;
