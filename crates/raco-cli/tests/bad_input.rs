@@ -1232,19 +1232,20 @@ fn onnx_fixed_batch_axis() {
     );
 }
 
-/// The first set of sessions is opened side by side; with two bad models the error is still the
-/// first in the bundle's order (pre_gate before terminal), at one thread and at four.
+/// The first set of sessions is opened side by side (from two threads on); with two bad models
+/// the error is still the first by model name (pre_gate before terminal), at one thread and at
+/// four. (Which error finishes first is `onnx.rs`'s unit test.)
 #[test]
 fn onnx_two_bad_models_tell_the_first() {
     let c = Case::new();
     c.replace_pre_gate("wrong_width");
     c.replace_model("terminal", "wrong_dtype");
     for threads in ["1", "4"] {
-        let (mut args, _) = c.eval(&[]);
+        let (mut args, out) = c.eval(&[]);
         args.extend(["--threads".to_string(), threads.to_string()]);
         for _ in 0..3 {
             refused(
-                (args.clone(), PathBuf::new()),
+                (args.clone(), out.clone()),
                 &[
                     "bundle model pre_gate, input \"input\" has 23 features",
                     "pre_gate.onnx",

@@ -604,8 +604,9 @@ impl Bundle {
         &self.provenance
     }
 
-    /// Initialises ONNX Runtime and opens the bundle's models once on this thread (so that a bad
-    /// file fails now, not mid-run); rayon workers then get their own sessions from the pool.
+    /// Initialises ONNX Runtime and opens the bundle's models once now (so that a bad file fails
+    /// now, not mid-run; [`ModelPool::ensure_open`]); rayon workers then get their own sessions
+    /// from the pool.
     pub fn open_pool(&self) -> Result<ModelPool, OrtError> {
         ModelPool::open(self.pool_models(), &self.dir)
     }

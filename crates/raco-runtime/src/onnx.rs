@@ -690,6 +690,40 @@ fn check_signature(
     }
 }
 
+/// `open` of every spec, on the calling thread and up to `threads - 1` scoped threads (fewer
+/// when the system refuses one), each taking the next spec; the results in `specs`' order, so
+/// the error told is the first there, whichever finished first.
+fn open_side_by_side<T: Send>(
+    specs: &[PoolModel],
+    threads: usize,
+    open: impl Fn(&PoolModel) -> Result<T, OrtError> + Sync,
+) -> Result<Vec<T>, OrtError> {
+    let next = AtomicUsize::new(0);
+    let work = || {
+        let mut mine = Vec::new();
+        loop {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(spec) = specs.get(i) else {
+                return mine;
+            };
+            mine.push((i, open(spec)));
+        }
+    };
+    let mut opened: Vec<_> = std::thread::scope(|scope| {
+        let others: Vec<_> = (1..threads.clamp(1, specs.len().max(1)))
+            .map_while(|_| std::thread::Builder::new().spawn_scoped(scope, work).ok())
+            .collect();
+        let mut all = work();
+        for h in others {
+            all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+        }
+        all
+    });
+    // Back into `specs`' order, so that the first error there is the one told.
+    opened.sort_by_key(|(i, _)| *i);
+    opened.into_iter().map(|(_, m)| m).collect()
+}
+
 /// Opens one bundle model, its signature errors naming it.
 fn open_spec(s: &PoolModel) -> Result<(String, Model), OrtError> {
     let model = Model::open(&s.path, s.kind, Some(s.n_features)).map_err(|e| match e {
@@ -748,35 +782,8 @@ impl WorkerModels {
         dir: &Path,
         threads: usize,
     ) -> Result<WorkerModels, OrtError> {
-        let next = AtomicUsize::new(0);
-        let work = || {
-            let mut mine = Vec::new();
-            loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(spec) = specs.get(i) else {
-                    return mine;
-                };
-                mine.push((i, open_spec(spec)));
-            }
-        };
-        let mut opened: Vec<_> = std::thread::scope(|scope| {
-            let others: Vec<_> = (1..threads.clamp(1, specs.len().max(1)))
-                .map(|_| scope.spawn(work))
-                .collect();
-            let mut all = work();
-            for h in others {
-                all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
-            }
-            all
-        });
-        // Back into `specs`' order, so that the first error there is the one told.
-        opened.sort_by_key(|(i, _)| *i);
-        let models = opened
-            .into_iter()
-            .map(|(_, m)| m)
-            .collect::<Result<Vec<_>, OrtError>>()?;
         Ok(WorkerModels {
-            models,
+            models: open_side_by_side(specs, threads, open_spec)?,
             dir: dir.to_path_buf(),
         })
     }
@@ -841,8 +848,9 @@ pub struct ModelPool {
 }
 
 impl ModelPool {
-    /// Initialises ONNX Runtime and opens one set of sessions on the calling thread, so that a
-    /// bad model file fails here rather than mid-run. `dir` names the bundle in errors.
+    /// Initialises ONNX Runtime and opens one set of sessions now (as [`ModelPool::ensure_open`]
+    /// does), so that a bad model file fails here rather than mid-run. `dir` names the bundle in
+    /// errors.
     pub fn open(specs: Vec<PoolModel>, dir: &Path) -> Result<ModelPool, OrtError> {
         let pool = ModelPool::deferred(specs, dir);
         pool.ensure_open()?;
@@ -862,9 +870,11 @@ impl ModelPool {
         }
     }
 
-    /// Opens the first set of sessions on the calling thread if none is open yet, so that a bad
-    /// model file fails before a run starts, not inside it. A no-op for a pool made by
-    /// [`ModelPool::open`].
+    /// Opens the first set of sessions if none is open yet, so that a bad model file fails before
+    /// a run starts, not inside it: from the calling thread, its models side by side on up to
+    /// one thread per rayon thread (`WorkerModels::open_parallel`). With more than one bad
+    /// model the error is the first in the pool's order (the bundle's models by name). A no-op
+    /// for a pool made by [`ModelPool::open`].
     pub fn ensure_open(&self) -> Result<(), OrtError> {
         let mut free = self.free.lock().unwrap_or_else(|p| p.into_inner());
         if self.created.load(Ordering::Relaxed) > 0 {
@@ -913,5 +923,55 @@ impl ModelPool {
 
     pub fn models(&self) -> &[PoolModel] {
         &self.specs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(name: &str) -> PoolModel {
+        PoolModel {
+            name: name.to_string(),
+            path: PathBuf::from(format!("{name}.onnx")),
+            kind: ModelKind::Classifier,
+            n_features: 1,
+        }
+    }
+
+    /// The first spec's error is told even when it comes last in time: the first spec fails
+    /// only after the others have failed (they wait for nothing, it waits until they are done).
+    #[test]
+    fn side_by_side_tells_the_first_error_in_spec_order() {
+        let specs: Vec<PoolModel> = ["a", "b", "c", "d"].map(spec).to_vec();
+        let failed = AtomicUsize::new(0);
+        let open = |s: &PoolModel| -> Result<String, OrtError> {
+            if s.name == "a" {
+                let t = std::time::Instant::now();
+                while failed.load(Ordering::SeqCst) < 3 && t.elapsed().as_secs() < 5 {
+                    std::thread::yield_now();
+                }
+            } else {
+                failed.fetch_add(1, Ordering::SeqCst);
+            }
+            Err(OrtError::Open {
+                message: s.name.clone(),
+                path: s.path.clone(),
+            })
+        };
+        for threads in [2, 4] {
+            failed.store(0, Ordering::SeqCst);
+            let e = open_side_by_side(&specs, threads, open).unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                "could not open ONNX model (a): a.onnx",
+                "{threads}"
+            );
+        }
+        // Every result comes back, in order, on any number of threads.
+        for threads in [0, 1, 3, 8] {
+            let names = open_side_by_side(&specs, threads, |s| Ok(s.name.clone())).unwrap();
+            assert_eq!(names, ["a", "b", "c", "d"], "{threads}");
+        }
     }
 }
