@@ -288,7 +288,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         .map_err(|e| session_error(e, a.rt.no_bundle))?;
     let t0 = std::time::Instant::now();
     // The runs and the score files are not freed either, like the setup: the process ends
-    // right after (their drops took 9-13 ms on one thread at the end of a full eval of
+    // right after (their drops took 9.4-12.6 ms on one thread at the end of a full eval of
     // test_unseen at scale 1, timed in six runs).
     let flown = std::mem::ManuallyDrop::new(fly(&s, a, split, variant)?);
     let (base, runs, records) = (&flown.0, &flown.1, &flown.2);
