@@ -502,11 +502,7 @@ fn one_pass_tells_the_first_base_error_in_episode_order() {
     let rec = Recorder::new(&w.sim);
     run(&w, &w.ds, split, &rec, None, Variant::Base);
     let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
-    let gone = |i: usize| {
-        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
-            .key()
-            .to_string()
-    };
+    let gone = |i: usize| episode_key(&eps[i]);
     let (early_key, late_key) = (gone(early), gone(late));
     let replay = ReplayBackbone::new(
         rec.into_records()
@@ -527,30 +523,42 @@ fn one_pass_tells_the_first_base_error_in_episode_order() {
     assert!(alone.contains(&early_key), "{alone}");
     for chunk in [1, 7, 64] {
         for threads in [1, 2] {
-            let e = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap()
-                .install(|| {
-                    run_episodes_with_base(
-                        eps,
-                        &w.views,
-                        &w.maps,
-                        &replay,
-                        &replay,
-                        None,
-                        &RunOptions {
-                            chunk,
-                            ..RunOptions::new(Variant::NearestType, false)
-                        },
-                        &|| {},
-                    )
-                })
-                .unwrap_err()
-                .to_string();
+            let e = in_pool(threads, || {
+                run_episodes_with_base(
+                    eps,
+                    &w.views,
+                    &w.maps,
+                    &replay,
+                    &replay,
+                    None,
+                    &RunOptions {
+                        chunk,
+                        ..RunOptions::new(Variant::NearestType, false)
+                    },
+                    &|| {},
+                )
+            })
+            .unwrap_err()
+            .to_string();
             assert_eq!(e, alone, "chunk {chunk}, {threads} threads");
         }
     }
+}
+
+/// The key the runtime reads an episode by (what errors name).
+fn episode_key(e: &lguvi_core::model::Episode) -> String {
+    raco_runtime::RuntimeEpisode::from_episode(e)
+        .key()
+        .to_string()
+}
+
+/// `f` on a rayon pool of its own with `threads` threads.
+fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
 }
 
 /// The simulated backbone, but failing the coarse goal of one episode (an opening error, so
@@ -621,11 +629,7 @@ fn one_pass_tells_a_variant_error_after_any_base_error() {
     let w = world();
     let split = Split::TestUnseen;
     let eps = &w.ds.splits[&split].episodes;
-    let key = |i: usize| {
-        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
-            .key()
-            .to_string()
-    };
+    let key = |i: usize| episode_key(&eps[i]);
     let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
     let failing = |variant: bool, coarse: Option<String>| Failing {
         inner: &w.sim,
@@ -635,27 +639,23 @@ fn one_pass_tells_a_variant_error_after_any_base_error() {
         calls: Default::default(),
     };
     let fly = |chunk: usize, threads: usize, base: &Failing<'_>, variant: &Failing<'_>| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                run_episodes_with_base(
-                    eps,
-                    &w.views,
-                    &w.maps,
-                    base,
-                    variant,
-                    None,
-                    &RunOptions {
-                        chunk,
-                        ..RunOptions::new(Variant::NearestType, false)
-                    },
-                    &|| {},
-                )
-            })
-            .unwrap_err()
-            .to_string()
+        in_pool(threads, || {
+            run_episodes_with_base(
+                eps,
+                &w.views,
+                &w.maps,
+                base,
+                variant,
+                None,
+                &RunOptions {
+                    chunk,
+                    ..RunOptions::new(Variant::NearestType, false)
+                },
+                &|| {},
+            )
+        })
+        .unwrap_err()
+        .to_string()
     };
     for chunk in [1, 7, 64] {
         for threads in [1, 2] {
@@ -695,11 +695,7 @@ fn a_run_tells_the_first_error_in_episode_order() {
     let w = world();
     let split = Split::TestUnseen;
     let eps = &w.ds.splits[&split].episodes;
-    let key = |i: usize| {
-        raco_runtime::RuntimeEpisode::from_episode(&eps[i])
-            .key()
-            .to_string()
-    };
+    let key = |i: usize| episode_key(&eps[i]);
     let (early, late) = (eps.len() / 4, eps.len() * 3 / 4);
     let failing = || Failing {
         inner: &w.sim,
@@ -709,26 +705,22 @@ fn a_run_tells_the_first_error_in_episode_order() {
         calls: Default::default(),
     };
     let fly = |chunk: usize, threads: usize, backbone: &Failing<'_>| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| {
-                run_episodes(
-                    eps,
-                    &w.views,
-                    &w.maps,
-                    backbone,
-                    None,
-                    &RunOptions {
-                        chunk,
-                        ..RunOptions::new(Variant::NearestType, false)
-                    },
-                    &|| {},
-                )
-            })
-            .unwrap_err()
-            .to_string()
+        in_pool(threads, || {
+            run_episodes(
+                eps,
+                &w.views,
+                &w.maps,
+                backbone,
+                None,
+                &RunOptions {
+                    chunk,
+                    ..RunOptions::new(Variant::NearestType, false)
+                },
+                &|| {},
+            )
+        })
+        .unwrap_err()
+        .to_string()
     };
     // The later episode fails at its opening, the earlier one in Stage 2: the earlier is told,
     // whichever a worker meets first.
