@@ -758,30 +758,14 @@ pub struct WorkerModels {
 }
 
 impl WorkerModels {
-    /// Opens the sessions one after the other on the calling thread (a worker's own set,
-    /// opened while the other workers fly).
-    fn open(specs: &[PoolModel], dir: &Path) -> Result<WorkerModels, OrtError> {
-        let models = specs
-            .iter()
-            .map(open_spec)
-            .collect::<Result<Vec<_>, OrtError>>()?;
-        Ok(WorkerModels {
-            models,
-            dir: dir.to_path_buf(),
-        })
-    }
-
-    /// [`WorkerModels::open`] with the sessions opened side by side, on the calling thread and
-    /// on up to `threads - 1` scoped threads of its own (not rayon's: a rayon worker waiting
-    /// for them could take up a job that waits for this pool), each taking the next model in
-    /// `specs`' order. For the first set, which is opened before any flight while the workers
-    /// would sit idle. The error, if any, is the first in `specs`' order, as
-    /// [`WorkerModels::open`] tells it (the models after a bad one are opened too).
-    fn open_parallel(
-        specs: &[PoolModel],
-        dir: &Path,
-        threads: usize,
-    ) -> Result<WorkerModels, OrtError> {
+    /// Opens a session per spec, on the calling thread and on up to `threads - 1` scoped
+    /// threads of its own (not rayon's: a rayon worker waiting for them could take up a job
+    /// that waits for this pool), each taking the next model ([`open_side_by_side`]). The
+    /// first set, opened before any flight while the workers would sit idle, uses one thread
+    /// per rayon thread; a worker's own later set, opened while the others fly, uses one. The
+    /// error, if any, is the first in `specs`' order (the models after a bad one are opened
+    /// too).
+    fn open(specs: &[PoolModel], dir: &Path, threads: usize) -> Result<WorkerModels, OrtError> {
         Ok(WorkerModels {
             models: open_side_by_side(specs, threads, open_spec)?,
             dir: dir.to_path_buf(),
@@ -872,7 +856,7 @@ impl ModelPool {
 
     /// Opens the first set of sessions if none is open yet, so that a bad model file fails before
     /// a run starts, not inside it: from the calling thread, its models side by side on up to
-    /// one thread per rayon thread (`WorkerModels::open_parallel`). With more than one bad
+    /// one thread per rayon thread (`WorkerModels::open`). With more than one bad
     /// model the error is the first in the pool's order (the bundle's models by name). A no-op
     /// for a pool made by [`ModelPool::open`].
     pub fn ensure_open(&self) -> Result<(), OrtError> {
@@ -882,11 +866,7 @@ impl ModelPool {
         }
         init()?;
         let threads = rayon::current_num_threads();
-        free.push(WorkerModels::open_parallel(
-            &self.specs,
-            &self.dir,
-            threads,
-        )?);
+        free.push(WorkerModels::open(&self.specs, &self.dir, threads)?);
         self.created.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
@@ -903,7 +883,7 @@ impl ModelPool {
             Some(worker) => worker,
             None => {
                 init()?;
-                let worker = WorkerModels::open(&self.specs, &self.dir)?;
+                let worker = WorkerModels::open(&self.specs, &self.dir, 1)?;
                 self.created.fetch_add(1, Ordering::Relaxed);
                 worker
             }
