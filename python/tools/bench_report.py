@@ -1,7 +1,9 @@
 """`make bench`: the commands a user waits for, end to end, beside the Python reference and the
 runtime-only loop, in one run on this machine; written to OUT/bench.json and printed.
 
-What is timed (each `--repeats` times, default 5; min / median / max reported):
+What is timed (each `--repeats` times, default 5; min / median / max reported; the commands in
+rounds, each round running every command once, so that a slow drift of the machine's speed falls on
+all of them alike):
 - `raco-cli eval --split test_unseen` (variant full, the committed bundle) and `--variant base`
   on the `--scale` dataset, and, when `models/learned-hett/raco` exists, variant full with the
   learned backbone (`--backbone learned:models/learned-hett`, its own bundle), each also as
@@ -14,7 +16,10 @@ What is timed (each `--repeats` times, default 5; min / median / max reported):
   (default 1: one cold run takes minutes; 0 skips it).
 
 Every command's peak RSS comes from its own `wait4` rusage. Ratios are of medians measured in
-this same invocation, so they compare across machines; absolute seconds do not. bench.json also
+this same invocation, so they compare across machines; absolute seconds do not. Beside them,
+`ratios_paired` gives each round's own ratio (eval / score of the same round; the LG-UVI bench pairs
+each Rust pass with the reference run after it) as median, min and max: how far the ratio moved
+within the run. bench.json also
 says what was timed where: `machine` (CPU model and family, the ISA flags that pick ONNX Runtime's
 and torch's kernels, the system, Python, ONNX Runtime, the load average at the start) and `code`
 (the checkout's commit, whether it had uncommitted changes, the timed CLI's `--version`, the date).
@@ -57,16 +62,35 @@ def spread(runs: list[float]) -> dict:
     return {"runs_s": runs, "min_s": s[0], "median_s": statistics.median(s), "max_s": s[-1]}
 
 
-def timed(name: str, argv: list[str], repeats: int, env: dict[str, str]) -> dict:
-    walls, rss = [], []
+def in_rounds(commands: dict[str, list[str]], repeats: int, env: dict[str, str]) -> dict[str, dict]:
+    """Each command `repeats` times, in rounds: round i runs every command once, in `commands`'
+    order, before round i + 1 starts. A command's `runs_s` are in round order, so the i-th runs of
+    two commands were measured minutes, not a whole block of runs, apart."""
+    walls: dict[str, list[float]] = {name: [] for name in commands}
+    rss: dict[str, list[float]] = {name: [] for name in commands}
     for _ in range(repeats):
-        w, r = run_once(argv, env)
-        walls.append(round(w, 4))
-        rss.append(round(r, 1))
-    row = {"argv": argv, **spread(walls), "peak_rss_mib": max(rss)}
-    print(f"  {name:<34} median {row['median_s']:8.3f} s  (min {row['min_s']:.3f}, max {row['max_s']:.3f}; "
-          f"peak RSS {row['peak_rss_mib']:.0f} MiB)", flush=True)
-    return row
+        for name, argv in commands.items():
+            w, r = run_once(argv, env)
+            walls[name].append(round(w, 4))
+            rss[name].append(round(r, 1))
+    rows = {}
+    for name, argv in commands.items():
+        row = {"argv": argv, **spread(walls[name]), "peak_rss_mib": max(rss[name])}
+        print(f"  {name:<34} median {row['median_s']:8.3f} s  (min {row['min_s']:.3f}, max {row['max_s']:.3f}; "
+              f"peak RSS {row['peak_rss_mib']:.0f} MiB)", flush=True)
+        rows[name] = row
+    return rows
+
+
+def paired(numerator: list[float], denominator: list[float]) -> dict:
+    """Each round's own ratio (the i-th run of one over the i-th of the other), with min, median and
+    max."""
+    if len(numerator) != len(denominator) or not numerator:
+        raise ValueError(f"paired ratios need as many runs on each side ({len(numerator)} against "
+                         f"{len(denominator)}), at least one")
+    per_round = [n / d for n, d in zip(numerator, denominator, strict=True)]
+    s = sorted(per_round)
+    return {"per_round": per_round, "min": s[0], "median": statistics.median(s), "max": s[-1]}
 
 
 def cargo_bench(bench: str, package: str, json_path: Path, env: dict[str, str]) -> dict:
@@ -185,7 +209,7 @@ def main() -> None:
             commands["eval test_unseen (full, learned backbone)"] = [
                 cli, "-q", "eval", *d, "--split", "test_unseen", "--backbone", f"learned:{learned}",
                 "--json", str(t / "l.json")]
-        rows = {name: timed(name, argv, args.repeats, env) for name, argv in commands.items()}
+        rows = in_rounds(commands, args.repeats, env)
         episodes = json.loads((t / "e.json").read_text())["scores"]["variant"]["meta"]["episodes_evaluated"]
         for name, row in rows.items():
             if name.startswith("eval"):
@@ -194,7 +218,7 @@ def main() -> None:
         repro = None
         if args.reproduce_repeats:
             argv = [cli, "-q", "reproduce", "--embedded-scale", f"{args.scale:g}", "--no-cache", "--out", str(t / "repro")]
-            repro = timed("reproduce (cold)", argv, args.reproduce_repeats, env)
+            repro = in_rounds({"reproduce (cold)": argv}, args.reproduce_repeats, env)["reproduce (cold)"]
         lguvi = cargo_bench("build_score", "lguvi-core", t / "lguvi.json", env)
         online = cargo_bench("online_eval", "raco-runtime", t / "online.json", env)
 
@@ -206,23 +230,36 @@ def main() -> None:
         "lguvi_reference_over_parse_build_score": lguvi.get("ratio_reference_over_parse_build_score"),
         "lguvi_reference_over_build_score": lguvi.get("ratio_reference_over_build_score"),
     }
+    runs = {k: v["runs_s"] for k, v in rows.items()}
+    ratios_paired = {
+        "eval_full_over_score_teacher": paired(runs["eval test_unseen (full)"], runs["score test_unseen (teacher)"]),
+        "eval_base_over_score_teacher": paired(runs["eval test_unseen (base)"], runs["score test_unseen (teacher)"]),
+        "lguvi_reference_over_parse_build_score": lguvi.get("paired_reference_over_parse_build_score"),
+        "lguvi_reference_over_build_score": lguvi.get("paired_reference_over_build_score"),
+    }
     report = {
         "machine": at_start,
         "code": code_at_start,
         "scale": args.scale,
         "repeats": args.repeats,
+        "order": "rounds: each round runs every command once, in the order of `commands`",
         "threads": args.threads,
         "commands": rows,
         "reproduce_cold": repro,
         "lguvi_in_process": lguvi,
         "runtime_loop": online,
         "ratios": ratios,
+        "ratios_paired": ratios_paired,
     }
     path = out / "bench.json"
     path.write_text(json.dumps(report, indent=2) + "\n")
     print("\nratios (medians of this run):")
     for k, v in ratios.items():
         print(f"  {k:<42} {v:8.2f}x" if v is not None else f"  {k:<42} (reference skipped)")
+    print("each round's own ratio (median, min - max):")
+    for k, v in ratios_paired.items():
+        print(f"  {k:<42} {v['median']:8.2f}x  ({v['min']:.2f} - {v['max']:.2f})" if v is not None
+              else f"  {k:<42} (reference skipped)")
     print(f"\nwrote {path}")
 
 

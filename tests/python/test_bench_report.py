@@ -1,6 +1,7 @@
 """python/tools/bench_report.py records which machine and which code a `make bench` run timed."""
 from __future__ import annotations
 
+import os
 import re
 import sys
 from pathlib import Path
@@ -37,3 +38,28 @@ def test_the_code_is_the_checkouts_commit_and_the_clis_version(raco_cli) -> None
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", c["date_utc"])
     # A CLI that is not there gives no version rather than an error.
     assert bench_report.code("/nonexistent/raco-cli")["cli_version"] is None
+
+
+def test_commands_run_in_rounds(tmp_path: Path) -> None:
+    # Each command appends its letter to one file: the order they ran in.
+    log = tmp_path / "order"
+    commands = {
+        name: [sys.executable, "-c", f"open({str(log)!r}, 'a').write({name!r})"] for name in ("a", "b", "c")
+    }
+    rows = bench_report.in_rounds(commands, 3, dict(os.environ))
+    assert log.read_text() == "abcabcabc"  # not aaabbbccc
+    assert list(rows) == ["a", "b", "c"]
+    for row in rows.values():
+        assert len(row["runs_s"]) == 3 and row["min_s"] <= row["median_s"] <= row["max_s"]
+        assert row["peak_rss_mib"] > 0
+
+
+def test_paired_ratios_are_each_rounds_own() -> None:
+    p = bench_report.paired([2.0, 9.0, 3.0], [1.0, 3.0, 2.0])
+    assert p["per_round"] == [2.0, 3.0, 1.5]
+    assert (p["min"], p["median"], p["max"]) == (1.5, 2.0, 3.0)
+    # The ratio of the medians (3.0 / 2.0) is not what this gives.
+    with pytest.raises(ValueError, match="as many runs on each side"):
+        bench_report.paired([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="at least one"):
+        bench_report.paired([], [])

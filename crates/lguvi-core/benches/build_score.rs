@@ -9,7 +9,10 @@
 //! it: python/tools/bench_report.py), `BENCH_NO_VISIBLE=1` to leave the Visible diagnostic out of
 //! the score phase (the Python reference does not compute it; off by default, and the header line
 //! then says so).
-//! Timings are wall-clock medians; the ratio is what to compare across machines.
+//! Timings are wall-clock medians; the ratio is what to compare across machines. Each repeat runs
+//! the Rust pass and then the reference, so that a slow drift of the machine's speed falls on
+//! both alike; the JSON also gives each repeat's own ratio (`paired_reference_over_*`: median,
+//! min, max).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
@@ -111,6 +114,50 @@ fn build_and_score(ds: &Dataset, visible: bool) -> (usize, Phases) {
     (n, ph)
 }
 
+/// One pass of the plain-Python reference over the four splits: one process per split, in turn.
+fn run_reference(python: &str, dir: &Path) -> Duration {
+    let reference =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/lguvi_reference.py");
+    let t = Instant::now();
+    for split in Split::ALL {
+        let out = dir.join(format!("reference_{split}.json"));
+        let status = Command::new(python)
+            .arg(&reference)
+            .args([
+                "--data",
+                dir.to_str().expect("utf-8"),
+                "--split",
+                split.as_str(),
+                "--method",
+                "teacher",
+                "--out",
+            ])
+            .arg(&out)
+            .status()
+            .expect("python runs");
+        assert!(status.success(), "reference failed on {split}");
+    }
+    t.elapsed()
+}
+
+/// Each repeat's own ratio (the reference's i-th run over the Rust side's i-th), with min,
+/// median and max.
+fn paired(reference: &[Duration], rust: &[Duration]) -> serde_json::Value {
+    let per: Vec<f64> = reference
+        .iter()
+        .zip(rust)
+        .map(|(r, w)| r.as_secs_f64() / w.as_secs_f64())
+        .collect();
+    let mut s = per.clone();
+    s.sort_by(f64::total_cmp);
+    serde_json::json!({
+        "per_round": per,
+        "min": s[0],
+        "median": s[s.len() / 2],
+        "max": s[s.len() - 1],
+    })
+}
+
 fn main() {
     let scale: f64 = std::env::var("BENCH_SCALE")
         .ok()
@@ -130,8 +177,10 @@ fn main() {
     eprintln!("synth --scale {scale}: {:.2} s", t.elapsed().as_secs_f64());
 
     let src = DirSource::new(dir);
+    let skip_reference = std::env::var("BENCH_SKIP_REFERENCE").is_ok_and(|v| v == "1");
     let mut parse = Vec::new();
     let mut work = Vec::new();
+    let mut reference_runs = Vec::new();
     let mut episodes = 0;
     for _ in 0..repeats {
         let t = Instant::now();
@@ -140,6 +189,10 @@ fn main() {
         let (n, ph) = build_and_score(&ds, visible);
         episodes = n;
         work.push(ph);
+        drop(ds);
+        if !skip_reference {
+            reference_runs.push(run_reference(&python, dir));
+        }
     }
     let totals: Vec<Duration> = work.iter().map(Phases::total).collect();
     let with_parse: Vec<Duration> = parse.iter().zip(&totals).map(|(p, w)| *p + *w).collect();
@@ -153,8 +206,9 @@ fn main() {
         "build_score": spread(&totals),
         "parse_build_score": spread(&with_parse),
     });
-    work.sort_by_key(Phases::total);
-    let phases = work[work.len() / 2];
+    let mut sorted = work.clone();
+    sorted.sort_by_key(Phases::total);
+    let phases = sorted[sorted.len() / 2];
     let (parse, work) = (median(parse), phases.total());
     let eps = episodes as f64 / work.as_secs_f64();
     println!(
@@ -201,36 +255,13 @@ fn main() {
             std::fs::write(&path, text + "\n").expect("writes BENCH_JSON");
         }
     };
-    if std::env::var("BENCH_SKIP_REFERENCE").is_ok_and(|v| v == "1") {
+    if skip_reference {
         write_report(&report);
         return;
     }
-    let reference =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/lguvi_reference.py");
-    let mut reference_runs = Vec::new();
-    for _ in 0..repeats {
-        let t = Instant::now();
-        for split in Split::ALL {
-            let out = dir.join(format!("reference_{split}.json"));
-            let status = Command::new(&python)
-                .arg(&reference)
-                .args([
-                    "--data",
-                    dir.to_str().expect("utf-8"),
-                    "--split",
-                    split.as_str(),
-                    "--method",
-                    "teacher",
-                    "--out",
-                ])
-                .arg(&out)
-                .status()
-                .expect("python runs");
-            assert!(status.success(), "reference failed on {split}");
-        }
-        reference_runs.push(t.elapsed());
-    }
     report["python_reference"] = spread(&reference_runs);
+    report["paired_reference_over_parse_build_score"] = paired(&reference_runs, &with_parse);
+    report["paired_reference_over_build_score"] = paired(&reference_runs, &totals);
     let py = median(reference_runs);
     let total = median(with_parse);
     report["ratio_reference_over_parse_build_score"] =
@@ -249,4 +280,16 @@ fn main() {
         "ratio reference / rust build+score:  {:>9.1}x",
         py.as_secs_f64() / work.as_secs_f64()
     );
+    for (what, key) in [
+        ("total", "paired_reference_over_parse_build_score"),
+        ("build+score", "paired_reference_over_build_score"),
+    ] {
+        let p = &report[key];
+        println!(
+            "each repeat's own ratio, {what}: median {:.1}x ({:.1} - {:.1})",
+            p["median"].as_f64().unwrap_or(f64::NAN),
+            p["min"].as_f64().unwrap_or(f64::NAN),
+            p["max"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
 }
