@@ -251,6 +251,65 @@ fn results_are_identical_at_any_thread_count() {
     assert_eq!(one, score(3));
 }
 
+/// Each episode is scored with its own trajectory, in the split's order (here not id order:
+/// episode k is (m, k % 400, k / 400), the trajectories' map is in id order), whatever lacks a
+/// trajectory or has no episode; checked against `build_record` and `score_episode` called on
+/// each episode alone.
+#[test]
+fn each_episode_is_scored_with_its_own_trajectory() {
+    use lguvi_core::metrics::stop_visible;
+    use lguvi_core::perception::PerceptionScene;
+    use lguvi_core::score::{ScoreOptions, score_split};
+    let (ds, mut set) = generated_split();
+    let eps = &ds.splits[&Split::ValSeen].episodes;
+    assert!(eps.windows(2).any(|w| w[0].id > w[1].id), "not in id order");
+    let dropped: Vec<EpisodeId> = eps.iter().step_by(7).map(|e| e.id.clone()).collect();
+    for id in &dropped {
+        set.by_episode.remove(id);
+    }
+    // Trajectories of no episode, before, among and after the split's ids.
+    for (map, object_id) in [("a", 1), ("m", 100_000), ("z", 2)] {
+        let id = EpisodeId {
+            map_name: map.into(),
+            object_id,
+            desc_id: 0,
+        };
+        set.by_episode
+            .insert(id, MethodTrajectory::new(vec![[0.0, 0.0, 50.0]], None));
+    }
+    let opts = ScoreOptions {
+        allow_missing: true,
+        bootstrap: Bootstrap {
+            samples: 5,
+            seed: 1,
+        },
+        ..ScoreOptions::default()
+    };
+    let scenes = PreparedScenes::new(&ds);
+    let file = score_split(&ds, &scenes, Split::ValSeen, &set, "m", &opts).expect("scores");
+    assert_eq!(
+        (file.meta.missing_trajectories, file.meta.extra_trajectories),
+        (dropped.len(), 3)
+    );
+    let scene = &scenes.scenes["m"];
+    let perception = PerceptionScene::new(&ds.scenes["m"]);
+    let want: Vec<_> = eps
+        .iter()
+        .filter(|e| !dropped.contains(&e.id))
+        .map(|e| {
+            let rec = build_record(scene, e, &opts.build, false).expect("builds");
+            let traj = &set.by_episode[&e.id];
+            let mut m = score_episode(opts.profile, opts.association, &rec, scene, traj);
+            m.set_visible(stop_visible(&rec, &perception, traj));
+            m
+        })
+        .collect();
+    assert_eq!(
+        serde_json::to_string(&file.episodes).expect("serialises"),
+        serde_json::to_string(&want).expect("serialises")
+    );
+}
+
 #[test]
 fn a_split_scorer_gives_the_bytes_and_errors_of_score_split() {
     use lguvi_core::score::{ScoreError, ScoreFile, ScoreOptions, SplitScorer, score_split};
