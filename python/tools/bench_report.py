@@ -1,9 +1,10 @@
 """`make bench`: the commands a user waits for, end to end, beside the Python reference and the
 runtime-only loop, in one run on this machine; written to OUT/bench.json and printed.
 
-What is timed (each `--repeats` times, default 5; min / median / max reported; the commands in
-rounds, each round running every command once, so that a slow drift of the machine's speed falls on
-all of them alike):
+What is timed (each `--repeats` times, default 5; min / median / max reported). The raco-cli eval,
+score and build commands run in rounds, each round running every one of them once, so that a slow
+drift of the machine's speed falls on all of them alike; `reproduce` (its runs back to back) and the
+two cargo benches run after the rounds:
 - `raco-cli eval --split test_unseen` (variant full, the committed bundle) and `--variant base`
   on the `--scale` dataset, and, when `models/learned-hett/raco` exists, variant full with the
   learned backbone (`--backbone learned:models/learned-hett`, its own bundle), each also as
@@ -19,7 +20,10 @@ Every command's peak RSS comes from its own `wait4` rusage. Ratios are of median
 this same invocation, so they compare across machines; absolute seconds do not. Beside them,
 `ratios_paired` gives each round's own ratio (eval / score of the same round; the LG-UVI bench pairs
 each Rust pass with the reference run after it) as median, min and max: how far the ratio moved
-within the run. bench.json also
+within the run. The full eval / runtime loop ratio has no paired form: the loop bench runs minutes
+after the rounds. For an even `--repeats`, this script's medians are the mean of the two middle
+values and the LG-UVI bench's the upper one. Walls are kept whole for the ratios (bench.json's
+`runs_s` too); only peak RSS is rounded (0.1 MiB). bench.json also
 says what was timed where: `machine` (CPU model and family, the ISA flags that pick ONNX Runtime's
 and torch's kernels, the system, Python, ONNX Runtime, the load average at the start) and `code`
 (the checkout's commit, whether it had uncommitted changes, the timed CLI's `--version`, the date).
@@ -65,13 +69,13 @@ def spread(runs: list[float]) -> dict:
 def in_rounds(commands: dict[str, list[str]], repeats: int, env: dict[str, str]) -> dict[str, dict]:
     """Each command `repeats` times, in rounds: round i runs every command once, in `commands`'
     order, before round i + 1 starts. A command's `runs_s` are in round order, so the i-th runs of
-    two commands were measured minutes, not a whole block of runs, apart."""
+    two commands were measured at most one round (seconds), not a whole block of runs, apart."""
     walls: dict[str, list[float]] = {name: [] for name in commands}
     rss: dict[str, list[float]] = {name: [] for name in commands}
     for _ in range(repeats):
         for name, argv in commands.items():
             w, r = run_once(argv, env)
-            walls[name].append(round(w, 4))
+            walls[name].append(w)
             rss[name].append(round(r, 1))
     rows = {}
     for name, argv in commands.items():
@@ -85,10 +89,12 @@ def in_rounds(commands: dict[str, list[str]], repeats: int, env: dict[str, str])
 def paired(numerator: list[float], denominator: list[float]) -> dict:
     """Each round's own ratio (the i-th run of one over the i-th of the other), with min, median and
     max."""
-    if len(numerator) != len(denominator) or not numerator:
+    if len(numerator) != len(denominator):
         raise ValueError(f"paired ratios need as many runs on each side ({len(numerator)} against "
-                         f"{len(denominator)}), at least one")
-    per_round = [n / d for n, d in zip(numerator, denominator, strict=True)]
+                         f"{len(denominator)})")
+    if not numerator:
+        raise ValueError("paired ratios need at least one run on each side")
+    per_round = [n / d for n, d in zip(numerator, denominator)]
     s = sorted(per_round)
     return {"per_round": per_round, "min": s[0], "median": statistics.median(s), "max": s[-1]}
 

@@ -59,7 +59,9 @@ def test_paired_ratios_are_each_rounds_own() -> None:
     assert p["per_round"] == [2.0, 3.0, 1.5]
     assert (p["min"], p["median"], p["max"]) == (1.5, 2.0, 3.0)
     # The ratio of the medians (3.0 / 2.0) is not what this gives.
-    with pytest.raises(ValueError, match="as many runs on each side"):
+    # With an even count, the median is the mean of the two middle ratios (statistics.median).
+    assert bench_report.paired([1.0, 4.0], [1.0, 1.0])["median"] == 2.5
+    with pytest.raises(ValueError, match=r"as many runs on each side \(2 against 1\)"):
         bench_report.paired([1.0, 2.0], [1.0])
-    with pytest.raises(ValueError, match="at least one"):
+    with pytest.raises(ValueError, match="at least one run"):
         bench_report.paired([], [])

@@ -267,12 +267,13 @@ fn each_episode_is_scored_with_its_own_trajectory() {
     for id in &dropped {
         set.by_episode.remove(id);
     }
-    // Trajectories of no episode, before, among and after the split's ids.
-    for (map, object_id) in [("a", 1), ("m", 100_000), ("z", 2)] {
+    // Trajectories of no episode, before, among ((m, 200, 7) lies between (m, 200, 4) and
+    // (m, 201, 0)) and after the split's ids.
+    for (map, object_id, desc_id) in [("a", 1, 0), ("m", 200, 7), ("z", 2, 0)] {
         let id = EpisodeId {
             map_name: map.into(),
             object_id,
-            desc_id: 0,
+            desc_id,
         };
         set.by_episode
             .insert(id, MethodTrajectory::new(vec![[0.0, 0.0, 50.0]], None));
