@@ -35,16 +35,22 @@ fn median(mut v: Vec<Duration>) -> Duration {
     v[v.len() / 2]
 }
 
+/// Min, median (the upper of two middle values) and max of a non-empty list.
+fn min_median_max(v: &[f64]) -> (f64, f64, f64) {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    (s[0], s[s.len() / 2], s[s.len() - 1])
+}
+
 /// Every run in seconds, with min, median and max.
 fn spread(v: &[Duration]) -> serde_json::Value {
-    let mut s: Vec<f64> = v.iter().map(Duration::as_secs_f64).collect();
-    let runs = s.clone();
-    s.sort_by(f64::total_cmp);
+    let runs: Vec<f64> = v.iter().map(Duration::as_secs_f64).collect();
+    let (min, median, max) = min_median_max(&runs);
     serde_json::json!({
         "runs_s": runs,
-        "min_s": s[0],
-        "median_s": s[s.len() / 2],
-        "max_s": s[s.len() - 1],
+        "min_s": min,
+        "median_s": median,
+        "max_s": max,
     })
 }
 
@@ -148,13 +154,12 @@ fn paired(reference: &[Duration], rust: &[Duration]) -> serde_json::Value {
         .zip(rust)
         .map(|(r, w)| r.as_secs_f64() / w.as_secs_f64())
         .collect();
-    let mut s = per.clone();
-    s.sort_by(f64::total_cmp);
+    let (min, median, max) = min_median_max(&per);
     serde_json::json!({
         "per_round": per,
-        "min": s[0],
-        "median": s[s.len() / 2],
-        "max": s[s.len() - 1],
+        "min": min,
+        "median": median,
+        "max": max,
     })
 }
 
