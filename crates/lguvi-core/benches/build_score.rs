@@ -242,14 +242,18 @@ fn main() {
         },
         phases.score.as_secs_f64()
     );
+    // The median of each pass's sum, which the ratio divides by (not the sum of the two
+    // medians above, which can come from different passes).
+    let total = median(with_parse.clone());
     println!(
-        "rust total:                          {:>9.3} s",
-        (parse + work).as_secs_f64()
+        "rust total (median of each pass):    {:>9.3} s",
+        total.as_secs_f64()
     );
 
     report["episodes"] = episodes.into();
     report["phases_median_s"] = serde_json::json!({
         "prepare": phases.prepare.as_secs_f64(),
+        "perception": phases.perception.as_secs_f64(),
         "build": phases.build.as_secs_f64(),
         "trajectories": phases.trajectories.as_secs_f64(),
         "score": phases.score.as_secs_f64(),
@@ -268,7 +272,6 @@ fn main() {
     report["paired_reference_over_parse_build_score"] = paired(&reference_runs, &with_parse);
     report["paired_reference_over_build_score"] = paired(&reference_runs, &totals);
     let py = median(reference_runs);
-    let total = median(with_parse);
     report["ratio_reference_over_parse_build_score"] =
         (py.as_secs_f64() / total.as_secs_f64()).into();
     report["ratio_reference_over_build_score"] = (py.as_secs_f64() / work.as_secs_f64()).into();
