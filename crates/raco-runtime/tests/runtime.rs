@@ -523,7 +523,7 @@ fn one_pass_tells_the_first_base_error_in_episode_order() {
     assert!(alone.contains(&early_key), "{alone}");
     for chunk in [1, 7, 64] {
         for threads in [1, 2] {
-            let e = in_pool(threads, || {
+            let e = error_on(threads, || {
                 run_episodes_with_base(
                     eps,
                     &w.views,
@@ -531,15 +531,10 @@ fn one_pass_tells_the_first_base_error_in_episode_order() {
                     &replay,
                     &replay,
                     None,
-                    &RunOptions {
-                        chunk,
-                        ..RunOptions::new(Variant::NearestType, false)
-                    },
+                    &nearest_type(chunk),
                     &|| {},
                 )
-            })
-            .unwrap_err()
-            .to_string();
+            });
             assert_eq!(e, alone, "chunk {chunk}, {threads} threads");
         }
     }
@@ -552,13 +547,26 @@ fn episode_key(e: &lguvi_core::model::Episode) -> String {
         .to_string()
 }
 
-/// `f` on a rayon pool of its own with `threads` threads.
-fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+/// The error `f` ends with on a rayon pool of its own with `threads` threads, as its message.
+fn error_on<T: Send + std::fmt::Debug, E: Send + std::fmt::Display>(
+    threads: usize,
+    f: impl FnOnce() -> Result<T, E> + Send,
+) -> String {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap()
         .install(f)
+        .unwrap_err()
+        .to_string()
+}
+
+/// Nearest-type (a variant with no models), `chunk` episodes a chunk.
+fn nearest_type(chunk: usize) -> RunOptions {
+    RunOptions {
+        chunk,
+        ..RunOptions::new(Variant::NearestType, false)
+    }
 }
 
 /// The simulated backbone, but failing the coarse goal of one episode (an opening error, so
@@ -639,7 +647,7 @@ fn one_pass_tells_a_variant_error_after_any_base_error() {
         calls: Default::default(),
     };
     let fly = |chunk: usize, threads: usize, base: &Failing<'_>, variant: &Failing<'_>| {
-        in_pool(threads, || {
+        error_on(threads, || {
             run_episodes_with_base(
                 eps,
                 &w.views,
@@ -647,15 +655,10 @@ fn one_pass_tells_a_variant_error_after_any_base_error() {
                 base,
                 variant,
                 None,
-                &RunOptions {
-                    chunk,
-                    ..RunOptions::new(Variant::NearestType, false)
-                },
+                &nearest_type(chunk),
                 &|| {},
             )
         })
-        .unwrap_err()
-        .to_string()
     };
     for chunk in [1, 7, 64] {
         for threads in [1, 2] {
@@ -705,22 +708,17 @@ fn a_run_tells_the_first_error_in_episode_order() {
         calls: Default::default(),
     };
     let fly = |chunk: usize, threads: usize, backbone: &Failing<'_>| {
-        in_pool(threads, || {
+        error_on(threads, || {
             run_episodes(
                 eps,
                 &w.views,
                 &w.maps,
                 backbone,
                 None,
-                &RunOptions {
-                    chunk,
-                    ..RunOptions::new(Variant::NearestType, false)
-                },
+                &nearest_type(chunk),
                 &|| {},
             )
         })
-        .unwrap_err()
-        .to_string()
     };
     // The later episode fails at its opening, the earlier one in Stage 2: the earlier is told,
     // whichever a worker meets first.
